@@ -1,0 +1,47 @@
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict
+from torchrl.envs import InitTracker, TransformedEnv
+
+from torchrl_uap.envs import RobosuiteEnv
+from torchrl_uap.policies import LiftExpert, make_expert
+
+
+def test_lift_expert_succeeds_on_fixed_seeds():
+    env = TransformedEnv(RobosuiteEnv("lift", cameras=(), horizon=150), InitTracker())
+    expert = LiftExpert(seed=0)
+    for seed in (11, 12, 13):
+        env.set_seed(seed)
+        td = env.rollout(150, expert, break_when_any_done=True)
+        assert td["next", "success"].any(), f"expert failed on seed {seed} after {td.shape[0]} steps"
+        assert td.shape[0] < 100
+    env.close()
+
+
+def test_expert_is_batched_and_bounded():
+    expert = LiftExpert(seed=0)
+    state = torch.tensor([-0.1, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.04, -0.04]).expand(4, 3, 9)
+    obj = torch.tensor([0.0, 0.0, 0.83, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]).expand(4, 3, 10)
+    td = expert(TensorDict(state=state, object=obj, batch_size=[4, 3]))
+    assert td["action"].shape == (4, 3, 7)
+    assert td["action"].abs().max() <= 1.0
+
+
+def test_episode_parameters_are_redrawn_on_is_init_only():
+    expert = LiftExpert(seed=0)
+    td = TensorDict(state=torch.zeros(2, 9), object=torch.zeros(2, 10), is_init=torch.tensor([[True], [True]]))
+    expert(td)
+    first = {k: v.clone() for k, v in expert._params.items()}
+    td["is_init"] = torch.tensor([[False], [True]])
+    expert(td)
+    for k, v in expert._params.items():
+        assert v[0] == first[k][0]
+    assert any(v[1] != first[k][1] for k, v in expert._params.items())
+
+
+def test_make_expert_rejects_unknown_tasks():
+    import pytest
+
+    with pytest.raises(ValueError, match="no scripted expert for task 'stack'"):
+        make_expert("stack")

@@ -1,0 +1,1 @@
+"""attacks: filled by the end-to-end slice (issue 3)."""

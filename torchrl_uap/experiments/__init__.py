@@ -1,0 +1,1 @@
+"""Experiments built on the pipeline (expert success now; the white-box/transfer study later)."""

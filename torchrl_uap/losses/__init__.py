@@ -1,0 +1,1 @@
+"""losses: filled by the end-to-end slice (issue 3)."""

@@ -1,0 +1,18 @@
+"""State-based scripted experts (privileged object pose), registered by task name."""
+
+from torchrl_uap.policies.experts.base import ScriptedExpert
+from torchrl_uap.policies.experts.lift import LiftExpert
+
+EXPERTS: dict[str, type[ScriptedExpert]] = {"lift": LiftExpert}
+
+
+def make_expert(task: str, **kwargs) -> ScriptedExpert:
+    """Build the scripted expert of ``task`` (``lift``; ``can``/``square`` come with their datasets)."""
+    try:
+        cls = EXPERTS[task]
+    except KeyError:
+        raise ValueError(f"no scripted expert for task {task!r}: available {sorted(EXPERTS)}.") from None
+    return cls(**kwargs)
+
+
+__all__ = ["EXPERTS", "LiftExpert", "ScriptedExpert", "make_expert"]
