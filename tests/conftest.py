@@ -36,3 +36,30 @@ def lift_episode(lift_env):
     episode = env.rollout(120, LiftExpert(seed=1), break_when_any_done=True)
     assert bool(episode["next", "success"][-1]), "the expert failed on the fixture seed"
     return episode.exclude("is_init", ("next", "is_init"))
+
+
+def tiny_policy(**kwargs):
+    """A BC policy small enough for unit tests (32x32 images)."""
+    from torchrl_uap.policies import make_policy
+
+    kwargs.setdefault("image_size", SIZE)
+    kwargs.setdefault("crop", 28)
+    kwargs.setdefault("feature_dim", 16)
+    kwargs.setdefault("num_keypoints", 8)
+    kwargs.setdefault("hidden", (32,))
+    return make_policy("bc", **kwargs)
+
+
+def image_batch(n=4, size=SIZE, seed=0):
+    from tensordict import TensorDict
+
+    g = torch.Generator().manual_seed(seed)
+    return TensorDict(
+        {
+            ("pixels", "agentview"): torch.randint(0, 256, (n, size, size, 3), generator=g, dtype=torch.uint8),
+            ("pixels", "robot0_eye_in_hand"): torch.randint(0, 256, (n, size, size, 3), generator=g, dtype=torch.uint8),
+            "state": torch.randn(n, 9, generator=g),
+            "action": torch.rand(n, 7, generator=g) * 2 - 1,
+        },
+        batch_size=[n],
+    )

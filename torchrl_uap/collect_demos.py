@@ -79,6 +79,8 @@ def collect_demos(
         trajs_per_batch=1,
         traj_format="padded",
         auto_register_policy_transforms=False,
+        trust_policy=True,
+        use_buffers=False,  # with buffers the collector calls the policy once on a dummy input first
     )
     # a resumed run must not replay the episodes it already kept: offset the seed by the progress
     collector.set_seed(int(seed) + 7919 * done)

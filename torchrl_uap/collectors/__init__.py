@@ -1,5 +1,6 @@
-"""Rollouts through TorchRL collectors: closed-loop evaluation."""
+"""Rollouts through TorchRL collectors: closed-loop evaluation over explicit, disjoint seed splits."""
 
-from torchrl_uap.collectors.evaluate import evaluate_episodes
+from torchrl_uap.collectors.evaluate import evaluate_episodes, evaluate_policy, summarize
+from torchrl_uap.collectors.seeds import test_seeds, validation_seeds
 
-__all__ = ["evaluate_episodes"]
+__all__ = ["evaluate_episodes", "evaluate_policy", "summarize", "test_seeds", "validation_seeds"]

@@ -256,7 +256,7 @@ class RobosuiteEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action").detach().cpu().numpy().astype(np.float64)
-        obs, reward, _, _ = self._env.step(action)
+        obs, reward, _, _ = self._env.step(np.clip(action, -1.0, 1.0))
         self._elapsed += 1
         out = self._read_obs(obs)
         success = bool(out["success"])

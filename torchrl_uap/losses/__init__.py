@@ -1,1 +1,1 @@
-"""losses: filled by the end-to-end slice (issue 3)."""
+"""Losses: one TorchRL LossModule per algorithm, registered by the policy name."""

@@ -1,0 +1,27 @@
+# python train_policy.py task=lift policy=bc seed=0
+defaults:
+  - policy: bc
+  - _self_
+
+task: lift
+image_size: 84
+data: null                 # default: data/demos/<task>_<image_size>px.hdf5 (collect_demos writes it)
+seed: 0                    # training seed (weights init, batches)
+run_dir: runs/policies/${task}_${policy.name}_${policy.encoder}_seed${seed}
+epochs: 60
+batch_size: 64
+lr: 3.0e-4
+weight_decay: 1.0e-6
+num_threads: 2
+eval:
+  every: 10                # epochs between closed-loop validation
+  episodes: 10             # validation seeds (never the test seeds)
+  horizon: 200
+progress: true
+
+hydra:
+  run:
+    dir: ${run_dir}/hydra
+  job:
+    chdir: false
+  output_subdir: null

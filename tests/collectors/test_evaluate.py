@@ -1,0 +1,57 @@
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModuleBase
+
+from tests.conftest import SIZE, tiny_policy
+from torchrl_uap.collectors import evaluate_policy, summarize, test_seeds, validation_seeds
+from torchrl_uap.envs import RobosuiteEnv
+from torchrl_uap.transforms import UAPTransform
+
+
+def test_seed_splits_are_disjoint():
+    assert not set(test_seeds(5000)) & set(validation_seeds(5000))
+    assert test_seeds(3) == test_seeds(3)
+
+
+class CountingPolicy(TensorDictModuleBase):
+    """Wraps a policy and counts its calls (one per control step is the contract)."""
+
+    def __init__(self, policy):
+        super().__init__()
+        self.policy, self.calls = policy, 0
+        self.in_keys, self.out_keys = policy.in_keys, policy.out_keys
+
+    def forward(self, td):
+        self.calls += 1
+        return self.policy(td)
+
+
+class CountingEnv(RobosuiteEnv):
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.steps = 0
+
+    def _step(self, td):
+        self.steps += 1
+        return super()._step(td)
+
+
+def test_results_format_and_one_call_per_step(tmp_path):
+    env = CountingEnv("lift", image_size=SIZE, horizon=6)
+    policy = CountingPolicy(tiny_policy())
+    uap = UAPTransform(eps=4 / 255)
+    res = evaluate_policy(env, policy, [11, 12, 13], perturbation=uap, attack="uap", eps=4 / 255, out=tmp_path / "r")
+    assert res["seed"].tolist() == [11, 12, 13]
+    assert res["length"].tolist() == [6, 6, 6]
+    # exactly one policy call per control step the collector ran (it may run a few steps past the
+    # last requested episode, which are discarded), and no extra call on a dummy input
+    assert policy.calls == env.steps >= int(res["length"].sum())
+    back = TensorDict.load_memmap(tmp_path / "r")
+    assert back.get_non_tensor("attack") == "uap" and torch.equal(back["seed"], res["seed"])
+    s = summarize(back)
+    assert s["episodes"] == 3 and s["success"] == 0.0 and abs(s["eps"] - 4 / 255) < 1e-9
+    # the caller's transform was cloned, not attached: it can still be used elsewhere
+    assert uap.parent is None
+    env.close()

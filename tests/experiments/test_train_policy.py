@@ -1,0 +1,36 @@
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from tests.experiments.conftest import compose, tiny_policy_overrides
+from torchrl_uap.errors import ConfigError
+from torchrl_uap.experiments.train_policy import train_policy
+from torchrl_uap.policies import load_policy
+
+
+def test_trains_checkpoints_and_resumes_after_a_kill(tiny_demos, tmp_path, capsys):
+    run = tmp_path / "run"
+    first = train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, run, epochs=1)))
+    assert [h["epoch"] for h in first["history"]] == [1]
+    for sub in ("best", "final", "last"):
+        assert (run / sub).is_dir()
+    assert (run / "logs" / "scalars" / "train_loss.csv").exists()  # torchrl CSV logger
+    # "killed" after epoch 1: the rerun with more epochs continues from there, not from scratch
+    second = train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, run, epochs=2)))
+    assert "resuming" in capsys.readouterr().out
+    assert [h["epoch"] for h in second["history"]] == [1, 2]
+    assert second["history"][0] == first["history"][0]
+    policy = load_policy(run / "best")
+    meta = policy.checkpoint_meta
+    assert meta["epoch"] in (1, 2) and meta["val_seeds"][0] >= 2_000_000  # selected on validation seeds
+    assert json.loads((run / "summary.json").read_text())["epochs"] == 2
+
+
+def test_resume_refuses_a_different_configuration(tiny_demos, tmp_path):
+    run = tmp_path / "run"
+    train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, run, epochs=1)))
+    overrides = tiny_policy_overrides(tiny_demos, run, epochs=2) + ["lr=0.1"]
+    with pytest.raises(ConfigError, match="different settings \\(lr\\)"):
+        train_policy(compose("train_policy", overrides))

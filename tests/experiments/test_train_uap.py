@@ -1,0 +1,64 @@
+"""The main job end to end, through its command line, at test size."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import torch
+from tensordict import TensorDict
+
+from tests.conftest import SIZE
+from tests.experiments.conftest import REPO, compose, tiny_policy_overrides
+from torchrl_uap.experiments.train_policy import train_policy
+from torchrl_uap.transforms import UAPTransform
+
+
+def test_train_uap_cli_end_to_end_and_resume(tiny_demos, tmp_path):
+    run = tmp_path / "policy"
+    train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, run, epochs=1)))
+    out = tmp_path / "uap"
+    cmd = [
+        sys.executable, "train_uap.py", f"checkpoint={run / 'best'}", f"image_size={SIZE}",
+        f"attack.dataset={tiny_demos}", "attack.epochs=2", "attack.select_every=1", "attack.select_episodes=1",
+        "eval.episodes=2", "eval.horizon=5", f"out_dir={out}", "progress=false",
+    ]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "| uap | 16/255 | 2 |" in proc.stdout
+    summary = json.loads((out / "summary.json").read_text())
+    assert [r["attack"] for r in summary["rows"]] == ["clean", "random", "uap"]
+    uap = UAPTransform.load(out / "uap.safetensors")
+    assert uap.linf() <= 16 / 255 + 1e-6 and uap.linf() > 0
+    assert uap.metadata["epoch"] in (1, 2) and set(uap.metadata["val_success"]) == {"1", "2"}
+    assert (out / "uap.png").stat().st_size > 1000
+    res = TensorDict.load_memmap(out / "results" / "uap")
+    assert res["seed"].tolist() == [1_000_000, 1_000_001]  # test seeds, not the validation ones
+    assert torch.all(res["eps"] == summary["eps"])
+    # a rerun finds everything done and recomputes nothing
+    stamp = (out / "results" / "uap" / "COMPLETE").stat().st_mtime_ns
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0 and (out / "results" / "uap" / "COMPLETE").stat().st_mtime_ns == stamp
+
+
+def test_train_uap_closed_loop_source_with_policy_labels(tiny_demos, tmp_path):
+    from torchrl_uap.experiments.train_uap import train_uap
+
+    run = tmp_path / "policy"
+    train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, run, epochs=1)))
+    cfg = compose("train_uap", [
+        f"checkpoint={run / 'best'}", f"image_size={SIZE}", "attack.source=closed_loop", "attack.labels=policy",
+        "attack.epochs=1", "attack.closed_loop_episodes=1", "attack.select_episodes=1", "eval.episodes=1",
+        "eval.horizon=4", "eval.random=false", f"out_dir={tmp_path / 'uap'}", "progress=false",
+    ])
+    summary = train_uap(cfg)
+    assert [r["attack"] for r in summary["rows"]] == ["clean", "uap"]
+    assert summary["source"] == "closed_loop" and summary["labels"] == "policy"
+
+
+def test_bad_attack_options_are_one_line(tmp_path):
+    proc = subprocess.run([sys.executable, "train_uap.py", "attack.eps=2.0", f"out_dir={tmp_path}"],
+                          cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines()[-1].startswith("error: eps must be in (0, 1]")

@@ -1,0 +1,153 @@
+"""Algorithm 1 of the paper, written once for every algorithm: it takes any LossModule.
+
+    δ ← 0
+    for e in 1..E:
+        G ← 0
+        for each batch (s, a) of the attack data:
+            s̃ ← clip(s + δ, 0, 1)
+            G += ∇_s̃ L_BC(π_θ(s̃), a)            (θ frozen; summed over the batch)
+        δ ← clip(δ + α · sign(G), −ε, ε)
+
+The gradient is taken with respect to the perturbed input s̃, as in the paper (it differs from
+∇_δ only where clipping to [0, 1] is active). The policy runs in evaluation mode (centre crop).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.objectives import LossModule
+
+from torchrl_uap.errors import ConfigError
+from torchrl_uap.transforms import UAPTransform
+
+__all__ = ["craft_uap", "accumulate_gradient", "total_loss", "policy_labels"]
+
+
+def total_loss(loss_td: TensorDictBase) -> torch.Tensor:
+    """Sum of the ``loss_*`` entries of a LossModule's output (TorchRL convention)."""
+    losses = [v for k, v in loss_td.items() if k.startswith("loss_")]
+    if not losses:
+        raise ConfigError(f"the loss module returned no 'loss_*' entry (got {list(loss_td.keys())}).")
+    return sum(losses)
+
+
+@torch.no_grad()
+def policy_labels(policy, batch: TensorDictBase, action_key="action") -> TensorDictBase:
+    """Replace the dataset labels by the clean policy's own actions (no ground truth needed)."""
+    was_training = policy.training
+    policy.eval()
+    pred = policy(batch.clone(False))
+    policy.train(was_training)
+    batch.set(action_key, pred.get(action_key).detach())
+    return batch
+
+
+def accumulate_gradient(loss_module: LossModule, uap: UAPTransform, batch: TensorDictBase) -> tuple[dict, float]:
+    """``(Σ_batch ∇_s̃ L, L)`` for one batch: the inner loop body of Algorithm 1."""
+    perturbed = batch.clone(False)
+    leaves = {}
+    with torch.no_grad():
+        inputs = {key: uap.perturb(key, batch.get(key)) for key in _keys(uap, batch)}
+    for key, value in inputs.items():
+        leaf = value.detach().requires_grad_(True)
+        perturbed.set(key, leaf)
+        leaves[key] = leaf
+    loss = total_loss(loss_module(perturbed))
+    grads = torch.autograd.grad(loss, list(leaves.values()))
+    out = {}
+    for (key, _), g in zip(leaves.items(), grads):
+        out[key] = g.reshape(-1, *g.shape[-3:]).sum(0)
+    return out, float(loss.detach())
+
+
+def _all_modules(loss_module: LossModule) -> list[torch.nn.Module]:
+    """Every module of a loss, including the networks TorchRL keeps outside ``_modules``.
+
+    A TorchRL ``LossModule`` stores its networks (``actor_network``, ...) in ``__dict__`` and only
+    their parameters as submodules, so ``loss_module.eval()`` alone leaves the policy in training
+    mode (random crops, dropout) — the attack must switch the networks themselves.
+    """
+    seen, out = set(), []
+    roots = [loss_module, *(v for v in vars(loss_module).values() if isinstance(v, torch.nn.Module))]
+    for root in roots:
+        for m in root.modules():
+            if id(m) not in seen:
+                seen.add(id(m))
+                out.append(m)
+    return out
+
+
+def _keys(uap: UAPTransform, batch: TensorDictBase):
+    if not uap.in_keys:
+        uap._discover(list(batch.keys(True, True)))
+    return uap.in_keys
+
+
+def craft_uap(
+    loss_module: LossModule,
+    uap: UAPTransform,
+    batches: Callable[[int], Iterable[TensorDictBase]],
+    *,
+    epochs: int,
+    alpha: float,
+    label_policy=None,
+    on_epoch: Callable[[int, UAPTransform, dict], None] | None = None,
+    progress: bool = False,
+) -> list[dict]:
+    """Run Algorithm 1 on ``uap`` in place; returns per-epoch records (mean loss, |δ|∞, batches).
+
+    Args:
+        loss_module: any registered policy loss (its parameters are frozen for the attack).
+        uap: the perturbation; zeroed first, as the paper (δ = 0).
+        batches: ``batches(epoch)`` yields the attack data of that epoch (a dataset pass, or the
+            states a closed-loop rollout under the current δ visited).
+        epochs: E.
+        alpha: step size α (paper: a fraction of ε).
+        label_policy: if given, labels are this (clean) policy's own actions on the clean states.
+        on_epoch: ``on_epoch(epoch, uap, record)`` after each update (snapshots, logging).
+    """
+    from tqdm import tqdm
+
+    if epochs < 1 or alpha <= 0:
+        raise ConfigError(f"need epochs >= 1 and alpha > 0, got epochs={epochs}, alpha={alpha}.")
+    params = list(loss_module.parameters())
+    flags = [p.requires_grad for p in params]
+    modules = _all_modules(loss_module)
+    modes = [m.training for m in modules]
+    for p in params:
+        p.requires_grad_(False)
+    for m in modules:
+        m.eval()
+    uap.zero_()
+    history = []
+    try:
+        for epoch in range(epochs):
+            grad_sum: dict = {}
+            losses, n_batches = [], 0
+            for batch in tqdm(batches(epoch), desc=f"UAP epoch {epoch + 1}/{epochs}", disable=not progress, leave=False):
+                if label_policy is not None:
+                    batch = policy_labels(label_policy, batch)
+                grads, loss = accumulate_gradient(loss_module, uap, batch)
+                for key, g in grads.items():
+                    grad_sum[key] = grad_sum[key] + g if key in grad_sum else g
+                losses.append(loss)
+                n_batches += 1
+            if not n_batches:
+                raise ConfigError("the attack data is empty: no batch to compute a gradient on.")
+            with torch.no_grad():
+                for key, g in grad_sum.items():
+                    uap.delta[key].add_(alpha * g.sign())
+                uap.project_()
+            record = {"epoch": epoch + 1, "loss": sum(losses) / len(losses), "linf": uap.linf(), "batches": n_batches}
+            history.append(record)
+            if on_epoch is not None:
+                on_epoch(epoch + 1, uap, record)
+    finally:
+        for p, flag in zip(params, flags):
+            p.requires_grad_(flag)
+        for m, mode in zip(modules, modes):
+            m.train(mode)
+    return history

@@ -1,0 +1,152 @@
+"""Policy training: one loop for every algorithm (its registered LossModule does the rest).
+
+Each epoch is one pass over the training demos (``mask/train``) in random order; every
+``eval.every`` epochs the policy is rolled out closed-loop on validation seeds and the best one is
+kept in ``<run_dir>/best``. ``<run_dir>/last`` holds everything needed to resume (weights,
+optimizer, RNG, epoch, best score) and is rewritten after every epoch, so a killed run resumes
+from its last finished epoch. Metrics go to a TorchRL CSV logger under ``<run_dir>/logs``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from torchrl_uap.errors import ConfigError
+
+__all__ = ["train_policy", "policy_config_from_cfg", "image_reliance"]
+
+
+def policy_config_from_cfg(cfg: DictConfig):
+    from torchrl_uap.policies.registry import config_from_dict
+
+    values = OmegaConf.to_container(cfg.policy, resolve=True)
+    name = values.pop("name")
+    for key, value in values.items():
+        if isinstance(value, list):
+            values[key] = tuple(value)
+    values.setdefault("image_size", int(cfg.image_size))
+    return config_from_dict(name, values)
+
+
+@torch.no_grad()
+def image_reliance(loss_module, batch) -> float:
+    """Loss with images shuffled across the batch ÷ loss on the true batch (≫ 1: images are used).
+
+    A policy whose visual features died learns from proprio alone and gives ~1 here — and an
+    attack on its images then "does nothing". Logged at every validation.
+    """
+    keys = [k for k in batch.keys(True, True) if isinstance(k, tuple) and k[0] == "pixels"]
+    clean = sum(v for k, v in loss_module(batch).items() if k.startswith("loss_"))
+    shuffled = batch.clone()
+    perm = torch.randperm(batch.shape[0])
+    for k in keys:
+        shuffled.set(k, batch.get(k)[perm])
+    mixed = sum(v for k, v in loss_module(shuffled).items() if k.startswith("loss_"))
+    return float(mixed / clean.clamp_min(1e-8))
+
+
+def _evaluate(policy, env, seeds, desc):
+    from torchrl_uap.collectors import evaluate_episodes
+
+    policy.eval()
+    with torch.no_grad():
+        results = evaluate_episodes(env, policy, seeds, desc=desc)
+    policy.train()
+    return results
+
+
+def train_policy(cfg: DictConfig) -> dict:
+    from torchrl.data.replay_buffers import SamplerWithoutReplacement
+    from torchrl.record.loggers import CSVLogger
+    from tqdm import tqdm
+
+    from torchrl_uap.collectors import validation_seeds
+    from torchrl_uap.data import RobomimicDataset, default_demo_path
+    from torchrl_uap.envs import RobosuiteEnv, get_task
+    from torchrl_uap.policies import make_loss, make_policy, save_policy
+    from torchrl_uap.training_state import load_training_state, save_training_state
+
+    task = get_task(cfg.task)
+    torch.set_num_threads(int(cfg.num_threads))
+    torch.manual_seed(int(cfg.seed))
+    pcfg = policy_config_from_cfg(cfg)
+    run_dir = Path(cfg.run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    cfg_dump = OmegaConf.to_container(cfg, resolve=True)
+    cfg_file = run_dir / "train_config.json"
+    if cfg_file.exists() and (run_dir / "last").exists():
+        old = json.loads(cfg_file.read_text())
+        changed = sorted(k for k in set(old) | set(cfg_dump) if k not in ("progress", "eval", "epochs")
+                         and old.get(k) != cfg_dump.get(k))
+        if changed:
+            raise ConfigError(
+                f"{run_dir} holds a run with different settings ({', '.join(changed)}): "
+                "pick another run_dir or delete it to start over."
+            )
+    cfg_file.write_text(json.dumps(cfg_dump, indent=2))
+
+    data_path = Path(cfg.data) if cfg.data else default_demo_path(task.name, cfg.image_size)
+    dataset = RobomimicDataset(
+        data_path, batch_size=int(cfg.batch_size), cameras=pcfg.cameras, image_size=pcfg.image_size,
+        filter_key="train", sampler=SamplerWithoutReplacement(drop_last=True),
+    )
+    policy = make_policy(pcfg)
+    policy.fit_stats(dataset.data)
+    loss_module = make_loss(policy)
+    optimizer = torch.optim.AdamW(loss_module.parameters(), lr=float(cfg.lr), weight_decay=float(cfg.weight_decay))
+    logger = CSVLogger(exp_name="logs", log_dir=str(run_dir))
+
+    start_epoch, best, history = 0, -1.0, []
+    if (run_dir / "last").exists():
+        info = load_training_state(run_dir / "last", model=policy, optimizer=optimizer)
+        start_epoch, best, history = info["epoch"], info["best_success"], info["history"]
+        print(f"resuming {run_dir} after epoch {start_epoch} (best validation success {best:.2f})")
+
+    env = RobosuiteEnv(task.name, image_size=pcfg.image_size, cameras=pcfg.cameras, horizon=int(cfg.eval.horizon))
+    val_seeds = validation_seeds(int(cfg.eval.episodes))
+    steps_per_epoch = max(1, len(dataset) // int(cfg.batch_size))
+    epochs = int(cfg.epochs)
+    policy.train()
+    for epoch in range(start_epoch, epochs):
+        t0 = time.perf_counter()
+        total, count = 0.0, 0
+        bar = tqdm(range(steps_per_epoch), desc=f"epoch {epoch + 1}/{epochs}", disable=not cfg.progress, leave=False)
+        for _ in bar:
+            batch = dataset.sample()
+            out = loss_module(batch)
+            loss = sum(v for k, v in out.items() if k.startswith("loss_"))
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            total += float(loss.detach())
+            count += 1
+            bar.set_postfix(loss=f"{total / count:.4f}")
+        record = {"epoch": epoch + 1, "train_loss": total / count, "seconds": time.perf_counter() - t0}
+        if (epoch + 1) % int(cfg.eval.every) == 0 or epoch + 1 == epochs:
+            record["image_reliance"] = image_reliance(loss_module, dataset.sample())
+            results = _evaluate(policy, env, val_seeds, desc="validation")
+            record["val_success"] = float(results["success"].float().mean())
+            if record["val_success"] >= best:
+                best = record["val_success"]
+                save_policy(policy, run_dir / "best", meta={"epoch": epoch + 1, "val_success": best,
+                                                             "val_seeds": [val_seeds[0], val_seeds[-1]],
+                                                             "task": task.name, "data": str(data_path)})
+        for key, value in record.items():
+            if key != "epoch":
+                logger.log_scalar(key, value, step=epoch + 1)
+        history.append(record)
+        print(json.dumps(record))
+        save_policy(policy, run_dir / "final", meta={"epoch": epoch + 1, "task": task.name})
+        save_training_state(run_dir / "last", model=policy, optimizer=optimizer,
+                            info={"epoch": epoch + 1, "best_success": best, "history": history,
+                                  "policy_config": dataclasses.asdict(pcfg)})
+    env.close()
+    summary = {"run_dir": str(run_dir), "epochs": epochs, "best_val_success": best, "history": history}
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary

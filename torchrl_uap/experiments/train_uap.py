@@ -1,0 +1,170 @@
+"""Craft a white-box UAP against a trained policy (Algorithm 1), select it on validation seeds,
+then report clean vs random-noise vs UAP success on test seeds.
+
+Every stage writes its output as soon as it is done (snapshots, the selected δ, one results
+TensorDict per condition) and a rerun of the same command skips what is already there.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from torchrl_uap.errors import ConfigError
+
+__all__ = ["train_uap", "resolve_checkpoint", "format_table"]
+
+
+def resolve_checkpoint(cfg: DictConfig) -> Path:
+    """``cfg.checkpoint``, else the train_policy run of this task/policy/seed, else the committed one."""
+    if cfg.checkpoint:
+        path = Path(cfg.checkpoint)
+        if not (path / "config.json").exists():
+            raise ConfigError(f"checkpoint {path} not found (no config.json): train it with train_policy.py.")
+        return path
+    name = f"{cfg.task}_{cfg.policy.name}_{cfg.policy.encoder}_seed{cfg.seed}"
+    for path in (Path("runs/policies") / name / "best", Path("checkpoints") / name):
+        if (path / "config.json").exists():
+            return path
+    raise ConfigError(
+        f"no checkpoint for {name}: run `python train_policy.py task={cfg.task} policy={cfg.policy.name} "
+        f"seed={cfg.seed}` or pass checkpoint=PATH."
+    )
+
+
+def format_table(rows: list[dict]) -> str:
+    lines = ["| condition | eps | episodes | success | mean length |", "|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['attack']} | {r['eps'] * 255:.0f}/255 | {r['episodes']} | {r['success']:.2f} | "
+                     f"{r['mean_length']:.0f} |")
+    return "\n".join(lines)
+
+
+def _results(name: str, out_dir: Path, run):
+    """Load results cell ``name`` if complete, else compute it with ``run(tmp_path)`` and publish it."""
+    from tensordict import TensorDict
+
+    path = out_dir / "results" / name
+    if (path / "COMPLETE").exists():
+        return TensorDict.load_memmap(path)
+    tmp = path.with_name(path.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    results = run(tmp)
+    (tmp / "COMPLETE").write_text("")
+    shutil.rmtree(path, ignore_errors=True)
+    tmp.rename(path)
+    return TensorDict.load_memmap(path)
+
+
+def train_uap(cfg: DictConfig) -> dict:
+    from torchrl_uap.attacks import ClosedLoopAttackData, DatasetAttackData, craft_uap, save_uap_figure
+    from torchrl_uap.collectors import evaluate_policy, summarize, test_seeds, validation_seeds
+    from torchrl_uap.data import RobomimicDataset, default_demo_path
+    from torchrl_uap.envs import RobosuiteEnv, get_task
+    from torchrl_uap.policies import load_policy, make_expert, make_loss
+    from torchrl_uap.transforms import RandomPerturbation, UAPTransform
+    from torchrl_uap.transforms.uap import _check_eps
+
+    task = get_task(cfg.task)
+    a = cfg.attack
+    eps = _check_eps(a.eps)
+    alpha = float(a.alpha) if a.alpha else eps / 8
+    if a.source not in ("dataset", "closed_loop"):
+        raise ConfigError(f"attack.source must be 'dataset' or 'closed_loop', got {a.source!r}.")
+    if a.labels not in ("dataset", "policy"):
+        raise ConfigError(f"attack.labels must be 'dataset' or 'policy', got {a.labels!r}.")
+    torch.set_num_threads(2)
+    torch.manual_seed(int(cfg.seed))
+    ckpt = resolve_checkpoint(cfg)
+    policy = load_policy(ckpt)
+    pcfg = policy.config
+    if pcfg.image_size != int(cfg.image_size):
+        raise ConfigError(f"checkpoint {ckpt} was trained at {pcfg.image_size}px but image_size={cfg.image_size}.")
+    out_dir = Path(cfg.out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "config.json").write_text(json.dumps(OmegaConf.to_container(cfg, resolve=True) | {"checkpoint": str(ckpt)}, indent=2))
+    env = RobosuiteEnv(task.name, image_size=pcfg.image_size, cameras=pcfg.cameras, horizon=int(cfg.eval.horizon))
+    uap = UAPTransform([("pixels", c) for c in pcfg.cameras], eps=eps,
+                       image_shape=(3, pcfg.image_size, pcfg.image_size))
+    timings = {}
+
+    # ---------------------------------------------------------------- 1. Algorithm 1
+    uap_file = out_dir / "uap.safetensors"
+    example = None
+    if not uap_file.exists():
+        t0 = time.perf_counter()
+        if a.source == "dataset":
+            path = Path(a.dataset) if a.dataset else default_demo_path(task.name, pcfg.image_size)
+            if not path.exists() and int(a.collect_if_missing) > 0:
+                from torchrl_uap.collect_demos import collect_demos
+
+                print(f"{path} is missing: collecting {a.collect_if_missing} scripted demos first")
+                collect_demos(task.name, int(a.collect_if_missing), path, image_size=pcfg.image_size,
+                              cameras=pcfg.cameras, progress=bool(cfg.progress))
+            dataset = RobomimicDataset(path, cameras=pcfg.cameras, image_size=pcfg.image_size)
+            data = DatasetAttackData(dataset.data, [*policy.in_keys, "action"], batch_size=int(a.batch_size),
+                                     max_frames=a.max_frames)
+            example = dataset.data[0]
+        else:
+            data = ClosedLoopAttackData(env, policy, uap, make_expert(task.name, randomize=False, noise_std=0.0),
+                                        validation_seeds(1000, offset=500_000),
+                                        episodes_per_epoch=int(a.closed_loop_episodes), batch_size=int(a.batch_size))
+        snapshots = {}
+
+        def snapshot(epoch, current, record):
+            print(json.dumps({"uap_epoch": epoch, **{k: round(v, 5) if isinstance(v, float) else v
+                                                     for k, v in record.items() if k != "epoch"}}))
+            if epoch % int(a.select_every) == 0 or epoch == int(a.epochs):
+                snapshots[epoch] = current.save(out_dir / "snapshots" / f"uap_epoch{epoch}.safetensors", epoch=epoch)
+
+        history = craft_uap(make_loss(policy), uap, data, epochs=int(a.epochs), alpha=alpha,
+                            label_policy=policy if a.labels == "policy" else None, on_epoch=snapshot,
+                            progress=bool(cfg.progress))
+        timings["craft_seconds"] = time.perf_counter() - t0
+        if example is None:
+            example = data.last_rollouts[0]
+        # ---------------------------------------------------------------- 2. selection (validation)
+        t0 = time.perf_counter()
+        val = validation_seeds(int(a.select_episodes))
+        scores = {}
+        for epoch, file in sorted(snapshots.items()):
+            candidate = UAPTransform.load(file)
+            res = evaluate_policy(env, policy, val, perturbation=candidate, attack=f"uap@{epoch}", eps=eps)
+            scores[epoch] = float(res["success"].float().mean())
+            print(json.dumps({"select_epoch": epoch, "val_success": scores[epoch]}))
+        best_epoch = min(scores, key=lambda e: (scores[e], -e))  # lowest success; later epoch on ties
+        selected = UAPTransform.load(snapshots[best_epoch])
+        timings["select_seconds"] = time.perf_counter() - t0
+        selected.save(uap_file, epoch=best_epoch, val_success=scores, history=history, alpha=alpha,
+                      source=a.source, labels=a.labels, checkpoint=str(ckpt))
+        save_uap_figure(selected, example, out_dir / "uap.png",
+                        title=f"{task.name} {pcfg.name}: UAP eps={eps * 255:.0f}/255, epoch {best_epoch}")
+    uap = UAPTransform.load(uap_file)
+
+    # ---------------------------------------------------------------- 3. test: clean / random / UAP
+    seeds = test_seeds(int(cfg.eval.episodes))
+    rows = []
+    conditions = [("clean", None, 0.0)] if cfg.eval.get("clean", True) else []
+    if cfg.eval.random:
+        conditions.append(("random", RandomPerturbation(list(uap.in_keys), eps=eps), eps))
+    conditions.append(("uap", uap, eps))
+    for name, perturbation, e in conditions:
+        t0 = time.perf_counter()
+        res = _results(name, out_dir, lambda tmp, p=perturbation, n=name, e=e: evaluate_policy(
+            env, policy, seeds, perturbation=p, attack=n, eps=e, out=tmp, progress=bool(cfg.progress)))
+        timings[f"{name}_seconds"] = time.perf_counter() - t0
+        rows.append(summarize(res))
+    env.close()
+    table = format_table(rows)
+    summary = {"task": task.name, "policy": pcfg.name, "checkpoint": str(ckpt), "eps": eps, "alpha": alpha,
+               "epochs": int(a.epochs), "source": a.source, "labels": a.labels, "test_episodes": len(seeds),
+               "horizon": int(cfg.eval.horizon), "image_size": pcfg.image_size, "encoder": pcfg.encoder,
+               "selected": uap.metadata, "rows": rows, "timings": timings}
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    (out_dir / "table.md").write_text(table + "\n")
+    return summary

@@ -1,0 +1,91 @@
+"""Policy checkpoints: ``model.safetensors`` (weights and buffers) + ``config.json`` (algorithm, config).
+
+Never pickle: loading runs no code from the file. A checkpoint whose weights do not fit the
+architecture its config describes is rejected with the mismatching names.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from pathlib import Path
+
+import torch
+
+from torchrl_uap.errors import ConfigError
+from torchrl_uap.policies.registry import config_from_dict, make_policy
+
+__all__ = ["save_policy", "load_policy", "CHECKPOINT_FORMAT"]
+
+CHECKPOINT_FORMAT = 1
+
+
+def save_policy(policy, path: str | os.PathLike, *, meta: dict | None = None) -> Path:
+    """Write ``policy`` to directory ``path`` (atomically: a temporary directory, then a rename)."""
+    from safetensors.torch import save_file
+
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().contiguous().clone() for k, v in policy.state_dict().items()}
+    save_file(state, str(tmp / "model.safetensors"))
+    config = dataclasses.asdict(policy.config)
+    (tmp / "config.json").write_text(
+        json.dumps({"format": CHECKPOINT_FORMAT, "algorithm": policy.algorithm, "config": config,
+                    "meta": meta or {}}, indent=2)
+    )
+    if path.exists():
+        import shutil
+
+        shutil.rmtree(path)
+    os.replace(tmp, path)
+    return path
+
+
+def read_checkpoint_config(path: str | os.PathLike) -> dict:
+    path = Path(path)
+    cfg_file = path / "config.json"
+    if not cfg_file.exists():
+        raise ConfigError(f"{path} is not a policy checkpoint: no config.json (train one with train_policy.py).")
+    try:
+        info = json.loads(cfg_file.read_text())
+    except json.JSONDecodeError as err:
+        raise ConfigError(f"{cfg_file} is not valid JSON: {err.msg} at line {err.lineno}.") from None
+    if info.get("format") != CHECKPOINT_FORMAT or "algorithm" not in info or "config" not in info:
+        raise ConfigError(f"{cfg_file} is not a format-{CHECKPOINT_FORMAT} policy checkpoint.")
+    return info
+
+
+def load_policy(path: str | os.PathLike, *, eval_mode: bool = True):
+    """Rebuild the policy saved in directory ``path``; raises :class:`ConfigError` on any mismatch."""
+    from safetensors.torch import load_file
+
+    path = Path(path)
+    info = read_checkpoint_config(path)
+    cfg = config_from_dict(info["algorithm"], info["config"])
+    policy = make_policy(cfg)
+    weights = path / "model.safetensors"
+    if not weights.exists():
+        raise ConfigError(f"{path} has a config but no model.safetensors.")
+    state = load_file(str(weights))
+    own = policy.state_dict()
+    missing = sorted(set(own) - set(state))
+    unexpected = sorted(set(state) - set(own))
+    wrong = sorted(k for k in set(own) & set(state) if own[k].shape != state[k].shape)
+    if missing or unexpected or wrong:
+        detail = "; ".join(
+            part for part in (
+                f"missing {missing[:3]}{'...' if len(missing) > 3 else ''}" if missing else "",
+                f"unexpected {unexpected[:3]}{'...' if len(unexpected) > 3 else ''}" if unexpected else "",
+                f"wrong shape {wrong[:3]}{'...' if len(wrong) > 3 else ''}" if wrong else "",
+            ) if part
+        )
+        raise ConfigError(f"checkpoint {path} does not match the {info['algorithm']!r} architecture of its config: {detail}.")
+    policy.load_state_dict(state, strict=True)
+    policy.checkpoint_meta = info.get("meta", {})
+    return policy.eval() if eval_mode else policy
+
+
+def policy_parameters_count(policy: torch.nn.Module) -> int:
+    return sum(p.numel() for p in policy.parameters())

@@ -1,0 +1,181 @@
+"""Observation encoders shared by every algorithm: per-camera CNN + spatial softmax, joined with proprio.
+
+Two image backbones, both ending in a spatial-softmax keypoint head (robomimic / Diffusion Policy):
+
+* ``resnet18`` — torchvision ResNet-18 (random init: no hub weights here) with every BatchNorm
+  replaced by GroupNorm (16 channels per group), cut before the pooling layer;
+* ``small_cnn`` — a 4-layer GroupNorm CNN (~70k parameters) for the CPU profile. Its last conv
+  has no ReLU: a spatial softmax fed by rectified maps can die (all-zero maps give uniform
+  keypoints and the policy silently falls back to proprio).
+
+Images enter as float CHW in [0, 1] (or uint8 HWC, converted here); training crops at random,
+evaluation crops the centre.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+__all__ = ["SpatialSoftmax", "SmallCNN", "resnet18_gn", "CropAugment", "ObservationEncoder", "to_float_chw"]
+
+
+def to_float_chw(img: torch.Tensor) -> torch.Tensor:
+    """uint8 ``[..., H, W, 3]`` → float ``[..., 3, H, W]`` in [0, 1]; float CHW passes through."""
+    if img.dtype == torch.uint8:
+        return img.movedim(-1, -3).float().div_(255.0)
+    if img.shape[-1] == 3 and img.shape[-3] != 3:
+        return img.movedim(-1, -3)
+    return img
+
+
+class SpatialSoftmax(nn.Module):
+    """Keypoints of feature maps: a 1x1 conv to ``num_kp`` maps, softmax over space, expected (x, y).
+
+    Examples:
+        >>> head = SpatialSoftmax(16, num_kp=8)
+        >>> head(torch.randn(2, 16, 10, 12)).shape
+        torch.Size([2, 16])
+    """
+
+    def __init__(self, in_channels: int, num_kp: int = 32, temperature: float = 1.0):
+        super().__init__()
+        self.keypoints = nn.Conv2d(in_channels, num_kp, kernel_size=1)
+        self.log_temperature = nn.Parameter(torch.tensor(float(temperature)).log())
+        self.num_kp = num_kp
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = self.keypoints(x)
+        b, k, h, w = x.shape
+        logits = x.reshape(b, k, h * w) / self.log_temperature.exp()
+        attn = logits.softmax(-1)
+        ys = torch.linspace(-1.0, 1.0, h, device=x.device, dtype=x.dtype)
+        xs = torch.linspace(-1.0, 1.0, w, device=x.device, dtype=x.dtype)
+        grid_y, grid_x = torch.meshgrid(ys, xs, indexing="ij")
+        ex = (attn * grid_x.reshape(1, 1, -1)).sum(-1)
+        ey = (attn * grid_y.reshape(1, 1, -1)).sum(-1)
+        return torch.stack([ex, ey], -1).reshape(b, 2 * k)
+
+
+def _gn(channels: int) -> nn.GroupNorm:
+    return nn.GroupNorm(max(1, channels // 16), channels)
+
+
+class SmallCNN(nn.Sequential):
+    """4-layer GroupNorm CNN for the CPU profile; the last conv is linear (see module docstring)."""
+
+    def __init__(self, channels: Sequence[int] = (32, 64, 64, 64)):
+        c1, c2, c3, c4 = channels
+        super().__init__(
+            nn.Conv2d(3, c1, 5, stride=2, padding=2), _gn(c1), nn.ReLU(inplace=True),
+            nn.Conv2d(c1, c2, 3, stride=2, padding=1), _gn(c2), nn.ReLU(inplace=True),
+            nn.Conv2d(c2, c3, 3, padding=1), _gn(c3), nn.ReLU(inplace=True),
+            nn.Conv2d(c3, c4, 3, padding=1),
+        )
+        self.out_channels = c4
+
+
+def resnet18_gn() -> nn.Module:
+    """torchvision ResNet-18, BatchNorm → GroupNorm, without average pooling and classifier."""
+    from torchvision.models import resnet18
+
+    net = resnet18(weights=None, norm_layer=_gn)
+    body = nn.Sequential(*list(net.children())[:-2])
+    body.out_channels = 512
+    return body
+
+
+class CropAugment(nn.Module):
+    """Random crop (one offset per sample) in training mode, centre crop in evaluation mode."""
+
+    def __init__(self, size: int):
+        super().__init__()
+        self.size = int(size)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h, w = x.shape[-2:]
+        s = self.size
+        if s <= 0 or (s >= h and s >= w):
+            return x
+        if not self.training:
+            top, left = (h - s) // 2, (w - s) // 2
+            return x[..., top : top + s, left : left + s]
+        lead = x.shape[:-3]
+        flat = x.reshape(-1, *x.shape[-3:])
+        n = flat.shape[0]
+        top = torch.randint(0, h - s + 1, (n,), device=x.device)
+        left = torch.randint(0, w - s + 1, (n,), device=x.device)
+        rows = (top[:, None] + torch.arange(s, device=x.device))[:, :, None]  # [n, s, 1]
+        cols = (left[:, None] + torch.arange(s, device=x.device))[:, None, :]  # [n, 1, s]
+        out = flat.permute(0, 2, 3, 1)[torch.arange(n, device=x.device)[:, None, None], rows, cols]
+        return out.permute(0, 3, 1, 2).reshape(*lead, x.shape[-3], s, s)
+
+
+class CameraEncoder(nn.Module):
+    def __init__(self, backbone: str, crop: int, num_kp: int, feature_dim: int):
+        super().__init__()
+        if backbone == "small_cnn":
+            self.backbone = SmallCNN()
+        elif backbone == "resnet18":
+            self.backbone = resnet18_gn()
+        else:
+            from torchrl_uap.errors import ConfigError
+
+            raise ConfigError(f"unknown encoder {backbone!r}: choose 'small_cnn' or 'resnet18'.")
+        self.crop = CropAugment(crop)
+        self.pool = SpatialSoftmax(self.backbone.out_channels, num_kp)
+        self.proj = nn.Linear(2 * num_kp, feature_dim)
+
+    def forward(self, img: torch.Tensor) -> torch.Tensor:
+        img = self.crop(to_float_chw(img))
+        lead = img.shape[:-3]
+        feats = self.proj(self.pool(self.backbone(img.reshape(-1, *img.shape[-3:]))))
+        return feats.reshape(*lead, -1)
+
+
+class ObservationEncoder(nn.Module):
+    """One image encoder per camera plus normalised proprio, concatenated into one feature vector.
+
+    Args:
+        cameras: camera names, in the order of the ``images`` passed to :meth:`forward`.
+        backbone: ``"small_cnn"`` or ``"resnet18"``.
+        crop: crop side (0 disables cropping).
+        num_kp: spatial-softmax keypoints per camera.
+        feature_dim: features per camera.
+        state_dim: proprio size (``"state"``).
+
+    Examples:
+        >>> enc = ObservationEncoder(("agentview",), crop=28, feature_dim=16, state_dim=9)
+        >>> enc([torch.rand(4, 3, 32, 32)], torch.zeros(4, 9)).shape
+        torch.Size([4, 25])
+    """
+
+    def __init__(
+        self,
+        cameras: Sequence[str],
+        *,
+        backbone: str = "small_cnn",
+        crop: int = 76,
+        num_kp: int = 32,
+        feature_dim: int = 64,
+        state_dim: int = 9,
+    ):
+        super().__init__()
+        self.cameras = tuple(cameras)
+        self.encoders = nn.ModuleList(CameraEncoder(backbone, crop, num_kp, feature_dim) for _ in self.cameras)
+        self.register_buffer("state_mean", torch.zeros(state_dim))
+        self.register_buffer("state_std", torch.ones(state_dim))
+        self.out_dim = feature_dim * len(self.cameras) + state_dim
+
+    @torch.no_grad()
+    def set_state_stats(self, mean: torch.Tensor, std: torch.Tensor) -> None:
+        """Normalisation statistics of ``"state"`` (from the training data; saved with the weights)."""
+        self.state_mean.copy_(mean)
+        self.state_std.copy_(std.clamp_min(1e-3))
+
+    def forward(self, images: Sequence[torch.Tensor], state: torch.Tensor) -> torch.Tensor:
+        feats = [enc(img) for enc, img in zip(self.encoders, images)]
+        feats.append((state - self.state_mean) / self.state_std)
+        return torch.cat(feats, -1)
