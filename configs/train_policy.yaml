@@ -20,6 +20,9 @@ eval:
 progress: true
 
 hydra:
+  sweep:                   # python train_uap.py -m attack.eps=0.0157,0.0314 (one out_dir per cell)
+    dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
   run:
     dir: ${run_dir}/hydra
   job:

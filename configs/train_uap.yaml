@@ -17,7 +17,7 @@ attack:
   batch_size: 256
   max_frames: null         # dataset source: use only the first N frames
   dataset: null            # default: data/demos/<task>_<image_size>px.hdf5
-  collect_if_missing: 50   # demos to collect when the dataset is absent (0: fail instead)
+  collect_if_missing: 50   # no dataset: collect this many demos into data/demos/<task>_<size>px_attack<N>.hdf5 (0: fail)
   closed_loop_episodes: 5  # closed_loop source: rollouts per epoch
   select_every: 5          # δ snapshots every N epochs (and the last) compete on validation seeds
   select_episodes: 10
@@ -27,9 +27,13 @@ eval:
   clean: true              # evaluate the unattacked policy too (off in eps sweeps: it does not depend on eps)
   random: true             # also evaluate the uniform-noise baseline at the same eps
 out_dir: runs/uap/${task}_${policy.name}_seed${seed}_eps${attack.eps}_${attack.source}_${attack.labels}
+num_threads: 2
 progress: true
 
 hydra:
+  sweep:                   # python train_uap.py -m attack.eps=0.0157,0.0314 (one out_dir per cell)
+    dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
   run:
     dir: ${out_dir}/hydra
   job:

@@ -45,10 +45,10 @@ def collect_demos(
     Returns a summary dict (demos, attempts, success rate, mean length, seconds per episode),
     also written to ``<out>.json``.
     """
-    from torchrl.collectors import Collector
     from torchrl.envs import InitTracker, TransformedEnv
     from tqdm import tqdm
 
+    from torchrl_uap.collectors.episodes import iter_episodes
     from torchrl_uap.data import RobomimicWriter, episode_to_robomimic
     from torchrl_uap.envs import RobosuiteEnv, get_task
     from torchrl_uap.policies import make_expert
@@ -71,24 +71,12 @@ def collect_demos(
     model_file = env.base_env.model_xml()
     done = writer.num_demos
     attempts, lengths, t0 = 0, [], time.perf_counter()
-    collector = Collector(
-        env,
-        expert,
-        frames_per_batch=16,  # polling granularity only: whole episodes are yielded
-        total_frames=-1,
-        trajs_per_batch=1,
-        traj_format="padded",
-        auto_register_policy_transforms=False,
-        trust_policy=True,
-        use_buffers=False,  # with buffers the collector calls the policy once on a dummy input first
-    )
     # a resumed run must not replay the episodes it already kept: offset the seed by the progress
-    collector.set_seed(int(seed) + 7919 * done)
+    env.set_seed(int(seed) + 7919 * done)
     bar = tqdm(total=n, initial=done, desc=f"demos {spec.name}", unit="demo", disable=not progress)
     try:
-        for batch in collector:
+        for episode in iter_episodes(env, expert):
             attempts += 1
-            episode = batch[0][batch[0]["collector", "mask"]]
             if bool(episode["next", "success"].any()):
                 writer.add_demo(episode_to_robomimic(episode), model_file=model_file, attrs={"seed": int(seed)})
                 lengths.append(episode.shape[0])
@@ -102,7 +90,6 @@ def collect_demos(
         raise
     finally:
         bar.close()
-        collector.shutdown()
     if done < n:
         writer.abort()
         raise RuntimeError(

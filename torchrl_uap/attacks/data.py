@@ -14,9 +14,9 @@ from collections.abc import Iterator, Sequence
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.collectors import Collector
 from torchrl.envs import Compose, EnvBase, InitTracker, RenameTransform, TransformedEnv
 
+from torchrl_uap.collectors.episodes import iter_episodes
 from torchrl_uap.transforms import EpisodeSeeds, UAPTransform
 
 __all__ = ["DatasetAttackData", "ClosedLoopAttackData"]
@@ -86,19 +86,12 @@ class ClosedLoopAttackData:
                 uap,
             ),
         )
-        collector = Collector(wrapped, self.policy, frames_per_batch=16, total_frames=-1, trajs_per_batch=1,
-                              traj_format="padded", auto_register_policy_transforms=False, trust_policy=True,
-                              use_buffers=False)  # no policy call on a dummy input
         frames = []
         was_training = self.policy.training
         self.policy.eval()
         with torch.no_grad():
-            for batch in collector:
-                episode = batch[0][batch[0]["collector", "mask"]]
+            for episode in iter_episodes(wrapped, self.policy, limit=self.episodes_per_epoch):
                 frames.append(episode.select(*clean_keys, "state", "object"))
-                if len(frames) == self.episodes_per_epoch:
-                    break
-        collector.shutdown(close_env=False)
         self.policy.train(was_training)
         data = torch.cat(frames)
         out = TensorDict({"state": data["state"]}, batch_size=data.batch_size)

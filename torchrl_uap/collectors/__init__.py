@@ -1,6 +1,7 @@
 """Rollouts through TorchRL collectors: closed-loop evaluation over explicit, disjoint seed splits."""
 
+from torchrl_uap.collectors.episodes import iter_episodes
 from torchrl_uap.collectors.evaluate import evaluate_episodes, evaluate_policy, summarize
 from torchrl_uap.collectors.seeds import test_seeds, validation_seeds
 
-__all__ = ["evaluate_episodes", "evaluate_policy", "summarize", "test_seeds", "validation_seeds"]
+__all__ = ["iter_episodes", "evaluate_episodes", "evaluate_policy", "summarize", "test_seeds", "validation_seeds"]

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.collectors import Collector
 from torchrl.envs import Compose, EnvBase, InitTracker, Transform, TransformedEnv
 
+from torchrl_uap.collectors.episodes import iter_episodes
 from torchrl_uap.transforms import EpisodeSeeds
 
 __all__ = ["evaluate_episodes", "evaluate_policy", "summarize"]
@@ -39,22 +39,10 @@ def evaluate_episodes(
     from tqdm import tqdm
 
     wrapped = TransformedEnv(env, Compose(EpisodeSeeds(seeds), InitTracker(), *transforms))
-    collector = Collector(
-        wrapped,
-        policy,
-        frames_per_batch=16,  # polling granularity: whole episodes are yielded
-        total_frames=-1,
-        trajs_per_batch=1,
-        traj_format="padded",
-        auto_register_policy_transforms=False,
-        trust_policy=True,
-        use_buffers=False,  # with buffers the collector calls the policy once on a dummy input first
-    )
     rows = []
     t0 = time.perf_counter()
     with torch.no_grad(), tqdm(total=len(seeds), desc=desc, disable=not progress) as bar:
-        for batch in collector:
-            episode = batch[0][batch[0]["collector", "mask"]]
+        for episode in iter_episodes(wrapped, policy, limit=len(seeds)):
             now = time.perf_counter()
             rows.append(
                 {
@@ -67,9 +55,6 @@ def evaluate_episodes(
             )
             t0 = now
             bar.update(1)
-            if len(rows) == len(seeds):
-                break
-    collector.shutdown(close_env=False)
     return TensorDict.lazy_stack([TensorDict(r) for r in rows]).contiguous()
 
 

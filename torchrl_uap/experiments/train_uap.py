@@ -78,7 +78,7 @@ def train_uap(cfg: DictConfig) -> dict:
         raise ConfigError(f"attack.source must be 'dataset' or 'closed_loop', got {a.source!r}.")
     if a.labels not in ("dataset", "policy"):
         raise ConfigError(f"attack.labels must be 'dataset' or 'policy', got {a.labels!r}.")
-    torch.set_num_threads(2)
+    torch.set_num_threads(int(cfg.get("num_threads", 2)))
     torch.manual_seed(int(cfg.seed))
     ckpt = resolve_checkpoint(cfg)
     policy = load_policy(ckpt)
@@ -100,12 +100,17 @@ def train_uap(cfg: DictConfig) -> dict:
         t0 = time.perf_counter()
         if a.source == "dataset":
             path = Path(a.dataset) if a.dataset else default_demo_path(task.name, pcfg.image_size)
-            if not path.exists() and int(a.collect_if_missing) > 0:
-                from torchrl_uap.collect_demos import collect_demos
+            if not path.exists() and not a.dataset and int(a.collect_if_missing) > 0:
+                # a small attack set of its own name, so it is never mistaken for the training demos
+                n = int(a.collect_if_missing)
+                path = path.with_name(f"{path.stem}_attack{n}{path.suffix}")
+                if not path.exists():
+                    from torchrl_uap.collect_demos import collect_demos
 
-                print(f"{path} is missing: collecting {a.collect_if_missing} scripted demos first")
-                collect_demos(task.name, int(a.collect_if_missing), path, image_size=pcfg.image_size,
-                              cameras=pcfg.cameras, progress=bool(cfg.progress))
+                    print(f"no demos at {default_demo_path(task.name, pcfg.image_size)}: collecting {n} scripted "
+                          f"demos into {path} as attack data")
+                    collect_demos(task.name, n, path, image_size=pcfg.image_size, cameras=pcfg.cameras,
+                                  seed=int(cfg.seed) + 1, progress=bool(cfg.progress))
             dataset = RobomimicDataset(path, cameras=pcfg.cameras, image_size=pcfg.image_size)
             data = DatasetAttackData(dataset.data, [*policy.in_keys, "action"], batch_size=int(a.batch_size),
                                      max_frames=a.max_frames)

@@ -1,0 +1,40 @@
+"""Whole episodes out of a TorchRL Collector: the one rollout primitive every part of the project uses."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector
+from torchrl.envs import EnvBase
+
+__all__ = ["iter_episodes"]
+
+
+def iter_episodes(env: EnvBase, policy, *, limit: int | None = None) -> Iterator[TensorDictBase]:
+    """Yield complete episodes (``[T]`` TensorDicts, padding removed) of ``policy`` in ``env``.
+
+    The collector yields one whole, done-terminated trajectory at a time; the policy is called
+    exactly once per control step (no extra call on a dummy input, which a stateful policy would
+    count as a step). Stops after ``limit`` episodes (``None``: never, the caller breaks).
+    """
+    collector = Collector(
+        env,
+        policy,
+        frames_per_batch=16,  # polling granularity only: whole episodes are yielded
+        total_frames=-1,
+        trajs_per_batch=1,
+        traj_format="padded",
+        auto_register_policy_transforms=False,
+        trust_policy=True,
+        use_buffers=False,  # with buffers the collector first calls the policy on a dummy input
+    )
+    try:
+        count = 0
+        for batch in collector:
+            yield batch[0][batch[0]["collector", "mask"]]
+            count += 1
+            if limit is not None and count >= limit:
+                break
+    finally:
+        collector.shutdown(close_env=False)
