@@ -96,9 +96,12 @@ def test_shared_delta_reaches_parallel_env():
     first = env.reset()[KEYS[0]]
     with torch.no_grad():
         uap.delta[KEYS[0]].fill_(0.1)  # updated in the main process, after the workers started
-    second = env.reset()[KEYS[0]]
+    td = env.reset()
+    second = td[KEYS[0]]
     assert first.shape == (2, 3, SIZE, SIZE)
     assert (second - first).mean() > 0.03  # reset poses are similar; the shift is the new δ (less where clipped at 1)
+    stepped = env.step(td.set("action", torch.zeros(2, 7)))["next", KEYS[0]]
+    assert stepped.dtype == torch.float32 and stepped.min() >= 0.1  # step observations carry δ = +0.1 too
     env.close()
 
 
