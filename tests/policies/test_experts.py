@@ -45,3 +45,13 @@ def test_make_expert_rejects_unknown_tasks():
 
     with pytest.raises(ValueError, match="no scripted expert for task 'stack'"):
         make_expert("stack")
+
+
+def test_can_expert_succeeds_on_fixed_seeds():
+    env = TransformedEnv(RobosuiteEnv("can", cameras=(), horizon=300), InitTracker())
+    expert = make_expert("can", seed=0)
+    for seed in (21, 22):
+        env.set_seed(seed)
+        td = env.rollout(300, expert, break_when_any_done=True)
+        assert td["next", "success"].any(), f"can expert failed on seed {seed} after {td.shape[0]} steps"
+    env.close()

@@ -1,13 +1,14 @@
 """State-based scripted experts (privileged object pose), registered by task name."""
 
 from torchrl_uap.policies.experts.base import ScriptedExpert
+from torchrl_uap.policies.experts.can import CanExpert
 from torchrl_uap.policies.experts.lift import LiftExpert
 
-EXPERTS: dict[str, type[ScriptedExpert]] = {"lift": LiftExpert}
+EXPERTS: dict[str, type[ScriptedExpert]] = {"lift": LiftExpert, "can": CanExpert}
 
 
 def make_expert(task: str, **kwargs) -> ScriptedExpert:
-    """Build the scripted expert of ``task`` (``lift``; ``can``/``square`` come with their datasets)."""
+    """Build the scripted expert of ``task`` (``lift``, ``can``; ``square`` is still to come)."""
     try:
         cls = EXPERTS[task]
     except KeyError:
@@ -15,4 +16,4 @@ def make_expert(task: str, **kwargs) -> ScriptedExpert:
     return cls(**kwargs)
 
 
-__all__ = ["EXPERTS", "LiftExpert", "ScriptedExpert", "make_expert"]
+__all__ = ["EXPERTS", "CanExpert", "LiftExpert", "ScriptedExpert", "make_expert"]

@@ -79,6 +79,37 @@ class ScriptedExpert(TensorDictModuleBase):
         err = quat_to_axis_angle(quat_mul(target, quat_conj(quat)))
         return (gain * err).clamp(-1.0, 1.0), err.norm(dim=-1)
 
+    #: finger gap (qpos[0] - qpos[1]) below which the gripper is closed on nothing
+    EMPTY_GAP = 0.012
+    #: finger gap below which a closing gripper counts as holding the object
+    HOLD_GAP = 0.046
+
+    def pick(self, pos, quat, gap, obj_pos, grasp, hover, target_quat):
+        """The shared grasping phases: approach at hover height, align, descend, close.
+
+        Returns ``(target, close, holding, rot)``: the position target and gripper command for a
+        gripper that is not holding the object yet, whether it holds it now, and the rotation
+        channels toward ``target_quat``. Callers decide what to do once ``holding``.
+        """
+        rot, rot_err = self.orient(quat, target_quat)
+        err_xy = (pos[:, :2] - grasp[:, :2]).norm(dim=-1)
+        rel = obj_pos - pos
+        near = (rel[:, :2].norm(dim=-1) < 0.02) & (rel[:, 2].abs() < 0.03)
+        holding = near & (gap < self.HOLD_GAP) & (gap > self.EMPTY_GAP)
+        at_grasp = (err_xy < 0.008) & ((pos[:, 2] - grasp[:, 2]).abs() < 0.008)
+        descend = ((err_xy < 0.01) & (rot_err < 0.15)) | ((err_xy < 0.02) & (pos[:, 2] < hover[:, 2] - 0.01))
+        low = pos[:, 2] < hover[:, 2] - 0.02
+        rise = torch.cat([pos[:, :2], hover[:, 2:]], -1)
+        target = torch.where(
+            (at_grasp | descend).unsqueeze(-1), grasp, torch.where(low.unsqueeze(-1), rise, hover)
+        )
+        close = holding | (at_grasp & (gap > self.EMPTY_GAP))
+        return target, close, holding, rot
+
+    @staticmethod
+    def gripper(close: torch.Tensor) -> torch.Tensor:
+        return torch.where(close, 1.0, -1.0).unsqueeze(-1)
+
     def act(self, state: torch.Tensor, obj: torch.Tensor, params: dict[str, torch.Tensor]) -> torch.Tensor:
         """Return ``[N, 7]`` actions for flat ``[N, 9]`` states and ``[N, D]`` object states."""
         raise NotImplementedError

@@ -39,11 +39,6 @@ class LiftExpert(ScriptedExpert):
         "yaw_offset": (-0.08, 0.08),  # rad, deliberate small misalignment
         "lift": (0.10, 0.16),  # lift height above the table (m)
     }
-    #: finger gap (qpos[0] - qpos[1]) below which the gripper is closed on nothing
-    EMPTY_GAP = 0.012
-    #: finger gap below which a closing gripper counts as holding the cube
-    HOLD_GAP = 0.046
-
     def act(self, state, obj, params):
         pos, quat, fingers = state[:, :3], state[:, 3:7], state[:, 7:9]
         gap = fingers[:, 0] - fingers[:, 1]
@@ -55,29 +50,8 @@ class LiftExpert(ScriptedExpert):
         # cube is symmetric under quarter turns: pick the face pair needing the least wrist rotation
         yaw = wrap_angle(quat_yaw(cube_quat) - math.pi / 2, math.pi / 2) + params["yaw_offset"]
         target_quat = quat_mul(yaw_quat(yaw), DOWN.expand_as(quat))
-        rot, rot_err = self.orient(quat, target_quat)
-
-        err_xy = (pos[:, :2] - grasp[:, :2]).norm(dim=-1)
-        rel = cube - pos
-        near_cube = (rel[:, :2].norm(dim=-1) < 0.02) & (rel[:, 2].abs() < 0.03)
-        holding = near_cube & (gap < self.HOLD_GAP) & (gap > self.EMPTY_GAP)
-        at_grasp = (err_xy < 0.008) & ((pos[:, 2] - grasp[:, 2]).abs() < 0.008)
-        descend = ((err_xy < 0.01) & (rot_err < 0.15)) | ((err_xy < 0.02) & (pos[:, 2] < hover[:, 2] - 0.01))
-        low = pos[:, 2] < hover[:, 2] - 0.02
-
+        target, close, holding, rot = self.pick(pos, quat, gap, cube, grasp, hover, target_quat)
         table_z = cube[:, 2] - 0.02  # the cube rests on the table
-        lift_target = torch.cat([pos[:, :2], (table_z + params["lift"]).unsqueeze(-1)], -1)
-        rise_target = torch.cat([pos[:, :2], hover[:, 2:]], -1)
-        target = torch.where(
-            holding.unsqueeze(-1),
-            lift_target,
-            torch.where(
-                (at_grasp | descend).unsqueeze(-1),
-                grasp,
-                torch.where(low.unsqueeze(-1), rise_target, hover),
-            ),
-        )
-        close = holding | (at_grasp & (gap > self.EMPTY_GAP))
-        arm = self.servo(pos, target, params["gain"])
-        gripper = torch.where(close, 1.0, -1.0).unsqueeze(-1)
-        return torch.cat([arm, rot, gripper], -1)
+        lift = torch.cat([pos[:, :2], (table_z + params["lift"]).unsqueeze(-1)], -1)
+        target = torch.where(holding.unsqueeze(-1), lift, target)
+        return torch.cat([self.servo(pos, target, params["gain"]), rot, self.gripper(close)], -1)
