@@ -9,6 +9,7 @@ horizon: null           # default: 3x the expert's typical episode length
 seed: 0                 # env and expert seed; demos are reproducible from it
 max_attempts: null      # default: 2n + 10 episodes before giving up
 resume: true            # continue a killed collection from its .partial file
+progress: true
 valid_fraction: 0.1     # writes mask/train and mask/valid demo-name lists
 expert:
   randomize: true

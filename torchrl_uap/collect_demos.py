@@ -139,6 +139,7 @@ def main(cfg: DictConfig) -> None:
         resume=cfg.resume,
         valid_fraction=cfg.valid_fraction,
         expert_kwargs=dict(cfg.expert),
+        progress=bool(cfg.progress),
     )
     print(json.dumps(summary, indent=2))
 

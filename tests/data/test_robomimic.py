@@ -100,6 +100,27 @@ def test_replay_of_stored_states_reproduces_success(collected):
     env.close()
 
 
+@pytest.mark.parametrize("task", ["can", "square"])
+def test_replay_reproduces_success_on_harder_tasks(task, tmp_path):
+    """A demo of each task, collected without cameras (replay needs only states and actions)."""
+    from torchrl_uap.collect_demos import collect_demos
+    from torchrl_uap.envs import RobosuiteEnv
+
+    path = tmp_path / f"{task}.hdf5"
+    collect_demos(task, 1, path, cameras=(), seed=4, valid_fraction=0.0, progress=False)
+    with h5py.File(path) as f:
+        demo = f["data/demo_0"]
+        states, actions = demo["states"][()], demo["actions"][()]
+        assert "agentview_image" not in demo["obs"]
+    env = RobosuiteEnv(task, cameras=(), horizon=1000)
+    td = env.reset_to_state(states[0])
+    for a in actions:
+        td["action"] = torch.as_tensor(a, dtype=torch.float32)
+        td = env.step(td)["next"]
+    assert td["success"].item()
+    env.close()
+
+
 def test_sampling_frames_and_slices(collected, tmp_path):
     path, _ = collected
     frames = RobomimicDataset(path, batch_size=16, cache_dir=tmp_path)

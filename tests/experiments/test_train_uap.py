@@ -33,13 +33,13 @@ def test_train_uap_cli_end_to_end_and_resume(tiny_demos, tmp_path):
     assert uap.linf() <= 16 / 255 + 1e-6 and uap.linf() > 0
     assert uap.metadata["epoch"] in (1, 2) and set(uap.metadata["val_success"]) == {"1", "2"}
     assert (out / "uap.png").stat().st_size > 1000
-    res = TensorDict.load_memmap(out / "results" / "uap")
+    res = TensorDict.load_memmap(out / "results" / "uap_n2_h5")
     assert res["seed"].tolist() == [1_000_000, 1_000_001]  # test seeds, not the validation ones
     assert torch.all(res["eps"] == summary["eps"])
     # a rerun finds everything done and recomputes nothing
-    stamp = (out / "results" / "uap" / "COMPLETE").stat().st_mtime_ns
+    stamp = (out / "results" / "uap_n2_h5" / "COMPLETE").stat().st_mtime_ns
     proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0 and (out / "results" / "uap" / "COMPLETE").stat().st_mtime_ns == stamp
+    assert proc.returncode == 0 and (out / "results" / "uap_n2_h5" / "COMPLETE").stat().st_mtime_ns == stamp
 
 
 def test_train_uap_closed_loop_source_with_policy_labels(tiny_demos, tmp_path):

@@ -9,7 +9,7 @@ from torchrl_uap.policies import LiftExpert, make_expert
 
 
 def test_lift_expert_succeeds_on_fixed_seeds():
-    env = TransformedEnv(RobosuiteEnv("lift", cameras=(), horizon=150), InitTracker())
+    env = TransformedEnv(RobosuiteEnv("lift", image_size=16, horizon=150), InitTracker())
     expert = LiftExpert(seed=0)
     for seed in (11, 12, 13):
         env.set_seed(seed)
@@ -48,10 +48,32 @@ def test_make_expert_rejects_unknown_tasks():
 
 
 def test_can_expert_succeeds_on_fixed_seeds():
-    env = TransformedEnv(RobosuiteEnv("can", cameras=(), horizon=300), InitTracker())
+    env = TransformedEnv(RobosuiteEnv("can", image_size=16, horizon=300), InitTracker())
     expert = make_expert("can", seed=0)
     for seed in (21, 22):
         env.set_seed(seed)
         td = env.rollout(300, expert, break_when_any_done=True)
         assert td["next", "success"].any(), f"can expert failed on seed {seed} after {td.shape[0]} steps"
     env.close()
+
+
+def test_square_expert_succeeds_on_fixed_seeds():
+    env = TransformedEnv(RobosuiteEnv("square", image_size=16, horizon=450), InitTracker())
+    expert = make_expert("square", seed=0)
+    for seed in (31, 32):
+        env.set_seed(seed)
+        td = env.rollout(450, expert, break_when_any_done=True)
+        assert td["next", "success"].any(), f"square expert failed on seed {seed} after {td.shape[0]} steps"
+    env.close()
+
+
+def test_square_turn_keeps_the_wrist_in_range_and_the_handle_reachable():
+    from torchrl_uap.policies.experts.square import YAW_RANGE, SquareExpert
+
+    nut_yaw = torch.linspace(-3.1, 3.1, 64)
+    hand_yaw = torch.remainder(nut_yaw + torch.pi / 2, torch.pi) - torch.pi / 2  # the grasp yaw
+    params = {"handle_out": torch.full((64,), 0.01)}
+    turn = SquareExpert._turn(nut_yaw, hand_yaw, params)
+    final = torch.remainder(nut_yaw + turn, torch.pi / 2)
+    assert torch.allclose(torch.minimum(final, torch.pi / 2 - final), torch.zeros(64), atol=1e-5)
+    assert ((hand_yaw + turn) >= YAW_RANGE[0]).all() and ((hand_yaw + turn) <= YAW_RANGE[1]).all()

@@ -87,7 +87,16 @@ def train_uap(cfg: DictConfig) -> dict:
         raise ConfigError(f"checkpoint {ckpt} was trained at {pcfg.image_size}px but image_size={cfg.image_size}.")
     out_dir = Path(cfg.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "config.json").write_text(json.dumps(OmegaConf.to_container(cfg, resolve=True) | {"checkpoint": str(ckpt)}, indent=2))
+    settings = OmegaConf.to_container(cfg, resolve=True) | {"checkpoint": str(ckpt)}
+    cfg_file = out_dir / "config.json"
+    if cfg_file.exists() and (out_dir / "uap.safetensors").exists():
+        old = json.loads(cfg_file.read_text())
+        changed = sorted(k for k in set(old) | set(settings) if k not in ("progress", "num_threads", "eval")
+                         and old.get(k) != settings.get(k))
+        if changed:
+            raise ConfigError(f"{out_dir} holds a UAP crafted with other settings ({', '.join(changed)}): "
+                              "pick another out_dir or delete it.")
+    cfg_file.write_text(json.dumps(settings, indent=2))
     env = RobosuiteEnv(task.name, image_size=pcfg.image_size, cameras=pcfg.cameras, horizon=int(cfg.eval.horizon))
     uap = UAPTransform([("pixels", c) for c in pcfg.cameras], eps=eps,
                        image_shape=(3, pcfg.image_size, pcfg.image_size))
@@ -160,7 +169,8 @@ def train_uap(cfg: DictConfig) -> dict:
     conditions.append(("uap", uap, eps))
     for name, perturbation, e in conditions:
         t0 = time.perf_counter()
-        res = _results(name, out_dir, lambda tmp, p=perturbation, n=name, e=e: evaluate_policy(
+        cell = f"{name}_n{len(seeds)}_h{int(cfg.eval.horizon)}"  # other episode counts/horizons: other cells
+        res = _results(cell, out_dir, lambda tmp, p=perturbation, n=name, e=e: evaluate_policy(
             env, policy, seeds, perturbation=p, attack=n, eps=e, out=tmp, progress=bool(cfg.progress)))
         timings[f"{name}_seconds"] = time.perf_counter() - t0
         rows.append(summarize(res))

@@ -86,6 +86,3 @@ def load_policy(path: str | os.PathLike, *, eval_mode: bool = True):
     policy.checkpoint_meta = info.get("meta", {})
     return policy.eval() if eval_mode else policy
 
-
-def policy_parameters_count(policy: torch.nn.Module) -> int:
-    return sum(p.numel() for p in policy.parameters())

@@ -3,12 +3,13 @@
 from torchrl_uap.policies.experts.base import ScriptedExpert
 from torchrl_uap.policies.experts.can import CanExpert
 from torchrl_uap.policies.experts.lift import LiftExpert
+from torchrl_uap.policies.experts.square import SquareExpert
 
-EXPERTS: dict[str, type[ScriptedExpert]] = {"lift": LiftExpert, "can": CanExpert}
+EXPERTS: dict[str, type[ScriptedExpert]] = {"lift": LiftExpert, "can": CanExpert, "square": SquareExpert}
 
 
 def make_expert(task: str, **kwargs) -> ScriptedExpert:
-    """Build the scripted expert of ``task`` (``lift``, ``can``; ``square`` is still to come)."""
+    """Build the scripted expert of ``task`` (``lift``, ``can``, ``square``)."""
     try:
         cls = EXPERTS[task]
     except KeyError:
@@ -16,4 +17,4 @@ def make_expert(task: str, **kwargs) -> ScriptedExpert:
     return cls(**kwargs)
 
 
-__all__ = ["EXPERTS", "CanExpert", "LiftExpert", "ScriptedExpert", "make_expert"]
+__all__ = ["EXPERTS", "CanExpert", "LiftExpert", "ScriptedExpert", "SquareExpert", "make_expert"]
