@@ -17,6 +17,7 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_uap.attacks import DatasetAttackData, craft_uap
+from torchrl_uap.data.synthetic import random_frames
 from torchrl_uap.policies import make_loss, make_policy
 from torchrl_uap.transforms import UAPTransform
 
@@ -26,16 +27,7 @@ def frames(n: int, size: int, data: str | None) -> TensorDict:
         from torchrl_uap.data import RobomimicDataset
 
         return RobomimicDataset(data, image_size=size).data[:n].clone()
-    g = torch.Generator().manual_seed(0)
-    return TensorDict(
-        {
-            ("pixels", "agentview"): torch.randint(0, 256, (n, size, size, 3), generator=g, dtype=torch.uint8),
-            ("pixels", "robot0_eye_in_hand"): torch.randint(0, 256, (n, size, size, 3), generator=g, dtype=torch.uint8),
-            "state": torch.randn(n, 9, generator=g),
-            "action": torch.rand(n, 7, generator=g) * 2 - 1,
-        },
-        batch_size=[n],
-    )
+    return random_frames(n, size)
 
 
 def main() -> None:

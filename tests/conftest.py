@@ -51,15 +51,6 @@ def tiny_policy(**kwargs):
 
 
 def image_batch(n=4, size=SIZE, seed=0):
-    from tensordict import TensorDict
+    from torchrl_uap.data.synthetic import random_frames
 
-    g = torch.Generator().manual_seed(seed)
-    return TensorDict(
-        {
-            ("pixels", "agentview"): torch.randint(0, 256, (n, size, size, 3), generator=g, dtype=torch.uint8),
-            ("pixels", "robot0_eye_in_hand"): torch.randint(0, 256, (n, size, size, 3), generator=g, dtype=torch.uint8),
-            "state": torch.randn(n, 9, generator=g),
-            "action": torch.rand(n, 7, generator=g) * 2 - 1,
-        },
-        batch_size=[n],
-    )
+    return random_frames(n, size, seed=seed)

@@ -32,5 +32,5 @@ def test_resume_refuses_a_different_configuration(tiny_demos, tmp_path):
     run = tmp_path / "run"
     train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, run, epochs=1)))
     overrides = tiny_policy_overrides(tiny_demos, run, epochs=2) + ["lr=0.1"]
-    with pytest.raises(ConfigError, match="different settings \\(lr\\)"):
+    with pytest.raises(ConfigError, match="with different settings \\(lr\\)"):
         train_policy(compose("train_policy", overrides))

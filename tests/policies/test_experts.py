@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.envs import InitTracker, TransformedEnv
@@ -8,14 +9,18 @@ from torchrl_uap.envs import RobosuiteEnv
 from torchrl_uap.policies import LiftExpert, make_expert
 
 
-def test_lift_expert_succeeds_on_fixed_seeds():
-    env = TransformedEnv(RobosuiteEnv("lift", image_size=16, horizon=150), InitTracker())
-    expert = LiftExpert(seed=0)
-    for seed in (11, 12, 13):
+@pytest.mark.parametrize(
+    "task,seeds,horizon,max_len",
+    [("lift", (11, 12, 13), 150, 100), ("can", (21, 22), 300, 300), ("square", (31, 32), 450, 450)],
+)
+def test_expert_succeeds_on_fixed_seeds(task, seeds, horizon, max_len):
+    env = TransformedEnv(RobosuiteEnv(task, image_size=16, horizon=horizon), InitTracker())
+    expert = make_expert(task, seed=0)
+    for seed in seeds:
         env.set_seed(seed)
-        td = env.rollout(150, expert, break_when_any_done=True)
-        assert td["next", "success"].any(), f"expert failed on seed {seed} after {td.shape[0]} steps"
-        assert td.shape[0] < 100
+        td = env.rollout(horizon, expert, break_when_any_done=True)
+        assert td["next", "success"].any(), f"{task} expert failed on seed {seed} after {td.shape[0]} steps"
+        assert td.shape[0] <= max_len
     env.close()
 
 
@@ -41,30 +46,8 @@ def test_episode_parameters_are_redrawn_on_is_init_only():
 
 
 def test_make_expert_rejects_unknown_tasks():
-    import pytest
-
     with pytest.raises(ValueError, match="no scripted expert for task 'stack'"):
         make_expert("stack")
-
-
-def test_can_expert_succeeds_on_fixed_seeds():
-    env = TransformedEnv(RobosuiteEnv("can", image_size=16, horizon=300), InitTracker())
-    expert = make_expert("can", seed=0)
-    for seed in (21, 22):
-        env.set_seed(seed)
-        td = env.rollout(300, expert, break_when_any_done=True)
-        assert td["next", "success"].any(), f"can expert failed on seed {seed} after {td.shape[0]} steps"
-    env.close()
-
-
-def test_square_expert_succeeds_on_fixed_seeds():
-    env = TransformedEnv(RobosuiteEnv("square", image_size=16, horizon=450), InitTracker())
-    expert = make_expert("square", seed=0)
-    for seed in (31, 32):
-        env.set_seed(seed)
-        td = env.rollout(450, expert, break_when_any_done=True)
-        assert td["next", "success"].any(), f"square expert failed on seed {seed} after {td.shape[0]} steps"
-    env.close()
 
 
 def test_square_turn_keeps_the_wrist_in_range_and_the_handle_reachable():

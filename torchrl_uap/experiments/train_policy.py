@@ -17,7 +17,7 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from torchrl_uap.errors import ConfigError
+from torchrl_uap.experiments.runs import claim_run_dir
 
 __all__ = ["train_policy", "policy_config_from_cfg", "image_reliance"]
 
@@ -78,18 +78,8 @@ def train_policy(cfg: DictConfig) -> dict:
     pcfg = policy_config_from_cfg(cfg)
     run_dir = Path(cfg.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    cfg_dump = OmegaConf.to_container(cfg, resolve=True)
-    cfg_file = run_dir / "train_config.json"
-    if cfg_file.exists() and (run_dir / "last").exists():
-        old = json.loads(cfg_file.read_text())
-        changed = sorted(k for k in set(old) | set(cfg_dump) if k not in ("progress", "eval", "epochs")
-                         and old.get(k) != cfg_dump.get(k))
-        if changed:
-            raise ConfigError(
-                f"{run_dir} holds a run with different settings ({', '.join(changed)}): "
-                "pick another run_dir or delete it to start over."
-            )
-    cfg_file.write_text(json.dumps(cfg_dump, indent=2))
+    claim_run_dir(run_dir / "train_config.json", OmegaConf.to_container(cfg, resolve=True),
+                  resuming=(run_dir / "last").exists(), ignore=("progress", "eval", "epochs"), what="a run")
 
     data_path = Path(cfg.data) if cfg.data else default_demo_path(task.name, cfg.image_size)
     dataset = RobomimicDataset(

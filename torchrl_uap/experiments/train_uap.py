@@ -16,6 +16,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
+from torchrl_uap.experiments.runs import claim_run_dir
 
 __all__ = ["train_uap", "resolve_checkpoint", "format_table"]
 
@@ -87,16 +88,9 @@ def train_uap(cfg: DictConfig) -> dict:
         raise ConfigError(f"checkpoint {ckpt} was trained at {pcfg.image_size}px but image_size={cfg.image_size}.")
     out_dir = Path(cfg.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    settings = OmegaConf.to_container(cfg, resolve=True) | {"checkpoint": str(ckpt)}
-    cfg_file = out_dir / "config.json"
-    if cfg_file.exists() and (out_dir / "uap.safetensors").exists():
-        old = json.loads(cfg_file.read_text())
-        changed = sorted(k for k in set(old) | set(settings) if k not in ("progress", "num_threads", "eval")
-                         and old.get(k) != settings.get(k))
-        if changed:
-            raise ConfigError(f"{out_dir} holds a UAP crafted with other settings ({', '.join(changed)}): "
-                              "pick another out_dir or delete it.")
-    cfg_file.write_text(json.dumps(settings, indent=2))
+    claim_run_dir(out_dir / "config.json", OmegaConf.to_container(cfg, resolve=True) | {"checkpoint": str(ckpt)},
+                  resuming=(out_dir / "uap.safetensors").exists(), ignore=("progress", "num_threads", "eval"),
+                  what="a UAP")
     env = RobosuiteEnv(task.name, image_size=pcfg.image_size, cameras=pcfg.cameras, horizon=int(cfg.eval.horizon))
     uap = UAPTransform([("pixels", c) for c in pcfg.cameras], eps=eps,
                        image_shape=(3, pcfg.image_size, pcfg.image_size))
