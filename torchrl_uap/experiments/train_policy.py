@@ -51,22 +51,12 @@ def image_reliance(loss_module, batch) -> float:
     return float(mixed / clean.clamp_min(1e-8))
 
 
-def _evaluate(policy, env, seeds, desc):
-    from torchrl_uap.collectors import evaluate_episodes
-
-    policy.eval()
-    with torch.no_grad():
-        results = evaluate_episodes(env, policy, seeds, desc=desc)
-    policy.train()
-    return results
-
-
 def train_policy(cfg: DictConfig) -> dict:
     from torchrl.data.replay_buffers import SamplerWithoutReplacement
     from torchrl.record.loggers import CSVLogger
     from tqdm import tqdm
 
-    from torchrl_uap.collectors import validation_seeds
+    from torchrl_uap.collectors import evaluate_policy, validation_seeds
     from torchrl_uap.data import RobomimicDataset, default_demo_path
     from torchrl_uap.envs import RobosuiteEnv, get_task
     from torchrl_uap.policies import make_loss, make_policy, save_policy
@@ -120,7 +110,7 @@ def train_policy(cfg: DictConfig) -> dict:
         record = {"epoch": epoch + 1, "train_loss": total / count, "seconds": time.perf_counter() - t0}
         if (epoch + 1) % int(cfg.eval.every) == 0 or epoch + 1 == epochs:
             record["image_reliance"] = image_reliance(loss_module, dataset.sample())
-            results = _evaluate(policy, env, val_seeds, desc="validation")
+            results = evaluate_policy(env, policy, val_seeds, attack="validation")  # restores train mode
             record["val_success"] = float(results["success"].float().mean())
             if record["val_success"] >= best:
                 best = record["val_success"]

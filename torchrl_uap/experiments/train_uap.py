@@ -55,7 +55,7 @@ def _results(name: str, out_dir: Path, run):
         return TensorDict.load_memmap(path)
     tmp = path.with_name(path.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
-    results = run(tmp)
+    run(tmp)
     (tmp / "COMPLETE").write_text("")
     shutil.rmtree(path, ignore_errors=True)
     tmp.rename(path)
