@@ -38,19 +38,47 @@ def lift_episode(lift_env):
     return episode.exclude("is_init", ("next", "is_init"))
 
 
-def tiny_policy(**kwargs):
-    """A BC policy small enough for unit tests (32x32 images)."""
+#: per-algorithm options that make a policy small enough for unit tests
+TINY = {
+    "bc": {"hidden": (32,)},
+    "lstm_gmm": {"rnn_hidden": 16},
+    "ibc": {"hidden": (32, 32), "train_negatives": 15, "dfo_samples": 64},
+    "dp": {"down_dims": (16, 32), "step_embed_dim": 8, "inference_steps": 3, "horizon": 8, "n_action": 4},
+    "vqbet": {"gpt_dim": 16, "gpt_layers": 1, "gpt_heads": 2, "latent_dim": 8, "vqvae_hidden": 16,
+              "vqvae_steps": 0},
+}
+
+
+def tiny_policy(name="bc", **kwargs):
+    """A policy of algorithm ``name`` small enough for unit tests (32x32 images)."""
     from torchrl_uap.policies import make_policy
 
     kwargs.setdefault("image_size", SIZE)
     kwargs.setdefault("crop", 28)
     kwargs.setdefault("feature_dim", 16)
     kwargs.setdefault("num_keypoints", 8)
-    kwargs.setdefault("hidden", (32,))
-    return make_policy("bc", **kwargs)
+    for key, value in TINY[name].items():
+        kwargs.setdefault(key, value)
+    return make_policy(name, **kwargs)
 
 
-def image_batch(n=4, size=SIZE, seed=0):
+def image_batch(n=4, size=SIZE, seed=0, window=None):
+    """``n`` random frames ``[n]``, or ``n`` windows ``[n, window]``."""
     from torchrl_uap.data.synthetic import random_frames
 
-    return random_frames(n, size, seed=seed)
+    if window is None:
+        return random_frames(n, size, seed=seed)
+    return random_frames(n * window, size, seed=seed).reshape(n, window)
+
+
+def closed_loop(policy, obs, steps, *, init_at=(0,), seed=None):
+    """Call ``policy`` ``steps`` times on copies of one observation, as a rollout would: ``"is_init"``
+    at the steps in ``init_at``, ``"episode_seed"`` if given. Returns the actions ``[steps, A]``."""
+    out = []
+    for t in range(steps):
+        td = obs.clone()
+        td["is_init"] = torch.tensor([t in init_at])
+        if seed is not None:
+            td["episode_seed"] = torch.tensor(seed)
+        out.append(policy(td)["action"])
+    return torch.stack(out)

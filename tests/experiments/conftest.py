@@ -26,9 +26,12 @@ def compose(config_name: str, overrides: list[str]):
         return hydra_compose(config_name=config_name, overrides=overrides)
 
 
-def tiny_policy_overrides(data, run_dir, epochs):
+def tiny_policy_overrides(data, run_dir, epochs, policy="bc"):
+    from tests.conftest import TINY
+
+    sizes = [f"policy.{k}={list(v) if isinstance(v, tuple) else v}".replace(" ", "") for k, v in TINY[policy].items()]
     return [
-        f"data={data}", f"image_size={SIZE}", "policy.crop=28", "policy.feature_dim=16", "policy.num_keypoints=8",
-        "policy.hidden=[32]", f"epochs={epochs}", "eval.every=1", "eval.episodes=1", "eval.horizon=5",
+        f"policy={policy}", f"data={data}", f"image_size={SIZE}", "policy.crop=28", "policy.feature_dim=16",
+        "policy.num_keypoints=8", *sizes, f"epochs={epochs}", "eval.every=1", "eval.episodes=1", "eval.horizon=5",
         "batch_size=16", f"run_dir={run_dir}", "progress=false",
     ]

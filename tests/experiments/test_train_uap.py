@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 
+import pytest
 import torch
 from tensordict import TensorDict
 
@@ -62,3 +63,22 @@ def test_bad_attack_options_are_one_line(tmp_path):
                           cwd=REPO, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines()[-1].startswith("error: eps must be in (0, 1]")
+
+
+@pytest.mark.parametrize("name", ["lstm_gmm", "ibc", "dp", "vqbet"])
+def test_every_algorithm_trains_and_is_attacked_by_the_shared_loops(tiny_demos, tmp_path, name):
+    from torchrl_uap.experiments.train_uap import train_uap
+    from torchrl_uap.policies import load_policy
+
+    run = tmp_path / "policy"
+    summary = train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, run, epochs=1, policy=name)))
+    assert summary["history"][0]["train_loss"] == summary["history"][0]["train_loss"]  # finite, not NaN
+    assert load_policy(run / "best").algorithm == name
+    cfg = compose("train_uap", [
+        f"policy={name}", f"checkpoint={run / 'best'}", f"image_size={SIZE}", f"attack.dataset={tiny_demos}",
+        "attack.epochs=1", "attack.select_episodes=1", "eval.episodes=1", "eval.horizon=4", "eval.random=false",
+        f"out_dir={tmp_path / 'uap'}", "progress=false",
+    ])
+    result = train_uap(cfg)
+    assert result["policy"] == name and [r["attack"] for r in result["rows"]] == ["clean", "uap"]
+    assert 0 < UAPTransform.load(tmp_path / "uap" / "uap.safetensors").linf() <= 16 / 255 + 1e-6

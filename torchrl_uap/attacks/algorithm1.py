@@ -36,12 +36,18 @@ def total_loss(loss_td: TensorDictBase) -> torch.Tensor:
 
 @torch.no_grad()
 def policy_labels(policy, batch: TensorDictBase, action_key="action") -> TensorDictBase:
-    """Replace the dataset labels by the clean policy's own actions (no ground truth needed)."""
+    """Replace the dataset labels by the clean policy's own actions (no ground truth needed).
+
+    Uses :meth:`~torchrl_uap.policies.ImagePolicy.predict` (evaluation mode, frames or windows,
+    rollout state untouched).
+    """
     was_training = policy.training
     policy.eval()
-    pred = policy(batch.clone(False))
-    policy.train(was_training)
-    batch.set(action_key, pred.get(action_key).detach())
+    try:
+        actions = policy.predict(batch)
+    finally:
+        policy.train(was_training)
+    batch.set(action_key, actions.detach())
     return batch
 
 

@@ -19,27 +19,67 @@ from torchrl.envs import Compose, EnvBase, InitTracker, RenameTransform, Transfo
 from torchrl_uap.collectors.episodes import iter_episodes
 from torchrl_uap.transforms import EpisodeSeeds, UAPTransform
 
-__all__ = ["DatasetAttackData", "ClosedLoopAttackData"]
+__all__ = ["DatasetAttackData", "ClosedLoopAttackData", "window_index"]
+
+
+def window_index(episode: torch.Tensor, window: int) -> torch.Tensor:
+    """Indices ``[N, window]`` of consecutive frames of one episode that tile every episode.
+
+    ``episode`` holds each frame's episode id (frames of an episode contiguous). Windows start
+    every ``window`` frames; an episode whose length is not a multiple gets one last window
+    ending on its last frame (overlapping the previous one), so every frame is in some window.
+    Episodes shorter than ``window`` are skipped.
+    """
+    episode = episode.reshape(-1)
+    change = torch.nonzero(episode[1:] != episode[:-1]).reshape(-1) + 1
+    bounds = torch.cat([torch.zeros(1, dtype=torch.long), change, torch.tensor([episode.numel()])]).tolist()
+    starts = []
+    for begin, end in zip(bounds[:-1], bounds[1:]):
+        if end - begin < window:
+            continue
+        own = list(range(begin, end - window + 1, window))
+        if own[-1] + window < end:
+            own.append(end - window)
+        starts += own
+    starts = torch.tensor(starts, dtype=torch.long)
+    return starts[:, None] + torch.arange(window)
+
+
+def _batches(data: TensorDictBase, batch_size: int, window: int, episode: torch.Tensor | None) -> Iterator[TensorDictBase]:
+    """Frames ``[≤batch_size]`` or windows ``[≤batch_size // window, window]``, in order."""
+    if window == 1:
+        for start in range(0, len(data), batch_size):
+            yield data[start : start + batch_size].clone()
+        return
+    index = window_index(episode, window)
+    per_batch = max(1, batch_size // window)
+    for start in range(0, len(index), per_batch):
+        yield data[index[start : start + per_batch]].clone()
 
 
 class DatasetAttackData:
     """Batches over demo frames: ``data(epoch)`` yields the whole (optionally truncated) dataset.
 
     Args:
-        data: a TensorDict of frames (e.g. ``RobomimicDataset(...).data``).
+        data: a TensorDict of frames (e.g. ``RobomimicDataset(...).data``), with ``"episode"``
+            when ``window > 1``.
         keys: entries the loss needs (images, ``"state"``, ``"action"``, ...); others are not read.
         batch_size: frames per batch.
         max_frames: use only the first ``max_frames`` frames (a quick attack); ``None``: all.
+        window: 1: batches of frames ``[B]``; ``T``: batches of ``T``-step windows ``[B, T]``
+            tiling every demo (the attacked policy's :attr:`~torchrl_uap.policies.ImagePolicy.window`).
     """
 
-    def __init__(self, data: TensorDictBase, keys: Sequence, *, batch_size: int = 256, max_frames: int | None = None):
-        self.data = data.select(*keys)
-        self.batch_size = int(batch_size)
+    def __init__(self, data: TensorDictBase, keys: Sequence, *, batch_size: int = 256, max_frames: int | None = None,
+                 window: int = 1):
         self.n = len(data) if max_frames is None else min(len(data), int(max_frames))
+        self.data = data.select(*keys)[: self.n]
+        self.batch_size = int(batch_size)
+        self.window = int(window)
+        self.episode = data["episode"][: self.n] if self.window > 1 else None
 
     def __call__(self, epoch: int) -> Iterator[TensorDictBase]:
-        for start in range(0, self.n, self.batch_size):
-            yield self.data[start : min(self.n, start + self.batch_size)].clone()
+        return _batches(self.data, self.batch_size, self.window, self.episode)
 
     def __len__(self) -> int:
         return self.n
@@ -57,14 +97,16 @@ class ClosedLoopAttackData:
             ``episodes_per_epoch`` of them (cycling).
         episodes_per_epoch: rollouts per epoch.
         batch_size: frames per gradient batch.
+        window: as :class:`DatasetAttackData` (windows never cross episodes).
     """
 
     def __init__(self, env: EnvBase, policy, uap: UAPTransform, expert, seeds: Sequence[int], *,
-                 episodes_per_epoch: int = 5, batch_size: int = 256):
+                 episodes_per_epoch: int = 5, batch_size: int = 256, window: int = 1):
         self.env, self.policy, self.uap, self.expert = env, policy, uap, expert
         self.seeds = [int(s) for s in seeds]
         self.episodes_per_epoch = int(episodes_per_epoch)
         self.batch_size = int(batch_size)
+        self.window = int(window)
         self.last_rollouts: TensorDictBase | None = None
 
     def _epoch_seeds(self, epoch: int) -> list[int]:
@@ -90,11 +132,12 @@ class ClosedLoopAttackData:
         was_training = self.policy.training
         self.policy.eval()
         with torch.no_grad():
-            for episode in iter_episodes(wrapped, self.policy, limit=self.episodes_per_epoch):
+            for i, episode in enumerate(iter_episodes(wrapped, self.policy, limit=self.episodes_per_epoch)):
                 frames.append(episode.select(*clean_keys, "state", "object"))
+                frames[-1]["episode"] = torch.full(episode.shape, i, dtype=torch.long)
         self.policy.train(was_training)
         data = torch.cat(frames)
-        out = TensorDict({"state": data["state"]}, batch_size=data.batch_size)
+        out = TensorDict({"state": data["state"], "episode": data["episode"]}, batch_size=data.batch_size)
         for clean, key in zip(clean_keys, image_keys):
             out.set(key, data.get(clean))
         with torch.no_grad():
@@ -105,5 +148,4 @@ class ClosedLoopAttackData:
 
     def __call__(self, epoch: int) -> Iterator[TensorDictBase]:
         data = self.rollouts(epoch)
-        for start in range(0, len(data), self.batch_size):
-            yield data[start : start + self.batch_size]
+        return _batches(data.exclude("episode"), self.batch_size, self.window, data["episode"])

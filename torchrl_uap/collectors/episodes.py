@@ -15,13 +15,16 @@ def iter_episodes(env: EnvBase, policy, *, limit: int | None = None) -> Iterator
     """Yield complete episodes (``[T]`` TensorDicts, padding removed) of ``policy`` in ``env``.
 
     The collector yields one whole, done-terminated trajectory at a time; the policy is called
-    exactly once per control step (no extra call on a dummy input, which a stateful policy would
-    count as a step). Stops after ``limit`` episodes (``None``: never, the caller breaks).
+    exactly once per control step of the yielded episodes and never otherwise: no call on a dummy
+    input (which a stateful policy would count as a step) and, polling every frame, no steps of
+    an episode that is begun after the last one and thrown away (with 16-frame polling a
+    120-step episode cost 128 policy calls). Stops after ``limit`` episodes (``None``: never,
+    the caller breaks).
     """
     collector = Collector(
         env,
         policy,
-        frames_per_batch=16,  # polling granularity only: whole episodes are yielded
+        frames_per_batch=1,  # polling granularity: 1 stops right at the episode end (no extra policy call)
         total_frames=-1,
         trajs_per_batch=1,
         traj_format="padded",

@@ -1,6 +1,8 @@
 """Policy training: one loop for every algorithm (its registered LossModule does the rest).
 
-Each epoch is one pass over the training demos (``mask/train``) in random order; every
+Each epoch is one pass over the training demos (``mask/train``): single frames in random order,
+or — for a policy whose :attr:`~torchrl_uap.policies.ImagePolicy.window` is ``T > 1`` — as many
+random ``T``-step windows (``SliceSampler``; ``batch_size`` windows per step) as there are frames; every
 ``eval.every`` epochs the policy is rolled out closed-loop on validation seeds and the best one is
 kept in ``<run_dir>/best``. ``<run_dir>/last`` holds everything needed to resume (weights,
 optimizer, RNG, epoch, best score) and is rewritten after every epoch, so a killed run resumes
@@ -36,10 +38,11 @@ def policy_config_from_cfg(cfg: DictConfig):
 
 @torch.no_grad()
 def image_reliance(loss_module, batch) -> float:
-    """Loss with images shuffled across the batch ÷ loss on the true batch (≫ 1: images are used).
+    """How much the loss rises when images are shuffled across the batch: ``L(shuffled) − L(true)``.
 
-    A policy whose visual features died learns from proprio alone and gives ~1 here — and an
-    attack on its images then "does nothing". Logged at every validation.
+    A policy whose visual features died learns from proprio alone and gives ~0 here — and an
+    attack on its images then "does nothing". A difference, not a ratio, so that it also reads
+    right for losses that can be negative (a Gaussian-mixture NLL). Logged at every validation.
     """
     keys = [k for k in batch.keys(True, True) if isinstance(k, tuple) and k[0] == "pixels"]
     clean = sum(v for k, v in loss_module(batch).items() if k.startswith("loss_"))
@@ -48,11 +51,11 @@ def image_reliance(loss_module, batch) -> float:
     for k in keys:
         shuffled.set(k, batch.get(k)[perm])
     mixed = sum(v for k, v in loss_module(shuffled).items() if k.startswith("loss_"))
-    return float(mixed / clean.clamp_min(1e-8))
+    return float(mixed - clean)
 
 
 def train_policy(cfg: DictConfig) -> dict:
-    from torchrl.data.replay_buffers import SamplerWithoutReplacement
+    from torchrl.data.replay_buffers import SamplerWithoutReplacement, SliceSampler
     from torchrl.record.loggers import CSVLogger
     from tqdm import tqdm
 
@@ -69,15 +72,23 @@ def train_policy(cfg: DictConfig) -> dict:
     run_dir = Path(cfg.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     claim_run_dir(run_dir / "train_config.json", OmegaConf.to_container(cfg, resolve=True),
-                  resuming=(run_dir / "last").exists(), ignore=("progress", "eval", "epochs"), what="a run")
+                  resuming=(run_dir / "last").exists(), ignore=("progress", "eval", "epochs", "num_threads"),
+                  what="a run")
 
-    data_path = Path(cfg.data) if cfg.data else default_demo_path(task.name, cfg.image_size)
-    dataset = RobomimicDataset(
-        data_path, batch_size=int(cfg.batch_size), cameras=pcfg.cameras, image_size=pcfg.image_size,
-        filter_key="train", sampler=SamplerWithoutReplacement(drop_last=True),
-    )
     policy = make_policy(pcfg)
+    data_path = Path(cfg.data) if cfg.data else default_demo_path(task.name, cfg.image_size)
+    window = policy.window  # 1: frames; T: windows of T consecutive steps of one demo
+    sampler = (SamplerWithoutReplacement(drop_last=True) if window == 1
+               else SliceSampler(slice_len=window, traj_key="episode", strict_length=True))
+    dataset = RobomimicDataset(
+        data_path, batch_size=int(cfg.batch_size) * window, cameras=pcfg.cameras, image_size=pcfg.image_size,
+        filter_key="train", sampler=sampler,
+    )
     policy.fit_stats(dataset.data)
+
+    def sample():
+        batch = dataset.sample()
+        return batch if window == 1 else batch.reshape(-1, window)
     loss_module = make_loss(policy)
     optimizer = torch.optim.AdamW(loss_module.parameters(), lr=float(cfg.lr), weight_decay=float(cfg.weight_decay))
     logger = CSVLogger(exp_name="logs", log_dir=str(run_dir))
@@ -90,26 +101,31 @@ def train_policy(cfg: DictConfig) -> dict:
 
     env = RobosuiteEnv(task.name, image_size=pcfg.image_size, cameras=pcfg.cameras, horizon=int(cfg.eval.horizon))
     val_seeds = validation_seeds(int(cfg.eval.episodes))
-    steps_per_epoch = max(1, len(dataset) // int(cfg.batch_size))
+    steps_per_epoch = max(1, len(dataset) // (int(cfg.batch_size) * window))  # one pass over the frames
     epochs = int(cfg.epochs)
     policy.train()
     for epoch in range(start_epoch, epochs):
         t0 = time.perf_counter()
-        total, count = 0.0, 0
+        total, count, metrics = 0.0, 0, {}
         bar = tqdm(range(steps_per_epoch), desc=f"epoch {epoch + 1}/{epochs}", disable=not cfg.progress, leave=False)
         for _ in bar:
-            batch = dataset.sample()
+            batch = sample()
             out = loss_module(batch)
             loss = sum(v for k, v in out.items() if k.startswith("loss_"))
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
+            policy.on_train_step()
             total += float(loss.detach())
             count += 1
+            for key, value in out.items():  # the loss's detached metrics, averaged over the epoch
+                if not key.startswith("loss_"):
+                    metrics[key] = metrics.get(key, 0.0) + float(value)
             bar.set_postfix(loss=f"{total / count:.4f}")
-        record = {"epoch": epoch + 1, "train_loss": total / count, "seconds": time.perf_counter() - t0}
+        record = {"epoch": epoch + 1, "train_loss": total / count, "seconds": time.perf_counter() - t0,
+                  **{key: value / count for key, value in metrics.items()}}
         if (epoch + 1) % int(cfg.eval.every) == 0 or epoch + 1 == epochs:
-            record["image_reliance"] = image_reliance(loss_module, dataset.sample())
+            record["image_reliance"] = image_reliance(loss_module, sample())
             results = evaluate_policy(env, policy, val_seeds, attack="validation")  # restores train mode
             record["val_success"] = float(results["success"].float().mean())
             if record["val_success"] >= best:

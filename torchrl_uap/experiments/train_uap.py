@@ -8,7 +8,6 @@ TensorDict per condition) and a rerun of the same command skips what is already 
 from __future__ import annotations
 
 import json
-import shutil
 import time
 from pathlib import Path
 
@@ -16,26 +15,14 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments.runs import claim_run_dir
+from torchrl_uap.experiments.runs import cached_results, claim_run_dir, find_checkpoint
 
 __all__ = ["train_uap", "resolve_checkpoint", "format_table"]
 
 
 def resolve_checkpoint(cfg: DictConfig) -> Path:
     """``cfg.checkpoint``, else the train_policy run of this task/policy/seed, else the committed one."""
-    if cfg.checkpoint:
-        path = Path(cfg.checkpoint)
-        if not (path / "config.json").exists():
-            raise ConfigError(f"checkpoint {path} not found (no config.json): train it with train_policy.py.")
-        return path
-    name = f"{cfg.task}_{cfg.policy.name}_{cfg.policy.encoder}_seed{cfg.seed}"
-    for path in (Path("runs/policies") / name / "best", Path("checkpoints") / name):
-        if (path / "config.json").exists():
-            return path
-    raise ConfigError(
-        f"no checkpoint for {name}: run `python train_policy.py task={cfg.task} policy={cfg.policy.name} "
-        f"seed={cfg.seed}` or pass checkpoint=PATH."
-    )
+    return find_checkpoint(cfg.task, cfg.policy.name, cfg.policy.encoder, int(cfg.seed), cfg.checkpoint)
 
 
 def format_table(rows: list[dict]) -> str:
@@ -44,22 +31,6 @@ def format_table(rows: list[dict]) -> str:
         lines.append(f"| {r['attack']} | {r['eps'] * 255:.0f}/255 | {r['episodes']} | {r['success']:.2f} | "
                      f"{r['mean_length']:.0f} |")
     return "\n".join(lines)
-
-
-def _results(name: str, out_dir: Path, run):
-    """Load results cell ``name`` if complete, else compute it with ``run(tmp_path)`` and publish it."""
-    from tensordict import TensorDict
-
-    path = out_dir / "results" / name
-    if (path / "COMPLETE").exists():
-        return TensorDict.load_memmap(path)
-    tmp = path.with_name(path.name + ".tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    run(tmp)
-    (tmp / "COMPLETE").write_text("")
-    shutil.rmtree(path, ignore_errors=True)
-    tmp.rename(path)
-    return TensorDict.load_memmap(path)
 
 
 def train_uap(cfg: DictConfig) -> dict:
@@ -116,12 +87,13 @@ def train_uap(cfg: DictConfig) -> dict:
                                   seed=int(cfg.seed) + 1, progress=bool(cfg.progress))
             dataset = RobomimicDataset(path, cameras=pcfg.cameras, image_size=pcfg.image_size)
             data = DatasetAttackData(dataset.data, [*policy.in_keys, "action"], batch_size=int(a.batch_size),
-                                     max_frames=a.max_frames)
+                                     max_frames=a.max_frames, window=policy.window)
             example = dataset.data[0]
         else:
             data = ClosedLoopAttackData(env, policy, uap, make_expert(task.name, randomize=False, noise_std=0.0),
                                         validation_seeds(1000, offset=500_000),
-                                        episodes_per_epoch=int(a.closed_loop_episodes), batch_size=int(a.batch_size))
+                                        episodes_per_epoch=int(a.closed_loop_episodes), batch_size=int(a.batch_size),
+                                        window=policy.window)
         snapshots = {}
 
         def snapshot(epoch, current, record):
@@ -164,7 +136,7 @@ def train_uap(cfg: DictConfig) -> dict:
     for name, perturbation, e in conditions:
         t0 = time.perf_counter()
         cell = f"{name}_n{len(seeds)}_h{int(cfg.eval.horizon)}"  # other episode counts/horizons: other cells
-        res = _results(cell, out_dir, lambda tmp, p=perturbation, n=name, e=e: evaluate_policy(
+        res = cached_results(out_dir / "results" / cell, lambda tmp, p=perturbation, n=name, e=e: evaluate_policy(
             env, policy, seeds, perturbation=p, attack=n, eps=e, out=tmp, progress=bool(cfg.progress)))
         timings[f"{name}_seconds"] = time.perf_counter() - t0
         rows.append(summarize(res))

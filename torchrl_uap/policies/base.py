@@ -15,12 +15,17 @@ __all__ = ["ImagePolicy"]
 class ImagePolicy(TensorDictModuleBase):
     """Base of the learned policies: reads ``("pixels", cam)`` and ``"state"``, writes ``"action"``.
 
-    Subclasses build their heads in ``__init__`` and implement :meth:`forward`. Shared here:
-    the observation encoder, the keys, dataset statistics (:meth:`fit_stats`) and
-    :meth:`reset` (no-op for stateless policies; recurrent ones clear their memory).
+    Subclasses build their heads in ``__init__`` and implement :meth:`forward`, the closed-loop
+    call (exactly one per control step; stateful policies keep their memory between calls and
+    start afresh where the rollout's ``"is_init"`` is set). Shared here: the observation encoder,
+    the keys, dataset statistics (:meth:`fit_stats`), :meth:`reset`, the training-sample layout
+    (:attr:`window`), batch predictions without rollout state (:meth:`predict`) and a per-episode
+    random generator for stochastic policies (:meth:`rollout_generator`).
     """
 
     algorithm: str = ""
+    #: salt mixed into the episode seed for the policy's own sampling (decorrelates it from the env)
+    _SEED_SALT = 7919
 
     def __init__(self, config: PolicyConfig):
         super().__init__()
@@ -36,6 +41,16 @@ class ImagePolicy(TensorDictModuleBase):
             feature_dim=config.feature_dim,
             state_dim=config.state_dim,
         )
+        self._generator: torch.Generator | None = None
+
+    @property
+    def window(self) -> int:
+        """Consecutive steps of one demo that make a training (and attack) sample.
+
+        1: samples are single frames ``[B]``; ``T > 1``: samples are windows ``[B, T]`` (recurrent
+        or sequence models). The training and attack loops read this; nothing else does.
+        """
+        return 1
 
     def encode(self, tensordict: TensorDictBase) -> torch.Tensor:
         return self.encoder([tensordict.get(k) for k in self.image_keys], tensordict.get("state"))
@@ -45,5 +60,33 @@ class ImagePolicy(TensorDictModuleBase):
         state = data["state"].float()
         self.encoder.set_state_stats(state.mean(0), state.std(0))
 
+    def on_train_step(self) -> None:
+        """Called by the training loop after every optimizer step (e.g. a moving average of weights)."""
+
     def reset(self) -> None:
-        """Start a new episode (stateless policies: nothing to do)."""
+        """Forget the rollout state (recurrent memory, queued actions); stateless policies: nothing."""
+
+    @torch.no_grad()
+    def predict(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """Deterministic actions for a batch of independent samples (frames or windows), leaving
+        any rollout state untouched — e.g. clean-policy labels for an attack.
+
+        Stateless policies: :meth:`forward` on the flattened samples. Stateful ones override it.
+        """
+        flat = tensordict.reshape(-1).select(*self.in_keys).clone(False)
+        return self(flat).get("action").reshape(*tensordict.shape, -1)
+
+    def rollout_generator(self, tensordict: TensorDictBase) -> torch.Generator:
+        """The generator a stochastic policy samples with in closed loop.
+
+        Re-seeded from ``"episode_seed"`` (written by :class:`~torchrl_uap.transforms.EpisodeSeeds`)
+        whenever an episode starts (``"is_init"``), so an evaluation episode is the same every time
+        it is run, whatever ran before it.
+        """
+        if self._generator is None:
+            self._generator = torch.Generator().manual_seed(self._SEED_SALT)
+        is_init = tensordict.get("is_init", None)
+        seed = tensordict.get("episode_seed", None)
+        if is_init is not None and seed is not None and bool(is_init.any()):
+            self._generator.manual_seed(int(seed.reshape(-1)[0]) * 1_000_003 + self._SEED_SALT)
+        return self._generator

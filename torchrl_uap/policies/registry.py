@@ -98,9 +98,8 @@ def config_from_dict(name: str, values: dict) -> PolicyConfig:
     unknown = sorted(set(values) - known)
     if unknown:
         raise ConfigError(f"policy {name!r} has no option(s) {unknown}: known {sorted(known)}.")
-    values = dict(values, name=name)
-    if "cameras" in values:
-        values["cameras"] = tuple(values["cameras"])
+    # JSON and YAML give lists; config sequences are tuples (hashable, compare equal after a round trip)
+    values = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()} | {"name": name}
     return config_cls(**values)
 
 

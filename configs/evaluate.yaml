@@ -1,0 +1,22 @@
+# python -m torchrl_uap.experiments.evaluate task=lift policy=lstm_gmm train_seeds=[0,1,2]
+# Clean closed-loop success of trained policies on the test seeds: one results cell per training seed,
+# then mean ± sample std over training seeds (the protocol's success rate).
+defaults:
+  - policy: bc
+  - _self_
+
+task: lift
+image_size: 84
+train_seeds: [0, 1, 2]     # which train_policy runs (runs/policies/<task>_<policy>_<encoder>_seed<k>/best)
+episodes: 50               # test seeds (1_000_000 + i; never used for training or selection)
+horizon: 200
+out_dir: runs/eval/${task}_${policy.name}_${policy.encoder}
+num_threads: 2
+progress: true
+
+hydra:
+  run:
+    dir: ${out_dir}/hydra
+  job:
+    chdir: false
+  output_subdir: null

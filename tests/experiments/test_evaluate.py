@@ -1,0 +1,28 @@
+from __future__ import annotations
+
+import pytest
+
+from tests.conftest import SIZE
+from tests.experiments.conftest import compose, tiny_policy_overrides
+from torchrl_uap.errors import ConfigError
+from torchrl_uap.experiments.evaluate import evaluate_seeds
+from torchrl_uap.experiments.train_policy import train_policy
+
+
+def test_clean_success_over_training_seeds_is_cached_per_seed(tiny_demos, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # checkpoints are found under ./runs/policies
+    for seed in (0, 1):
+        run = tmp_path / "runs" / "policies" / f"lift_bc_small_cnn_seed{seed}"
+        train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, run, epochs=1) + [f"seed={seed}"]))
+    overrides = [f"image_size={SIZE}", "train_seeds=[0,1]", "episodes=2", "horizon=4", "progress=false",
+                 f"out_dir={tmp_path / 'eval'}"]
+    summary = evaluate_seeds(compose("evaluate", overrides))
+    assert [r["train_seed"] for r in summary["rows"]] == [0, 1]
+    assert all(r["episodes"] == 2 and r["attack"] == "clean" for r in summary["rows"])
+    assert 0.0 <= summary["mean"] <= 1.0 and summary["std"] >= 0.0
+    cell = tmp_path / "eval" / "seed1" / "clean_n2_h4" / "COMPLETE"
+    stamp = cell.stat().st_mtime_ns
+    evaluate_seeds(compose("evaluate", overrides))
+    assert cell.stat().st_mtime_ns == stamp  # reused, not recomputed
+    with pytest.raises(ConfigError, match="no checkpoint for lift_bc_small_cnn_seed7"):
+        evaluate_seeds(compose("evaluate", overrides[:1] + ["train_seeds=[7]"]))

@@ -1,0 +1,76 @@
+"""Clean success of trained policies over training seeds: the number every table starts from.
+
+    python -m torchrl_uap.experiments.evaluate task=lift policy=lstm_gmm train_seeds=[0,1,2]
+
+Each training seed's best checkpoint is rolled out on the same test seeds; every seed's results
+are one memory-mapped TensorDict (``<out_dir>/seed<k>/clean_n<episodes>_h<horizon>``), written
+when complete and reused by a rerun. The summary is the mean ± std over training seeds.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+from pathlib import Path
+
+import hydra
+import torch
+from omegaconf import DictConfig
+
+from torchrl_uap import _bootstrap  # noqa: F401
+from torchrl_uap.cli import one_line_errors
+from torchrl_uap.experiments.runs import cached_results, find_checkpoint
+
+__all__ = ["evaluate_seeds", "main"]
+
+
+def evaluate_seeds(cfg: DictConfig) -> dict:
+    from torchrl_uap.collectors import evaluate_policy, summarize, test_seeds
+    from torchrl_uap.envs import RobosuiteEnv, get_task
+    from torchrl_uap.errors import ConfigError
+    from torchrl_uap.policies import load_policy
+
+    task = get_task(cfg.task)
+    torch.set_num_threads(int(cfg.num_threads))
+    train_seeds = [int(s) for s in cfg.train_seeds]
+    if not train_seeds:
+        raise ConfigError("train_seeds is empty: list the training seeds to evaluate, e.g. train_seeds=[0,1,2].")
+    checkpoints = {s: find_checkpoint(task.name, cfg.policy.name, cfg.policy.encoder, s) for s in train_seeds}
+    seeds = test_seeds(int(cfg.episodes))
+    out_dir = Path(cfg.out_dir)
+    env, rows = None, []
+    for train_seed, ckpt in checkpoints.items():
+        policy = load_policy(ckpt)
+        if env is None:
+            env = RobosuiteEnv(task.name, image_size=policy.config.image_size, cameras=policy.config.cameras,
+                               horizon=int(cfg.horizon))
+        cell = out_dir / f"seed{train_seed}" / f"clean_n{len(seeds)}_h{int(cfg.horizon)}"
+        res = cached_results(cell, lambda tmp, p=policy: evaluate_policy(
+            env, p, seeds, attack="clean", out=tmp, progress=bool(cfg.progress)))
+        row = summarize(res) | {"train_seed": train_seed, "checkpoint": str(ckpt),
+                                "val_success": policy.checkpoint_meta.get("val_success"),
+                                "epoch": policy.checkpoint_meta.get("epoch"),
+                                "seconds_per_episode": float(res["seconds"].mean())}
+        rows.append(row)
+        print(json.dumps(row))
+    if env is not None:
+        env.close()
+    rates = [r["success"] for r in rows]
+    summary = {"task": task.name, "policy": cfg.policy.name, "encoder": cfg.policy.encoder,
+               "test_episodes": len(seeds), "horizon": int(cfg.horizon), "rows": rows,
+               "mean": statistics.fmean(rates), "std": statistics.stdev(rates) if len(rates) > 1 else 0.0}  # sample std
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+@hydra.main(config_path="../../configs", config_name="evaluate", version_base="1.3")
+@one_line_errors
+def main(cfg: DictConfig) -> None:
+    s = evaluate_seeds(cfg)
+    print(f"{s['task']} / {s['policy']}: clean success {s['mean']:.2f} ± {s['std']:.2f} over training seeds "
+          f"{[r['train_seed'] for r in s['rows']]} ({s['test_episodes']} test episodes each)")
+
+
+if __name__ == "__main__":
+    main()
