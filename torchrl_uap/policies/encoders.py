@@ -175,7 +175,11 @@ class ObservationEncoder(nn.Module):
         self.state_mean.copy_(mean)
         self.state_std.copy_(std.clamp_min(1e-3))
 
-    def forward(self, images: Sequence[torch.Tensor], state: torch.Tensor) -> torch.Tensor:
+    def parts(self, images: Sequence[torch.Tensor], state: torch.Tensor) -> list[torch.Tensor]:
+        """Per-camera features, then the normalised proprio (token-based policies keep them apart)."""
         feats = [enc(img) for enc, img in zip(self.encoders, images)]
         feats.append((state - self.state_mean) / self.state_std)
-        return torch.cat(feats, -1)
+        return feats
+
+    def forward(self, images: Sequence[torch.Tensor], state: torch.Tensor) -> torch.Tensor:
+        return torch.cat(self.parts(images, state), -1)

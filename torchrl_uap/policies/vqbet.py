@@ -162,9 +162,7 @@ class VQBeTPolicy(ActionChunking, MinMaxActions, ImagePolicy):
         cfg = self.config
         b, n = obs.shape
         flat = obs.reshape(-1)
-        enc = self.encoder
-        cams = [e(flat.get(k)) for e, k in zip(enc.encoders, self.image_keys)]
-        state = (flat.get("state") - enc.state_mean) / enc.state_std
+        *cams, state = self.encoder.parts([flat.get(k) for k in self.image_keys], flat.get("state"))
         tokens = [proj(f) for proj, f in zip(self.camera_proj, cams)] + [self.state_proj(state)]
         per_step = torch.stack([*tokens, self.query.reshape(1, -1).expand(b * n, -1)], 1)  # [b·n, per_step, d]
         seq = per_step.reshape(b, n * self.per_step, -1)
