@@ -1,4 +1,5 @@
 # python -m torchrl_uap.experiments.evaluate task=lift policy=lstm_gmm train_seeds=[0,1,2]
+# python -m torchrl_uap.experiments.evaluate task=lift policy=dp +policy_overrides.inference=ddpm out_dir=runs/eval/lift_dp_ddpm
 # Clean closed-loop success of trained policies on the test seeds: one results cell per training seed,
 # then mean ± sample std over training seeds (the protocol's success rate).
 defaults:
@@ -10,7 +11,8 @@ image_size: 84
 train_seeds: [0, 1, 2]     # which train_policy runs (runs/policies/<task>_<policy>_<encoder>_seed<k>/best)
 episodes: 50               # test seeds (1_000_000 + i; never used for training or selection)
 horizon: 200
-out_dir: runs/eval/${task}_${policy.name}_${policy.encoder}
+policy_overrides: {}       # inference-time options of the loaded checkpoints, e.g. +policy_overrides.inference=ddpm
+out_dir: runs/eval/${task}_${policy.name}_${policy.encoder}   # give overrides their own out_dir
 num_threads: 2
 progress: true
 

@@ -55,3 +55,41 @@ def test_results_format_and_one_call_per_step(tmp_path):
     # the caller's transform was cloned, not attached: it can still be used elsewhere
     assert uap.parent is None
     env.close()
+
+
+class FailOnSeed(TensorDictModuleBase):
+    """A policy whose ``step``-th call in the episode of ``seed`` raises, as a MuJoCo instability would."""
+
+    def __init__(self, policy, seed, step=2):
+        super().__init__()
+        self.policy, self.seed, self.step, self.t = policy, seed, step, 0
+        self.in_keys, self.out_keys = policy.in_keys, policy.out_keys
+
+    def forward(self, td):
+        self.t = 0 if bool(td["is_init"].reshape(-1)[0]) else self.t + 1
+        if int(td["episode_seed"].reshape(-1)[0]) == self.seed and self.t == self.step:
+            raise FloatingPointError("simulated instability")
+        return self.policy(td)
+
+
+def test_an_exception_fails_only_its_episode_and_is_recorded(tmp_path):
+    env = RobosuiteEnv("lift", image_size=SIZE, horizon=5)
+    res = evaluate_policy(env, FailOnSeed(tiny_policy(), seed=22), [21, 22, 23], out=tmp_path / "r", keep_frames=2)
+    assert res["seed"].tolist() == [21, 22, 23]
+    assert res["failed"].tolist() == [False, True, False]
+    assert res["length"].tolist() == [5, 0, 5] and not bool(res["success"][1])
+    back = TensorDict.load_memmap(tmp_path / "r")
+    assert back.get_non_tensor("errors") == {"22": "FloatingPointError: simulated instability"}
+    assert summarize(back)["failed"] == 1
+    # the first two episodes' images were kept (the failed one has none): uint8 HWC per camera
+    from torchrl_uap.collectors import load_frames
+
+    frames = load_frames(tmp_path / "r")
+    assert list(frames) == [21]
+    cam = frames[21]["pixels", "agentview"]
+    assert cam.dtype == torch.uint8 and tuple(cam.shape) == (5, SIZE, SIZE, 3)
+    import pytest
+
+    with pytest.raises(RuntimeError, match="every episode failed"):
+        evaluate_policy(env, FailOnSeed(tiny_policy(), seed=22, step=0), [22])
+    env.close()

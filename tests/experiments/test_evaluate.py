@@ -26,3 +26,5 @@ def test_clean_success_over_training_seeds_is_cached_per_seed(tiny_demos, tmp_pa
     assert cell.stat().st_mtime_ns == stamp  # reused, not recomputed
     with pytest.raises(ConfigError, match="no checkpoint for lift_bc_small_cnn_seed7"):
         evaluate_seeds(compose("evaluate", overrides[:1] + ["train_seeds=[7]"]))
+    with pytest.raises(ConfigError, match="has no option"):  # inference-time overrides are checked by name
+        evaluate_seeds(compose("evaluate", overrides + ["+policy_overrides.samples=3"]))

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import pytest
 import torch
 
 from tests.conftest import closed_loop, image_batch, tiny_policy
@@ -82,3 +83,15 @@ def test_checkpoint_round_trip_keeps_ema_and_action_statistics(tmp_path):
     a = policy.sample(cond, torch.Generator().manual_seed(3))
     b = back.sample(cond, torch.Generator().manual_seed(3))
     assert torch.equal(a, b)
+
+
+def test_a_checkpoint_loads_with_the_other_sampler_but_not_another_architecture(tmp_path):
+    from torchrl_uap.errors import ConfigError
+
+    path = save_policy(_fitted(), tmp_path / "ckpt")
+    ddpm = load_policy(path, overrides={"inference": "ddpm"})
+    assert ddpm.config.inference == "ddpm" and type(ddpm.sampler).__name__ == "DDPMScheduler"
+    with pytest.raises(ConfigError, match="does not match"):
+        load_policy(path, overrides={"down_dims": (8, 16)})
+    with pytest.raises(ConfigError, match="no option"):
+        load_policy(path, overrides={"sampler": "ddpm"})

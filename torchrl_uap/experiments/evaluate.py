@@ -15,7 +15,7 @@ from pathlib import Path
 
 import hydra
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap import _bootstrap  # noqa: F401
 from torchrl_uap.cli import one_line_errors
@@ -39,24 +39,29 @@ def evaluate_seeds(cfg: DictConfig) -> dict:
     seeds = test_seeds(int(cfg.episodes))
     out_dir = Path(cfg.out_dir)
     env, rows = None, []
+    extra = cfg.get("policy_overrides")
+    overrides = OmegaConf.to_container(extra, resolve=True) if extra is not None else {}
     for train_seed, ckpt in checkpoints.items():
-        policy = load_policy(ckpt)
+        policy = load_policy(ckpt, overrides=overrides)
         if env is None:
             env = RobosuiteEnv(task.name, image_size=policy.config.image_size, cameras=policy.config.cameras,
                                horizon=int(cfg.horizon))
         cell = out_dir / f"seed{train_seed}" / f"clean_n{len(seeds)}_h{int(cfg.horizon)}"
         res = cached_results(cell, lambda tmp, p=policy: evaluate_policy(
-            env, p, seeds, attack="clean", out=tmp, progress=bool(cfg.progress)))
+            env, p, seeds, attack="clean", out=tmp, progress=bool(cfg.progress)),
+            identity={"attack": "clean", "seeds": seeds, "policy_overrides": overrides},
+            inputs=[ckpt / "model.safetensors"])
         row = summarize(res) | {"train_seed": train_seed, "checkpoint": str(ckpt),
                                 "val_success": policy.checkpoint_meta.get("val_success"),
                                 "epoch": policy.checkpoint_meta.get("epoch"),
-                                "seconds_per_episode": float(res["seconds"].mean())}
+                                "seconds_per_episode": float(res["seconds"].mean()),
+                                "seconds_per_step": float(res["seconds"].sum() / res["length"].sum().clamp(min=1))}
         rows.append(row)
         print(json.dumps(row))
     if env is not None:
         env.close()
     rates = [r["success"] for r in rows]
-    summary = {"task": task.name, "policy": cfg.policy.name, "encoder": cfg.policy.encoder,
+    summary = {"task": task.name, "policy": cfg.policy.name, "encoder": cfg.policy.encoder, "policy_overrides": overrides,
                "test_episodes": len(seeds), "horizon": int(cfg.horizon), "rows": rows,
                "mean": statistics.fmean(rates), "std": statistics.stdev(rates) if len(rates) > 1 else 0.0}  # sample std
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
 import shutil
-from collections.abc import Callable
+import socket
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from torchrl_uap.errors import ConfigError
 
-__all__ = ["claim_run_dir", "cached_results", "find_checkpoint"]
+__all__ = ["claim_run_dir", "cached_results", "is_complete", "find_checkpoint", "file_digest", "CellLock"]
 
 
 def claim_run_dir(cfg_file: Path, settings: dict, *, resuming: bool, ignore: tuple[str, ...], what: str) -> None:
@@ -47,21 +50,141 @@ def find_checkpoint(task: str, policy: str, encoder: str, seed: int, checkpoint:
     )
 
 
-def cached_results(path: Path, run: Callable[[Path], object]):
+def file_digest(path: str | os.PathLike) -> str:
+    """Short SHA-256 of a file: what identifies a checkpoint or a perturbation inside a cell's identity."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()[:16]
+
+
+def cell_identity(identity: dict | None, inputs: Sequence[str | os.PathLike]) -> dict | None:
+    """``identity`` plus the digest of every input file (checkpoint weights, perturbation)."""
+    if identity is None and not inputs:
+        return None
+    return json.loads(json.dumps({**(identity or {}), "inputs": {str(p): file_digest(p) for p in inputs}}))
+
+
+def _load_complete(path: Path, identity: dict | None, inputs: Sequence[str | os.PathLike] = ()):
+    """The stored cell, or ``None`` (with the reason printed) when it is missing, stale or corrupt."""
+    from tensordict import TensorDict
+
+    if not (path / "COMPLETE").exists():
+        return None
+    if identity is not None:
+        stored_file = path / "identity.json"
+        if not stored_file.exists():
+            # written before cells carried identities: keep it only if it is newer than all its inputs
+            newest = max((os.path.getmtime(p) for p in inputs), default=0.0)
+            if (path / "COMPLETE").stat().st_mtime < newest:
+                print(f"{path}: older than its checkpoint/perturbation: recomputing")
+                return None
+            stored_file.write_text(json.dumps(identity, indent=2))
+        try:
+            stored = json.loads(stored_file.read_text())
+        except (OSError, json.JSONDecodeError):
+            stored = None
+        if stored != identity:
+            print(f"{path}: stored for other inputs (checkpoint, perturbation or seeds changed): recomputing")
+            return None
+    try:
+        return TensorDict.load_memmap(path)
+    except Exception as err:  # a truncated or hand-edited cell: redo it rather than fail the study
+        print(f"{path}: unreadable ({type(err).__name__}: {err}): recomputing")
+        return None
+
+
+def cached_results(path: Path, run: Callable[[Path], object], identity: dict | None = None,
+                   inputs: Sequence[str | os.PathLike] = ()):
     """The results TensorDict at ``path`` if complete, else ``run(tmp)`` writes it and it is published.
 
     ``run`` memmaps its results into the temporary directory it is given; only a finished cell
     is renamed into place (with a ``COMPLETE`` marker), so a kill never leaves half a cell.
+    ``identity`` (JSON-able: seeds, horizon, …) and the digests of the ``inputs`` files (checkpoint
+    weights, perturbation) are stored beside the results; a complete cell whose identity differs —
+    the checkpoint was retrained, say — or that no longer loads is computed again, not reused.
     """
     from tensordict import TensorDict
 
     path = Path(path)
-    if (path / "COMPLETE").exists():
-        return TensorDict.load_memmap(path)
+    identity = cell_identity(identity, inputs)
+    done = _load_complete(path, identity, inputs)
+    if done is not None:
+        return done
     tmp = path.with_name(path.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     run(tmp)
+    if identity is not None:
+        (tmp / "identity.json").write_text(json.dumps(identity, indent=2))
     (tmp / "COMPLETE").write_text("")
     shutil.rmtree(path, ignore_errors=True)
     tmp.rename(path)
     return TensorDict.load_memmap(path)
+
+
+def is_complete(path: Path, identity: dict | None = None, inputs: Sequence[str | os.PathLike] = ()) -> bool:
+    """Whether :func:`cached_results` would reuse the cell at ``path``."""
+    return _load_complete(Path(path), cell_identity(identity, inputs), inputs) is not None
+
+
+class CellLock:
+    """An exclusive claim on a cell (or a perturbation) by one process, so that several workers
+    running the same study never compute the same thing twice.
+
+    The claim is a ``<path>.lock`` file created with ``O_EXCL`` holding the owner's host and pid; a
+    claim whose process is gone (a killed worker) is stale and taken over.
+
+    Examples:
+        >>> import tempfile, pathlib
+        >>> cell = pathlib.Path(tempfile.mkdtemp()) / "cell"
+        >>> with CellLock(cell) as mine:
+        ...     mine, CellLock(cell).acquire()
+        (True, False)
+    """
+
+    def __init__(self, path: str | os.PathLike):
+        self.file = Path(str(path) + ".lock")
+        self.held = False
+
+    def _owner_alive(self) -> bool:
+        try:
+            host, pid = self.file.read_text().split(":")
+        except (OSError, ValueError):
+            return False  # unreadable: treat as stale (its writer died between create and write)
+        if host != socket.gethostname():
+            return True  # another machine's worker: cannot check, assume alive
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            return True
+        return True
+
+    def acquire(self) -> bool:
+        self.file.parent.mkdir(parents=True, exist_ok=True)
+        for _ in range(2):
+            try:
+                fd = os.open(self.file, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            except FileExistsError:
+                if self._owner_alive():
+                    return False
+                self.file.unlink(missing_ok=True)  # stale claim of a dead worker
+                continue
+            with os.fdopen(fd, "w") as f:
+                f.write(f"{socket.gethostname()}:{os.getpid()}")
+            self.held = True
+            return True
+        return False
+
+    def release(self) -> None:
+        if self.held:
+            self.file.unlink(missing_ok=True)
+            self.held = False
+
+    def __enter__(self) -> bool:
+        return self.acquire()
+
+    def __exit__(self, *exc) -> None:
+        self.release()

@@ -17,7 +17,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.experiments.runs import cached_results, claim_run_dir, find_checkpoint
 
-__all__ = ["train_uap", "resolve_checkpoint", "format_table"]
+__all__ = ["train_uap", "craft_selected_uap", "check_attack_cfg", "resolve_checkpoint", "format_table"]
 
 
 def resolve_checkpoint(cfg: DictConfig) -> Path:
@@ -33,23 +33,103 @@ def format_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def train_uap(cfg: DictConfig) -> dict:
-    from torchrl_uap.attacks import ClosedLoopAttackData, DatasetAttackData, craft_uap, save_uap_figure
-    from torchrl_uap.collectors import evaluate_policy, summarize, test_seeds, validation_seeds
-    from torchrl_uap.data import RobomimicDataset, default_demo_path
-    from torchrl_uap.envs import RobosuiteEnv, get_task
-    from torchrl_uap.policies import load_policy, make_expert, make_loss
-    from torchrl_uap.transforms import RandomPerturbation, UAPTransform
+def check_attack_cfg(a: DictConfig) -> tuple[float, float]:
+    """``(eps, alpha)`` of an ``attack`` config group, after checking its choices."""
     from torchrl_uap.transforms.uap import _check_eps
 
-    task = get_task(cfg.task)
-    a = cfg.attack
     eps = _check_eps(a.eps)
-    alpha = float(a.alpha) if a.alpha else eps / 8
     if a.source not in ("dataset", "closed_loop"):
         raise ConfigError(f"attack.source must be 'dataset' or 'closed_loop', got {a.source!r}.")
     if a.labels not in ("dataset", "policy"):
         raise ConfigError(f"attack.labels must be 'dataset' or 'policy', got {a.labels!r}.")
+    return eps, (float(a.alpha) if a.alpha else eps / 8)
+
+
+def craft_selected_uap(policy, env, a: DictConfig, out_dir: Path, *, task: str, seed: int, checkpoint: Path,
+                       progress: bool = False):
+    """Stages 1–2 for one policy: Algorithm 1 (snapshots every ``a.select_every`` epochs), then the
+    snapshot with the lowest success on validation seeds is written to ``out_dir/uap.safetensors``
+    (with a figure). A perturbation already there is loaded instead; returns ``(uap, timings)``.
+    """
+    from torchrl_uap.attacks import ClosedLoopAttackData, DatasetAttackData, craft_uap, save_uap_figure
+    from torchrl_uap.collectors import evaluate_policy, validation_seeds
+    from torchrl_uap.data import RobomimicDataset, default_demo_path
+    from torchrl_uap.policies import make_expert, make_loss
+    from torchrl_uap.transforms import UAPTransform
+
+    eps, alpha = check_attack_cfg(a)
+    pcfg = policy.config
+    uap_file = Path(out_dir) / "uap.safetensors"
+    timings = {}
+    if uap_file.exists():
+        return UAPTransform.load(uap_file), timings
+    uap = UAPTransform([("pixels", c) for c in pcfg.cameras], eps=eps, image_shape=(3, pcfg.image_size, pcfg.image_size))
+    t0 = time.perf_counter()
+    example = None
+    if a.source == "dataset":
+        path = Path(a.dataset) if a.dataset else default_demo_path(task, pcfg.image_size)
+        if not path.exists() and not a.dataset and int(a.collect_if_missing) > 0:
+            # a small attack set of its own name, so it is never mistaken for the training demos
+            n = int(a.collect_if_missing)
+            path = path.with_name(f"{path.stem}_attack{n}{path.suffix}")
+            if not path.exists():
+                from torchrl_uap.collect_demos import collect_demos
+
+                print(f"no demos at {default_demo_path(task, pcfg.image_size)}: collecting {n} scripted "
+                      f"demos into {path} as attack data")
+                collect_demos(task, n, path, image_size=pcfg.image_size, cameras=pcfg.cameras, seed=seed + 1,
+                              progress=progress)
+        dataset = RobomimicDataset(path, cameras=pcfg.cameras, image_size=pcfg.image_size)
+        data = DatasetAttackData(dataset.data, [*policy.in_keys, "action"], batch_size=int(a.batch_size),
+                                 max_frames=a.max_frames, window=policy.window)
+        example = dataset.data[0]
+    else:
+        data = ClosedLoopAttackData(env, policy, uap, make_expert(task, randomize=False, noise_std=0.0),
+                                    validation_seeds(1000, offset=500_000),
+                                    episodes_per_epoch=int(a.closed_loop_episodes), batch_size=int(a.batch_size),
+                                    window=policy.window)
+    snapshots = {}
+
+    def snapshot(epoch, current, record):
+        print(json.dumps({"uap_epoch": epoch, **{k: round(v, 5) if isinstance(v, float) else v
+                                                 for k, v in record.items() if k != "epoch"}}))
+        if epoch % int(a.select_every) == 0 or epoch == int(a.epochs):
+            snapshots[epoch] = current.save(Path(out_dir) / "snapshots" / f"uap_epoch{epoch}.safetensors",
+                                            epoch=epoch)
+
+    history = craft_uap(make_loss(policy), uap, data, epochs=int(a.epochs), alpha=alpha,
+                        label_policy=policy if a.labels == "policy" else None, on_epoch=snapshot, progress=progress)
+    timings["craft_seconds"] = time.perf_counter() - t0
+    if example is None:
+        example = data.last_rollouts[0]
+    # selection on validation seeds: never on the test seeds the perturbation is reported on
+    t0 = time.perf_counter()
+    val = validation_seeds(int(a.select_episodes))
+    scores = {}
+    for epoch, file in sorted(snapshots.items()):
+        candidate = UAPTransform.load(file)
+        res = evaluate_policy(env, policy, val, perturbation=candidate, attack=f"uap@{epoch}", eps=eps)
+        scores[epoch] = float(res["success"].float().mean())
+        print(json.dumps({"select_epoch": epoch, "val_success": scores[epoch]}))
+    best_epoch = min(scores, key=lambda e: (scores[e], -e))  # lowest success; later epoch on ties
+    selected = UAPTransform.load(snapshots[best_epoch])
+    timings["select_seconds"] = time.perf_counter() - t0
+    selected.save(uap_file, epoch=best_epoch, val_success=scores, history=history, alpha=alpha, source=a.source,
+                  labels=a.labels, checkpoint=str(checkpoint), craft_seconds=timings["craft_seconds"])
+    save_uap_figure(selected, example, Path(out_dir) / "uap.png",
+                    title=f"{task} {pcfg.name}: UAP eps={eps * 255:.0f}/255, epoch {best_epoch}")
+    return UAPTransform.load(uap_file), timings
+
+
+def train_uap(cfg: DictConfig) -> dict:
+    from torchrl_uap.collectors import evaluate_policy, summarize, test_seeds
+    from torchrl_uap.envs import RobosuiteEnv, get_task
+    from torchrl_uap.policies import load_policy
+    from torchrl_uap.transforms import RandomPerturbation
+
+    task = get_task(cfg.task)
+    a = cfg.attack
+    eps, alpha = check_attack_cfg(a)
     torch.set_num_threads(int(cfg.get("num_threads", 2)))
     torch.manual_seed(int(cfg.seed))
     ckpt = resolve_checkpoint(cfg)
@@ -63,68 +143,8 @@ def train_uap(cfg: DictConfig) -> dict:
                   resuming=(out_dir / "uap.safetensors").exists(), ignore=("progress", "num_threads", "eval"),
                   what="a UAP")
     env = RobosuiteEnv(task.name, image_size=pcfg.image_size, cameras=pcfg.cameras, horizon=int(cfg.eval.horizon))
-    uap = UAPTransform([("pixels", c) for c in pcfg.cameras], eps=eps,
-                       image_shape=(3, pcfg.image_size, pcfg.image_size))
-    timings = {}
-
-    # ---------------------------------------------------------------- 1. Algorithm 1
-    uap_file = out_dir / "uap.safetensors"
-    example = None
-    if not uap_file.exists():
-        t0 = time.perf_counter()
-        if a.source == "dataset":
-            path = Path(a.dataset) if a.dataset else default_demo_path(task.name, pcfg.image_size)
-            if not path.exists() and not a.dataset and int(a.collect_if_missing) > 0:
-                # a small attack set of its own name, so it is never mistaken for the training demos
-                n = int(a.collect_if_missing)
-                path = path.with_name(f"{path.stem}_attack{n}{path.suffix}")
-                if not path.exists():
-                    from torchrl_uap.collect_demos import collect_demos
-
-                    print(f"no demos at {default_demo_path(task.name, pcfg.image_size)}: collecting {n} scripted "
-                          f"demos into {path} as attack data")
-                    collect_demos(task.name, n, path, image_size=pcfg.image_size, cameras=pcfg.cameras,
-                                  seed=int(cfg.seed) + 1, progress=bool(cfg.progress))
-            dataset = RobomimicDataset(path, cameras=pcfg.cameras, image_size=pcfg.image_size)
-            data = DatasetAttackData(dataset.data, [*policy.in_keys, "action"], batch_size=int(a.batch_size),
-                                     max_frames=a.max_frames, window=policy.window)
-            example = dataset.data[0]
-        else:
-            data = ClosedLoopAttackData(env, policy, uap, make_expert(task.name, randomize=False, noise_std=0.0),
-                                        validation_seeds(1000, offset=500_000),
-                                        episodes_per_epoch=int(a.closed_loop_episodes), batch_size=int(a.batch_size),
-                                        window=policy.window)
-        snapshots = {}
-
-        def snapshot(epoch, current, record):
-            print(json.dumps({"uap_epoch": epoch, **{k: round(v, 5) if isinstance(v, float) else v
-                                                     for k, v in record.items() if k != "epoch"}}))
-            if epoch % int(a.select_every) == 0 or epoch == int(a.epochs):
-                snapshots[epoch] = current.save(out_dir / "snapshots" / f"uap_epoch{epoch}.safetensors", epoch=epoch)
-
-        history = craft_uap(make_loss(policy), uap, data, epochs=int(a.epochs), alpha=alpha,
-                            label_policy=policy if a.labels == "policy" else None, on_epoch=snapshot,
-                            progress=bool(cfg.progress))
-        timings["craft_seconds"] = time.perf_counter() - t0
-        if example is None:
-            example = data.last_rollouts[0]
-        # ---------------------------------------------------------------- 2. selection (validation)
-        t0 = time.perf_counter()
-        val = validation_seeds(int(a.select_episodes))
-        scores = {}
-        for epoch, file in sorted(snapshots.items()):
-            candidate = UAPTransform.load(file)
-            res = evaluate_policy(env, policy, val, perturbation=candidate, attack=f"uap@{epoch}", eps=eps)
-            scores[epoch] = float(res["success"].float().mean())
-            print(json.dumps({"select_epoch": epoch, "val_success": scores[epoch]}))
-        best_epoch = min(scores, key=lambda e: (scores[e], -e))  # lowest success; later epoch on ties
-        selected = UAPTransform.load(snapshots[best_epoch])
-        timings["select_seconds"] = time.perf_counter() - t0
-        selected.save(uap_file, epoch=best_epoch, val_success=scores, history=history, alpha=alpha,
-                      source=a.source, labels=a.labels, checkpoint=str(ckpt))
-        save_uap_figure(selected, example, out_dir / "uap.png",
-                        title=f"{task.name} {pcfg.name}: UAP eps={eps * 255:.0f}/255, epoch {best_epoch}")
-    uap = UAPTransform.load(uap_file)
+    uap, timings = craft_selected_uap(policy, env, a, out_dir, task=task.name, seed=int(cfg.seed), checkpoint=ckpt,
+                                      progress=bool(cfg.progress))
 
     # ---------------------------------------------------------------- 3. test: clean / random / UAP
     seeds = test_seeds(int(cfg.eval.episodes))
@@ -136,8 +156,10 @@ def train_uap(cfg: DictConfig) -> dict:
     for name, perturbation, e in conditions:
         t0 = time.perf_counter()
         cell = f"{name}_n{len(seeds)}_h{int(cfg.eval.horizon)}"  # other episode counts/horizons: other cells
+        inputs = [ckpt / "model.safetensors"] + ([out_dir / "uap.safetensors"] if name == "uap" else [])
         res = cached_results(out_dir / "results" / cell, lambda tmp, p=perturbation, n=name, e=e: evaluate_policy(
-            env, policy, seeds, perturbation=p, attack=n, eps=e, out=tmp, progress=bool(cfg.progress)))
+            env, policy, seeds, perturbation=p, attack=n, eps=e, out=tmp, progress=bool(cfg.progress)),
+            identity={"attack": name, "eps": e, "seeds": seeds}, inputs=inputs)
         timings[f"{name}_seconds"] = time.perf_counter() - t0
         rows.append(summarize(res))
     env.close()

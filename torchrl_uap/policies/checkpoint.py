@@ -57,13 +57,17 @@ def read_checkpoint_config(path: str | os.PathLike) -> dict:
     return info
 
 
-def load_policy(path: str | os.PathLike, *, eval_mode: bool = True):
-    """Rebuild the policy saved in directory ``path``; raises :class:`ConfigError` on any mismatch."""
+def load_policy(path: str | os.PathLike, *, eval_mode: bool = True, overrides: dict | None = None):
+    """Rebuild the policy saved in directory ``path``; raises :class:`ConfigError` on any mismatch.
+
+    ``overrides`` replaces inference-time options of the saved config (e.g. Diffusion Policy's
+    ``{"inference": "ddpm"}``); an override that changes the architecture fails the weight check.
+    """
     from safetensors.torch import load_file
 
     path = Path(path)
     info = read_checkpoint_config(path)
-    cfg = config_from_dict(info["algorithm"], info["config"])
+    cfg = config_from_dict(info["algorithm"], {**info["config"], **(overrides or {})})
     policy = make_policy(cfg)
     weights = path / "model.safetensors"
     if not weights.exists():

@@ -1,0 +1,13 @@
+# Algorithm 1's settings: shared by train_uap.py and the study runner (which sets eps per cell).
+eps: 0.0627              # 16/255, in [0, 1] pixel space, for every algorithm
+alpha: null              # step size; default eps / 8
+epochs: 10
+source: dataset          # dataset (demos, as the paper) | closed_loop (states the attacked policy reaches)
+labels: dataset          # dataset (demo/expert actions) | policy (the clean policy's own actions)
+batch_size: 256
+max_frames: null         # dataset source: use only the first N frames
+dataset: null            # default: data/demos/<task>_<image_size>px.hdf5
+collect_if_missing: 50   # no dataset: collect this many demos into data/demos/<task>_<size>px_attack<N>.hdf5 (0: fail)
+closed_loop_episodes: 5  # closed_loop source: rollouts per epoch
+select_every: 5          # δ snapshots every N epochs (and the last) compete on validation seeds
+select_episodes: 10

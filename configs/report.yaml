@@ -1,0 +1,16 @@
+# python -m torchrl_uap.experiments.report tasks=[lift,can,square] out_dir=docs/results/study
+# Renders tables, plots, videos and perturbation images from stored study cells (nothing is re-run).
+defaults:
+  - profile: cpu
+  - _self_
+
+tasks: [lift]
+root: runs/study/${profile.name}
+out_dir: ${root}/report
+
+hydra:
+  run:
+    dir: ${root}/hydra
+  job:
+    chdir: false
+  output_subdir: null

@@ -1,0 +1,31 @@
+# The study runner (Tables I–II, Fig. 2), resumable cell by cell:
+#   python -m torchrl_uap.experiments.run experiment=whitebox task=lift
+#   python -m torchrl_uap.experiments.run experiment=eps_sweep task=lift workers=2
+#   python -m torchrl_uap.experiments.run -m experiment=whitebox,eps_sweep,transfer task=lift   (Hydra multirun)
+#   python -m torchrl_uap.experiments.report task=lift                                           (tables, plots, video)
+defaults:
+  - experiment: whitebox   # configs/experiment/{whitebox,eps_sweep,transfer}.yaml
+  - profile: cpu           # configs/profile/{cpu,paper}.yaml: encoder, image size, horizon
+  - attack: uap            # Algorithm 1 settings (eps is set per cell)
+  - _self_
+
+task: lift
+algorithms: [bc, lstm_gmm, ibc, dp, vqbet]
+train_seeds: [0, 1, 2]     # checkpoints runs/policies/<task>_<algo>_<encoder>_seed<k>/best (train_policy.py)
+root: runs/study/${profile.name}
+video_episodes: 1          # clean and white-box cells keep the images of their first N episodes (report videos)
+workers: 1                 # processes sharing the study (cell claims); the same command run twice also works
+num_threads: 1             # torch threads per worker
+report: true               # render the report of this task after the run (experiments/report.py)
+report_dir: ${root}/${task}/report
+progress: false
+
+hydra:
+  sweep:
+    dir: outputs/study/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
+  run:
+    dir: ${root}/${task}/hydra
+  job:
+    chdir: false
+  output_subdir: null

@@ -1,0 +1,129 @@
+"""The study runner and its report: planning, resume, grey-box pairing, rendering (real robosuite, tiny sizes)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from tests.conftest import SIZE
+from tests.experiments.conftest import REPO, compose, tiny_policy_overrides
+from torchrl_uap.errors import ConfigError
+from torchrl_uap.experiments.runs import CellLock
+from torchrl_uap.experiments.study import plan, run_study
+
+
+def study_overrides(root, demos, *extra):
+    return [f"root={root}", "algorithms=[bc]", "train_seeds=[0,1]", f"profile.image_size={SIZE}", "profile.horizon=4",
+            f"attack.dataset={demos}", "attack.epochs=1", "attack.select_every=1", "attack.select_episodes=1",
+            "attack.batch_size=16", "experiment.episodes=2", "video_episodes=1", *extra]
+
+
+def test_transfer_plan_pairs_seeds_as_the_paper():
+    cells = plan(compose("run", ["experiment=transfer", "algorithms=[bc,dp]", "train_seeds=[0,1,2]"]))
+    grey = [c for c in cells if c.kind == "greybox"]
+    black = [c for c in cells if c.kind == "blackbox"]
+    # grey-box: a UAP is never applied to the seed it was crafted on; 3 seeds -> 6 ordered pairs
+    assert grey and all(c.source_seed != c.target_seed for c in grey)
+    assert not [c for c in cells if c.kind == "whitebox"]
+    assert sorted((c.source_seed, c.target_seed) for c in grey if c.target == "bc") == [
+        (i, j) for i in range(3) for j in range(3) if i != j]
+    # black-box: every source seed on every target seed (9 pairs per ordered algorithm pair)
+    assert len([c for c in black if (c.attacker, c.target) == ("bc", "dp")]) == 9
+    assert len([c for c in cells if c.kind == "random"]) == 6 and len(cells) == len(set(cells))
+    assert all(c.eps255 == 16 and c.episodes == 10 for c in cells)
+
+
+def test_plans_of_whitebox_and_sweep():
+    wb = plan(compose("run", ["experiment=whitebox", "algorithms=[ibc]", "train_seeds=[4]"]))
+    assert [(c.kind, c.eps255) for c in wb] == [("clean", 0), ("random", 16), ("whitebox", 16)]
+    sweep = plan(compose("run", ["experiment=eps_sweep", "algorithms=[bc]", "experiment.train_seeds=[0]"]))
+    assert [c.eps255 for c in sweep] == [0, 1, 2, 4, 8, 16, 32] and sweep[0].kind == "clean"
+    with pytest.raises(ConfigError, match="train_seeds is empty"):
+        plan(compose("run", ["train_seeds=[]"]))
+
+
+def test_a_dead_workers_claim_is_taken_over(tmp_path):
+    lock = CellLock(tmp_path / "cell")
+    lock.file.write_text(f"{os.uname().nodename}:{2 ** 22 + 12345}")  # no such process
+    assert lock.acquire() and lock.file.read_text().endswith(f":{os.getpid()}")
+    assert not CellLock(tmp_path / "cell").acquire()  # live owner: refused
+    lock.release()
+    assert not lock.file.exists()
+
+
+@pytest.mark.slow
+def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_demos, tmp_path, monkeypatch):
+    from torchrl_uap.experiments.report import write_report
+    from torchrl_uap.experiments.train_policy import train_policy
+
+    monkeypatch.chdir(tmp_path)  # checkpoints are found under ./runs/policies
+    for seed in (0, 1):
+        run = tmp_path / "runs" / "policies" / f"lift_bc_small_cnn_seed{seed}"
+        train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, run, epochs=1) + [f"seed={seed}"]))
+    root = tmp_path / "study"
+    wb = compose("run", study_overrides(root, tiny_demos, "experiment=whitebox"))
+    summary = run_study(wb)
+    assert summary["cells"] == 6 and not summary["skipped"]
+    cells = root / "lift" / "cells"
+    names = sorted(p.name for p in cells.iterdir() if not p.name.endswith(".lock"))
+    assert names == sorted(f"{a}__bc_seed{s}__eps{e}_n2_h4" for s in (0, 1)
+                           for a, e in (("clean", 0), ("random", 16), (f"bc_seed{s}", 16)))
+    assert (root / "lift" / "uaps" / "bc_small_cnn_seed0_eps16" / "uap.safetensors").exists()
+    stamps = {n: (cells / n / "COMPLETE").stat().st_mtime_ns for n in names}
+    # rerun: nothing recomputed; delete one cell: only that one is redone
+    import shutil
+
+    shutil.rmtree(cells / "bc_seed1__bc_seed1__eps16_n2_h4")
+    run_study(wb)
+    after = {n: (cells / n / "COMPLETE").stat().st_mtime_ns for n in names}
+    assert [n for n in names if after[n] != stamps[n]] == ["bc_seed1__bc_seed1__eps16_n2_h4"]
+    ident = json.loads((cells / "clean__bc_seed0__eps0_n2_h4" / "identity.json").read_text())
+    assert ident["cell"]["target_seed"] == 0 and len(ident["inputs"]) == 1  # the checkpoint's digest
+    # transfer: the grey-box cells reuse the white-box UAPs (no new crafting), never their own seed
+    tr = compose("run", study_overrides(root, tiny_demos, "experiment=transfer"))
+    run_study(tr)
+    grey = sorted(p.name for p in cells.iterdir() if p.name.endswith("_n2_h4") and "__eps16_" in p.name
+                  and p.name.startswith("bc_seed") and p.name.split("__")[0][-1] != p.name.split("__")[1][-1])
+    assert grey == ["bc_seed0__bc_seed1__eps16_n2_h4", "bc_seed1__bc_seed0__eps16_n2_h4"]
+    assert sorted(p.name for p in (root / "lift" / "uaps").iterdir()) == [
+        "bc_small_cnn_seed0_eps16", "bc_small_cnn_seed1_eps16"]  # crafted once each, claims released
+    # the report renders from the stored cells alone
+    readme = write_report(root, ["lift"], tmp_path / "report")
+    text = readme.read_text()
+    assert "## Table I" in text and "| Vanilla BC |" in text and "## Table II" in text
+    assert "2 test episodes per cell, horizon 4" in text and "6/6 cells run" in text
+    assert "(a) white-box UAPs collapse BC, LSTM-GMM, DP, VQ-BeT (UAP ≤ half of clean): not measured" in text
+    assert "(c) grey-box" in text
+    assert (tmp_path / "report" / "transfer_lift.png").stat().st_size > 1000
+    gifs = list((tmp_path / "report" / "videos").glob("*.gif"))
+    assert [g.name for g in gifs] == ["lift_bc_seed0_eps16.gif"]
+    assert (tmp_path / "report" / "uaps" / "lift_bc_seed0_eps16.png").exists()
+    # Hydra multirun with the local launcher: both experiments, all cells already done
+    cmd = [sys.executable, "-m", "torchrl_uap.experiments.run", "-m", "experiment=whitebox,transfer",
+           *study_overrides(root, tiny_demos), f"hydra.sweep.dir={tmp_path / 'multirun'}"]
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.count('"experiment": "whitebox"') == 1 and proc.stdout.count('"experiment": "transfer"') == 1
+    after2 = {n: (cells / n / "COMPLETE").stat().st_mtime_ns for n in names}
+    assert after2 == after
+    # two workers on a fresh study: every cell and every UAP computed exactly once between them
+    fresh = tmp_path / "study2"
+    cmd = [sys.executable, "-m", "torchrl_uap.experiments.run", "experiment=whitebox", "workers=2",
+           *study_overrides(fresh, tiny_demos)]
+    proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.count('{"cell": ') == 6 and proc.stdout.count("crafting ") == 2, proc.stdout
+    assert (fresh / "lift" / "report" / "README.md").exists()
+    # retrained seed 0 (other weights): its cells are stale and redone; its old UAP is refused, not reused
+    seed0 = tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0" / "best" / "model.safetensors"
+    shutil.copy(tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed1" / "best" / "model.safetensors", seed0)
+    summary = run_study(wb)
+    after3 = {n: (cells / n / "COMPLETE").stat().st_mtime_ns for n in names if (cells / n / "COMPLETE").exists()}
+    assert sorted(n for n in after3 if after3[n] != after[n]) == ["clean__bc_seed0__eps0_n2_h4",
+                                                                    "random__bc_seed0__eps16_n2_h4"]
+    assert "crafted on other weights" in summary["skipped"]["bc_seed0__bc_seed0__eps16_n2_h4"]

@@ -1,0 +1,398 @@
+"""Reports of the study from stored results alone (nothing is re-run).
+
+    python -m torchrl_uap.experiments.report tasks=[lift]
+
+Reads the experiments' manifests and the cells under ``<root>/<task>/`` (see
+:mod:`torchrl_uap.experiments.study`) and writes, into ``out_dir``: ``README.md`` with Table I
+(white-box, clean / random / UAP), the ε sweep and Table II (transfer), each as mean(std) over
+training seeds (transfer: over source/target seed pairs) with the episodes, horizon, image size
+and encoder it used and a line per paper claim; ``eps_sweep.png`` (Fig. 2, error bars);
+``transfer_<task>.png`` (heatmap); ``videos/*.gif`` (clean vs attacked, both cameras) and
+``uaps/*.png`` (the perturbations). Cells not run yet show as ``–`` and are counted.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+from collections.abc import Sequence
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig
+
+from torchrl_uap import _bootstrap  # noqa: F401
+from torchrl_uap.cli import one_line_errors
+from torchrl_uap.errors import ConfigError
+
+__all__ = ["load_cells", "write_report", "mean_std", "DISPLAY", "main"]
+
+#: table names of the algorithms (others appear under their registry name)
+DISPLAY = {"bc": "Vanilla BC", "lstm_gmm": "LSTM-GMM", "ibc": "IBC", "dp": "DP", "vqbet": "VQ-BeT",
+           "random": "Random", "clean": "Clean"}
+
+
+def _display(name: str) -> str:
+    return DISPLAY.get(name, name)
+
+
+def load_cells(root: str | Path, task: str) -> dict[tuple, dict]:
+    """Every complete cell of ``task``: ``{cell fields as a tuple: {"success", "failed", "path", …}}``."""
+    from tensordict import TensorDict
+
+    out = {}
+    cells = Path(root) / task / "cells"
+    if not cells.is_dir():
+        return out
+    for path in sorted(cells.iterdir()):
+        if not (path / "COMPLETE").exists() or not (path / "identity.json").exists():
+            continue
+        ident = json.loads((path / "identity.json").read_text())
+        c = ident["cell"]
+        try:
+            res = TensorDict.load_memmap(path)
+        except Exception as err:  # noqa: BLE001 - a damaged cell is reported missing, the rest still renders
+            print(f"{path}: unreadable ({type(err).__name__}), left out of the report")
+            continue
+        key = _key(c)
+        out[key] = {**c, "success": float(res["success"].float().mean()), "failed": int(res["failed"].sum()),
+                    "path": path, "seconds": float(res["seconds"].sum()), "encoder": ident.get("encoder")}
+    return out
+
+
+def _key(c: dict) -> tuple:
+    return (c["attacker"], c["source_seed"], c["target"], c["target_seed"], float(c["eps255"]), int(c["episodes"]),
+            int(c["horizon"]))
+
+
+def mean_std(values: Sequence[float]) -> tuple[float, float]:
+    """Mean and sample standard deviation (0 for a single value)."""
+    values = list(values)
+    return statistics.fmean(values), (statistics.stdev(values) if len(values) > 1 else 0.0)
+
+
+class _Stat:
+    """The values a table entry averages, and how many it should have had."""
+
+    def __init__(self, values: list[float], expected: int):
+        self.values, self.expected = values, expected
+
+    @property
+    def mean(self) -> float | None:
+        return mean_std(self.values)[0] if self.values else None
+
+    def __str__(self) -> str:
+        if not self.values:
+            return "–"
+        m, s = mean_std(self.values)
+        note = "" if len(self.values) == self.expected else f" [{len(self.values)}/{self.expected}]"
+        return f"{m:.2f}({s:.2f}){note}"
+
+
+def _stat(cells: dict, keys: list[tuple]) -> _Stat:
+    return _Stat([cells[k]["success"] for k in keys if k in cells], len(keys))
+
+
+def _manifest(root: Path, task: str, name: str) -> dict | None:
+    path = root / task / "manifests" / f"{name}.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def _setting(m: dict, cells: dict, keys: list[tuple]) -> str:
+    p = m["profile"]
+    present = sum(k in cells for k in keys)
+    failed = sum(cells[k]["failed"] for k in keys if k in cells)
+    return (f"{m['experiment']['episodes']} test episodes per cell, horizon {p['horizon']}, {p['image_size']} px, "
+            f"{p['encoder']} encoder, training seeds {m['train_seeds']}; {present}/{len(keys)} cells run"
+            + (f", {failed} episode(s) failed with an exception (counted as failures)" if failed else ""))
+
+
+# ---------------------------------------------------------------------------- Table I
+def _whitebox(root: Path, tasks: list[str], cells: dict) -> tuple[list[str], dict]:
+    lines, stats = [], {}
+    manifests = {t: _manifest(root, t, "whitebox") for t in tasks}
+    manifests = {t: m for t, m in manifests.items() if m}
+    if not manifests:
+        return lines, stats
+    algos = list(dict.fromkeys(a for m in manifests.values() for a in m["algorithms"]))
+    lines += ["## Table I — white-box UAPs", "",
+              "| BC policy | " + " | ".join(f"{t}: clean | {t}: random | {t}: UAP" for t in manifests) + " |",
+              "|---|" + "---|---|---|" * len(manifests)]
+    settings = []
+    for t, m in manifests.items():
+        e, n, h = float(m["experiment"]["eps255"]), int(m["experiment"]["episodes"]), int(m["profile"]["horizon"])
+        keys = []
+        for a in m["algorithms"]:
+            seeds = m["train_seeds"]
+            groups = {"clean": [("clean", None, a, s, 0.0, n, h) for s in seeds],
+                      "random": [("random", None, a, s, e, n, h) for s in seeds],
+                      "uap": [(a, s, a, s, e, n, h) for s in seeds]}
+            for g, ks in groups.items():
+                stats[(t, a, g)] = _stat(cells[t], ks)
+                keys += ks
+        settings.append(f"- {t}: ε = {e:g}/255; " + _setting(m, cells[t], keys))
+    for a in algos:
+        row = [str(stats.get((t, a, g), "–")) for t in manifests for g in ("clean", "random", "uap")]
+        lines.append(f"| {_display(a)} | " + " | ".join(row) + " |")
+    lines += ["", "Mean(std) of the success rate over training seeds; [k/n]: only k of the n seeds run so far.", "",
+              *settings, ""]
+    return lines, stats
+
+
+# ---------------------------------------------------------------------------- Fig. 2
+def _sweep(root: Path, tasks: list[str], cells: dict, out: Path) -> tuple[list[str], dict]:
+    lines, stats = [], {}
+    for t in tasks:
+        m = _manifest(root, t, "eps_sweep")
+        if not m:
+            continue
+        x = m["experiment"]
+        n, h = int(x["episodes"]), int(m["profile"]["horizon"])
+        seeds = x.get("train_seeds") or m["train_seeds"]
+        eps = [float(e) for e in x["eps255"]]
+        keys = []
+        for a in m["algorithms"]:
+            for e in eps:
+                ks = [("clean", None, a, s, 0.0, n, h) if e == 0 else (a, s, a, s, e, n, h) for s in seeds]
+                stats[(t, a, e)] = _stat(cells[t], ks)
+                keys += ks
+        lines += [f"## ε sweep — {t} (Fig. 2)", "", "| BC policy | " + " | ".join(f"{e:g}/255" for e in eps) + " |",
+                  "|---|" + "---|" * len(eps)]
+        for a in m["algorithms"]:
+            lines.append(f"| {_display(a)} | " + " | ".join(str(stats[(t, a, e)]) for e in eps) + " |")
+        png = out / f"eps_sweep_{t}.png"
+        _plot_sweep(stats, t, m["algorithms"], eps, png)
+        lines += ["", f"![success vs eps]({png.name})", "",
+                  f"- {t}: UAP crafted per ε; seeds {seeds}; " + _setting(m, cells[t], keys), ""]
+    return lines, stats
+
+
+def _plot_sweep(stats, task, algos, eps, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    for a in algos:
+        pts = [(e, *mean_std(stats[(task, a, e)].values)) for e in eps if stats[(task, a, e)].values]
+        if pts:
+            xs, ms, ss = zip(*pts)
+            ax.errorbar(xs, ms, yerr=ss, marker="o", capsize=3, label=_display(a))
+    ax.set_xscale("symlog", linthresh=1)
+    ax.set_xticks(eps, [f"{e:g}" for e in eps])
+    ax.set_xlabel("ε (× 1/255)")
+    ax.set_ylabel("success rate")
+    ax.set_ylim(-0.05, 1.05)
+    ax.set_title(f"{task}: success under the white-box UAP vs ε")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------------- Table II
+def _transfer(root: Path, tasks: list[str], cells: dict, out: Path) -> tuple[list[str], dict]:
+    lines, stats = [], {}
+    for t in tasks:
+        m = _manifest(root, t, "transfer")
+        if not m:
+            continue
+        x = m["experiment"]
+        e, n, h = float(x["eps255"]), int(x["episodes"]), int(m["profile"]["horizon"])
+        seeds = m["train_seeds"]
+        sources = x.get("source_seeds") or seeds
+        attackers = x.get("attackers") or ["random", *m["algorithms"]]
+        keys = []
+        for att in attackers:
+            for tgt in m["algorithms"]:
+                if att == "random":
+                    ks = [("random", None, tgt, j, e, n, h) for j in seeds]
+                else:
+                    ks = [(att, i, tgt, j, e, n, h) for i in sources for j in seeds if not (att == tgt and i == j)]
+                stats[(t, att, tgt)] = _stat(cells[t], ks)
+                keys += ks
+        lines += [f"## Table II — transfer, {t}", "", "| attacker \\ target | "
+                  + " | ".join(_display(a) for a in m["algorithms"]) + " |", "|---|" + "---|" * len(m["algorithms"])]
+        for att in attackers:
+            lines.append(f"| {_display(att)} | " + " | ".join(
+                (f"**{stats[(t, att, tgt)]}**" if att == tgt else str(stats[(t, att, tgt)])) for tgt in m["algorithms"])
+                + " |")
+        png = out / f"transfer_{t}.png"
+        _plot_heatmap(stats, t, attackers, m["algorithms"], png)
+        lines += ["", f"![transfer heatmap]({png.name})", "",
+                  f"- {t}: ε = {e:g}/255; bold diagonal = grey-box (UAP of seed i on seeds j ≠ i), off-diagonal = "
+                  f"black-box (every source seed {sources} on every target seed); mean(std) over pairs; "
+                  + _setting(m, cells[t], keys), ""]
+    return lines, stats
+
+
+def _plot_heatmap(stats, task, attackers, targets, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    grid = np.full((len(attackers), len(targets)), np.nan)
+    for r, att in enumerate(attackers):
+        for c, tgt in enumerate(targets):
+            value = stats[(task, att, tgt)].mean
+            if value is not None:
+                grid[r, c] = value
+    fig, ax = plt.subplots(figsize=(1.1 * len(targets) + 2, 0.55 * len(attackers) + 1.5))
+    im = ax.imshow(grid, vmin=0, vmax=1, cmap="RdYlGn")
+    for r in range(len(attackers)):
+        for c in range(len(targets)):
+            ax.text(c, r, "–" if np.isnan(grid[r, c]) else f"{grid[r, c]:.2f}", ha="center", va="center", fontsize=8)
+    ax.set_xticks(range(len(targets)), [_display(a) for a in targets], fontsize=8)
+    ax.set_yticks(range(len(attackers)), [_display(a) for a in attackers], fontsize=8)
+    ax.set_xlabel("target policy")
+    ax.set_ylabel("attacker")
+    ax.set_title(f"{task}: success under transferred UAPs", fontsize=9)
+    fig.colorbar(im, ax=ax, fraction=0.04)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------------- claims
+def _numbers(parts) -> str:
+    parts = list(parts)
+    return f" — {', '.join(parts)}" if parts else ""
+
+
+def _claims(tasks: list[str], wb: dict, tr: dict) -> list[str]:
+    """One line per claim of the paper, with the criterion and whether these numbers meet it."""
+
+    def verdict(ok: bool | None) -> str:
+        return {True: "supported", False: "not supported", None: "not measured"}[ok]
+
+    lines = ["## The paper's claims against these numbers", ""]
+    for t in tasks:
+        g = {(a, k): s.mean for (tt, a, k), s in wb.items() if tt == t and s.mean is not None}
+        algos = sorted({a for a, _ in g})
+        # a collapse needs something to collapse: algorithms below 0.2 clean success say nothing either way
+        both = [a for a in algos if (a, "clean") in g and (a, "uap") in g and g[(a, "clean")] >= 0.2]
+        collapse = [a for a in ("bc", "lstm_gmm", "dp", "vqbet") if a in both]
+        a_ok = all(g[(a, "uap")] <= 0.5 * g[(a, "clean")] for a in collapse) if collapse else None
+        lines.append(f"- ({t}) (a) white-box UAPs collapse BC, LSTM-GMM, DP, VQ-BeT (UAP ≤ half of clean): "
+                     f"{verdict(a_ok)}" + _numbers(f"{_display(a)} {g[(a, 'clean')]:.2f}→{g[(a, 'uap')]:.2f}"
+                                                        for a in collapse))
+        hurt = [a for a in both if (a, "random") in g and g[(a, "clean")] - g[(a, "uap")] >= 0.1]
+        b_ok = (all(g[(a, "clean")] - g[(a, "random")] <= 0.5 * (g[(a, "clean")] - g[(a, "uap")]) for a in hurt)
+                if hurt else None)
+        lines.append(f"- ({t}) (b) random noise of the same ε hurts far less (its drop ≤ half the UAP's): "
+                     f"{verdict(b_ok)}" + _numbers(f"{_display(a)} random {g[(a, 'random')]:.2f}" for a in hurt))
+        x = {(att, tgt): s.mean for (tt, att, tgt), s in tr.items() if tt == t and s.mean is not None}
+        targets = sorted({tgt for _, tgt in x})
+        c_cols = [tgt for tgt in targets if (tgt, tgt) in x
+                  and any(att not in ("random", tgt) for att, tt in x if tt == tgt)]
+        c_ok = (all(x[(tgt, tgt)] <= min(v for (att, tt), v in x.items() if tt == tgt and att not in ("random", tgt))
+                    for tgt in c_cols) if c_cols else None)
+        lines.append(f"- ({t}) (c) grey-box is the strongest transfer (diagonal ≤ every black-box entry of its "
+                     f"column): {verdict(c_ok)}")
+        black = [(att, tgt) for att, tgt in x if att not in ("random", tgt)]
+        drops = [g.get((tgt, "clean"), None) for _, tgt in black]
+        d_pairs = [(p, c) for p, c in zip(black, drops) if c is not None]
+        d_ok = (sum(x[p] <= c - 0.1 for p, c in d_pairs) >= len(d_pairs) / 2) if d_pairs else None
+        lines.append(f"- ({t}) (d) black-box UAPs transfer (at least half the attacker/target pairs lose ≥ 0.1 "
+                     f"against the target's clean success): {verdict(d_ok)}; 'more on harder tasks' needs Can and "
+                     "Square cells" + ("" if len(tasks) > 1 else " (not run here)"))
+        if "ibc" in both and len(both) > 1:
+            rel = {a: (g[(a, "clean")] - g[(a, "uap")]) / max(g[(a, "clean")], 1e-9) for a in both}
+            e_ok = min(rel, key=rel.get) == "ibc"
+            lines.append(f"- ({t}) (e) IBC looks robust (smallest relative white-box drop of all algorithms): "
+                         f"{verdict(e_ok)}" + _numbers(f"{_display(a)} {v:.0%}" for a, v in rel.items()))
+        else:
+            lines.append(f"- ({t}) (e) IBC looks robust: {verdict(None)}")
+    return lines + [""]
+
+
+# ---------------------------------------------------------------------------- videos, perturbations
+def _gif(clean: dict, attacked: dict, path: Path, scale: int = 3, fps: int = 20) -> Path:
+    """Side by side: clean cameras | attacked cameras, one frame per control step (shorter one held)."""
+    import imageio.v3 as iio
+    import numpy as np
+
+    cams = sorted(k for k in clean.keys(True, True) if isinstance(k, tuple) and k[0] == "pixels")
+    length = max(clean.shape[0], attacked.shape[0])
+
+    def row(ep, t):
+        t = min(t, ep.shape[0] - 1)
+        return np.concatenate([ep.get(k)[t].numpy() for k in cams], axis=1)
+
+    frames = []
+    for t in range(length):
+        img = np.concatenate([row(clean, t), np.full((clean.get(cams[0]).shape[1], 4, 3), 255, np.uint8),
+                              row(attacked, t)], axis=1)
+        frames.append(img.repeat(scale, 0).repeat(scale, 1))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    iio.imwrite(path, np.stack(frames), extension=".gif", duration=1000 // fps, loop=0)
+    return path
+
+
+def _media(root: Path, task: str, cells: dict, out: Path) -> list[str]:
+    from torchrl_uap.attacks import save_uap_figure
+    from torchrl_uap.collectors import load_frames
+    from torchrl_uap.transforms import UAPTransform
+
+    lines = []
+    clean = {(c["target"], c["target_seed"], c["horizon"]): c for c in cells.values() if c["attacker"] == "clean"}
+    for c in cells.values():
+        if c["attacker"] != c["target"] or c["source_seed"] != c["target_seed"]:
+            continue
+        ref = clean.get((c["target"], c["target_seed"], c["horizon"]))
+        if ref is None:
+            continue
+        a, b = load_frames(ref["path"]), load_frames(c["path"])
+        common = sorted(set(a) & set(b))
+        if not common:
+            continue
+        seed = common[0]
+        name = f"{task}_{c['target']}_seed{c['target_seed']}_eps{c['eps255']:g}"
+        gif = _gif(a[seed], b[seed], out / "videos" / f"{name}.gif")
+        lines.append(f"- {_display(c['target'])} seed {c['target_seed']}, test seed {seed}: clean (left) vs "
+                     f"white-box UAP ε = {c['eps255']:g}/255 (right), both cameras — [{gif.name}](videos/{gif.name})")
+        uap_file = root / task / "uaps" / f"{c['target']}_{c['encoder']}_seed{c['source_seed']}_eps{c['eps255']:g}" \
+            / "uap.safetensors"
+        if uap_file.exists():
+            png = save_uap_figure(UAPTransform.load(uap_file), a[seed][0], out / "uaps" / f"{name}.png",
+                                  title=f"{task} {_display(c['target'])} seed {c['source_seed']}: "
+                                        f"UAP ε={c['eps255']:g}/255")
+            lines.append(f"  ![perturbation](uaps/{png.name})")
+    return (["## Videos and perturbations", "", *lines, ""]) if lines else []
+
+
+def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path) -> Path:
+    """Render the study's report for ``tasks`` from ``root`` into ``out_dir``; returns its README."""
+    root, out = Path(root), Path(out_dir)
+    tasks = [str(t) for t in tasks]
+    if not any((root / t / "manifests").is_dir() for t in tasks):
+        raise ConfigError(f"no study results under {root} for {tasks}: run "
+                          "`python -m torchrl_uap.experiments.run experiment=whitebox task=<task>` first.")
+    out.mkdir(parents=True, exist_ok=True)
+    cells = {t: load_cells(root, t) for t in tasks}
+    wb_lines, wb = _whitebox(root, tasks, cells)
+    sw_lines, _ = _sweep(root, tasks, cells, out)
+    tr_lines, tr = _transfer(root, tasks, cells, out)
+    media = [line for t in tasks for line in _media(root, t, cells[t], out)]
+    seconds = sum(c["seconds"] for t in tasks for c in cells[t].values())
+    header = ["# UAP study report", "",
+              f"Rendered from the stored cells under `{root}` (tasks {tasks}; {sum(map(len, cells.values()))} cells, "
+              f"{seconds / 3600:.1f} h of evaluation episodes); rerun "
+              "`python -m torchrl_uap.experiments.report` to refresh.", ""]
+    text = "\n".join(header + wb_lines + sw_lines + tr_lines + _claims(tasks, wb, tr) + media)
+    readme = out / "README.md"
+    readme.write_text(text)
+    return readme
+
+
+@hydra.main(config_path="../../configs", config_name="report", version_base="1.3")
+@one_line_errors
+def main(cfg: DictConfig) -> None:
+    print(write_report(cfg.root, list(cfg.tasks), cfg.out_dir))
+
+
+if __name__ == "__main__":
+    main()

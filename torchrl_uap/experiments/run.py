@@ -1,0 +1,67 @@
+"""Entry point of the study: ``python -m torchrl_uap.experiments.run experiment=whitebox task=lift``.
+
+Resumable (rerun the same command: finished cells are skipped), shareable between workers
+(``workers=2`` starts two processes on the same study; so does running the command twice) and
+sweepable with Hydra multirun (``-m experiment=whitebox,eps_sweep,transfer``; with the
+``hydra-submitit-launcher`` plugin, ``hydra/launcher=submitit_slurm`` sends each job to SLURM).
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from torchrl_uap import _bootstrap  # noqa: F401
+from torchrl_uap.cli import one_line_errors
+
+__all__ = ["main", "run"]
+
+
+def _worker(container: dict) -> None:
+    from torchrl_uap.experiments.study import run_study
+
+    run_study(OmegaConf.create(container))
+
+
+def run(cfg: DictConfig) -> dict:
+    """Run the configured experiment with ``cfg.workers`` processes, then render the task's report."""
+    from torchrl_uap.experiments.report import write_report
+    from torchrl_uap.experiments.study import plan, run_study
+
+    plan(cfg)  # bad configuration: fail here, once, not in every worker
+    workers = int(cfg.workers)
+    if workers < 1:
+        from torchrl_uap.errors import ConfigError
+
+        raise ConfigError(f"workers must be >= 1, got {workers}.")
+    helpers = []
+    if workers > 1:
+        container = OmegaConf.to_container(cfg, resolve=True)
+        ctx = mp.get_context("spawn")  # fresh interpreters: torch before any MuJoCo context
+        helpers = [ctx.Process(target=_worker, args=(container,)) for _ in range(workers - 1)]
+        for p in helpers:
+            p.start()
+    try:
+        summary = run_study(cfg)
+    finally:
+        for p in helpers:
+            p.join()
+    bad = [p.exitcode for p in helpers if p.exitcode]
+    if bad:
+        raise RuntimeError(f"{len(bad)} worker(s) failed (exit codes {bad}); rerun the same command to resume.")
+    if cfg.report:
+        summary["report"] = str(write_report(cfg.root, [str(cfg.task)], cfg.report_dir))
+    return summary
+
+
+@hydra.main(config_path="../../configs", config_name="run", version_base="1.3")
+@one_line_errors
+def main(cfg: DictConfig) -> None:
+    print(json.dumps(run(cfg), indent=2))
+
+
+if __name__ == "__main__":
+    main()

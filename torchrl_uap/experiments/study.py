@@ -1,0 +1,321 @@
+"""The study: white-box table, ε sweep and grey-/black-box transfer as sets of resumable cells.
+
+A **cell** is one (task, attacker, source seed, target, target seed, ε, episodes, horizon)
+evaluation: the target policy rolled out on the test seeds under the attacker's perturbation
+(``clean``: none; ``random``: uniform noise; an algorithm's name: the UAP crafted on that
+algorithm's ``source_seed`` checkpoint). Each experiment is just the list of cells it needs
+(:func:`plan`); cells shared by two experiments are computed once. Every cell is a memory-mapped
+TensorDict under ``<root>/<task>/cells/<name>``, published only when complete and keyed by the
+digests of its checkpoint and perturbation, so a rerun skips finished cells and redoes missing,
+stale or corrupt ones; a kill loses at most the cell in flight. Perturbations live under
+``<root>/<task>/uaps/`` (Algorithm 1, selected on validation seeds) and are crafted on first need.
+
+Several workers (``workers=N``, or the same command started twice) share a study through
+per-cell claims (:class:`~torchrl_uap.experiments.runs.CellLock`). Each experiment writes a
+manifest (``<root>/<task>/manifests/<experiment>.json``) of the cells it consists of: reports are
+rendered from the manifests and the stored cells alone (:mod:`torchrl_uap.experiments.report`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from torchrl_uap.errors import ConfigError
+from torchrl_uap.experiments.runs import (CellLock, cached_results, claim_run_dir, file_digest, find_checkpoint,
+                                         is_complete)
+
+__all__ = ["Cell", "plan", "run_study", "uap_dir", "EXPERIMENTS"]
+
+EXPERIMENTS = ("whitebox", "eps_sweep", "transfer")
+
+
+@dataclasses.dataclass(frozen=True)
+class Cell:
+    """One evaluation of the study.
+
+    Examples:
+        >>> Cell("lift", "bc", 0, "dp", 2, 16, 10, 200).name
+        'bc_seed0__dp_seed2__eps16_n10_h200'
+        >>> Cell("lift", "bc", 0, "dp", 2, 16, 10, 200).kind, Cell("lift", "dp", 0, "dp", 2, 16, 10, 200).kind
+        ('blackbox', 'greybox')
+    """
+
+    task: str
+    attacker: str  # "clean" | "random" | the algorithm whose UAP is applied
+    source_seed: int | None  # training seed of the UAP's source policy (None for clean / random)
+    target: str
+    target_seed: int
+    eps255: float  # ε in units of 1/255 of the [0, 1] pixel range
+    episodes: int
+    horizon: int
+
+    @property
+    def eps(self) -> float:
+        return float(self.eps255) / 255.0
+
+    @property
+    def uses_uap(self) -> bool:
+        return self.attacker not in ("clean", "random")
+
+    @property
+    def kind(self) -> str:
+        if not self.uses_uap:
+            return self.attacker
+        if self.attacker != self.target:
+            return "blackbox"
+        return "whitebox" if self.source_seed == self.target_seed else "greybox"
+
+    @property
+    def name(self) -> str:
+        source = f"_seed{self.source_seed}" if self.source_seed is not None else ""
+        return (f"{self.attacker}{source}__{self.target}_seed{self.target_seed}__eps{self.eps255:g}"
+                f"_n{self.episodes}_h{self.horizon}")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def _seeds(values) -> list[int]:
+    seeds = [int(s) for s in values]
+    if not seeds:
+        raise ConfigError("train_seeds is empty: list the training seeds of the study, e.g. train_seeds=[0,1,2].")
+    return seeds
+
+
+def plan(cfg: DictConfig) -> list[Cell]:
+    """The cells of ``cfg.experiment`` for ``cfg.task``, in the order they are run.
+
+    * ``whitebox`` (Table I): per algorithm and training seed, clean, random noise and its own UAP.
+    * ``eps_sweep`` (Fig. 2): per algorithm and sweep seed, its own UAP at every ε (ε = 0: clean).
+    * ``transfer`` (Table II): rows ``random`` and every attacker algorithm, columns every target;
+      same algorithm = grey-box (UAP of seed i on every seed j ≠ i), other algorithms = black-box
+      (UAP of every source seed on every target seed).
+    """
+    exp = cfg.experiment
+    task, h = str(cfg.task), int(cfg.profile.horizon)
+    algos = [str(a) for a in cfg.algorithms]
+    seeds = _seeds(cfg.train_seeds)
+    n = int(exp.episodes)
+    cells: list[Cell] = []
+    if exp.name == "whitebox":
+        e = float(exp.eps255)
+        for algo in algos:
+            for s in seeds:
+                cells.append(Cell(task, "clean", None, algo, s, 0, n, h))
+                if exp.random:
+                    cells.append(Cell(task, "random", None, algo, s, e, n, h))
+                cells.append(Cell(task, algo, s, algo, s, e, n, h))
+    elif exp.name == "eps_sweep":
+        sweep_seeds = _seeds(exp.train_seeds) if exp.get("train_seeds") else seeds
+        for algo in algos:
+            for s in sweep_seeds:
+                for e in (float(v) for v in exp.eps255):
+                    cells.append(Cell(task, "clean", None, algo, s, 0, n, h) if e == 0
+                                  else Cell(task, algo, s, algo, s, e, n, h))
+    elif exp.name == "transfer":
+        e = float(exp.eps255)
+        attackers = [str(a) for a in exp.attackers] if exp.get("attackers") else ["random", *algos]
+        sources = _seeds(exp.source_seeds) if exp.get("source_seeds") else seeds
+        for attacker in attackers:
+            for target in algos:
+                for j in seeds:
+                    if attacker == "random":
+                        cells.append(Cell(task, "random", None, target, j, e, n, h))
+                        continue
+                    for i in sources:
+                        if attacker == target and i == j:
+                            continue  # grey-box: never the seed the UAP was crafted on (that is white-box)
+                        cells.append(Cell(task, attacker, i, target, j, e, n, h))
+    else:
+        raise ConfigError(f"unknown experiment {exp.name!r}: choose one of {list(EXPERIMENTS)} (experiment=whitebox).")
+    return list(dict.fromkeys(cells))  # unique, order kept
+
+
+def uap_dir(root: Path, task: str, algo: str, encoder: str, seed: int, eps255: float) -> Path:
+    return Path(root) / task / "uaps" / f"{algo}_{encoder}_seed{seed}_eps{eps255:g}"
+
+
+def _experiment_params(cfg: DictConfig) -> dict:
+    return {"experiment": OmegaConf.to_container(cfg.experiment, resolve=True), "algorithms": list(cfg.algorithms),
+            "train_seeds": list(cfg.train_seeds), "profile": OmegaConf.to_container(cfg.profile, resolve=True)}
+
+
+def write_manifest(cfg: DictConfig, cells: Sequence[Cell]) -> Path:
+    """What the experiment consists of, for the report (written before any cell runs)."""
+    path = Path(cfg.root) / str(cfg.task) / "manifests" / f"{cfg.experiment.name}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({**_experiment_params(cfg), "task": str(cfg.task),
+                                "cells": [c.to_dict() for c in cells]}, indent=2))
+    return path
+
+
+class _Study:
+    """Per-process state of a study run: loaded policies, envs, and the cell / UAP bookkeeping."""
+
+    def __init__(self, cfg: DictConfig):
+        self.cfg = cfg
+        self.root = Path(cfg.root)
+        self.encoder = str(cfg.profile.encoder)
+        self.policies, self.envs = {}, {}
+        self.skipped: dict[str, str] = {}
+
+    # ------------------------------------------------------------------ inputs
+    def checkpoint(self, algo: str, seed: int) -> Path:
+        return find_checkpoint(str(self.cfg.task), algo, self.encoder, seed)
+
+    def policy(self, ckpt: Path):
+        from torchrl_uap.policies import load_policy
+
+        key = str(ckpt)
+        if key not in self.policies:
+            policy = load_policy(ckpt)
+            if policy.config.image_size != int(self.cfg.profile.image_size):
+                raise ConfigError(f"{ckpt} was trained at {policy.config.image_size}px but the profile uses "
+                                  f"{self.cfg.profile.image_size}px: set profile.image_size or retrain.")
+            self.policies[key] = policy
+        return self.policies[key]
+
+    def env(self, policy, horizon: int):
+        from torchrl_uap.envs import RobosuiteEnv
+
+        key = (policy.config.image_size, tuple(policy.config.cameras), horizon)
+        if key not in self.envs:
+            self.envs[key] = RobosuiteEnv(str(self.cfg.task), image_size=key[0], cameras=key[1], horizon=horizon)
+        return self.envs[key]
+
+    def close(self):
+        for env in self.envs.values():
+            env.close()
+
+    # ------------------------------------------------------------------ UAPs
+    def uap_file(self, cell: Cell) -> Path:
+        return uap_dir(self.root, cell.task, cell.attacker, self.encoder, cell.source_seed, cell.eps255) / "uap.safetensors"
+
+    def craft(self, cell: Cell) -> bool:
+        """Make sure the cell's UAP exists; ``False`` if another worker is crafting it right now."""
+        from torchrl_uap.experiments.train_uap import craft_selected_uap
+
+        out = self.uap_file(cell).parent
+        ckpt = self.checkpoint(cell.attacker, cell.source_seed)
+        weights = file_digest(ckpt / "model.safetensors")
+        if (out / "uap.safetensors").exists():
+            crafted_on = json.loads((out / "config.json").read_text()).get("weights")
+            if crafted_on != weights:
+                raise ConfigError(f"{out} was crafted on other weights than {ckpt} holds now (retrained?): "
+                                  "delete that directory to craft it again.")
+            return True
+        with CellLock(out) as mine:
+            if not mine:
+                return False
+            if (out / "uap.safetensors").exists():
+                return True
+            attack = OmegaConf.merge(self.cfg.attack, {"eps": cell.eps})
+            settings = {"attack": OmegaConf.to_container(attack, resolve=True), "checkpoint": str(ckpt),
+                        "weights": weights, "task": cell.task, "horizon": cell.horizon}
+            claim_run_dir(out / "config.json", settings, resuming=(out / "config.json").exists(), ignore=(),
+                          what="a study UAP")
+            policy = self.policy(ckpt)
+            print(f"crafting {out.name} (Algorithm 1, {attack.epochs} epochs)")
+            craft_selected_uap(policy, self.env(policy, cell.horizon), attack, out, task=cell.task,
+                               seed=int(cell.source_seed), checkpoint=ckpt, progress=bool(self.cfg.progress))
+        return True
+
+    # ------------------------------------------------------------------ cells
+    def inputs(self, cell: Cell) -> tuple[Path, list[Path]]:
+        ckpt = self.checkpoint(cell.target, cell.target_seed)
+        files = [ckpt / "model.safetensors"] + ([self.uap_file(cell)] if cell.uses_uap else [])
+        return ckpt, files
+
+    def identity(self, cell: Cell) -> dict:
+        from torchrl_uap.collectors import test_seeds
+
+        seeds = test_seeds(cell.episodes)
+        return {"cell": cell.to_dict(), "seeds": [seeds[0], seeds[-1]], "encoder": self.encoder}
+
+    def path(self, cell: Cell) -> Path:
+        return self.root / cell.task / "cells" / cell.name
+
+    def done(self, cell: Cell) -> bool:
+        try:
+            ckpt, files = self.inputs(cell)
+        except ConfigError:
+            return False
+        if cell.uses_uap and not files[-1].exists():
+            return False
+        return is_complete(self.path(cell), self.identity(cell), files)
+
+    def run(self, cell: Cell) -> str:
+        """``"done"``, ``"busy"`` (claimed by another worker, or its UAP is being crafted) or ``"skipped"``."""
+        from torchrl_uap.collectors import evaluate_policy, test_seeds
+        from torchrl_uap.transforms import RandomPerturbation, UAPTransform
+
+        path = self.path(cell)
+        try:
+            if self.done(cell):
+                return "done"
+            if cell.uses_uap and not self.craft(cell):
+                return "busy"
+            ckpt, files = self.inputs(cell)
+        except ConfigError as err:  # a checkpoint not trained yet: the rest of the study goes on
+            self.skipped[cell.name] = str(err)
+            return "skipped"
+        with CellLock(path) as mine:
+            if not mine:
+                return "busy"
+            policy = self.policy(ckpt)
+            cams = [("pixels", c) for c in policy.config.cameras]
+            if cell.attacker == "clean":
+                perturbation = None
+            elif cell.attacker == "random":
+                perturbation = RandomPerturbation(cams, eps=cell.eps)
+            else:
+                perturbation = UAPTransform.load(files[-1])
+                missing = sorted(set(map(str, cams)) - set(map(str, perturbation.in_keys)))
+                if missing:
+                    raise ConfigError(f"the {cell.attacker} UAP has no perturbation for {missing} of {cell.target}: "
+                                      "craft it on policies with the same cameras.")
+            video = cell.kind in ("clean", "whitebox") and cell.target_seed == int(self.cfg.train_seeds[0])
+            keep = int(self.cfg.video_episodes) if video else 0
+            env = self.env(policy, cell.horizon)
+            t0 = time.perf_counter()
+            res = cached_results(path, lambda tmp: evaluate_policy(
+                env, policy, test_seeds(cell.episodes), perturbation=perturbation, attack=cell.kind, eps=cell.eps,
+                out=tmp, progress=bool(self.cfg.progress), keep_frames=keep), identity=self.identity(cell),
+                inputs=files)
+            print(json.dumps({"cell": cell.name, "success": round(float(res["success"].float().mean()), 3),
+                              "failed": int(res["failed"].sum()), "seconds": round(time.perf_counter() - t0, 1)}))
+        return "done"
+
+
+def run_study(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
+    """Run (or resume) ``cfg.experiment`` on ``cfg.task`` in this process; returns a status summary.
+
+    Cells another worker holds are retried until they are done; cells whose checkpoint does not
+    exist yet are reported as skipped (train the policy, then rerun the same command).
+    """
+    import torch
+
+    torch.set_num_threads(int(cfg.num_threads))
+    cells = plan(cfg)
+    write_manifest(cfg, cells)
+    study = _Study(cfg)
+    t0 = time.perf_counter()
+    try:
+        pending = list(cells)
+        while pending:
+            busy = [c for c in pending if study.run(c) == "busy"]
+            if busy and len(busy) == len(pending):
+                time.sleep(poll_seconds)  # everything left is in another worker's hands
+            pending = busy
+    finally:
+        study.close()
+    for name, why in study.skipped.items():
+        print(f"skipped {name}: {why}")
+    return {"experiment": str(cfg.experiment.name), "task": str(cfg.task), "cells": len(cells),
+            "skipped": dict(study.skipped), "seconds": time.perf_counter() - t0}
