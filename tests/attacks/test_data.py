@@ -19,6 +19,36 @@ def test_windows_tile_every_episode_without_crossing_episodes():
     assert idx[:, 0].tolist() == [0, 10, 15, 25, 39, 42]
 
 
+def test_strided_windows_let_the_policy_observe_every_frame_once():
+    episode = torch.tensor([0] * 20 + [1] * 7)
+    idx = window_index(episode, 6, stride=2)  # e.g. Diffusion Policy: horizon 6, n_obs 2
+    assert idx[:, 0].tolist() == [0, 2, 4, 6, 8, 10, 12, 14, 20, 21]
+    observed = idx[:, :2].reshape(-1).tolist()
+    # every frame up to end - window + stride is observed, each once except where the last window overlaps
+    assert set(range(0, 16)) <= set(observed) and set(range(20, 23)) <= set(observed)
+    assert len(observed) - len(set(observed)) == 1
+    import pytest
+
+    with pytest.raises(ValueError, match="stride"):
+        window_index(episode, 6, stride=7)
+
+
+def test_window_attack_data_follows_the_policys_observed_steps():
+    from tests.conftest import tiny_policy
+
+    dp = tiny_policy("dp")
+    assert (dp.window, dp.observed_steps) == (dp.config.horizon, dp.config.n_obs)
+    vq, lstm = tiny_policy("vqbet"), tiny_policy("lstm_gmm")
+    assert vq.observed_steps == vq.config.n_obs and lstm.observed_steps == lstm.window
+    n = 40
+    data = TensorDict({"state": torch.arange(n).float()[:, None], "action": torch.zeros(n, 7),
+                       "episode": torch.zeros(n, dtype=torch.long)}, batch_size=[n])
+    batches = list(DatasetAttackData(data, ["state", "action"], batch_size=8, window=8, stride=2)(0))
+    assert [b.shape for b in batches] == [torch.Size([4, 8])] * 4 + [torch.Size([1, 8])]  # 8 observed frames/batch
+    firsts = torch.cat([b["state"][:, :2].reshape(-1) for b in batches]).long().tolist()
+    assert firsts[:34] == list(range(34))
+
+
 def test_dataset_attack_data_yields_windows_in_frame_budgeted_batches():
     n = 60
     data = TensorDict({"state": torch.arange(n).float()[:, None], "action": torch.zeros(n, 7),

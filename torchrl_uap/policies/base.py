@@ -52,6 +52,13 @@ class ImagePolicy(TensorDictModuleBase):
         """
         return 1
 
+    @property
+    def observed_steps(self) -> int:
+        """How many leading steps of a :attr:`window` the policy conditions on (the rest only carry
+        action targets). Attack windows start every ``observed_steps`` frames, so every demo frame
+        is seen by the policy once per attack epoch. Default: the whole window."""
+        return self.window
+
     def encode(self, tensordict: TensorDictBase) -> torch.Tensor:
         return self.encoder([tensordict.get(k) for k in self.image_keys], tensordict.get("state"))
 

@@ -182,6 +182,10 @@ class DiffusionPolicy(ActionChunking, MinMaxActions, ImagePolicy):
     def window(self) -> int:
         return int(self.config.horizon)
 
+    @property
+    def observed_steps(self) -> int:
+        return int(self.config.n_obs)  # the window's later steps are action targets only
+
     # ------------------------------------------------------------------ EMA
     def _live(self) -> nn.ModuleDict:
         return nn.ModuleDict({"encoder": self.encoder, "unet": self.unet})

@@ -117,6 +117,10 @@ class VQBeTPolicy(ActionChunking, MinMaxActions, ImagePolicy):
         return cfg.n_obs + cfg.n_pred_tokens - 1 + cfg.chunk - 1
 
     @property
+    def observed_steps(self) -> int:
+        return int(self.config.n_obs)  # the window's later steps are action targets only
+
+    @property
     def discretized(self) -> bool:
         """Phase 2: the VQ-VAE has had its ``vqvae_steps`` and is frozen."""
         return int(self.vq_steps) >= self.config.vqvae_steps
