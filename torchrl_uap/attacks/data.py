@@ -17,40 +17,14 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import Compose, EnvBase, InitTracker, RenameTransform, TransformedEnv
 
 from torchrl_uap.collectors.episodes import iter_episodes
+from torchrl_uap.data.windows import window_index
 from torchrl_uap.transforms import EpisodeSeeds, UAPTransform
 
 __all__ = ["DatasetAttackData", "ClosedLoopAttackData", "window_index"]
 
 
-def window_index(episode: torch.Tensor, window: int, stride: int | None = None) -> torch.Tensor:
-    """Indices ``[N, window]`` of consecutive frames of one episode, a window every ``stride`` frames.
-
-    ``episode`` holds each frame's episode id (frames of an episode contiguous). Windows start
-    every ``stride`` frames (default ``window``: they tile the episode); an episode gets one last
-    window ending on its last frame when the regular starts stop short of it, so that the first
-    ``stride`` steps of the windows cover every frame up to ``end - window + stride``. Episodes
-    shorter than ``window`` are skipped.
-    """
-    stride = int(window if stride is None else stride)
-    if not 1 <= stride <= window:
-        raise ValueError(f"stride must be in [1, window={window}], got {stride}.")
-    episode = episode.reshape(-1)
-    change = torch.nonzero(episode[1:] != episode[:-1]).reshape(-1) + 1
-    bounds = torch.cat([torch.zeros(1, dtype=torch.long), change, torch.tensor([episode.numel()])]).tolist()
-    starts = []
-    for begin, end in zip(bounds[:-1], bounds[1:]):
-        if end - begin < window:
-            continue
-        own = list(range(begin, end - window + 1, stride))
-        if own[-1] < end - window:
-            own.append(end - window)
-        starts += own
-    starts = torch.tensor(starts, dtype=torch.long)
-    return starts[:, None] + torch.arange(window)
-
-
 def _batches(data: TensorDictBase, batch_size: int, window: int, episode: torch.Tensor | None,
-             stride: int | None = None) -> Iterator[TensorDictBase]:
+             stride: int | None = None, pad: tuple[int, int] = (0, 0)) -> Iterator[TensorDictBase]:
     """Frames ``[≤batch_size]``, or windows ``[≤batch_size // stride, window]`` (``stride`` observed
     frames each), in order."""
     if window == 1:
@@ -58,7 +32,7 @@ def _batches(data: TensorDictBase, batch_size: int, window: int, episode: torch.
             yield data[start : start + batch_size].clone()
         return
     stride = window if stride is None else stride
-    index = window_index(episode, window, stride)
+    index = window_index(episode, window, stride, pad)
     per_batch = max(1, batch_size // stride)
     for start in range(0, len(index), per_batch):
         yield data[index[start : start + per_batch]].clone()
@@ -78,19 +52,22 @@ class DatasetAttackData:
         stride: frames between window starts (the policy's
             :attr:`~torchrl_uap.policies.ImagePolicy.observed_steps`; default ``window``: tiling), so
             every frame is conditioned on once per epoch; ``batch_size`` counts these observed frames.
+        pad: edge padding of the windows, as in training (the policy's
+            :attr:`~torchrl_uap.policies.ImagePolicy.window_padding`).
     """
 
     def __init__(self, data: TensorDictBase, keys: Sequence, *, batch_size: int = 256, max_frames: int | None = None,
-                 window: int = 1, stride: int | None = None):
+                 window: int = 1, stride: int | None = None, pad: tuple[int, int] = (0, 0)):
         self.n = len(data) if max_frames is None else min(len(data), int(max_frames))
         self.data = data.select(*keys)[: self.n]
         self.batch_size = int(batch_size)
         self.window = int(window)
         self.stride = int(window if stride is None else stride)
+        self.pad = tuple(pad)
         self.episode = data["episode"][: self.n] if self.window > 1 else None
 
     def __call__(self, epoch: int) -> Iterator[TensorDictBase]:
-        return _batches(self.data, self.batch_size, self.window, self.episode, self.stride)
+        return _batches(self.data, self.batch_size, self.window, self.episode, self.stride, self.pad)
 
     def __len__(self) -> int:
         return self.n
@@ -108,17 +85,19 @@ class ClosedLoopAttackData:
             ``episodes_per_epoch`` of them (cycling).
         episodes_per_epoch: rollouts per epoch.
         batch_size: frames per gradient batch.
-        window, stride: as :class:`DatasetAttackData` (windows never cross episodes).
+        window, stride, pad: as :class:`DatasetAttackData` (windows never cross episodes).
     """
 
     def __init__(self, env: EnvBase, policy, uap: UAPTransform, expert, seeds: Sequence[int], *,
-                 episodes_per_epoch: int = 5, batch_size: int = 256, window: int = 1, stride: int | None = None):
+                 episodes_per_epoch: int = 5, batch_size: int = 256, window: int = 1, stride: int | None = None,
+                 pad: tuple[int, int] = (0, 0)):
         self.env, self.policy, self.uap, self.expert = env, policy, uap, expert
         self.seeds = [int(s) for s in seeds]
         self.episodes_per_epoch = int(episodes_per_epoch)
         self.batch_size = int(batch_size)
         self.window = int(window)
         self.stride = int(window if stride is None else stride)
+        self.pad = tuple(pad)
         self.last_rollouts: TensorDictBase | None = None
 
     def _epoch_seeds(self, epoch: int) -> list[int]:
@@ -160,4 +139,4 @@ class ClosedLoopAttackData:
 
     def __call__(self, epoch: int) -> Iterator[TensorDictBase]:
         data = self.rollouts(epoch)
-        return _batches(data.exclude("episode"), self.batch_size, self.window, data["episode"], self.stride)
+        return _batches(data.exclude("episode"), self.batch_size, self.window, data["episode"], self.stride, self.pad)

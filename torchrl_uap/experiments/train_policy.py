@@ -2,7 +2,8 @@
 
 Each epoch is one pass over the training demos (``mask/train``): single frames in random order,
 or — for a policy whose :attr:`~torchrl_uap.policies.ImagePolicy.window` is ``T > 1`` — as many
-random ``T``-step windows (``SliceSampler``; ``batch_size`` windows per step) as there are frames; every
+random ``T``-step windows (``SliceSampler``, or :class:`~torchrl_uap.data.windows.PaddedWindowSampler` for
+policies whose windows reach past the demo edges; ``batch_size`` windows per step) as there are frames; every
 ``eval.every`` epochs the policy is rolled out closed-loop on validation seeds and the best one is
 kept in ``<run_dir>/best``. ``<run_dir>/last`` holds everything needed to resume (weights,
 optimizer, RNG, epoch, best score) and is rewritten after every epoch, so a killed run resumes
@@ -61,6 +62,7 @@ def train_policy(cfg: DictConfig) -> dict:
 
     from torchrl_uap.collectors import evaluate_policy, validation_seeds
     from torchrl_uap.data import RobomimicDataset, default_demo_path
+    from torchrl_uap.data.windows import PaddedWindowSampler
     from torchrl_uap.envs import RobosuiteEnv, get_task
     from torchrl_uap.policies import make_loss, make_policy, save_policy
     from torchrl_uap.training_state import load_training_state, save_training_state
@@ -78,8 +80,12 @@ def train_policy(cfg: DictConfig) -> dict:
     policy = make_policy(pcfg)
     data_path = Path(cfg.data) if cfg.data else default_demo_path(task.name, cfg.image_size)
     window = policy.window  # 1: frames; T: windows of T consecutive steps of one demo
-    sampler = (SamplerWithoutReplacement(drop_last=True) if window == 1
-               else SliceSampler(slice_len=window, traj_key="episode", strict_length=True))
+    if window == 1:
+        sampler = SamplerWithoutReplacement(drop_last=True)
+    elif policy.window_padding == (0, 0):
+        sampler = SliceSampler(slice_len=window, traj_key="episode", strict_length=True)
+    else:  # windows reaching past the demo edges (edge frames repeated), as Diffusion Policy's sampler
+        sampler = PaddedWindowSampler(window, policy.window_padding)
     dataset = RobomimicDataset(
         data_path, batch_size=int(cfg.batch_size) * window, cameras=pcfg.cameras, image_size=pcfg.image_size,
         filter_key="train", sampler=sampler,

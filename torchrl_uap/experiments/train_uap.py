@@ -81,13 +81,14 @@ def craft_selected_uap(policy, env, a: DictConfig, out_dir: Path, *, task: str, 
                               progress=progress)
         dataset = RobomimicDataset(path, cameras=pcfg.cameras, image_size=pcfg.image_size)
         data = DatasetAttackData(dataset.data, [*policy.in_keys, "action"], batch_size=int(a.batch_size),
-                                 max_frames=a.max_frames, window=policy.window, stride=policy.observed_steps)
+                                 max_frames=a.max_frames, window=policy.window, stride=policy.observed_steps,
+                                 pad=policy.window_padding)
         example = dataset.data[0]
     else:
         data = ClosedLoopAttackData(env, policy, uap, make_expert(task, randomize=False, noise_std=0.0),
                                     validation_seeds(1000, offset=500_000),
                                     episodes_per_epoch=int(a.closed_loop_episodes), batch_size=int(a.batch_size),
-                                    window=policy.window, stride=policy.observed_steps)
+                                    window=policy.window, stride=policy.observed_steps, pad=policy.window_padding)
     snapshots = {}
 
     def snapshot(epoch, current, record):

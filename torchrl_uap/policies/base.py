@@ -59,6 +59,12 @@ class ImagePolicy(TensorDictModuleBase):
         is seen by the policy once per attack epoch. Default: the whole window."""
         return self.window
 
+    @property
+    def window_padding(self) -> tuple[int, int]:
+        """Frames by which training and attack windows may reach before an episode's start and past
+        its end (edge frames repeated, :func:`~torchrl_uap.data.windows.window_index`). Default none."""
+        return (0, 0)
+
     def encode(self, tensordict: TensorDictBase) -> torch.Tensor:
         return self.encoder([tensordict.get(k) for k in self.image_keys], tensordict.get("state"))
 

@@ -121,6 +121,11 @@ class VQBeTPolicy(ActionChunking, MinMaxActions, ImagePolicy):
         return int(self.config.n_obs)  # the window's later steps are action targets only
 
     @property
+    def window_padding(self) -> tuple[int, int]:
+        cfg = self.config
+        return (cfg.n_obs - 1, self.window - cfg.n_obs)  # every frame is the current step of some window (LeRobot pads episode edges)
+
+    @property
     def discretized(self) -> bool:
         """Phase 2: the VQ-VAE has had its ``vqvae_steps`` and is frozen."""
         return int(self.vq_steps) >= self.config.vqvae_steps
