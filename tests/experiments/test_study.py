@@ -99,8 +99,12 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     assert "(a) white-box UAPs collapse BC, LSTM-GMM, DP, VQ-BeT (UAP ≤ half of clean): not measured" in text
     assert "(c) grey-box" in text
     assert (tmp_path / "report" / "transfer_lift.png").stat().st_size > 1000
-    gifs = list((tmp_path / "report" / "videos").glob("*.gif"))
-    assert [g.name for g in gifs] == ["lift_bc_seed0_eps16.gif"]
+    videos = list((tmp_path / "report" / "videos").iterdir())
+    assert [v.name for v in videos] == ["lift_bc_seed0_eps16.webp"]
+    import imageio.v3 as iio
+
+    frames = iio.imread(videos[0], index=...)  # every 2nd of the 4 steps, clean | attacked, two cameras each
+    assert frames.shape[:3] == (2, 2 * SIZE, 2 * (4 * SIZE + 4))
     assert (tmp_path / "report" / "uaps" / "lift_bc_seed0_eps16.png").exists()
     # Hydra multirun with the local launcher: both experiments, all cells already done
     cmd = [sys.executable, "-m", "torchrl_uap.experiments.run", "-m", "experiment=whitebox,transfer",

@@ -7,7 +7,7 @@ Reads the experiments' manifests and the cells under ``<root>/<task>/`` (see
 (white-box, clean / random / UAP), the ε sweep and Table II (transfer), each as mean(std) over
 training seeds (transfer: over source/target seed pairs) with the episodes, horizon, image size
 and encoder it used and a line per paper claim; ``eps_sweep.png`` (Fig. 2, error bars);
-``transfer_<task>.png`` (heatmap); ``videos/*.gif`` (clean vs attacked, both cameras) and
+``transfer_<task>.png`` (heatmap); ``videos/*.webp`` (animated, clean vs attacked, both cameras) and
 ``uaps/*.png`` (the perturbations). Cells not run yet show as ``–`` and are counted.
 """
 
@@ -310,8 +310,9 @@ def _claims(tasks: list[str], wb: dict, tr: dict) -> list[str]:
 
 
 # ---------------------------------------------------------------------------- videos, perturbations
-def _gif(clean: dict, attacked: dict, path: Path, scale: int = 3, fps: int = 20) -> Path:
-    """Side by side: clean cameras | attacked cameras, one frame per control step (shorter one held)."""
+def _video(clean, attacked, path: Path, scale: int = 2, every: int = 2) -> Path:
+    """Animated WebP, side by side: clean cameras | attacked cameras, one frame per ``every`` control
+    steps played back at real time (20 Hz control); the shorter episode holds its last frame."""
     import imageio.v3 as iio
     import numpy as np
 
@@ -322,13 +323,11 @@ def _gif(clean: dict, attacked: dict, path: Path, scale: int = 3, fps: int = 20)
         t = min(t, ep.shape[0] - 1)
         return np.concatenate([ep.get(k)[t].numpy() for k in cams], axis=1)
 
-    frames = []
-    for t in range(length):
-        img = np.concatenate([row(clean, t), np.full((clean.get(cams[0]).shape[1], 4, 3), 255, np.uint8),
-                              row(attacked, t)], axis=1)
-        frames.append(img.repeat(scale, 0).repeat(scale, 1))
+    gap = np.full((clean.get(cams[0]).shape[1], 4, 3), 255, np.uint8)
+    frames = [np.concatenate([row(clean, t), gap, row(attacked, t)], axis=1).repeat(scale, 0).repeat(scale, 1)
+              for t in range(0, length, every)]
     path.parent.mkdir(parents=True, exist_ok=True)
-    iio.imwrite(path, np.stack(frames), extension=".gif", duration=1000 // fps, loop=0)
+    iio.imwrite(path, np.stack(frames), extension=".webp", duration=50 * every, loop=0, quality=80)
     return path
 
 
@@ -351,9 +350,10 @@ def _media(root: Path, task: str, cells: dict, out: Path) -> list[str]:
             continue
         seed = common[0]
         name = f"{task}_{c['target']}_seed{c['target_seed']}_eps{c['eps255']:g}"
-        gif = _gif(a[seed], b[seed], out / "videos" / f"{name}.gif")
+        video = _video(a[seed], b[seed], out / "videos" / f"{name}.webp")
         lines.append(f"- {_display(c['target'])} seed {c['target_seed']}, test seed {seed}: clean (left) vs "
-                     f"white-box UAP ε = {c['eps255']:g}/255 (right), both cameras — [{gif.name}](videos/{gif.name})")
+                     f"white-box UAP ε = {c['eps255']:g}/255 (right), both cameras")
+        lines.append(f"  ![clean vs attacked](videos/{video.name})")
         uap_file = root / task / "uaps" / f"{c['target']}_{c['encoder']}_seed{c['source_seed']}_eps{c['eps255']:g}" \
             / "uap.safetensors"
         if uap_file.exists():
