@@ -34,3 +34,19 @@ def test_resume_refuses_a_different_configuration(tiny_demos, tmp_path):
     overrides = tiny_policy_overrides(tiny_demos, run, epochs=2) + ["lr=0.1"]
     with pytest.raises(ConfigError, match="with different settings \\(lr\\)"):
         train_policy(compose("train_policy", overrides))
+
+
+def test_image_reliance_is_not_drowned_by_a_stochastic_loss():
+    from tests.conftest import image_batch, tiny_policy
+    from torchrl_uap.experiments.train_policy import image_reliance
+    from torchrl_uap.policies import make_loss
+
+    policy = tiny_policy("dp")
+    loss = make_loss(policy.train())
+    batch = image_batch(6, window=policy.window)
+    for key in [k for k in batch.keys(True, True) if isinstance(k, tuple) and k[0] == "pixels"]:
+        batch.set(key, batch.get(key)[:1].expand_as(batch.get(key)).clone())  # every sample: the same images
+    # shuffling identical images changes nothing; with fresh diffusion steps and noise per call the
+    # difference would be pure noise
+    assert image_reliance(loss, batch) == 0.0
+    assert image_reliance(loss, image_batch(6, window=policy.window)) != 0.0  # different images: it moves

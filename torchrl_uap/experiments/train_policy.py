@@ -43,16 +43,23 @@ def image_reliance(loss_module, batch) -> float:
 
     A policy whose visual features died learns from proprio alone and gives ~0 here — and an
     attack on its images then "does nothing". A difference, not a ratio, so that it also reads
-    right for losses that can be negative (a Gaussian-mixture NLL). Logged at every validation.
+    right for losses that can be negative (a Gaussian-mixture NLL). Both losses see the same random
+    draws, so stochastic losses (Diffusion Policy's step and noise, IBC's negatives) do not drown the
+    difference in their own noise. Logged at every validation.
     """
     keys = [k for k in batch.keys(True, True) if isinstance(k, tuple) and k[0] == "pixels"]
-    clean = sum(v for k, v in loss_module(batch).items() if k.startswith("loss_"))
     shuffled = batch.clone()
     perm = torch.randperm(batch.shape[0])
     for k in keys:
         shuffled.set(k, batch.get(k)[perm])
-    mixed = sum(v for k, v in loss_module(shuffled).items() if k.startswith("loss_"))
-    return float(mixed - clean)
+    seed = int(torch.randint(0, 2**31 - 1, ()))
+
+    def loss(td):  # the same random draws (diffusion steps and noise, negatives, crops) for both
+        with torch.random.fork_rng():
+            torch.manual_seed(seed)
+            return sum(v for k, v in loss_module(td).items() if k.startswith("loss_"))
+
+    return float(loss(shuffled) - loss(batch))
 
 
 def train_policy(cfg: DictConfig) -> dict:
