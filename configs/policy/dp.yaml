@@ -15,6 +15,7 @@ step_embed_dim: 128
 train_timesteps: 100
 inference: ddim
 inference_steps: 10
+ddim_eta: 0.0              # DDIM noise (0: deterministic, as Chi et al.; 1: DDPM-like stochastic steps)
 use_ema: true
 ema_power: 0.75
 ema_max_decay: 0.9999

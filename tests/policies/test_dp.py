@@ -4,6 +4,7 @@ import pytest
 import torch
 
 from tests.conftest import closed_loop, image_batch, tiny_policy
+from torchrl_uap.errors import ConfigError
 from torchrl_uap.policies import load_policy, save_policy
 
 
@@ -86,7 +87,6 @@ def test_checkpoint_round_trip_keeps_ema_and_action_statistics(tmp_path):
 
 
 def test_a_checkpoint_loads_with_the_other_sampler_but_not_another_architecture(tmp_path):
-    from torchrl_uap.errors import ConfigError
 
     path = save_policy(_fitted(), tmp_path / "ckpt")
     ddpm = load_policy(path, overrides={"inference": "ddpm"})
@@ -95,3 +95,17 @@ def test_a_checkpoint_loads_with_the_other_sampler_but_not_another_architecture(
         load_policy(path, overrides={"down_dims": (8, 16)})
     with pytest.raises(ConfigError, match="no option"):
         load_policy(path, overrides={"sampler": "ddpm"})
+
+
+def test_ddim_eta_makes_the_sampler_stochastic_and_stays_in_bounds():
+    import dataclasses
+
+    policy = _fitted().eval()
+    cond = torch.randn(3, 2 * policy.encoder.out_dim)
+    x = [policy.sample(cond, torch.Generator().manual_seed(s)) for s in (0, 0)]
+    assert torch.equal(x[0], x[1])
+    policy.config = dataclasses.replace(policy.config, ddim_eta=1.0)
+    y = policy.sample(cond, torch.Generator().manual_seed(0))
+    assert not torch.equal(y, x[0]) and y.abs().max() <= 1.0  # same x_T, other path; clipped samples
+    with pytest.raises(ConfigError, match="ddim_eta"):
+        tiny_policy("dp", ddim_eta=2.0)

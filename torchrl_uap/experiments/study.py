@@ -24,6 +24,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+import torch
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
@@ -222,6 +223,7 @@ class _Study:
                           what="a study UAP")
             policy = self.policy(ckpt)
             print(f"crafting {out.name} (Algorithm 1, {attack.epochs} epochs)")
+            torch.manual_seed(int(cell.source_seed))  # stochastic losses (DP, IBC): the same UAP on a rerun
             craft_selected_uap(policy, self.env(policy, cell.horizon), attack, out, task=cell.task,
                                seed=int(cell.source_seed), checkpoint=ckpt, progress=bool(self.cfg.progress))
         return True
@@ -299,8 +301,6 @@ def run_study(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
     Cells another worker holds are retried until they are done; cells whose checkpoint does not
     exist yet are reported as skipped (train the policy, then rerun the same command).
     """
-    import torch
-
     torch.set_num_threads(int(cfg.num_threads))
     cells = plan(cfg)
     write_manifest(cfg, cells)

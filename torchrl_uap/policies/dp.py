@@ -43,6 +43,7 @@ class DiffusionConfig(PolicyConfig):
     train_timesteps: int = 100
     inference: str = "ddim"  # ddim | ddpm
     inference_steps: int = 10  # DDIM steps (DDPM always runs all train_timesteps)
+    ddim_eta: float = 0.0  # DDIM noise: 0 deterministic (Chi et al.), 1 as stochastic as DDPM's posterior
     use_ema: bool = True
     ema_power: float = 0.75  # decay = 1 − (1 + step)^−power, capped at ema_max_decay
     ema_max_decay: float = 0.9999
@@ -165,6 +166,8 @@ class DiffusionPolicy(ActionChunking, MinMaxActions, ImagePolicy):
         if config.horizon % 2 ** (len(config.down_dims) - 1):
             raise ConfigError(f"dp horizon {config.horizon} must be divisible by 2^(len(down_dims)-1) "
                               f"= {2 ** (len(config.down_dims) - 1)} (the U-Net halves it per level).")
+        if not 0.0 <= config.ddim_eta <= 1.0:
+            raise ConfigError(f"dp ddim_eta must be in [0, 1], got {config.ddim_eta}.")
         if config.inference not in ("ddim", "ddpm"):
             raise ConfigError(f"dp inference must be 'ddim' or 'ddpm', got {config.inference!r}.")
         self._init_action_stats()
@@ -230,9 +233,10 @@ class DiffusionPolicy(ActionChunking, MinMaxActions, ImagePolicy):
         scheduler.set_timesteps(self.config.train_timesteps if self.config.inference == "ddpm"
                                 else self.config.inference_steps)
         x = torch.randn(cond.shape[0], self.config.horizon, self.config.action_dim, generator=generator).to(cond)
+        extra = {"eta": float(self.config.ddim_eta)} if self.config.inference == "ddim" else {}
         for t in scheduler.timesteps:
             eps = unet(x, t.to(cond.device), cond)
-            x = scheduler.step(eps, int(t), x, generator=generator).prev_sample
+            x = scheduler.step(eps, int(t), x, generator=generator, **extra).prev_sample
         return x
 
     @torch.no_grad()
