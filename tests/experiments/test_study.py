@@ -131,3 +131,13 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     assert sorted(n for n in after3 if after3[n] != after[n]) == ["clean__bc_seed0__eps0_n2_h4",
                                                                     "random__bc_seed0__eps16_n2_h4"]
     assert "crafted on other weights" in summary["skipped"]["bc_seed0__bc_seed0__eps16_n2_h4"]
+
+
+def test_inference_overrides_are_part_of_a_cells_identity():
+    from torchrl_uap.experiments.study import Cell, _Study
+
+    plain = _Study(compose("run", []))
+    ddpm = _Study(compose("run", ["+policy_overrides.dp.inference=ddpm"]))
+    dp, bc = Cell("lift", "clean", None, "dp", 0, 0, 50, 200), Cell("lift", "clean", None, "bc", 0, 0, 50, 200)
+    assert ddpm.identity(dp)["policy_overrides"] == {"inference": "ddpm"} != plain.identity(dp)["policy_overrides"]
+    assert ddpm.identity(bc) == plain.identity(bc)  # other algorithms' cells stay valid

@@ -170,12 +170,17 @@ class _Study:
     def checkpoint(self, algo: str, seed: int) -> Path:
         return find_checkpoint(str(self.cfg.task), algo, self.encoder, seed)
 
-    def policy(self, ckpt: Path):
+    def overrides(self, algo: str) -> dict:
+        """Inference-time options this study sets for ``algo``'s checkpoints (``policy_overrides.<algo>``)."""
+        extra = (self.cfg.get("policy_overrides") or {}).get(algo)
+        return OmegaConf.to_container(extra, resolve=True) if extra is not None else {}
+
+    def policy(self, ckpt: Path, algo: str):
         from torchrl_uap.policies import load_policy
 
         key = str(ckpt)
         if key not in self.policies:
-            policy = load_policy(ckpt)
+            policy = load_policy(ckpt, overrides=self.overrides(algo))
             if policy.config.image_size != int(self.cfg.profile.image_size):
                 raise ConfigError(f"{ckpt} was trained at {policy.config.image_size}px but the profile uses "
                                   f"{self.cfg.profile.image_size}px: set profile.image_size or retrain.")
@@ -218,10 +223,11 @@ class _Study:
                 return True
             attack = OmegaConf.merge(self.cfg.attack, {"eps": cell.eps})
             settings = {"attack": OmegaConf.to_container(attack, resolve=True), "checkpoint": str(ckpt),
-                        "weights": weights, "task": cell.task, "horizon": cell.horizon}
+                        "weights": weights, "task": cell.task, "horizon": cell.horizon,
+                        "policy_overrides": self.overrides(cell.attacker)}
             claim_run_dir(out / "config.json", settings, resuming=(out / "config.json").exists(), ignore=(),
                           what="a study UAP")
-            policy = self.policy(ckpt)
+            policy = self.policy(ckpt, cell.attacker)
             print(f"crafting {out.name} (Algorithm 1, {attack.epochs} epochs)")
             torch.manual_seed(int(cell.source_seed))  # stochastic losses (DP, IBC): the same UAP on a rerun
             craft_selected_uap(policy, self.env(policy, cell.horizon), attack, out, task=cell.task,
@@ -238,7 +244,8 @@ class _Study:
         from torchrl_uap.collectors import test_seeds
 
         seeds = test_seeds(cell.episodes)
-        return {"cell": cell.to_dict(), "seeds": [seeds[0], seeds[-1]], "encoder": self.encoder}
+        return {"cell": cell.to_dict(), "seeds": [seeds[0], seeds[-1]], "encoder": self.encoder,
+                "policy_overrides": self.overrides(cell.target)}
 
     def path(self, cell: Cell) -> Path:
         return self.root / cell.task / "cells" / cell.name
@@ -270,7 +277,7 @@ class _Study:
         with CellLock(path) as mine:
             if not mine:
                 return "busy"
-            policy = self.policy(ckpt)
+            policy = self.policy(ckpt, cell.target)
             cams = [("pixels", c) for c in policy.config.cameras]
             if cell.attacker == "clean":
                 perturbation = None
