@@ -20,6 +20,17 @@ class ActionChunking:
     Subclasses implement ``predict_chunk(window [B, n_obs], generator) -> actions [B, n, A]``.
     """
 
+    @property
+    def observed_steps(self) -> int:
+        """The first ``n_obs`` steps of a window are observed; the later ones carry action targets only."""
+        return int(self.config.n_obs)
+
+    @property
+    def window_padding(self) -> tuple[int, int]:
+        """Chi et al.'s ``pad_before`` / ``pad_after``: the first frame ``n_obs − 1`` times (the
+        closed-loop queue at an episode start), the last one ``n_action − 1`` times."""
+        return (self.config.n_obs - 1, self.config.n_action - 1)
+
     def _init_queues(self) -> None:
         self._obs: deque | None = None
         self._actions: deque = deque()

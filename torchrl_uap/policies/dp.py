@@ -185,15 +185,6 @@ class DiffusionPolicy(ActionChunking, MinMaxActions, ImagePolicy):
     def window(self) -> int:
         return int(self.config.horizon)
 
-    @property
-    def observed_steps(self) -> int:
-        return int(self.config.n_obs)  # the window's later steps are action targets only
-
-    @property
-    def window_padding(self) -> tuple[int, int]:
-        cfg = self.config
-        return (cfg.n_obs - 1, cfg.n_action - 1)  # Chi et al.'s pad_before / pad_after
-
     # ------------------------------------------------------------------ EMA
     def _live(self) -> nn.ModuleDict:
         return nn.ModuleDict({"encoder": self.encoder, "unet": self.unet})

@@ -117,13 +117,9 @@ class VQBeTPolicy(ActionChunking, MinMaxActions, ImagePolicy):
         return cfg.n_obs + cfg.n_pred_tokens - 1 + cfg.chunk - 1
 
     @property
-    def observed_steps(self) -> int:
-        return int(self.config.n_obs)  # the window's later steps are action targets only
-
-    @property
     def window_padding(self) -> tuple[int, int]:
-        cfg = self.config
-        return (cfg.n_obs - 1, self.window - cfg.n_obs)  # every frame is the current step of some window (LeRobot pads episode edges)
+        # every frame is the current step of some window (LeRobot pads episode edges alike)
+        return (self.config.n_obs - 1, self.window - self.config.n_obs)
 
     @property
     def discretized(self) -> bool:
