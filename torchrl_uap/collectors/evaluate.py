@@ -126,7 +126,7 @@ def evaluate_policy(
     and the images of the first ``keep_frames`` episodes beside it (``out/frames/<seed>``, uint8
     HWC, as the policy saw them: what videos are made from, see :func:`load_frames`).
     """
-    transforms = [perturbation.clone()] if perturbation is not None else []
+    transforms = [perturbation] if perturbation is not None else []  # evaluate_episodes clones it per collector
     was_training = getattr(policy, "training", False)
     if hasattr(policy, "eval"):
         policy.eval()
