@@ -15,7 +15,8 @@ step_embed_dim: 128
 train_timesteps: 100
 inference: ddim
 inference_steps: 10
-ddim_eta: 0.0              # DDIM noise (0: deterministic, as Chi et al.; 1: DDPM-like stochastic steps)
+ddim_eta: 1.0              # DDIM noise, 1: DDPM-like stochastic steps (Lift seed 0, same 20 seeds: 0.70 vs 0.25
+                           # for deterministic 0, Chi et al.'s choice; docs/results/lift_dp_vqbet.md)
 use_ema: true
 ema_power: 0.75
 ema_max_decay: 0.9999

@@ -101,7 +101,9 @@ def test_ddim_eta_makes_the_sampler_stochastic_and_stays_in_bounds():
     import dataclasses
 
     policy = _fitted().eval()
+    assert policy.config.ddim_eta == 1.0  # the default
     cond = torch.randn(3, 2 * policy.encoder.out_dim)
+    policy.config = dataclasses.replace(policy.config, ddim_eta=0.0)
     x = [policy.sample(cond, torch.Generator().manual_seed(s)) for s in (0, 0)]
     assert torch.equal(x[0], x[1])
     policy.config = dataclasses.replace(policy.config, ddim_eta=1.0)

@@ -43,7 +43,7 @@ class DiffusionConfig(PolicyConfig):
     train_timesteps: int = 100
     inference: str = "ddim"  # ddim | ddpm
     inference_steps: int = 10  # DDIM steps (DDPM always runs all train_timesteps)
-    ddim_eta: float = 0.0  # DDIM noise: 0 deterministic (Chi et al.), 1 as stochastic as DDPM's posterior
+    ddim_eta: float = 1.0  # DDIM noise: 1 as stochastic as DDPM's posterior; 0 deterministic (Chi et al.)
     use_ema: bool = True
     ema_power: float = 0.75  # decay = 1 − (1 + step)^−power, capped at ema_max_decay
     ema_max_decay: float = 0.9999
