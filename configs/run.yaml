@@ -13,8 +13,9 @@ task: lift
 algorithms: [bc, lstm_gmm, ibc, dp, vqbet]
 train_seeds: [0, 1, 2]     # checkpoints runs/policies/<task>_<algo>_<encoder>_seed<k>/best (train_policy.py)
 root: runs/study/${profile.name}
-policy_overrides: {}       # inference-time options per algorithm, part of every cell's identity,
-                           # e.g. +policy_overrides.dp.inference=ddpm (see docs/results/lift_dp_vqbet.md)
+policy_overrides:          # inference-time options per algorithm, part of every cell's identity
+  dp: {ddim_eta: 1.0}      # every DP seed on stochastic DDIM (Lift seed 0 was saved with the old default 0);
+                           # the full sampler: +policy_overrides.dp.inference=ddpm (docs/results/lift_dp_vqbet.md)
 video_episodes: 1          # clean and white-box cells keep the images of their first N episodes (report videos)
 workers: 1                 # processes sharing the study (cell claims); the same command run twice also works
 num_threads: 1             # torch threads per worker

@@ -9,6 +9,7 @@ task: lift
 seed: 0                    # training seed of the attacked policy (selects its checkpoint)
 image_size: 84
 checkpoint: null           # default: runs/policies/<task>_<policy>_<encoder>_seed<seed>/best, else checkpoints/<same>
+policy_overrides: {}       # inference-time options of the checkpoint, e.g. +policy_overrides.ddim_eta=1.0 (DP)
 eval:
   episodes: 50             # test seeds (disjoint from validation and training)
   horizon: 200

@@ -139,5 +139,6 @@ def test_inference_overrides_are_part_of_a_cells_identity():
     plain = _Study(compose("run", []))
     ddpm = _Study(compose("run", ["+policy_overrides.dp.inference=ddpm"]))
     dp, bc = Cell("lift", "clean", None, "dp", 0, 0, 50, 200), Cell("lift", "clean", None, "bc", 0, 0, 50, 200)
-    assert ddpm.identity(dp)["policy_overrides"] == {"inference": "ddpm"} != plain.identity(dp)["policy_overrides"]
+    assert ddpm.identity(dp)["policy_overrides"] == {"ddim_eta": 1.0, "inference": "ddpm"}
+    assert plain.identity(dp)["policy_overrides"] == {"ddim_eta": 1.0}  # the runner's default for DP
     assert ddpm.identity(bc) == plain.identity(bc)  # other algorithms' cells stay valid

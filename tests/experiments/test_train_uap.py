@@ -78,7 +78,11 @@ def test_every_algorithm_trains_and_is_attacked_by_the_shared_loops(tiny_demos, 
         f"policy={name}", f"checkpoint={run / 'best'}", f"image_size={SIZE}", f"attack.dataset={tiny_demos}",
         "attack.epochs=1", "attack.select_episodes=1", "eval.episodes=1", "eval.horizon=4", "eval.random=false",
         f"out_dir={tmp_path / 'uap'}", "progress=false",
-    ])
+    ] + (["+policy_overrides.ddim_eta=0.0"] if name == "dp" else []))
     result = train_uap(cfg)
     assert result["policy"] == name and [r["attack"] for r in result["rows"]] == ["clean", "uap"]
+    if name == "dp":  # inference-time options reach the loaded policy and key the result cells
+        assert result["policy_overrides"] == {"ddim_eta": 0.0}
+        identity = json.loads((tmp_path / "uap" / "results" / "clean_n1_h4" / "identity.json").read_text())
+        assert identity["policy_overrides"] == {"ddim_eta": 0.0}
     assert 0 < UAPTransform.load(tmp_path / "uap" / "uap.safetensors").linf() <= 16 / 255 + 1e-6

@@ -15,11 +15,11 @@ from pathlib import Path
 
 import hydra
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from torchrl_uap import _bootstrap  # noqa: F401
 from torchrl_uap.cli import one_line_errors
-from torchrl_uap.experiments.runs import cached_results, find_checkpoint
+from torchrl_uap.experiments.runs import cached_results, find_checkpoint, policy_overrides
 
 __all__ = ["evaluate_seeds", "main"]
 
@@ -39,8 +39,7 @@ def evaluate_seeds(cfg: DictConfig) -> dict:
     seeds = test_seeds(int(cfg.episodes))
     out_dir = Path(cfg.out_dir)
     env, rows = None, []
-    extra = cfg.get("policy_overrides")
-    overrides = OmegaConf.to_container(extra, resolve=True) if extra is not None else {}
+    overrides = policy_overrides(cfg.get("policy_overrides"))
     for train_seed, ckpt in checkpoints.items():
         policy = load_policy(ckpt, overrides=overrides)
         if env is None:

@@ -12,7 +12,8 @@ from pathlib import Path
 
 from torchrl_uap.errors import ConfigError
 
-__all__ = ["claim_run_dir", "cached_results", "is_complete", "find_checkpoint", "file_digest", "CellLock"]
+__all__ = ["claim_run_dir", "cached_results", "is_complete", "find_checkpoint", "file_digest", "CellLock",
+           "policy_overrides"]
 
 
 def claim_run_dir(cfg_file: Path, settings: dict, *, resuming: bool, ignore: tuple[str, ...], what: str) -> None:
@@ -48,6 +49,21 @@ def find_checkpoint(task: str, policy: str, encoder: str, seed: int, checkpoint:
         f"no checkpoint for {name}: run `python train_policy.py task={task} policy={policy} seed={seed}` "
         "or pass checkpoint=PATH."
     )
+
+
+def policy_overrides(node) -> dict:
+    """A ``policy_overrides`` config node (``{field: value}``, or ``None``) as a plain dict for
+    :func:`~torchrl_uap.policies.load_policy` and for cell identities."""
+    from omegaconf import DictConfig, OmegaConf
+
+    if node is None:
+        return {}
+    if isinstance(node, DictConfig):
+        node = OmegaConf.to_container(node, resolve=True)
+    if not isinstance(node, dict):
+        raise ConfigError(f"policy_overrides must map option names to values (e.g. +policy_overrides.ddim_eta=1.0), "
+                          f"got {node!r}.")
+    return dict(node)
 
 
 def file_digest(path: str | os.PathLike) -> str:

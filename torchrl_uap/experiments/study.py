@@ -29,7 +29,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.experiments.runs import (CellLock, cached_results, claim_run_dir, file_digest, find_checkpoint,
-                                         is_complete)
+                                         is_complete, policy_overrides)
 
 __all__ = ["Cell", "plan", "run_study", "uap_dir", "EXPERIMENTS"]
 
@@ -172,8 +172,7 @@ class _Study:
 
     def overrides(self, algo: str) -> dict:
         """Inference-time options this study sets for ``algo``'s checkpoints (``policy_overrides.<algo>``)."""
-        extra = (self.cfg.get("policy_overrides") or {}).get(algo)
-        return OmegaConf.to_container(extra, resolve=True) if extra is not None else {}
+        return policy_overrides((self.cfg.get("policy_overrides") or {}).get(algo))
 
     def policy(self, ckpt: Path, algo: str):
         from torchrl_uap.policies import load_policy

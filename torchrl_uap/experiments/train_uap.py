@@ -15,7 +15,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments.runs import cached_results, claim_run_dir, find_checkpoint
+from torchrl_uap.experiments.runs import cached_results, claim_run_dir, find_checkpoint, policy_overrides
 
 __all__ = ["train_uap", "craft_selected_uap", "check_attack_cfg", "resolve_checkpoint", "format_table"]
 
@@ -134,7 +134,8 @@ def train_uap(cfg: DictConfig) -> dict:
     torch.set_num_threads(int(cfg.get("num_threads", 2)))
     torch.manual_seed(int(cfg.seed))
     ckpt = resolve_checkpoint(cfg)
-    policy = load_policy(ckpt)
+    overrides = policy_overrides(cfg.get("policy_overrides"))
+    policy = load_policy(ckpt, overrides=overrides)
     pcfg = policy.config
     if pcfg.image_size != int(cfg.image_size):
         raise ConfigError(f"checkpoint {ckpt} was trained at {pcfg.image_size}px but image_size={cfg.image_size}.")
@@ -160,12 +161,12 @@ def train_uap(cfg: DictConfig) -> dict:
         inputs = [ckpt / "model.safetensors"] + ([out_dir / "uap.safetensors"] if name == "uap" else [])
         res = cached_results(out_dir / "results" / cell, lambda tmp, p=perturbation, n=name, e=e: evaluate_policy(
             env, policy, seeds, perturbation=p, attack=n, eps=e, out=tmp, progress=bool(cfg.progress)),
-            identity={"attack": name, "eps": e, "seeds": seeds}, inputs=inputs)
+            identity={"attack": name, "eps": e, "seeds": seeds, "policy_overrides": overrides}, inputs=inputs)
         timings[f"{name}_seconds"] = time.perf_counter() - t0
         rows.append(summarize(res))
     env.close()
     table = format_table(rows)
-    summary = {"task": task.name, "policy": pcfg.name, "checkpoint": str(ckpt), "eps": eps, "alpha": alpha,
+    summary = {"task": task.name, "policy": pcfg.name, "checkpoint": str(ckpt), "policy_overrides": overrides, "eps": eps, "alpha": alpha,
                "epochs": int(a.epochs), "source": a.source, "labels": a.labels, "test_episodes": len(seeds),
                "horizon": int(cfg.eval.horizon), "image_size": pcfg.image_size, "encoder": pcfg.encoder,
                "selected": uap.metadata, "rows": rows, "timings": timings}
