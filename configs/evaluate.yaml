@@ -14,6 +14,7 @@ horizon: 200
 policy_overrides: {}       # inference-time options of the loaded checkpoints, e.g. +policy_overrides.inference=ddpm
 out_dir: runs/eval/${task}_${policy.name}_${policy.encoder}   # give overrides their own out_dir
 num_threads: 2
+device: auto               # the policy: cpu, cuda[:K] or auto
 progress: true
 
 hydra:

@@ -13,6 +13,7 @@ batch_size: 64
 lr: 3.0e-4
 weight_decay: 1.0e-6
 num_threads: 2
+device: auto               # networks and batches: cpu, cuda[:K] or auto (a GPU if torch sees one); sim stays on CPU
 eval:
   every: 10                # epochs between closed-loop validation
   episodes: 10             # validation seeds (never the test seeds)

@@ -17,6 +17,7 @@ eval:
   random: true             # also evaluate the uniform-noise baseline at the same eps
 out_dir: runs/uap/${task}_${policy.name}_seed${seed}_eps${attack.eps}_${attack.source}_${attack.labels}
 num_threads: 2
+device: auto               # the policy and the attack batches: cpu, cuda[:K] or auto
 progress: true
 
 hydra:

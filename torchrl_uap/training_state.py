@@ -19,7 +19,7 @@ def _flatten_optimizer(optimizer: torch.optim.Optimizer) -> tuple[dict[str, torc
         for name, value in state.items():
             key = f"{idx}.{name}"
             if torch.is_tensor(value):
-                tensors[f"optim.{key}"] = value.detach().contiguous().clone()
+                tensors[f"optim.{key}"] = value.detach().cpu().contiguous().clone()
             else:
                 scalars[key] = value
     return tensors, {"param_groups": sd["param_groups"], "scalars": scalars}
@@ -34,10 +34,12 @@ def save_training_state(path: str | os.PathLike, *, model: torch.nn.Module, opti
     tmp = path.with_name(path.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
-    tensors = {f"model.{k}": v.detach().contiguous().clone() for k, v in model.state_dict().items()}
+    tensors = {f"model.{k}": v.detach().cpu().contiguous().clone() for k, v in model.state_dict().items()}
     opt_tensors, opt_meta = _flatten_optimizer(optimizer)
     tensors.update(opt_tensors)
     tensors["rng.torch"] = torch.get_rng_state()
+    if torch.cuda.is_available() and torch.cuda.is_initialized():  # random crops etc. on a GPU draw from it
+        tensors["rng.cuda"] = torch.cuda.get_rng_state()
     save_file(tensors, str(tmp / "state.safetensors"))
     (tmp / "state.json").write_text(json.dumps({"info": info, "optimizer": opt_meta}, indent=2))
     shutil.rmtree(path, ignore_errors=True)
@@ -64,4 +66,6 @@ def load_training_state(path: str | os.PathLike, *, model: torch.nn.Module,
             state.setdefault(int(idx), {})[name] = value
     optimizer.load_state_dict({"state": state, "param_groups": meta["optimizer"]["param_groups"]})
     torch.set_rng_state(tensors["rng.torch"])
+    if "rng.cuda" in tensors and torch.cuda.is_available():
+        torch.cuda.set_rng_state(tensors["rng.cuda"])
     return meta["info"]

@@ -3,3 +3,4 @@ name: cpu
 encoder: small_cnn
 image_size: 84
 horizon: 200
+device: cpu                # networks on the CPU (auto/cuda: see profile/paper.yaml)

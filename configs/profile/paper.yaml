@@ -5,3 +5,4 @@ name: paper
 encoder: resnet18
 image_size: 84
 horizon: 400
+device: cuda               # networks on the GPU (fails with a one-line error where torch sees none); sim on CPU

@@ -10,6 +10,7 @@
 
 The gradient is taken with respect to the perturbed input s̃, as in the paper (it differs from
 ∇_δ only where clipping to [0, 1] is active). The policy runs in evaluation mode (centre crop).
+On a GPU policy, batches and δ move to its device for the attack and δ comes back afterwards.
 """
 
 from __future__ import annotations
@@ -127,6 +128,9 @@ def craft_uap(
         p.requires_grad_(False)
     for m in modules:
         m.eval()
+    device = params[0].device if params else torch.device("cpu")
+    home = next(iter(uap.parameters()), torch.empty(0)).device  # where the env-side transform lives
+    uap.to(device)
     uap.zero_()
     history = []
     try:
@@ -134,6 +138,7 @@ def craft_uap(
             grad_sum: dict = {}
             losses, n_batches = [], 0
             for batch in tqdm(batches(epoch), desc=f"UAP epoch {epoch + 1}/{epochs}", disable=not progress, leave=False):
+                batch = batch.to(device)
                 if label_policy is not None:
                     batch = policy_labels(label_policy, batch)
                 grads, loss = accumulate_gradient(loss_module, uap, batch)
@@ -145,13 +150,15 @@ def craft_uap(
                 raise ConfigError("the attack data is empty: no batch to compute a gradient on.")
             with torch.no_grad():
                 for key, g in grad_sum.items():
-                    uap.delta[key].add_(alpha * g.sign())
+                    delta = uap.delta[key]
+                    delta.add_(alpha * g.sign().to(delta.device))
                 uap.project_()
             record = {"epoch": epoch + 1, "loss": sum(losses) / len(losses), "linf": uap.linf(), "batches": n_batches}
             history.append(record)
             if on_epoch is not None:
                 on_epoch(epoch + 1, uap, record)
     finally:
+        uap.to(home)
         for p, flag in zip(params, flags):
             p.requires_grad_(flag)
         for m, mode in zip(modules, modes):

@@ -19,7 +19,7 @@ from omegaconf import DictConfig
 
 from torchrl_uap import _bootstrap  # noqa: F401
 from torchrl_uap.cli import one_line_errors
-from torchrl_uap.experiments.runs import cached_results, find_checkpoint, policy_overrides
+from torchrl_uap.experiments.runs import cached_results, find_checkpoint, policy_overrides, resolve_device
 
 __all__ = ["evaluate_seeds", "main"]
 
@@ -40,8 +40,9 @@ def evaluate_seeds(cfg: DictConfig) -> dict:
     out_dir = Path(cfg.out_dir)
     env, rows = None, []
     overrides = policy_overrides(cfg.get("policy_overrides"))
+    device = resolve_device(cfg.get("device"))
     for train_seed, ckpt in checkpoints.items():
-        policy = load_policy(ckpt, overrides=overrides)
+        policy = load_policy(ckpt, overrides=overrides, device=device)
         if env is None:
             env = RobosuiteEnv(task.name, image_size=policy.config.image_size, cameras=policy.config.cameras,
                                horizon=int(cfg.horizon))

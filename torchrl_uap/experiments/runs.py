@@ -13,17 +13,20 @@ from pathlib import Path
 from torchrl_uap.errors import ConfigError
 
 __all__ = ["claim_run_dir", "cached_results", "is_complete", "find_checkpoint", "file_digest", "CellLock",
-           "policy_overrides"]
+           "policy_overrides", "resolve_device"]
 
 
 def claim_run_dir(cfg_file: Path, settings: dict, *, resuming: bool, ignore: tuple[str, ...], what: str) -> None:
     """Write ``settings`` to ``cfg_file``; if a run is being resumed there, refuse other settings.
 
-    Keys in ``ignore`` (progress bars, thread counts, evaluation budgets) may change between reruns.
+    Keys in ``ignore`` (progress bars, thread counts, evaluation budgets) may change between reruns;
+    an option added since the run began is no change while it keeps its empty default (``{}``, ``None``).
     """
     if cfg_file.exists() and resuming:
         old = json.loads(cfg_file.read_text())
-        changed = sorted(k for k in set(old) | set(settings) if k not in ignore and old.get(k) != settings.get(k))
+        new_empty = {k for k in set(settings) - set(old) if settings[k] in (None, {}, [])}
+        changed = sorted(k for k in set(old) | set(settings)
+                         if k not in ignore and k not in new_empty and old.get(k) != settings.get(k))
         if changed:
             raise ConfigError(
                 f"{cfg_file.parent} holds {what} with different settings ({', '.join(changed)}): "
@@ -49,6 +52,25 @@ def find_checkpoint(task: str, policy: str, encoder: str, seed: int, checkpoint:
         f"no checkpoint for {name}: run `python train_policy.py task={task} policy={policy} seed={seed}` "
         "or pass checkpoint=PATH."
     )
+
+
+def resolve_device(name: str | None):
+    """The torch device of a ``device`` option: ``cpu``, ``cuda``, ``cuda:K`` or ``auto`` (a GPU when
+    there is one). Networks and batches go there; simulation and perturbations stay on the CPU."""
+    import torch
+
+    name = "auto" if name is None else str(name)
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        device = torch.device(name)
+    except RuntimeError as err:
+        raise ConfigError(f"device={name!r} is not a torch device ({err}); use device=cpu, cuda or auto.") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"device={name} but this machine has no CUDA GPU for torch: use device=cpu or device=auto.")
+    if device.type not in ("cpu", "cuda"):
+        raise ConfigError(f"device={name!r}: only cpu and cuda are supported; use device=cpu, cuda or auto.")
+    return device
 
 
 def policy_overrides(node) -> dict:

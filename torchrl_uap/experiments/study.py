@@ -29,7 +29,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.experiments.runs import (CellLock, cached_results, claim_run_dir, file_digest, find_checkpoint,
-                                         is_complete, policy_overrides)
+                                         is_complete, policy_overrides, resolve_device)
 
 __all__ = ["Cell", "plan", "run_study", "uap_dir", "EXPERIMENTS"]
 
@@ -163,6 +163,7 @@ class _Study:
         self.cfg = cfg
         self.root = Path(cfg.root)
         self.encoder = str(cfg.profile.encoder)
+        self.device = resolve_device(cfg.profile.get("device"))  # networks only; simulation stays on the CPU
         self.policies, self.envs = {}, {}
         self.skipped: dict[str, str] = {}
 
@@ -179,7 +180,7 @@ class _Study:
 
         key = str(ckpt)
         if key not in self.policies:
-            policy = load_policy(ckpt, overrides=self.overrides(algo))
+            policy = load_policy(ckpt, overrides=self.overrides(algo), device=self.device)
             if policy.config.image_size != int(self.cfg.profile.image_size):
                 raise ConfigError(f"{ckpt} was trained at {policy.config.image_size}px but the profile uses "
                                   f"{self.cfg.profile.image_size}px: set profile.image_size or retrain.")

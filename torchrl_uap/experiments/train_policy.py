@@ -20,7 +20,7 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from torchrl_uap.experiments.runs import claim_run_dir
+from torchrl_uap.experiments.runs import claim_run_dir, resolve_device
 
 __all__ = ["train_policy", "policy_config_from_cfg", "image_reliance"]
 
@@ -75,13 +75,14 @@ def train_policy(cfg: DictConfig) -> dict:
     from torchrl_uap.training_state import load_training_state, save_training_state
 
     task = get_task(cfg.task)
+    device = resolve_device(cfg.get("device"))
     torch.set_num_threads(int(cfg.num_threads))
     torch.manual_seed(int(cfg.seed))
     pcfg = policy_config_from_cfg(cfg)
     run_dir = Path(cfg.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     claim_run_dir(run_dir / "train_config.json", OmegaConf.to_container(cfg, resolve=True),
-                  resuming=(run_dir / "last").exists(), ignore=("progress", "eval", "epochs", "num_threads"),
+                  resuming=(run_dir / "last").exists(), ignore=("progress", "eval", "epochs", "num_threads", "device"),
                   what="a run")
 
     policy = make_policy(pcfg)
@@ -98,9 +99,10 @@ def train_policy(cfg: DictConfig) -> dict:
         filter_key="train", sampler=sampler,
     )
     policy.fit_stats(dataset.data)
+    policy.to(device)  # the data stays on the CPU; each batch goes to the policy's device
 
     def sample():
-        batch = dataset.sample()
+        batch = dataset.sample().to(device)
         return batch if window == 1 else batch.reshape(-1, window)
     loss_module = make_loss(policy)
     optimizer = torch.optim.AdamW(loss_module.parameters(), lr=float(cfg.lr), weight_decay=float(cfg.weight_decay))

@@ -15,7 +15,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments.runs import cached_results, claim_run_dir, find_checkpoint, policy_overrides
+from torchrl_uap.experiments.runs import cached_results, claim_run_dir, find_checkpoint, policy_overrides, resolve_device
 
 __all__ = ["train_uap", "craft_selected_uap", "check_attack_cfg", "resolve_checkpoint", "format_table"]
 
@@ -135,14 +135,14 @@ def train_uap(cfg: DictConfig) -> dict:
     torch.manual_seed(int(cfg.seed))
     ckpt = resolve_checkpoint(cfg)
     overrides = policy_overrides(cfg.get("policy_overrides"))
-    policy = load_policy(ckpt, overrides=overrides)
+    policy = load_policy(ckpt, overrides=overrides, device=resolve_device(cfg.get("device")))
     pcfg = policy.config
     if pcfg.image_size != int(cfg.image_size):
         raise ConfigError(f"checkpoint {ckpt} was trained at {pcfg.image_size}px but image_size={cfg.image_size}.")
     out_dir = Path(cfg.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     claim_run_dir(out_dir / "config.json", OmegaConf.to_container(cfg, resolve=True) | {"checkpoint": str(ckpt)},
-                  resuming=(out_dir / "uap.safetensors").exists(), ignore=("progress", "num_threads", "eval"),
+                  resuming=(out_dir / "uap.safetensors").exists(), ignore=("progress", "num_threads", "eval", "device"),
                   what="a UAP")
     env = RobosuiteEnv(task.name, image_size=pcfg.image_size, cameras=pcfg.cameras, horizon=int(cfg.eval.horizon))
     uap, timings = craft_selected_uap(policy, env, a, out_dir, task=task.name, seed=int(cfg.seed), checkpoint=ckpt,

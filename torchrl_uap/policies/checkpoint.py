@@ -28,7 +28,7 @@ def save_policy(policy, path: str | os.PathLike, *, meta: dict | None = None) ->
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     tmp.mkdir(parents=True, exist_ok=True)
-    state = {k: v.detach().contiguous().clone() for k, v in policy.state_dict().items()}
+    state = {k: v.detach().cpu().contiguous().clone() for k, v in policy.state_dict().items()}
     save_file(state, str(tmp / "model.safetensors"))
     config = dataclasses.asdict(policy.config)
     (tmp / "config.json").write_text(
@@ -57,11 +57,12 @@ def read_checkpoint_config(path: str | os.PathLike) -> dict:
     return info
 
 
-def load_policy(path: str | os.PathLike, *, eval_mode: bool = True, overrides: dict | None = None):
+def load_policy(path: str | os.PathLike, *, eval_mode: bool = True, overrides: dict | None = None, device=None):
     """Rebuild the policy saved in directory ``path``; raises :class:`ConfigError` on any mismatch.
 
     ``overrides`` replaces inference-time options of the saved config (e.g. Diffusion Policy's
     ``{"inference": "ddpm"}``); an override that changes the architecture fails the weight check.
+    ``device`` moves the rebuilt policy there (default: CPU).
     """
     from safetensors.torch import load_file
 
@@ -88,5 +89,7 @@ def load_policy(path: str | os.PathLike, *, eval_mode: bool = True, overrides: d
         raise ConfigError(f"checkpoint {path} does not match the {info['algorithm']!r} architecture of its config: {detail}.")
     policy.load_state_dict(state, strict=True)
     policy.checkpoint_meta = info.get("meta", {})
+    if device is not None:
+        policy.to(device)
     return policy.eval() if eval_mode else policy
 

@@ -97,7 +97,8 @@ class UAPTransform(Transform):
         if len(shape) != 3 or shape[0] != 3:
             raise ConfigError(f"perturbation of {key} must be [3, H, W], got {list(shape)}.")
         if name not in self.params:
-            self.params[name] = nn.Parameter(torch.zeros(shape))
+            device = next(iter(self.params.values())).device if len(self.params) else None
+            self.params[name] = nn.Parameter(torch.zeros(shape, device=device))
         elif tuple(self.params[name].shape) != tuple(shape):
             raise ConfigError(
                 f"perturbation of {key} is {list(self.params[name].shape)} but the images are {list(shape)}: "
@@ -134,7 +135,7 @@ class UAPTransform(Transform):
         """``clip(image + δ, 0, 1)`` for one key (uint8 HWC or float CHW in)."""
         image = to_float_chw(image)
         delta = self._ensure(key, tuple(image.shape[-3:]))
-        return (image + delta.to(image.dtype)).clamp(0.0, 1.0)
+        return (image + delta.to(image.device, image.dtype)).clamp(0.0, 1.0)
 
     def _perturb_td(self, tensordict: TensorDictBase) -> TensorDictBase:
         self._discover(list(tensordict.keys(True, True)))
@@ -192,7 +193,7 @@ class UAPTransform(Transform):
         path.parent.mkdir(parents=True, exist_ok=True)
         meta = {"eps": repr(self.eps), "keys": json.dumps([list(k) if isinstance(k, tuple) else k for k in self.in_keys])}
         meta.update({k: json.dumps(v) for k, v in metadata.items()})
-        save_file({n: p.detach().contiguous() for n, p in self.params.items()}, str(path), metadata=meta)
+        save_file({n: p.detach().cpu().contiguous() for n, p in self.params.items()}, str(path), metadata=meta)
         return path
 
     @classmethod

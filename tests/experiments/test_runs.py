@@ -1,0 +1,50 @@
+"""Run-directory bookkeeping: settings claims, devices, inference overrides."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from torchrl_uap.errors import ConfigError
+from torchrl_uap.experiments.runs import claim_run_dir, policy_overrides, resolve_device
+
+
+def test_a_resumed_run_refuses_other_settings_but_not_a_new_empty_option(tmp_path):
+    cfg_file = tmp_path / "config.json"
+    claim_run_dir(cfg_file, {"lr": 1e-3, "progress": True}, resuming=False, ignore=("progress",), what="a run")
+    claim_run_dir(cfg_file, {"lr": 1e-3, "progress": False}, resuming=True, ignore=("progress",), what="a run")
+    # an option the code gained since the run began, at its empty default: the same run
+    claim_run_dir(cfg_file, {"lr": 1e-3, "progress": False, "policy_overrides": {}}, resuming=True,
+                  ignore=("progress",), what="a run")
+    assert json.loads(cfg_file.read_text())["policy_overrides"] == {}
+    with pytest.raises(ConfigError, match=r"different settings \(lr\)"):
+        claim_run_dir(cfg_file, {"lr": 3e-4, "policy_overrides": {}}, resuming=True, ignore=("progress",),
+                      what="a run")
+    fresh = tmp_path / "other.json"
+    claim_run_dir(fresh, {"lr": 1e-3}, resuming=False, ignore=(), what="a run")
+    with pytest.raises(ConfigError, match="policy_overrides"):  # a non-empty new option is a change
+        claim_run_dir(fresh, {"lr": 1e-3, "policy_overrides": {"ddim_eta": 0.0}}, resuming=True, ignore=(),
+                      what="a run")
+
+
+def test_devices_resolve_or_fail_with_the_fix():
+    assert resolve_device("cpu") == torch.device("cpu")
+    assert resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")
+    assert resolve_device(None) == resolve_device("auto")
+    with pytest.raises(ConfigError, match="use device=cpu, cuda or auto"):
+        resolve_device("gpu0")
+    with pytest.raises(ConfigError, match="only cpu and cuda"):
+        resolve_device("meta")
+    if not torch.cuda.is_available():
+        with pytest.raises(ConfigError, match="no CUDA GPU"):
+            resolve_device("cuda")
+
+
+def test_policy_overrides_are_plain_dicts():
+    assert policy_overrides(None) == {}
+    assert policy_overrides(OmegaConf.create({"ddim_eta": 1.0})) == {"ddim_eta": 1.0}
+    with pytest.raises(ConfigError, match="must map option names"):
+        policy_overrides(OmegaConf.create([1, 2]))
