@@ -4,3 +4,9 @@ encoder: small_cnn
 image_size: 84
 horizon: 200
 device: cpu                # networks on the CPU (auto/cuda: see profile/paper.yaml)
+train:                     # experiment=train: train_policy overrides per algorithm (docs/results/lift_*.md)
+  bc: [epochs=60, batch_size=64, eval.every=5, eval.episodes=10]
+  lstm_gmm: [epochs=80, batch_size=16, eval.every=5, eval.episodes=10]
+  ibc: [epochs=30, batch_size=64, eval.every=5, eval.episodes=10]
+  dp: [epochs=240, batch_size=16, eval.every=20, eval.episodes=10]
+  vqbet: [epochs=75, batch_size=16, eval.every=15, eval.episodes=10]

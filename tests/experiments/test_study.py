@@ -57,14 +57,22 @@ def test_a_dead_workers_claim_is_taken_over(tmp_path):
 
 @pytest.mark.slow
 def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_demos, tmp_path, monkeypatch):
+    from omegaconf import OmegaConf
+
     from torchrl_uap.experiments.report import write_report
-    from torchrl_uap.experiments.train_policy import train_policy
 
     monkeypatch.chdir(tmp_path)  # checkpoints are found under ./runs/policies
-    for seed in (0, 1):
-        run = tmp_path / "runs" / "policies" / f"lift_bc_small_cnn_seed{seed}"
-        train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, run, epochs=1) + [f"seed={seed}"]))
     root = tmp_path / "study"
+    # experiment=train: both checkpoints trained with the profile's recipe for BC, then found done
+    recipe = [o for o in tiny_policy_overrides(tiny_demos, "-", epochs=1)
+              if not o.startswith(("policy=", "run_dir=", "image_size=", "progress="))]
+    train = compose("run", [o for o in study_overrides(root, tiny_demos, "experiment=train")
+                            if not o.startswith("experiment.")])
+    OmegaConf.update(train, "profile.train.bc", recipe)
+    assert run_study(train)["trained"] == ["lift_bc_seed0", "lift_bc_seed1"]
+    assert run_study(train)["trained"] == []
+    assert json.loads((tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed1" / "summary.json").read_text())[
+        "epochs"] == 1
     wb = compose("run", study_overrides(root, tiny_demos, "experiment=whitebox"))
     summary = run_study(wb)
     assert summary["cells"] == 6 and not summary["skipped"]
@@ -131,6 +139,20 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     assert sorted(n for n in after3 if after3[n] != after[n]) == ["clean__bc_seed0__eps0_n2_h4",
                                                                     "random__bc_seed0__eps16_n2_h4"]
     assert "crafted on other weights" in summary["skipped"]["bc_seed0__bc_seed0__eps16_n2_h4"]
+
+
+def test_training_jobs_take_the_profiles_recipe_and_name_a_missing_one():
+    from torchrl_uap.experiments.train_jobs import training_jobs
+
+    cfg = compose("run", ["experiment=train", "algorithms=[bc,dp]", "train_seeds=[0,2]"])
+    jobs = training_jobs(cfg)
+    assert [j.name for j in jobs] == ["lift_bc_seed0", "lift_bc_seed2", "lift_dp_seed0", "lift_dp_seed2"]
+    dp = jobs[-1].config()
+    assert (dp.policy.name, dp.seed, dp.epochs, dp.batch_size, dp.eval.every) == ("dp", 2, 240, 16, 20)
+    assert dp.run_dir == "runs/policies/lift_dp_small_cnn_seed2"  # where the study looks for it
+    assert plan(cfg) == []  # no evaluation cells
+    with pytest.raises(ConfigError, match=r"no training recipe for 'bc': add profile.train.bc"):
+        training_jobs(compose("run", ["experiment=train", "~profile.train.bc"]))
 
 
 def test_inference_overrides_are_part_of_a_cells_identity():

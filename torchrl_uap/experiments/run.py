@@ -1,4 +1,5 @@
-"""Entry point of the study: ``python -m torchrl_uap.experiments.run experiment=whitebox task=lift``.
+"""Entry point of the study: ``python -m torchrl_uap.experiments.run experiment=whitebox task=lift``
+(``experiment=train`` first trains the checkpoints it needs, with the profile's recipes).
 
 Resumable (rerun the same command: finished cells are skipped), shareable between workers
 (``workers=2`` starts two processes on the same study; so does running the command twice) and
@@ -30,8 +31,13 @@ def run(cfg: DictConfig) -> dict:
     """Run the configured experiment with ``cfg.workers`` processes, then render the task's report."""
     from torchrl_uap.experiments.report import write_report
     from torchrl_uap.experiments.study import plan, run_study
+    from torchrl_uap.experiments.train_jobs import training_jobs
 
-    plan(cfg)  # bad configuration: fail here, once, not in every worker
+    training = cfg.experiment.name == "train"
+    if training:  # bad configuration: fail here, once, not in every worker
+        training_jobs(cfg)
+    else:
+        plan(cfg)
     workers = int(cfg.workers)
     if workers < 1:
         from torchrl_uap.errors import ConfigError
@@ -52,7 +58,7 @@ def run(cfg: DictConfig) -> dict:
     bad = [p.exitcode for p in helpers if p.exitcode]
     if bad:
         raise RuntimeError(f"{len(bad)} worker(s) failed (exit codes {bad}); rerun the same command to resume.")
-    if cfg.report:
+    if cfg.report and not training:
         summary["report"] = str(write_report(cfg.root, [str(cfg.task)], cfg.report_dir))
     return summary
 

@@ -33,7 +33,7 @@ from torchrl_uap.experiments.runs import (CellLock, cached_results, claim_run_di
 
 __all__ = ["Cell", "plan", "run_study", "uap_dir", "EXPERIMENTS"]
 
-EXPERIMENTS = ("whitebox", "eps_sweep", "transfer")
+EXPERIMENTS = ("train", "whitebox", "eps_sweep", "transfer")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -97,8 +97,11 @@ def plan(cfg: DictConfig) -> list[Cell]:
     * ``transfer`` (Table II): rows ``random`` and every attacker algorithm, columns every target;
       same algorithm = grey-box (UAP of seed i on every seed j ≠ i), other algorithms = black-box
       (UAP of every source seed on every target seed).
+    * ``train`` has no cells: it trains the checkpoints (:mod:`~torchrl_uap.experiments.train_jobs`).
     """
     exp = cfg.experiment
+    if exp.name == "train":
+        return []
     task, h = str(cfg.task), int(cfg.profile.horizon)
     algos = [str(a) for a in cfg.algorithms]
     seeds = _seeds(cfg.train_seeds)
@@ -308,6 +311,10 @@ def run_study(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
     Cells another worker holds are retried until they are done; cells whose checkpoint does not
     exist yet are reported as skipped (train the policy, then rerun the same command).
     """
+    if cfg.experiment.name == "train":
+        from torchrl_uap.experiments.train_jobs import run_training
+
+        return run_training(cfg, poll_seconds=poll_seconds)
     torch.set_num_threads(int(cfg.num_threads))
     cells = plan(cfg)
     write_manifest(cfg, cells)

@@ -1,0 +1,114 @@
+"""The study's ``train`` experiment: every (algorithm, training seed) checkpoint it evaluates, trained
+with the profile's recipe for that algorithm.
+
+    python -m torchrl_uap.experiments.run experiment=train task=lift workers=2
+
+Each job is one :func:`~torchrl_uap.experiments.train_policy.train_policy` run into the directory the
+study reads checkpoints from (``runs/policies/<task>_<algo>_<encoder>_seed<k>``). A recipe is a list
+of ``train_policy`` overrides under ``profile.train.<algo>`` (epochs, batch size, validation
+cadence); the profile adds its encoder, image size, horizon and device. A job is done when its
+``summary.json`` reports the recipe's epochs; an unfinished one resumes from its last epoch, and
+raising a recipe's epochs extends the runs (the learning rate is constant). Workers share the jobs
+through the same claims as cells.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from torchrl_uap.errors import ConfigError
+from torchrl_uap.experiments.runs import CellLock
+
+__all__ = ["TrainJob", "training_jobs", "run_training"]
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+
+
+def _compose(name: str, overrides: list[str]) -> DictConfig:
+    """A config of ``configs/`` (inside a Hydra app, through it; in a spawned worker, on its own)."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    if GlobalHydra.instance().is_initialized():
+        return compose(config_name=name, overrides=overrides)
+    with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
+        return compose(config_name=name, overrides=overrides)
+
+
+class TrainJob:
+    """One checkpoint of the study: ``train_policy`` with the profile's recipe for ``algo``.
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> cfg = OmegaConf.create({"task": "lift", "num_threads": 1, "progress": False, "profile": {
+        ...     "name": "cpu", "encoder": "small_cnn", "image_size": 84, "horizon": 200, "device": "cpu",
+        ...     "train": {"bc": ["epochs=60", "eval.every=5"]}}})
+        >>> job = TrainJob(cfg, "bc", 1)
+        >>> job.name, job.overrides[-2:]
+        ('lift_bc_seed1', ['epochs=60', 'eval.every=5'])
+    """
+
+    def __init__(self, cfg: DictConfig, algo: str, seed: int):
+        recipes = cfg.profile.get("train") or {}
+        recipe = recipes.get(algo)
+        if recipe is None:
+            raise ConfigError(f"profile {cfg.profile.name!r} has no training recipe for {algo!r}: add "
+                              f"profile.train.{algo} (a list of train_policy overrides, e.g. [epochs=60]).")
+        self.algo, self.seed, self.name = algo, int(seed), f"{cfg.task}_{algo}_seed{int(seed)}"
+        p = cfg.profile
+        self.overrides = [
+            f"task={cfg.task}", f"policy={algo}", f"seed={int(seed)}", f"policy.encoder={p.encoder}",
+            f"image_size={p.image_size}", f"eval.horizon={p.horizon}", f"device={p.get('device', 'auto')}",
+            f"num_threads={cfg.num_threads}", f"progress={str(bool(cfg.progress)).lower()}",
+            *[str(o) for o in OmegaConf.to_container(recipe, resolve=True)],
+        ]
+
+    def config(self) -> DictConfig:
+        return _compose("train_policy", self.overrides)
+
+    @staticmethod
+    def finished(cfg: DictConfig) -> bool:
+        summary = Path(cfg.run_dir) / "summary.json"
+        try:
+            return json.loads(summary.read_text())["epochs"] >= int(cfg.epochs)
+        except (OSError, ValueError, KeyError):
+            return False
+
+
+def training_jobs(cfg: DictConfig) -> list[TrainJob]:
+    """The study's checkpoints as jobs, algorithm by algorithm (fails early on a missing recipe)."""
+    seeds = [int(s) for s in cfg.train_seeds]
+    if not seeds:
+        raise ConfigError("train_seeds is empty: list the training seeds of the study, e.g. train_seeds=[0,1,2].")
+    return [TrainJob(cfg, str(algo), s) for algo in cfg.algorithms for s in seeds]
+
+
+def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
+    """Train (or resume, or skip) every job of :func:`training_jobs` in this process."""
+    from torchrl_uap.experiments.train_policy import train_policy
+
+    t0 = time.perf_counter()
+    pending, trained = training_jobs(cfg), []
+    while pending:
+        busy = []
+        for job in pending:
+            job_cfg = job.config()
+            if TrainJob.finished(job_cfg):
+                continue
+            with CellLock(job_cfg.run_dir) as mine:
+                if not mine:
+                    busy.append(job)
+                    continue
+                print(f"training {job.name}: {' '.join(job.overrides)}")
+                summary = train_policy(job_cfg)
+                trained.append(job.name)
+                print(json.dumps({"job": job.name, "best_val_success": summary["best_val_success"]}))
+        if busy and len(busy) == len(pending):
+            time.sleep(poll_seconds)  # the rest is in another worker's hands
+        pending = busy
+    return {"experiment": "train", "task": str(cfg.task), "jobs": len(training_jobs(cfg)), "trained": trained,
+            "skipped": {}, "seconds": time.perf_counter() - t0}
