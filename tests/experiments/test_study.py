@@ -164,3 +164,10 @@ def test_inference_overrides_are_part_of_a_cells_identity():
     assert ddpm.identity(dp)["policy_overrides"] == {"ddim_eta": 1.0, "inference": "ddpm"}
     assert plain.identity(dp)["policy_overrides"] == {"ddim_eta": 1.0}  # the runner's default for DP
     assert ddpm.identity(bc) == plain.identity(bc)  # other algorithms' cells stay valid
+    # the manifest records them and every table's settings line says them
+    from torchrl_uap.experiments.report import _setting
+    from torchrl_uap.experiments.study import _experiment_params
+
+    params = _experiment_params(compose("run", ["+policy_overrides.dp.inference=ddpm"]))
+    assert params["policy_overrides"] == {"dp": {"ddim_eta": 1.0, "inference": "ddpm"}}
+    assert "inference options: DP ddim_eta=1.0, inference=ddpm;" in _setting(params, {}, [])

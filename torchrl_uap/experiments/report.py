@@ -102,8 +102,11 @@ def _setting(m: dict, cells: dict, keys: list[tuple]) -> str:
     p = m["profile"]
     present = sum(k in cells for k in keys)
     failed = sum(cells[k]["failed"] for k in keys if k in cells)
+    options = "; ".join(f"{_display(a)} " + ", ".join(f"{k}={v}" for k, v in o.items())
+                        for a, o in (m.get("policy_overrides") or {}).items())
     return (f"{m['experiment']['episodes']} test episodes per cell, horizon {p['horizon']}, {p['image_size']} px, "
-            f"{p['encoder']} encoder, training seeds {m['train_seeds']}; {present}/{len(keys)} cells run"
+            f"{p['encoder']} encoder, training seeds {m['train_seeds']}"
+            + (f", inference options: {options}" if options else "") + f"; {present}/{len(keys)} cells run"
             + (f", {failed} episode(s) failed with an exception (counted as failures)" if failed else ""))
 
 

@@ -146,8 +146,11 @@ def uap_dir(root: Path, task: str, algo: str, encoder: str, seed: int, eps255: f
 
 
 def _experiment_params(cfg: DictConfig) -> dict:
+    extra = cfg.get("policy_overrides") or {}
+    overrides = {str(a): policy_overrides(extra.get(a)) for a in cfg.algorithms if extra.get(a)}
     return {"experiment": OmegaConf.to_container(cfg.experiment, resolve=True), "algorithms": list(cfg.algorithms),
-            "train_seeds": list(cfg.train_seeds), "profile": OmegaConf.to_container(cfg.profile, resolve=True)}
+            "train_seeds": list(cfg.train_seeds), "profile": OmegaConf.to_container(cfg.profile, resolve=True),
+            "policy_overrides": overrides}
 
 
 def write_manifest(cfg: DictConfig, cells: Sequence[Cell]) -> Path:
