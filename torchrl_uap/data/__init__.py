@@ -8,6 +8,7 @@ from torchrl_uap.data.robomimic import (
     dataset_cache_dir,
     episode_to_robomimic,
     image_key,
+    read_actions,
     read_demo,
 )
 
@@ -19,5 +20,6 @@ __all__ = [
     "default_demo_path",
     "episode_to_robomimic",
     "image_key",
+    "read_actions",
     "read_demo",
 ]

@@ -38,6 +38,7 @@ __all__ = [
     "RobomimicWriter",
     "RobomimicDataset",
     "read_demo",
+    "read_actions",
     "image_key",
     "camera_of",
     "dataset_cache_dir",
@@ -242,6 +243,18 @@ def _demo_names(f, path: Path, filter_key: str | None) -> list[str]:
     if not names:
         raise DatasetFormatError(f"{path} contains no demos under 'data'.")
     return names
+
+
+def read_actions(path: str | os.PathLike, *, filter_key: str | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """The actions ``[N, A]`` of a robomimic-layout file and each frame's demo index ``[N]``, without
+    reading any image (``filter_key``: only the demos of ``mask/<filter_key>``)."""
+    path = Path(path)
+    with _open_h5(path) as f:
+        names = _demo_names(f, path, filter_key)
+        actions = [torch.as_tensor(np.asarray(_require(f["data"][n], "actions", f"{path}:data/{n}")),
+                                   dtype=torch.float32) for n in names]
+    episode = torch.cat([torch.full((len(a),), i, dtype=torch.long) for i, a in enumerate(actions)])
+    return torch.cat(actions), episode
 
 
 def _require(group, key: str, where: str):
