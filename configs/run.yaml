@@ -17,6 +17,7 @@ policy_overrides:          # inference-time options per algorithm, part of every
   dp: {ddim_eta: 1.0}      # every DP seed on stochastic DDIM (Lift seed 0 was saved with the old default 0);
                            # the full sampler: +policy_overrides.dp.inference=ddpm (docs/results/lift_dp_vqbet.md)
 video_episodes: 1          # clean and white-box cells keep the images of their first N episodes (report videos)
+dry_run: false             # true: write the manifest, list every cell as done / to run / skipped, render the report
 workers: 1                 # processes sharing the study (cell claims); the same command run twice also works
 num_threads: 1             # torch threads per worker
 report: true               # render the report of this task after the run (experiments/report.py)

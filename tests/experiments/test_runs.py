@@ -9,7 +9,7 @@ import torch
 from omegaconf import OmegaConf
 
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments.runs import claim_run_dir, policy_overrides, resolve_device
+from torchrl_uap.experiments.runs import claim_run_dir, policy_overrides, resolve_device, training_in_progress
 
 
 def test_a_resumed_run_refuses_other_settings_but_not_a_new_empty_option(tmp_path):
@@ -48,3 +48,15 @@ def test_policy_overrides_are_plain_dicts():
     assert policy_overrides(OmegaConf.create({"ddim_eta": 1.0})) == {"ddim_eta": 1.0}
     with pytest.raises(ConfigError, match="must map option names"):
         policy_overrides(OmegaConf.create([1, 2]))
+
+
+def test_a_run_is_in_progress_until_its_summary_covers_its_last_epoch(tmp_path):
+    run = tmp_path / "run"
+    assert not training_in_progress(run)  # no train_policy state: a committed checkpoint, say
+    (run / "last").mkdir(parents=True)
+    (run / "last" / "state.json").write_text(json.dumps({"info": {"epoch": 5}}))
+    assert training_in_progress(run)  # started, never finished
+    (run / "summary.json").write_text(json.dumps({"epochs": 5}))
+    assert not training_in_progress(run)
+    (run / "last" / "state.json").write_text(json.dumps({"info": {"epoch": 7}}))
+    assert training_in_progress(run)  # resumed with more epochs: its best may still change

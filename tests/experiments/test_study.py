@@ -82,6 +82,10 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
                            for a, e in (("clean", 0), ("random", 16), (f"bc_seed{s}", 16)))
     assert (root / "lift" / "uaps" / "bc_small_cnn_seed0_eps16" / "uap.safetensors").exists()
     stamps = {n: (cells / n / "COMPLETE").stat().st_mtime_ns for n in names}
+    # a dry run lists the plan's state and computes nothing; a seed not trained is skipped, not fatal
+    dry = run_study(compose("run", study_overrides(root, tiny_demos, "experiment=whitebox", "dry_run=true")
+                            + ["train_seeds=[0,1,2]"]))
+    assert dry["dry_run"] == {"done": 6, "to run": 0, "skipped": 3}
     # rerun: nothing recomputed; delete one cell: only that one is redone
     import shutil
 

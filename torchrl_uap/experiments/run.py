@@ -44,7 +44,7 @@ def run(cfg: DictConfig) -> dict:
 
         raise ConfigError(f"workers must be >= 1, got {workers}.")
     helpers = []
-    if workers > 1:
+    if workers > 1 and not cfg.get("dry_run"):
         container = OmegaConf.to_container(cfg, resolve=True)
         ctx = mp.get_context("spawn")  # fresh interpreters: torch before any MuJoCo context
         helpers = [ctx.Process(target=_worker, args=(container,)) for _ in range(workers - 1)]

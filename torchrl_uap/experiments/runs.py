@@ -13,7 +13,7 @@ from pathlib import Path
 from torchrl_uap.errors import ConfigError
 
 __all__ = ["claim_run_dir", "cached_results", "is_complete", "find_checkpoint", "file_digest", "CellLock",
-           "policy_overrides", "resolve_device"]
+           "policy_overrides", "resolve_device", "training_in_progress"]
 
 
 def claim_run_dir(cfg_file: Path, settings: dict, *, resuming: bool, ignore: tuple[str, ...], what: str) -> None:
@@ -34,6 +34,21 @@ def claim_run_dir(cfg_file: Path, settings: dict, *, resuming: bool, ignore: tup
             )
     cfg_file.parent.mkdir(parents=True, exist_ok=True)
     cfg_file.write_text(json.dumps(settings, indent=2))
+
+
+def training_in_progress(run_dir: str | os.PathLike) -> bool:
+    """Whether the ``train_policy`` run in ``run_dir`` has epochs after its last finish: it is training
+    right now, or was stopped before its last epoch (its ``best`` may still change)."""
+    run_dir = Path(run_dir)
+    state = run_dir / "last" / "state.json"
+    if not state.exists():
+        return False  # not a train_policy run (e.g. a committed checkpoint)
+    last = int(json.loads(state.read_text())["info"]["epoch"])
+    try:
+        finished = int(json.loads((run_dir / "summary.json").read_text())["epochs"])
+    except (OSError, ValueError, KeyError):
+        return True
+    return last > finished
 
 
 def find_checkpoint(task: str, policy: str, encoder: str, seed: int, checkpoint: str | None = None) -> Path:

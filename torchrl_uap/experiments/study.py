@@ -29,7 +29,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.experiments.runs import (CellLock, cached_results, claim_run_dir, file_digest, find_checkpoint,
-                                         is_complete, policy_overrides, resolve_device)
+                                         is_complete, policy_overrides, resolve_device,
+                                         training_in_progress)
 
 __all__ = ["Cell", "plan", "run_study", "uap_dir", "EXPERIMENTS"]
 
@@ -175,7 +176,11 @@ class _Study:
 
     # ------------------------------------------------------------------ inputs
     def checkpoint(self, algo: str, seed: int) -> Path:
-        return find_checkpoint(str(self.cfg.task), algo, self.encoder, seed)
+        ckpt = find_checkpoint(str(self.cfg.task), algo, self.encoder, seed)
+        if training_in_progress(ckpt.parent):  # its best may still change: evaluating it now would be wasted
+            raise ConfigError(f"{ckpt.parent} is still training (or stopped before its last epoch): finish it "
+                              "(experiment=train resumes it), then rerun.")
+        return ckpt
 
     def overrides(self, algo: str) -> dict:
         """Inference-time options this study sets for ``algo``'s checkpoints (``policy_overrides.<algo>``)."""
@@ -265,6 +270,14 @@ class _Study:
             return False
         return is_complete(self.path(cell), self.identity(cell), files)
 
+    def status(self, cell: Cell) -> str:
+        """``"done"``, ``"to run"`` or ``"skipped: <why>"`` (a checkpoint missing or still training)."""
+        try:
+            self.inputs(cell)
+        except ConfigError as err:
+            return f"skipped: {err}"
+        return "done" if self.done(cell) else "to run"
+
     def run(self, cell: Cell) -> str:
         """``"done"``, ``"busy"`` (claimed by another worker, or its UAP is being crafted) or ``"skipped"``."""
         from torchrl_uap.collectors import evaluate_policy, test_seeds
@@ -323,6 +336,13 @@ def run_study(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
     write_manifest(cfg, cells)
     study = _Study(cfg)
     t0 = time.perf_counter()
+    if cfg.get("dry_run"):  # the plan's state, nothing computed
+        status = {c.name: study.status(c) for c in cells}
+        for name, state in status.items():
+            print(f"{state.split(':')[0]:8s} {name}" + (f" ({state.split(': ', 1)[1]})" if ":" in state else ""))
+        counts = {k: sum(v.split(":")[0] == k for v in status.values()) for k in ("done", "to run", "skipped")}
+        return {"experiment": str(cfg.experiment.name), "task": str(cfg.task), "cells": len(cells),
+                "dry_run": counts, "skipped": {}, "seconds": time.perf_counter() - t0}
     try:
         pending = list(cells)
         while pending:
