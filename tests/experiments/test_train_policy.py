@@ -36,6 +36,19 @@ def test_resume_refuses_a_different_configuration(tiny_demos, tmp_path):
         train_policy(compose("train_policy", overrides))
 
 
+def test_one_process_at_a_time_trains_a_run_directory(tiny_demos, tmp_path):
+    from torchrl_uap.experiments.runs import CellLock
+
+    run = tmp_path / "run"
+    with CellLock(run / "training") as mine:  # a live process (this one) is training it
+        assert mine
+        with pytest.raises(ConfigError, match="is being trained by another process"):
+            train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, run, epochs=1)))
+        assert not (run / "last").exists()
+    train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, run, epochs=1)))
+    assert not (run / "training.lock").exists()  # released when done
+
+
 def test_image_reliance_is_not_drowned_by_a_stochastic_loss():
     from tests.conftest import image_batch, tiny_policy
     from torchrl_uap.experiments.train_policy import image_reliance

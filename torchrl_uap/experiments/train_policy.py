@@ -20,7 +20,8 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from torchrl_uap.experiments.runs import claim_run_dir, resolve_device
+from torchrl_uap.errors import ConfigError
+from torchrl_uap.experiments.runs import CellLock, claim_run_dir, resolve_device
 
 __all__ = ["train_policy", "policy_config_from_cfg", "image_reliance"]
 
@@ -63,6 +64,19 @@ def image_reliance(loss_module, batch) -> float:
 
 
 def train_policy(cfg: DictConfig) -> dict:
+    """Train (or resume) the run of ``cfg`` in ``cfg.run_dir``; one process at a time per directory."""
+    run_dir = Path(cfg.run_dir)
+    lock = CellLock(run_dir / "training")
+    if not lock.acquire():
+        raise ConfigError(f"{run_dir} is being trained by another process ({lock.file.read_text().strip()}): "
+                          "wait for it to finish, or pick another run_dir.")
+    try:
+        return _train_policy(cfg)
+    finally:
+        lock.release()
+
+
+def _train_policy(cfg: DictConfig) -> dict:
     from torchrl.data.replay_buffers import SamplerWithoutReplacement, SliceSampler
     from torchrl.record.loggers import CSVLogger
     from tqdm import tqdm
