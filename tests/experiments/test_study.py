@@ -159,6 +159,24 @@ def test_training_jobs_take_the_profiles_recipe_and_name_a_missing_one():
         training_jobs(compose("run", ["experiment=train", "~profile.train.bc"]))
 
 
+def test_a_training_job_another_process_holds_is_retried_not_doubled(tiny_demos, tmp_path, monkeypatch):
+    from omegaconf import OmegaConf
+
+    from torchrl_uap.experiments import train_jobs
+
+    monkeypatch.chdir(tmp_path)
+    recipe = [o for o in tiny_policy_overrides(tiny_demos, "-", epochs=1)
+              if not o.startswith(("policy=", "run_dir=", "image_size=", "progress="))]
+    cfg = compose("run", ["experiment=train", "algorithms=[bc]", "train_seeds=[0]", f"profile.image_size={SIZE}"])
+    OmegaConf.update(cfg, "profile.train.bc", recipe)
+    other = CellLock(tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0" / "training")
+    assert other.acquire()  # "another process" is training this run directory
+    waits = []
+    monkeypatch.setattr(train_jobs.time, "sleep", lambda s: (waits.append(s), other.release()))
+    summary = train_jobs.run_training(cfg, poll_seconds=0.5)
+    assert waits == [0.5] and summary["trained"] == ["lift_bc_seed0"]
+
+
 def test_inference_overrides_are_part_of_a_cells_identity():
     from torchrl_uap.experiments.study import Cell, _Study
 

@@ -270,13 +270,13 @@ class _Study:
             return False
         return is_complete(self.path(cell), self.identity(cell), files)
 
-    def status(self, cell: Cell) -> str:
-        """``"done"``, ``"to run"`` or ``"skipped: <why>"`` (a checkpoint missing or still training)."""
+    def status(self, cell: Cell) -> tuple[str, str]:
+        """``("done" | "to run" | "skipped", why)``; ``why`` names a missing or still-training checkpoint."""
         try:
             self.inputs(cell)
         except ConfigError as err:
-            return f"skipped: {err}"
-        return "done" if self.done(cell) else "to run"
+            return "skipped", str(err)
+        return ("done" if self.done(cell) else "to run"), ""
 
     def run(self, cell: Cell) -> str:
         """``"done"``, ``"busy"`` (claimed by another worker, or its UAP is being crafted) or ``"skipped"``."""
@@ -338,9 +338,9 @@ def run_study(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
     t0 = time.perf_counter()
     if cfg.get("dry_run"):  # the plan's state, nothing computed
         status = {c.name: study.status(c) for c in cells}
-        for name, state in status.items():
-            print(f"{state.split(':')[0]:8s} {name}" + (f" ({state.split(': ', 1)[1]})" if ":" in state else ""))
-        counts = {k: sum(v.split(":")[0] == k for v in status.values()) for k in ("done", "to run", "skipped")}
+        for name, (state, why) in status.items():
+            print(f"{state:8s} {name}" + (f" ({why})" if why else ""))
+        counts = {k: sum(state == k for state, _ in status.values()) for k in ("done", "to run", "skipped")}
         return {"experiment": str(cfg.experiment.name), "task": str(cfg.task), "cells": len(cells),
                 "dry_run": counts, "skipped": {}, "seconds": time.perf_counter() - t0}
     try:

@@ -9,7 +9,8 @@ of ``train_policy`` overrides under ``profile.train.<algo>`` (epochs, batch size
 cadence); the profile adds its encoder, image size, horizon and device. A job is done when its
 ``summary.json`` reports the recipe's epochs; an unfinished one resumes from its last epoch, and
 raising a recipe's epochs extends the runs (the learning rate is constant). Workers share the jobs
-through the same claims as cells.
+through ``train_policy``'s own claim on its run directory: a job another process is training is
+retried later.
 """
 
 from __future__ import annotations
@@ -21,7 +22,6 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments.runs import CellLock
 
 __all__ = ["TrainJob", "training_jobs", "run_training"]
 
@@ -89,26 +89,27 @@ def training_jobs(cfg: DictConfig) -> list[TrainJob]:
 
 def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
     """Train (or resume, or skip) every job of :func:`training_jobs` in this process."""
-    from torchrl_uap.experiments.train_policy import train_policy
+    from torchrl_uap.experiments.train_policy import RunBusyError, train_policy
 
     t0 = time.perf_counter()
-    pending, trained = training_jobs(cfg), []
+    jobs, trained = training_jobs(cfg), []
+    pending = list(jobs)
     while pending:
         busy = []
         for job in pending:
             job_cfg = job.config()
             if TrainJob.finished(job_cfg):
                 continue
-            with CellLock(job_cfg.run_dir) as mine:
-                if not mine:
-                    busy.append(job)
-                    continue
-                print(f"training {job.name}: {' '.join(job.overrides)}")
+            print(f"{job.name}: train_policy {' '.join(job.overrides)}")
+            try:
                 summary = train_policy(job_cfg)
-                trained.append(job.name)
-                print(json.dumps({"job": job.name, "best_val_success": summary["best_val_success"]}))
+            except RunBusyError:
+                busy.append(job)
+                continue
+            trained.append(job.name)
+            print(json.dumps({"job": job.name, "best_val_success": summary["best_val_success"]}))
         if busy and len(busy) == len(pending):
             time.sleep(poll_seconds)  # the rest is in another worker's hands
         pending = busy
-    return {"experiment": "train", "task": str(cfg.task), "jobs": len(training_jobs(cfg)), "trained": trained,
+    return {"experiment": "train", "task": str(cfg.task), "jobs": len(jobs), "trained": trained,
             "skipped": {}, "seconds": time.perf_counter() - t0}

@@ -23,7 +23,11 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.experiments.runs import CellLock, claim_run_dir, resolve_device
 
-__all__ = ["train_policy", "policy_config_from_cfg", "image_reliance"]
+__all__ = ["train_policy", "policy_config_from_cfg", "image_reliance", "RunBusyError"]
+
+
+class RunBusyError(ConfigError):
+    """Another live process is training the same run directory."""
 
 
 def policy_config_from_cfg(cfg: DictConfig):
@@ -68,7 +72,7 @@ def train_policy(cfg: DictConfig) -> dict:
     run_dir = Path(cfg.run_dir)
     lock = CellLock(run_dir / "training")
     if not lock.acquire():
-        raise ConfigError(f"{run_dir} is being trained by another process ({lock.file.read_text().strip()}): "
+        raise RunBusyError(f"{run_dir} is being trained by another process ({lock.file.read_text().strip()}): "
                           "wait for it to finish, or pick another run_dir.")
     try:
         return _train_policy(cfg)

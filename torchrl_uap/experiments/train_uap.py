@@ -166,7 +166,8 @@ def train_uap(cfg: DictConfig) -> dict:
         rows.append(summarize(res))
     env.close()
     table = format_table(rows)
-    summary = {"task": task.name, "policy": pcfg.name, "checkpoint": str(ckpt), "policy_overrides": overrides, "eps": eps, "alpha": alpha,
+    summary = {"task": task.name, "policy": pcfg.name, "checkpoint": str(ckpt), "policy_overrides": overrides,
+               "eps": eps, "alpha": alpha,
                "epochs": int(a.epochs), "source": a.source, "labels": a.labels, "test_episodes": len(seeds),
                "horizon": int(cfg.eval.horizon), "image_size": pcfg.image_size, "encoder": pcfg.encoder,
                "selected": uap.metadata, "rows": rows, "timings": timings}
