@@ -108,6 +108,7 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     text = readme.read_text()
     assert "## Table I" in text and "| Vanilla BC |" in text and "## Table II" in text
     assert "2 test episodes per cell, horizon 4" in text and "6/6 cells run" in text
+    assert "; 2 UAPs, 0.0 h crafting and selecting them)" in text
     assert "(a) white-box UAPs collapse BC, LSTM-GMM, DP, VQ-BeT (UAP ≤ half of clean): not measured" in text
     assert "(c) grey-box" in text
     assert (tmp_path / "report" / "transfer_lift.png").stat().st_size > 1000

@@ -367,6 +367,17 @@ def _media(root: Path, task: str, cells: dict, out: Path) -> list[str]:
     return (["## Videos and perturbations", "", *lines, ""]) if lines else []
 
 
+def _uap_seconds(root: Path, task: str) -> list[float]:
+    """Crafting + selection seconds of every stored UAP of ``task`` (from the files' metadata)."""
+    from torchrl_uap.transforms import UAPTransform
+
+    out = []
+    for file in sorted((root / task / "uaps").glob("*/uap.safetensors")):
+        meta = UAPTransform.load(file).metadata
+        out.append(float(meta.get("craft_seconds", 0.0)) + float(meta.get("select_seconds", 0.0)))
+    return out
+
+
 def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path) -> Path:
     """Render the study's report for ``tasks`` from ``root`` into ``out_dir``; returns its README."""
     root, out = Path(root), Path(out_dir)
@@ -381,10 +392,11 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path) ->
     tr_lines, tr = _transfer(root, tasks, cells, out)
     media = [line for t in tasks for line in _media(root, t, cells[t], out)]
     seconds = sum(c["seconds"] for t in tasks for c in cells[t].values())
+    uaps = [s for t in tasks for s in _uap_seconds(root, t)]
     header = ["# UAP study report", "",
               f"Rendered from the stored cells under `{root}` (tasks {tasks}; {sum(map(len, cells.values()))} cells, "
-              f"{seconds / 3600:.1f} h of evaluation episodes); rerun "
-              "`python -m torchrl_uap.experiments.report` to refresh.", ""]
+              f"{seconds / 3600:.1f} h of evaluation episodes; {len(uaps)} UAPs, {sum(uaps) / 3600:.1f} h "
+              "crafting and selecting them); rerun `python -m torchrl_uap.experiments.report` to refresh.", ""]
     text = "\n".join(header + wb_lines + sw_lines + tr_lines + _claims(tasks, wb, tr) + media)
     readme = out / "README.md"
     readme.write_text(text)

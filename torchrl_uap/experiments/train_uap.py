@@ -116,7 +116,8 @@ def craft_selected_uap(policy, env, a: DictConfig, out_dir: Path, *, task: str, 
     selected = UAPTransform.load(snapshots[best_epoch])
     timings["select_seconds"] = time.perf_counter() - t0
     selected.save(uap_file, epoch=best_epoch, val_success=scores, history=history, alpha=alpha, source=a.source,
-                  labels=a.labels, checkpoint=str(checkpoint), craft_seconds=timings["craft_seconds"])
+                  labels=a.labels, checkpoint=str(checkpoint), craft_seconds=timings["craft_seconds"],
+                  select_seconds=timings["select_seconds"])
     save_uap_figure(selected, example, Path(out_dir) / "uap.png",
                     title=f"{task} {pcfg.name}: UAP eps={eps * 255:.0f}/255, epoch {best_epoch}")
     return UAPTransform.load(uap_file), timings
