@@ -128,6 +128,10 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     assert proc.stdout.count('"experiment": "whitebox"') == 1 and proc.stdout.count('"experiment": "transfer"') == 1
     after2 = {n: (cells / n / "COMPLETE").stat().st_mtime_ns for n in names}
     assert after2 == after
+    # other attack settings: the stored UAPs are refused (named), not silently reused; clean/random cells stay done
+    other = run_study(compose("run", study_overrides(root, tiny_demos, "experiment=whitebox", "attack.epochs=2")))
+    assert sorted(other["skipped"]) == ["bc_seed0__bc_seed0__eps16_n2_h4", "bc_seed1__bc_seed1__eps16_n2_h4"]
+    assert "crafted with other settings (attack)" in other["skipped"]["bc_seed1__bc_seed1__eps16_n2_h4"]
     # two workers on a fresh study: every cell and every UAP computed exactly once between them
     fresh = tmp_path / "study2"
     cmd = [sys.executable, "-m", "torchrl_uap.experiments.run", "experiment=whitebox", "workers=2",

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from torchrl_uap.errors import ConfigError
 
-__all__ = ["claim_run_dir", "cached_results", "is_complete", "find_checkpoint", "file_digest", "CellLock",
+__all__ = ["claim_run_dir", "changed_settings", "cached_results", "is_complete", "find_checkpoint", "file_digest", "CellLock",
            "policy_overrides", "resolve_device", "training_in_progress"]
 
 
@@ -23,10 +23,7 @@ def claim_run_dir(cfg_file: Path, settings: dict, *, resuming: bool, ignore: tup
     an option added since the run began is no change while it keeps its empty default (``{}``, ``None``).
     """
     if cfg_file.exists() and resuming:
-        old = json.loads(cfg_file.read_text())
-        new_empty = {k for k in set(settings) - set(old) if settings[k] in (None, {}, [])}
-        changed = sorted(k for k in set(old) | set(settings)
-                         if k not in ignore and k not in new_empty and old.get(k) != settings.get(k))
+        changed = changed_settings(json.loads(cfg_file.read_text()), settings, ignore=ignore)
         if changed:
             raise ConfigError(
                 f"{cfg_file.parent} holds {what} with different settings ({', '.join(changed)}): "
@@ -34,6 +31,13 @@ def claim_run_dir(cfg_file: Path, settings: dict, *, resuming: bool, ignore: tup
             )
     cfg_file.parent.mkdir(parents=True, exist_ok=True)
     cfg_file.write_text(json.dumps(settings, indent=2))
+
+
+def changed_settings(old: dict, new: dict, *, ignore: tuple[str, ...] = ()) -> list[str]:
+    """The top-level keys whose values differ between ``old`` and ``new`` (sorted), leaving out ``ignore``
+    and keys ``new`` added with an empty default (``{}``, ``[]``, ``None``)."""
+    new_empty = {k for k in set(new) - set(old) if new[k] in (None, {}, [])}
+    return sorted(k for k in set(old) | set(new) if k not in ignore and k not in new_empty and old.get(k) != new.get(k))
 
 
 def training_in_progress(run_dir: str | os.PathLike) -> bool:

@@ -28,8 +28,8 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments.runs import (CellLock, cached_results, claim_run_dir, file_digest, find_checkpoint,
-                                         is_complete, policy_overrides, resolve_device,
+from torchrl_uap.experiments.runs import (CellLock, cached_results, changed_settings, claim_run_dir, file_digest,
+                                         find_checkpoint, is_complete, policy_overrides, resolve_device,
                                          training_in_progress)
 
 __all__ = ["Cell", "plan", "run_study", "uap_dir", "EXPERIMENTS"]
@@ -220,35 +220,54 @@ class _Study:
 
         out = self.uap_file(cell).parent
         ckpt = self.checkpoint(cell.attacker, cell.source_seed)
-        weights = file_digest(ckpt / "model.safetensors")
-        if (out / "uap.safetensors").exists():
-            crafted_on = json.loads((out / "config.json").read_text()).get("weights")
-            if crafted_on != weights:
-                raise ConfigError(f"{out} was crafted on other weights than {ckpt} holds now (retrained?): "
-                                  "delete that directory to craft it again.")
+        settings = self.uap_settings(cell, ckpt)
+        if self._reusable(out, settings, ckpt):
             return True
         with CellLock(out) as mine:
             if not mine:
                 return False
-            if (out / "uap.safetensors").exists():
+            if self._reusable(out, settings, ckpt):
                 return True
-            attack = OmegaConf.merge(self.cfg.attack, {"eps": cell.eps})
-            settings = {"attack": OmegaConf.to_container(attack, resolve=True), "checkpoint": str(ckpt),
-                        "weights": weights, "task": cell.task, "horizon": cell.horizon,
-                        "policy_overrides": self.overrides(cell.attacker)}
             claim_run_dir(out / "config.json", settings, resuming=(out / "config.json").exists(), ignore=(),
                           what="a study UAP")
-            policy = self.policy(ckpt, cell.attacker)
+            policy, attack = self.policy(ckpt, cell.attacker), OmegaConf.create(settings["attack"])
             print(f"crafting {out.name} (Algorithm 1, {attack.epochs} epochs)")
             torch.manual_seed(int(cell.source_seed))  # stochastic losses (DP, IBC): the same UAP on a rerun
             craft_selected_uap(policy, self.env(policy, cell.horizon), attack, out, task=cell.task,
                                seed=int(cell.source_seed), checkpoint=ckpt, progress=bool(self.cfg.progress))
         return True
 
+    def uap_settings(self, cell: Cell, ckpt: Path) -> dict:
+        """What the cell's UAP is crafted with (its directory's ``config.json``)."""
+        attack = OmegaConf.merge(self.cfg.attack, {"eps": cell.eps})
+        return {"attack": OmegaConf.to_container(attack, resolve=True), "checkpoint": str(ckpt),
+                "weights": file_digest(ckpt / "model.safetensors"), "task": cell.task, "horizon": cell.horizon,
+                "policy_overrides": self.overrides(cell.attacker)}
+
+    @staticmethod
+    def _reusable(out: Path, settings: dict, ckpt: Path) -> bool:
+        """Whether ``out`` holds a finished UAP made with ``settings``; a UAP made otherwise is refused, not reused."""
+        if not (out / "uap.safetensors").exists():
+            return False
+        changed = changed_settings(json.loads((out / "config.json").read_text()), settings)
+        if "weights" in changed:
+            raise ConfigError(f"{out} was crafted on other weights than {ckpt} holds now (retrained?): "
+                              "delete that directory to craft it again.")
+        if changed:
+            raise ConfigError(f"{out} was crafted with other settings ({', '.join(changed)}) than this run asks for: "
+                              "delete that directory to craft it again, or set root= to a new study directory.")
+        return True
+
     # ------------------------------------------------------------------ cells
     def inputs(self, cell: Cell) -> tuple[Path, list[Path]]:
+        """The target checkpoint and the files the cell's result depends on; ``ConfigError`` if one is missing,
+        still training, or (a stored UAP) made with other settings than this run's."""
         ckpt = self.checkpoint(cell.target, cell.target_seed)
-        files = [ckpt / "model.safetensors"] + ([self.uap_file(cell)] if cell.uses_uap else [])
+        files = [ckpt / "model.safetensors"]
+        if cell.uses_uap:
+            files.append(self.uap_file(cell))
+            source = self.checkpoint(cell.attacker, cell.source_seed)
+            self._reusable(files[-1].parent, self.uap_settings(cell, source), source)
         return ckpt, files
 
     def identity(self, cell: Cell) -> dict:
