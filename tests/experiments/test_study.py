@@ -46,6 +46,22 @@ def test_plans_of_whitebox_and_sweep():
         plan(compose("run", ["train_seeds=[]"]))
 
 
+def test_a_run_on_a_subset_adds_to_the_manifest_other_settings_replace_it(tmp_path):
+    from torchrl_uap.experiments.study import write_manifest
+
+    def manifest(*overrides):
+        cfg = compose("run", ["experiment=whitebox", f"root={tmp_path}", *overrides])
+        return json.loads(write_manifest(cfg, plan(cfg)).read_text())
+
+    manifest("algorithms=[bc,dp]", "train_seeds=[0,1,2]")
+    m = manifest("algorithms=[dp]", "train_seeds=[0]")  # e.g. one retrained seed: the report keeps BC
+    assert m["algorithms"] == ["bc", "dp"] and m["train_seeds"] == [0, 1, 2] and len(m["cells"]) == 18
+    m = manifest("algorithms=[ibc]", "train_seeds=[3]")
+    assert m["algorithms"] == ["bc", "dp", "ibc"] and m["train_seeds"] == [0, 1, 2, 3] and len(m["cells"]) == 21
+    m = manifest("algorithms=[dp]", "train_seeds=[0]", "experiment.episodes=7")  # other settings: a new plan
+    assert m["algorithms"] == ["dp"] and m["train_seeds"] == [0] and len(m["cells"]) == 3
+
+
 def test_a_dead_workers_claim_is_taken_over(tmp_path):
     lock = CellLock(tmp_path / "cell")
     lock.file.write_text(f"{os.uname().nodename}:{2 ** 22 + 12345}")  # no such process
@@ -107,7 +123,8 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     readme = write_report(root, ["lift"], tmp_path / "report")
     text = readme.read_text()
     assert "## Table I" in text and "| Vanilla BC |" in text and "## Table II" in text
-    assert "2 test episodes per cell, horizon 4" in text and "6/6 cells run" in text
+    # the dry run above planned seed 2 as well: the manifest keeps it, its cells count as not run
+    assert "2 test episodes per cell, horizon 4" in text and "6/9 cells run" in text and "[2/3]" in text
     assert "; 2 UAPs, 0.0 h crafting and selecting them)" in text
     assert "(a) white-box UAPs collapse BC, LSTM-GMM, DP, VQ-BeT (UAP ≤ half of clean): not measured" in text
     assert "(c) grey-box" in text

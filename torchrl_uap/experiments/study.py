@@ -155,11 +155,25 @@ def _experiment_params(cfg: DictConfig) -> dict:
 
 
 def write_manifest(cfg: DictConfig, cells: Sequence[Cell]) -> Path:
-    """What the experiment consists of, for the report (written before any cell runs)."""
+    """What the experiment consists of, for the report (written before any cell runs).
+
+    A run on a subset (``algorithms=[dp] train_seeds=[0]``) under the same settings as the stored
+    manifest adds to it, so the report keeps the rest of the study; other settings replace it.
+    """
     path = Path(cfg.root) / str(cfg.task) / "manifests" / f"{cfg.experiment.name}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps({**_experiment_params(cfg), "task": str(cfg.task),
-                                "cells": [c.to_dict() for c in cells]}, indent=2))
+    new = {**_experiment_params(cfg), "task": str(cfg.task), "cells": [c.to_dict() for c in cells]}
+    if path.exists():
+        old = json.loads(path.read_text())
+        po_old, po_new = old.get("policy_overrides") or {}, new["policy_overrides"]
+        same = (all(old.get(k) == new[k] for k in ("experiment", "profile", "task"))
+                and all(po_old.get(a, {}) == po_new.get(a, {}) for a in set(old["algorithms"]) & set(new["algorithms"])))
+        if same:
+            new.update(algorithms=old["algorithms"] + [a for a in new["algorithms"] if a not in old["algorithms"]],
+                       train_seeds=sorted(set(old["train_seeds"]) | set(new["train_seeds"])),
+                       policy_overrides={**po_old, **po_new},
+                       cells=old["cells"] + [c for c in new["cells"] if c not in old["cells"]])
+    path.write_text(json.dumps(new, indent=2))
     return path
 
 
