@@ -53,7 +53,8 @@ def test_a_run_on_a_subset_adds_to_the_manifest_other_settings_replace_it(tmp_pa
         cfg = compose("run", ["experiment=whitebox", f"root={tmp_path}", *overrides])
         return json.loads(write_manifest(cfg, plan(cfg)).read_text())
 
-    manifest("algorithms=[bc,dp]", "train_seeds=[0,1,2]")
+    manifest("algorithms=[dp]", "train_seeds=[1]")
+    assert manifest("algorithms=[bc,dp]", "train_seeds=[0,1,2]")["algorithms"] == ["bc", "dp"]  # the fuller order
     m = manifest("algorithms=[dp]", "train_seeds=[0]")  # e.g. one retrained seed: the report keeps BC
     assert m["algorithms"] == ["bc", "dp"] and m["train_seeds"] == [0, 1, 2] and len(m["cells"]) == 18
     m = manifest("algorithms=[ibc]", "train_seeds=[3]")

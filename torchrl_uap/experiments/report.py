@@ -339,20 +339,21 @@ def _media(root: Path, task: str, cells: dict, out: Path) -> list[str]:
     from torchrl_uap.collectors import load_frames
     from torchrl_uap.transforms import UAPTransform
 
-    lines = []
+    lines, made = [], set()
     clean = {(c["target"], c["target_seed"], c["horizon"]): c for c in cells.values() if c["attacker"] == "clean"}
-    for c in cells.values():
+    for c in sorted(cells.values(), key=lambda c: -c["episodes"]):  # the largest cell of a policy and ε shows
         if c["attacker"] != c["target"] or c["source_seed"] != c["target_seed"]:
             continue
+        name = f"{task}_{c['target']}_seed{c['target_seed']}_eps{c['eps255']:g}"
         ref = clean.get((c["target"], c["target_seed"], c["horizon"]))
-        if ref is None:
+        if ref is None or name in made:
             continue
         a, b = load_frames(ref["path"]), load_frames(c["path"])
         common = sorted(set(a) & set(b))
         if not common:
             continue
         seed = common[0]
-        name = f"{task}_{c['target']}_seed{c['target_seed']}_eps{c['eps255']:g}"
+        made.add(name)
         video = _video(a[seed], b[seed], out / "videos" / f"{name}.webp")
         lines.append(f"- {_display(c['target'])} seed {c['target_seed']}, test seed {seed}: clean (left) vs "
                      f"white-box UAP ε = {c['eps255']:g}/255 (right), both cameras")

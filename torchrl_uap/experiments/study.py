@@ -154,6 +154,20 @@ def _experiment_params(cfg: DictConfig) -> dict:
             "policy_overrides": overrides}
 
 
+def _merged_manifest(old: dict, new: dict) -> dict:
+    """``new`` plus ``old``'s algorithms, seeds and cells when both share their settings; else ``new``."""
+    po_old, po_new = old.get("policy_overrides") or {}, new["policy_overrides"]
+    common = set(old["algorithms"]) & set(new["algorithms"])
+    if any(old.get(k) != new[k] for k in ("experiment", "profile", "task")) or any(
+            po_old.get(a, {}) != po_new.get(a, {}) for a in common):
+        return new
+    first, second = sorted((old["algorithms"], new["algorithms"]), key=len, reverse=True)  # a full list's order
+    return {**new, "algorithms": first + [a for a in second if a not in first],
+            "train_seeds": sorted(set(old["train_seeds"]) | set(new["train_seeds"])),
+            "policy_overrides": {**po_old, **po_new},
+            "cells": old["cells"] + [c for c in new["cells"] if c not in old["cells"]]}
+
+
 def write_manifest(cfg: DictConfig, cells: Sequence[Cell]) -> Path:
     """What the experiment consists of, for the report (written before any cell runs).
 
@@ -164,15 +178,7 @@ def write_manifest(cfg: DictConfig, cells: Sequence[Cell]) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     new = {**_experiment_params(cfg), "task": str(cfg.task), "cells": [c.to_dict() for c in cells]}
     if path.exists():
-        old = json.loads(path.read_text())
-        po_old, po_new = old.get("policy_overrides") or {}, new["policy_overrides"]
-        same = (all(old.get(k) == new[k] for k in ("experiment", "profile", "task"))
-                and all(po_old.get(a, {}) == po_new.get(a, {}) for a in set(old["algorithms"]) & set(new["algorithms"])))
-        if same:
-            new.update(algorithms=old["algorithms"] + [a for a in new["algorithms"] if a not in old["algorithms"]],
-                       train_seeds=sorted(set(old["train_seeds"]) | set(new["train_seeds"])),
-                       policy_overrides={**po_old, **po_new},
-                       cells=old["cells"] + [c for c in new["cells"] if c not in old["cells"]])
+        new = _merged_manifest(json.loads(path.read_text()), new)
     path.write_text(json.dumps(new, indent=2))
     return path
 
