@@ -18,6 +18,7 @@ policy_overrides:          # inference-time options per algorithm, part of every
                            # the full sampler: +policy_overrides.dp.inference=ddpm (docs/results/lift_dp_vqbet.md)
 video_episodes: 1          # clean and white-box cells keep the images of their first N episodes (report videos)
 dry_run: false             # true: write the manifest, list every cell as done / to run / skipped, render the report
+                           #   (experiment=train: list every checkpoint as done / to run; nothing trained)
 workers: 1                 # processes sharing the study (cell claims); the same command run twice also works
 num_threads: 1             # torch threads per worker
 report: true               # render the report of this task after the run (experiments/report.py)

@@ -194,10 +194,15 @@ def test_a_training_job_another_process_holds_is_retried_not_doubled(tiny_demos,
     OmegaConf.update(cfg, "profile.train.bc", recipe)
     other = CellLock(tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0" / "training")
     assert other.acquire()  # "another process" is training this run directory
+    dry = OmegaConf.merge(cfg, {"dry_run": True})
+    assert train_jobs.run_training(dry)["dry_run"] == {"done": 0, "to run": 1}  # lists, trains nothing
+    assert train_jobs.TrainJob.status(train_jobs.training_jobs(cfg)[0].config()) == (
+        "to run", "new, 1 epochs, being trained by another process")
     waits = []
     monkeypatch.setattr(train_jobs.time, "sleep", lambda s: (waits.append(s), other.release()))
     summary = train_jobs.run_training(cfg, poll_seconds=0.5)
     assert waits == [0.5] and summary["trained"] == ["lift_bc_seed0"]
+    assert train_jobs.run_training(dry)["dry_run"] == {"done": 1, "to run": 0}
 
 
 def test_inference_overrides_are_part_of_a_cells_identity():

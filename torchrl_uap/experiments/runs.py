@@ -219,6 +219,10 @@ class CellLock:
             return True
         return True
 
+    def claimed_by_other(self) -> bool:
+        """Whether a live process other than this one holds the claim (read only: nothing taken over)."""
+        return not self.held and self.file.exists() and self._owner_alive()
+
     def acquire(self) -> bool:
         self.file.parent.mkdir(parents=True, exist_ok=True)
         for _ in range(2):

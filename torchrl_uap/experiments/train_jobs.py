@@ -78,6 +78,20 @@ class TrainJob:
         except (OSError, ValueError, KeyError):
             return False
 
+    @staticmethod
+    def status(cfg: DictConfig) -> tuple[str, str]:
+        """``("done" | "to run", why)`` for a dry run; ``why`` says where an unfinished run stands."""
+        from torchrl_uap.experiments.runs import CellLock
+
+        if TrainJob.finished(cfg):
+            return "done", ""
+        state = Path(cfg.run_dir) / "last" / "state.json"
+        why = (f"epoch {json.loads(state.read_text())['info']['epoch']} of {cfg.epochs}" if state.exists()
+               else f"new, {cfg.epochs} epochs")
+        if CellLock(Path(cfg.run_dir) / "training").claimed_by_other():
+            why += ", being trained by another process"
+        return "to run", why
+
 
 def training_jobs(cfg: DictConfig) -> list[TrainJob]:
     """The study's checkpoints as jobs, algorithm by algorithm (fails early on a missing recipe)."""
@@ -93,6 +107,13 @@ def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
 
     t0 = time.perf_counter()
     jobs, trained = training_jobs(cfg), []
+    if cfg.get("dry_run"):  # where every job stands, nothing trained
+        status = {job.name: TrainJob.status(job.config()) for job in jobs}
+        for name, (state, why) in status.items():
+            print(f"{state:8s} {name}" + (f" ({why})" if why else ""))
+        counts = {k: sum(state == k for state, _ in status.values()) for k in ("done", "to run")}
+        return {"experiment": "train", "task": str(cfg.task), "jobs": len(jobs), "dry_run": counts, "trained": [],
+                "skipped": {}, "seconds": time.perf_counter() - t0}
     pending = list(jobs)
     while pending:
         busy = []
