@@ -266,9 +266,12 @@ class _Study:
 
     @staticmethod
     def _reusable(out: Path, settings: dict, ckpt: Path) -> bool:
-        """Whether ``out`` holds a finished UAP made with ``settings``; a UAP made otherwise is refused, not reused."""
+        """Whether ``out`` holds a finished UAP made with ``settings``; one made otherwise is refused, not reused."""
         if not (out / "uap.safetensors").exists():
             return False
+        if not (out / "config.json").exists():
+            raise ConfigError(f"{out} holds a UAP without the config.json it was crafted with: delete that "
+                              "directory to craft it again.")
         changed = changed_settings(json.loads((out / "config.json").read_text()), settings)
         if "weights" in changed:
             raise ConfigError(f"{out} was crafted on other weights than {ckpt} holds now (retrained?): "
