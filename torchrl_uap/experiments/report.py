@@ -81,6 +81,10 @@ class _Stat:
     def mean(self) -> float | None:
         return mean_std(self.values)[0] if self.values else None
 
+    @property
+    def complete(self) -> bool:
+        return bool(self.values) and len(self.values) == self.expected
+
     def __str__(self) -> str:
         if not self.values:
             return "–"
@@ -271,9 +275,15 @@ def _claims(tasks: list[str], wb: dict, tr: dict) -> list[str]:
     def verdict(ok: bool | None) -> str:
         return {True: "supported", False: "not supported", None: "not measured"}[ok]
 
-    lines = ["## The paper's claims against these numbers", ""]
+    lines = ["## The paper's claims against these numbers", "",
+             "Judged on complete entries only (every seed or pair of the plan run): means over different "
+             "subsets of seeds would not compare.", ""]
     for t in tasks:
-        g = {(a, k): s.mean for (tt, a, k), s in wb.items() if tt == t and s.mean is not None}
+        pending = sorted({_display(a) for (tt, a, _), s in [*wb.items(), *tr.items()]
+                          if tt == t and s.values and not s.complete})
+        if pending:
+            lines.append(f"- ({t}) not judged yet, entries incomplete: {', '.join(pending)}")
+        g = {(a, k): s.mean for (tt, a, k), s in wb.items() if tt == t and s.complete}
         algos = sorted({a for a, _ in g})
         # a collapse needs something to collapse: algorithms below 0.2 clean success say nothing either way
         both = [a for a in algos if (a, "clean") in g and (a, "uap") in g and g[(a, "clean")] >= 0.2]
@@ -287,7 +297,7 @@ def _claims(tasks: list[str], wb: dict, tr: dict) -> list[str]:
                 if hurt else None)
         lines.append(f"- ({t}) (b) random noise of the same ε hurts far less (its drop ≤ half the UAP's): "
                      f"{verdict(b_ok)}" + _numbers(f"{_display(a)} random {g[(a, 'random')]:.2f}" for a in hurt))
-        x = {(att, tgt): s.mean for (tt, att, tgt), s in tr.items() if tt == t and s.mean is not None}
+        x = {(att, tgt): s.mean for (tt, att, tgt), s in tr.items() if tt == t and s.complete}
         targets = sorted({tgt for _, tgt in x})
         c_cols = [tgt for tgt in targets if (tgt, tgt) in x
                   and any(att not in ("random", tgt) for att, tt in x if tt == tgt)]
