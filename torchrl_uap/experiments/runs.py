@@ -13,7 +13,7 @@ from pathlib import Path
 from torchrl_uap.errors import ConfigError
 
 __all__ = ["claim_run_dir", "changed_settings", "cached_results", "is_complete", "find_checkpoint", "file_digest",
-           "CellLock", "policy_overrides", "resolve_device", "training_in_progress"]
+           "CellLock", "policy_overrides", "print_dry_run", "resolve_device", "training_in_progress"]
 
 
 def claim_run_dir(cfg_file: Path, settings: dict, *, resuming: bool, ignore: tuple[str, ...], what: str) -> None:
@@ -38,6 +38,13 @@ def changed_settings(old: dict, new: dict, *, ignore: tuple[str, ...] = ()) -> l
     and keys ``new`` added with an empty default (``{}``, ``[]``, ``None``)."""
     new_empty = {k for k in set(new) - set(old) if new[k] in (None, {}, [])}
     return sorted(k for k in set(old) | set(new) if k not in ignore and k not in new_empty and old.get(k) != new.get(k))
+
+
+def print_dry_run(status: dict[str, tuple[str, str]], states: Sequence[str]) -> dict[str, int]:
+    """Print a dry run's ``<state> <name> (why)`` lines; returns how many entries are in each of ``states``."""
+    for name, (state, why) in status.items():
+        print(f"{state:8s} {name}" + (f" ({why})" if why else ""))
+    return {k: sum(state == k for state, _ in status.values()) for k in states}
 
 
 def training_in_progress(run_dir: str | os.PathLike) -> bool:

@@ -29,7 +29,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.experiments.runs import (CellLock, cached_results, changed_settings, claim_run_dir, file_digest,
-                                         find_checkpoint, is_complete, policy_overrides, resolve_device,
+                                         find_checkpoint, is_complete, policy_overrides, print_dry_run, resolve_device,
                                          training_in_progress)
 
 __all__ = ["Cell", "plan", "run_study", "uap_dir", "EXPERIMENTS"]
@@ -379,10 +379,7 @@ def run_study(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
     study = _Study(cfg)
     t0 = time.perf_counter()
     if cfg.get("dry_run"):  # the plan's state, nothing computed
-        status = {c.name: study.status(c) for c in cells}
-        for name, (state, why) in status.items():
-            print(f"{state:8s} {name}" + (f" ({why})" if why else ""))
-        counts = {k: sum(state == k for state, _ in status.values()) for k in ("done", "to run", "skipped")}
+        counts = print_dry_run({c.name: study.status(c) for c in cells}, ("done", "to run", "skipped"))
         return {"experiment": str(cfg.experiment.name), "task": str(cfg.task), "cells": len(cells),
                 "dry_run": counts, "skipped": {}, "seconds": time.perf_counter() - t0}
     try:

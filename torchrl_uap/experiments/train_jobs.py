@@ -22,6 +22,7 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
+from torchrl_uap.experiments.runs import CellLock, print_dry_run
 
 __all__ = ["TrainJob", "training_jobs", "run_training"]
 
@@ -81,8 +82,6 @@ class TrainJob:
     @staticmethod
     def status(cfg: DictConfig) -> tuple[str, str]:
         """``("done" | "to run", why)`` for a dry run; ``why`` says where an unfinished run stands."""
-        from torchrl_uap.experiments.runs import CellLock
-
         if TrainJob.finished(cfg):
             return "done", ""
         state = Path(cfg.run_dir) / "last" / "state.json"
@@ -108,10 +107,7 @@ def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
     t0 = time.perf_counter()
     jobs, trained = training_jobs(cfg), []
     if cfg.get("dry_run"):  # where every job stands, nothing trained
-        status = {job.name: TrainJob.status(job.config()) for job in jobs}
-        for name, (state, why) in status.items():
-            print(f"{state:8s} {name}" + (f" ({why})" if why else ""))
-        counts = {k: sum(state == k for state, _ in status.values()) for k in ("done", "to run")}
+        counts = print_dry_run({job.name: TrainJob.status(job.config()) for job in jobs}, ("done", "to run"))
         return {"experiment": "train", "task": str(cfg.task), "jobs": len(jobs), "dry_run": counts, "trained": [],
                 "skipped": {}, "seconds": time.perf_counter() - t0}
     pending = list(jobs)
