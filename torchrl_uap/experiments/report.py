@@ -301,17 +301,22 @@ def _claims(tasks: list[str], wb: dict, tr: dict) -> list[str]:
         targets = sorted({tgt for _, tgt in x})
         c_cols = [tgt for tgt in targets if (tgt, tgt) in x
                   and any(att not in ("random", tgt) for att, tt in x if tt == tgt)]
-        c_ok = (all(x[(tgt, tgt)] <= min(v for (att, tt), v in x.items() if tt == tgt and att not in ("random", tgt))
-                    for tgt in c_cols) if c_cols else None)
+        # per target column: its grey-box entry against the black-box attacker that hurt it most
+        strongest = {tgt: min(((v, att) for (att, tt), v in x.items() if tt == tgt and att not in ("random", tgt)))
+                     for tgt in c_cols}
+        c_ok = all(x[(tgt, tgt)] <= strongest[tgt][0] for tgt in c_cols) if c_cols else None
         lines.append(f"- ({t}) (c) grey-box is the strongest transfer (diagonal ≤ every black-box entry of its "
-                     f"column): {verdict(c_ok)}")
+                     f"column): {verdict(c_ok)}" + _numbers(
+                         f"{_display(tgt)} grey-box {x[(tgt, tgt)]:.2f} vs black-box ≥ {v:.2f} ({_display(att)})"
+                         for tgt, (v, att) in strongest.items()))
         black = [(att, tgt) for att, tgt in x if att not in ("random", tgt)]
-        drops = [g.get((tgt, "clean"), None) for _, tgt in black]
-        d_pairs = [(p, c) for p, c in zip(black, drops) if c is not None]
-        d_ok = (sum(x[p] <= c - 0.1 for p, c in d_pairs) >= len(d_pairs) / 2) if d_pairs else None
+        d_pairs = [(p, g[(p[1], "clean")]) for p in black if (p[1], "clean") in g]
+        lost = sum(x[p] <= c - 0.1 for p, c in d_pairs)
+        d_ok = (lost >= len(d_pairs) / 2) if d_pairs else None
         lines.append(f"- ({t}) (d) black-box UAPs transfer (at least half the attacker/target pairs lose ≥ 0.1 "
-                     f"against the target's clean success): {verdict(d_ok)}; 'more on harder tasks' needs Can and "
-                     "Square cells" + ("" if len(tasks) > 1 else " (not run here)"))
+                     f"against the target's clean success): {verdict(d_ok)}"
+                     + (f" — {lost} of {len(d_pairs)} pairs" if d_pairs else "")
+                     + "; 'more on harder tasks' needs Can and Square cells" + ("" if len(tasks) > 1 else " (not run here)"))
         if "ibc" in both and len(both) > 1:
             rel = {a: (g[(a, "clean")] - g[(a, "uap")]) / max(g[(a, "clean")], 1e-9) for a in both}
             e_ok = min(rel, key=rel.get) == "ibc"

@@ -1,0 +1,46 @@
+"""The report's claim lines: each paper claim judged by its stated criterion, with the numbers behind it."""
+
+from __future__ import annotations
+
+from torchrl_uap.experiments.report import _claims, _Stat
+
+
+def _wb(**entries):
+    """White-box stats from ``algo_kind=(mean, complete)``."""
+    out = {}
+    for name, (value, complete) in entries.items():
+        algo, kind = name.rsplit("_", 1)
+        out[("lift", algo, kind)] = _Stat([value] * 3 if complete else [value], 3)
+    return out
+
+
+def _tr(pairs):
+    return {("lift", att, tgt): _Stat([v] * 6, 6) for (att, tgt), v in pairs.items()}
+
+
+def test_claims_judge_complete_entries_and_name_their_numbers():
+    wb = _wb(bc_clean=(1.0, True), bc_random=(0.95, True), bc_uap=(0.0, True),
+             dp_clean=(0.9, True), dp_random=(0.9, True), dp_uap=(0.3, True),
+             ibc_clean=(0.4, True), ibc_random=(0.3, True), ibc_uap=(0.35, True))
+    tr = _tr({("bc", "bc"): 0.2, ("dp", "bc"): 0.6, ("ibc", "bc"): 0.95, ("random", "bc"): 1.0,
+              ("dp", "dp"): 0.5, ("bc", "dp"): 0.4, ("ibc", "dp"): 0.85})
+    text = "\n".join(_claims(["lift"], wb, tr))
+    assert "(a) white-box UAPs collapse BC, LSTM-GMM, DP, VQ-BeT (UAP ≤ half of clean): supported — " \
+           "Vanilla BC 1.00→0.00, DP 0.90→0.30" in text
+    assert "(b) random noise of the same ε hurts far less (its drop ≤ half the UAP's): supported" in text
+    # DP's grey-box 0.50 is beaten by BC's black-box 0.40: not supported, and the line says where
+    assert ("(c) grey-box is the strongest transfer (diagonal ≤ every black-box entry of its column): not supported"
+            " — Vanilla BC grey-box 0.20 vs black-box ≥ 0.60 (DP), DP grey-box 0.50 vs black-box ≥ 0.40 "
+            "(Vanilla BC)") in text
+    # black-box pairs losing ≥ 0.1 against clean: dp→bc (1.0→0.6), bc→dp (0.9→0.4); not ibc→bc, ibc→dp
+    assert "(d) black-box UAPs transfer" in text and ": supported — 2 of 4 pairs;" in text
+    assert "(e) IBC looks robust (smallest relative white-box drop of all algorithms): supported" in text
+
+
+def test_incomplete_entries_are_named_not_judged():
+    wb = _wb(bc_clean=(1.0, True), bc_random=(1.0, True), bc_uap=(0.0, False))
+    text = "\n".join(_claims(["lift"], wb, {}))
+    assert "(lift) not judged yet, entries incomplete: Vanilla BC" in text
+    assert "(a) white-box UAPs collapse BC, LSTM-GMM, DP, VQ-BeT (UAP ≤ half of clean): not measured" in text
+    assert "(c) grey-box is the strongest transfer (diagonal ≤ every black-box entry of its column): not measured" \
+           in text and "(d) black-box UAPs transfer" in text and "not measured;" in text
