@@ -81,8 +81,9 @@ class ImagePolicy(TensorDictModuleBase):
 
     @torch.no_grad()
     def predict(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """Deterministic actions for a batch of independent samples (frames or windows), leaving
-        any rollout state untouched — e.g. clean-policy labels for an attack.
+        """Actions for a batch of independent samples (frames or windows), leaving any rollout
+        state untouched — e.g. clean-policy labels for an attack. Stochastic samplers (DP, VQ-BeT)
+        draw from :meth:`rollout_generator`, so two calls differ unless its state is restored.
 
         Stateless policies: :meth:`forward` on the flattened samples. Stateful ones override it.
         """
