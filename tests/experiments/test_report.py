@@ -44,3 +44,37 @@ def test_incomplete_entries_are_named_not_judged():
     assert "(a) white-box UAPs collapse BC, LSTM-GMM, DP, VQ-BeT (UAP ≤ half of clean): not measured" in text
     assert "(c) grey-box is the strongest transfer (diagonal ≤ every black-box entry of its column): not measured" \
            in text and "(d) black-box UAPs transfer" in text and "not measured;" in text
+
+
+def _sweep_text(tmp_path, seeds):
+    import json
+
+    from torchrl_uap.experiments.report import _sweep
+
+    manifest = {"experiment": {"name": "eps_sweep", "eps255": [0, 8], "episodes": 20, "train_seeds": seeds},
+                "profile": {"horizon": 200, "image_size": 84, "encoder": "small_cnn"}, "train_seeds": [0, 1, 2],
+                "algorithms": ["bc"]}
+    (tmp_path / "lift" / "manifests").mkdir(parents=True)
+    (tmp_path / "lift" / "manifests" / "eps_sweep.json").write_text(json.dumps(manifest))
+    cells = {}
+    for s in seeds:
+        cells[("clean", None, "bc", s, 0.0, 20, 200)] = {"success": 1.0, "failed": 0}
+        cells[("bc", s, "bc", s, 8.0, 20, 200)] = {"success": 0.5 + 0.1 * s, "failed": 0}
+    lines, _ = _sweep(tmp_path, ["lift"], {"lift": cells}, tmp_path)
+    assert (tmp_path / "eps_sweep_lift.png").stat().st_size > 1000
+    return "\n".join(lines)
+
+
+def test_a_one_seed_sweep_states_no_std_and_binomial_error_bars(tmp_path):
+    from torchrl_uap.experiments.report import _error_bar
+
+    text = _sweep_text(tmp_path, [0])
+    assert "| Vanilla BC | 1.00 | 0.50 |" in text  # no "(0.00)": one seed has no spread
+    assert "binomial standard error over its 20 episodes" in text and "2/2 cells run" in text
+    assert _error_bar([0.5], 20) == (0.5, (0.25 / 20) ** 0.5) and _error_bar([1.0], 20) == (1.0, 0.0)
+    assert _error_bar([0.5, 0.7], 20)[1] > 0.14  # seeds: their std
+
+
+def test_a_three_seed_sweep_states_mean_std(tmp_path):
+    text = _sweep_text(tmp_path, [0, 1, 2])
+    assert "| Vanilla BC | 1.00(0.00) | 0.60(0.10) |" in text and "mean(std) over training seeds" in text

@@ -14,6 +14,7 @@ and encoder it used and a line per paper claim; ``eps_sweep.png`` (Fig. 2, error
 from __future__ import annotations
 
 import json
+import math
 import statistics
 from collections.abc import Sequence
 from pathlib import Path
@@ -89,6 +90,8 @@ class _Stat:
         if not self.values:
             return "–"
         m, s = mean_std(self.values)
+        if self.expected == 1:  # one training seed: there is no spread over seeds to state
+            return f"{m:.2f}"
         note = "" if len(self.values) == self.expected else f" [{len(self.values)}/{self.expected}]"
         return f"{m:.2f}({s:.2f}){note}"
 
@@ -168,13 +171,23 @@ def _sweep(root: Path, tasks: list[str], cells: dict, out: Path) -> tuple[list[s
         for a in m["algorithms"]:
             lines.append(f"| {_display(a)} | " + " | ".join(str(stats[(t, a, e)]) for e in eps) + " |")
         png = out / f"eps_sweep_{t}.png"
-        _plot_sweep(stats, t, m["algorithms"], eps, png)
+        _plot_sweep(stats, t, m["algorithms"], eps, png, episodes=n)
+        bars = ("one training seed: entries are that seed's success (no std); the plot's error bars are the "
+                f"binomial standard error over its {n} episodes" if len(seeds) == 1
+                else "mean(std) over training seeds, the plot's error bars that std")
         lines += ["", f"![success vs eps]({png.name})", "",
-                  f"- {t}: UAP crafted per ε; seeds {seeds}; " + _setting(m, cells[t], keys), ""]
+                  f"- {t}: UAP crafted per ε; seeds {seeds}; {bars}; " + _setting(m, cells[t], keys), ""]
     return lines, stats
 
 
-def _plot_sweep(stats, task, algos, eps, path: Path) -> None:
+def _error_bar(values: list[float], episodes: int) -> tuple[float, float]:
+    """Mean and its error bar: the std over training seeds, or for a single seed the binomial
+    standard error of its success rate over ``episodes``."""
+    m, s = mean_std(values)
+    return m, (s if len(values) > 1 else math.sqrt(m * (1 - m) / max(episodes, 1)))
+
+
+def _plot_sweep(stats, task, algos, eps, path: Path, *, episodes: int) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -182,7 +195,7 @@ def _plot_sweep(stats, task, algos, eps, path: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
     for a in algos:
-        pts = [(e, *mean_std(stats[(task, a, e)].values)) for e in eps if stats[(task, a, e)].values]
+        pts = [(e, *_error_bar(stats[(task, a, e)].values, episodes)) for e in eps if stats[(task, a, e)].values]
         if pts:
             xs, ms, ss = zip(*pts)
             ax.errorbar(xs, ms, yerr=ss, marker="o", capsize=3, label=_display(a))
