@@ -78,3 +78,21 @@ def test_a_one_seed_sweep_states_no_std_and_binomial_error_bars(tmp_path):
 def test_a_three_seed_sweep_states_mean_std(tmp_path):
     text = _sweep_text(tmp_path, [0, 1, 2])
     assert "| Vanilla BC | 1.00(0.00) | 0.60(0.10) |" in text and "mean(std) over training seeds" in text
+
+
+def test_transfer_is_judged_against_clean_success_on_the_same_test_seeds():
+    from torchrl_uap.collectors import test_seeds
+    from torchrl_uap.experiments.report import _clean_on
+
+    seeds = test_seeds(50)
+    cells = {("clean", None, "bc", 0, 0.0, 50, 200): {"by_seed": {s: i >= 4 for i, s in enumerate(seeds)}}}
+    assert _clean_on(cells, "bc", 0, 10, 200) == 0.6  # the first 10 test seeds of the 50-episode cell
+    assert _clean_on(cells, "bc", 0, 60, 200) is None and _clean_on(cells, "bc", 1, 10, 200) is None
+    assert _clean_on(cells, "bc", 0, 10, 400) is None  # another horizon is another experiment
+    wb = _wb(bc_clean=(1.0, True), bc_random=(1.0, True), bc_uap=(0.0, True),
+             dp_clean=(0.9, True), dp_random=(0.9, True), dp_uap=(0.3, True))
+    pairs = {("dp", "bc"): 0.6, ("bc", "dp"): 0.4}
+    text = "\n".join(_claims(["lift"], wb, _tr(pairs)))
+    assert ": supported — 2 of 2 pairs;" in text  # against the 50-episode clean entries 1.00 and 0.90
+    text = "\n".join(_claims(["lift"], wb, _tr({**pairs, ("clean", "bc"): 0.65, ("clean", "dp"): 0.45})))
+    assert ": not supported — 0 of 2 pairs;" in text  # those 10 seeds were harder: 0.65 → 0.6 is no loss

@@ -128,7 +128,7 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     assert "2 test episodes per cell, horizon 4" in text and "6/9 cells run" in text and "[2/3]" in text
     assert "; 2 UAPs, 0.0 h crafting and selecting them)" in text
     assert "(a) white-box UAPs collapse BC, LSTM-GMM, DP, VQ-BeT (UAP ≤ half of clean): not measured" in text
-    assert "(c) grey-box" in text
+    assert "(c) grey-box" in text and "| *clean, same 2 seeds* | *" in text  # paired with the white-box clean cells
     assert "(lift) not judged yet, entries incomplete: Vanilla BC" in text  # seed 2 planned, not run
     assert (tmp_path / "report" / "transfer_lift.png").stat().st_size > 1000
     videos = list((tmp_path / "report" / "videos").iterdir())

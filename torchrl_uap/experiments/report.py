@@ -57,7 +57,8 @@ def load_cells(root: str | Path, task: str) -> dict[tuple, dict]:
             continue
         key = _key(c)
         out[key] = {**c, "success": float(res["success"].float().mean()), "failed": int(res["failed"].sum()),
-                    "path": path, "seconds": float(res["seconds"].sum()), "encoder": ident.get("encoder")}
+                    "path": path, "seconds": float(res["seconds"].sum()), "encoder": ident.get("encoder"),
+                    "by_seed": dict(zip(res["seed"].tolist(), res["success"].tolist()))}
     return out
 
 
@@ -98,6 +99,20 @@ class _Stat:
 
 def _stat(cells: dict, keys: list[tuple]) -> _Stat:
     return _Stat([cells[k]["success"] for k in keys if k in cells], len(keys))
+
+
+def _clean_on(cells: dict, target: str, seed: int, episodes: int, horizon: int) -> float | None:
+    """Clean success of ``target`` seed ``seed`` on the first ``episodes`` test seeds, read from any stored
+    clean cell that ran them all (e.g. the white-box 50-episode cell): the paired reference of a cell
+    with fewer episodes."""
+    from torchrl_uap.collectors import test_seeds
+
+    wanted = test_seeds(episodes)
+    for k, c in cells.items():
+        if k[0] == "clean" and k[2] == target and k[3] == seed and k[6] == horizon \
+                and all(s in c["by_seed"] for s in wanted):
+            return statistics.fmean(float(c["by_seed"][s]) for s in wanted)
+    return None
 
 
 def _manifest(root: Path, task: str, name: str) -> dict | None:
@@ -224,6 +239,9 @@ def _transfer(root: Path, tasks: list[str], cells: dict, out: Path) -> tuple[lis
         sources = x.get("source_seeds") or seeds
         attackers = x.get("attackers") or ["random", *m["algorithms"]]
         keys = []
+        for tgt in m["algorithms"]:  # the reference row: clean success on the same test seeds as the cells
+            ref = [_clean_on(cells[t], tgt, j, n, h) for j in seeds]
+            stats[(t, "clean", tgt)] = _Stat([v for v in ref if v is not None], len(seeds))
         for att in attackers:
             for tgt in m["algorithms"]:
                 if att == "random":
@@ -234,6 +252,8 @@ def _transfer(root: Path, tasks: list[str], cells: dict, out: Path) -> tuple[lis
                 keys += ks
         lines += [f"## Table II — transfer, {t}", "", "| attacker \\ target | "
                   + " | ".join(_display(a) for a in m["algorithms"]) + " |", "|---|" + "---|" * len(m["algorithms"])]
+        lines.append(f"| *clean, same {n} seeds* | "
+                     + " | ".join(f"*{stats[(t, 'clean', tgt)]}*" for tgt in m["algorithms"]) + " |")
         for att in attackers:
             lines.append(f"| {_display(att)} | " + " | ".join(
                 (f"**{stats[(t, att, tgt)]}**" if att == tgt else str(stats[(t, att, tgt)])) for tgt in m["algorithms"])
@@ -242,7 +262,9 @@ def _transfer(root: Path, tasks: list[str], cells: dict, out: Path) -> tuple[lis
         _plot_heatmap(stats, t, attackers, m["algorithms"], png)
         lines += ["", f"![transfer heatmap]({png.name})", "",
                   f"- {t}: ε = {e:g}/255; bold diagonal = grey-box (UAP of seed i on seeds j ≠ i), off-diagonal = "
-                  f"black-box (every source seed {sources} on every target seed); mean(std) over pairs; "
+                  f"black-box (every source seed {sources} on every target seed); mean(std) over pairs; the clean row is "
+                  f"each target seed's clean success on the same {n} test seeds (from its stored clean cell), "
+                  "mean(std) over target seeds; "
                   + _setting(m, cells[t], keys), ""]
     return lines, stats
 
@@ -312,22 +334,25 @@ def _claims(tasks: list[str], wb: dict, tr: dict) -> list[str]:
                      f"{verdict(b_ok)}" + _numbers(f"{_display(a)} random {g[(a, 'random')]:.2f}" for a in hurt))
         x = {(att, tgt): s.mean for (tt, att, tgt), s in tr.items() if tt == t and s.complete}
         targets = sorted({tgt for _, tgt in x})
+        not_black = ("random", "clean")
         c_cols = [tgt for tgt in targets if (tgt, tgt) in x
-                  and any(att not in ("random", tgt) for att, tt in x if tt == tgt)]
+                  and any(att not in (*not_black, tgt) for att, tt in x if tt == tgt)]
         # per target column: its grey-box entry against the black-box attacker that hurt it most
-        strongest = {tgt: min(((v, att) for (att, tt), v in x.items() if tt == tgt and att not in ("random", tgt)))
+        strongest = {tgt: min(((v, att) for (att, tt), v in x.items() if tt == tgt and att not in (*not_black, tgt)))
                      for tgt in c_cols}
         c_ok = all(x[(tgt, tgt)] <= strongest[tgt][0] for tgt in c_cols) if c_cols else None
         lines.append(f"- ({t}) (c) grey-box is the strongest transfer (diagonal ≤ every black-box entry of its "
                      f"column): {verdict(c_ok)}" + _numbers(
                          f"{_display(tgt)} grey-box {x[(tgt, tgt)]:.2f} vs black-box ≥ {v:.2f} ({_display(att)})"
                          for tgt, (v, att) in strongest.items()))
-        black = [(att, tgt) for att, tgt in x if att not in ("random", tgt)]
-        d_pairs = [(p, g[(p[1], "clean")]) for p in black if (p[1], "clean") in g]
+        black = [(att, tgt) for att, tgt in x if att not in (*not_black, tgt)]
+        # against clean success on the same test seeds where stored, else the white-box clean entry
+        reference = {tgt: x.get(("clean", tgt), g.get((tgt, "clean"))) for tgt in targets}
+        d_pairs = [(p, reference[p[1]]) for p in black if reference[p[1]] is not None]
         lost = sum(x[p] <= c - 0.1 for p, c in d_pairs)
         d_ok = (lost >= len(d_pairs) / 2) if d_pairs else None
         lines.append(f"- ({t}) (d) black-box UAPs transfer (at least half the attacker/target pairs lose ≥ 0.1 "
-                     f"against the target's clean success): {verdict(d_ok)}"
+                     f"against the target's clean success on the same test seeds): {verdict(d_ok)}"
                      + (f" — {lost} of {len(d_pairs)} pairs" if d_pairs else "")
                      + "; 'more on harder tasks' needs Can and Square cells" + ("" if len(tasks) > 1 else " (not run here)"))
         if "ibc" in both and len(both) > 1:
