@@ -259,7 +259,7 @@ def _transfer(root: Path, tasks: list[str], cells: dict, out: Path) -> tuple[lis
                 (f"**{stats[(t, att, tgt)]}**" if att == tgt else str(stats[(t, att, tgt)])) for tgt in m["algorithms"])
                 + " |")
         png = out / f"transfer_{t}.png"
-        _plot_heatmap(stats, t, attackers, m["algorithms"], png)
+        _plot_heatmap(stats, t, ["clean", *attackers], m["algorithms"], png)
         lines += ["", f"![transfer heatmap]({png.name})", "",
                   f"- {t}: ε = {e:g}/255; bold diagonal = grey-box (UAP of seed i on seeds j ≠ i), off-diagonal = "
                   f"black-box (every source seed {sources} on every target seed); mean(std) over pairs; the clean row is "
@@ -283,12 +283,13 @@ def _plot_heatmap(stats, task, attackers, targets, path: Path) -> None:
             if value is not None:
                 grid[r, c] = value
     fig, ax = plt.subplots(figsize=(1.1 * len(targets) + 2, 0.55 * len(attackers) + 1.5))
-    im = ax.imshow(grid, vmin=0, vmax=1, cmap="RdYlGn")
+    im = ax.imshow(grid, vmin=0, vmax=1, cmap="RdYlGn", aspect="auto")
     for r in range(len(attackers)):
         for c in range(len(targets)):
             ax.text(c, r, "–" if np.isnan(grid[r, c]) else f"{grid[r, c]:.2f}", ha="center", va="center", fontsize=8)
     ax.set_xticks(range(len(targets)), [_display(a) for a in targets], fontsize=8)
-    ax.set_yticks(range(len(attackers)), [_display(a) for a in attackers], fontsize=8)
+    ax.set_yticks(range(len(attackers)), [("clean (same seeds)" if a == "clean" else _display(a)) for a in attackers],
+                  fontsize=8)
     ax.set_xlabel("target policy")
     ax.set_ylabel("attacker")
     ax.set_title(f"{task}: success under transferred UAPs", fontsize=9)
