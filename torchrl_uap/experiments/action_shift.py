@@ -84,7 +84,7 @@ def action_shift(uaps: Sequence[str | Path], targets: Sequence[str | Path], *, d
         scale, count = 0.0, 0
         with torch.no_grad():
             for batch in batches(0):
-                # stochastic samplers (DP, IBC) draw from the policy's generator: every attacker gets the
+                # stochastic samplers (DP, IBC, VQ-BeT) draw from the policy's generator: every attacker gets the
                 # clean call's draws, so the shift is the perturbation's alone
                 generator = policy.rollout_generator(batch)
                 draws = generator.get_state()
