@@ -17,13 +17,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 import torch
 
 from torchrl_uap import _bootstrap  # noqa: F401
+from torchrl_uap.cli import one_line_errors
 from torchrl_uap.errors import ConfigError, UserInputError
 
 __all__ = ["action_shift", "main"]
@@ -71,7 +71,7 @@ def action_shift(uaps: Sequence[str | Path], targets: Sequence[str | Path], *, d
             noise = RandomPerturbation(keys, eps=eps, image_shape=(3, cfg.image_size, cfg.image_size))
             noise.resample(noise_seed)
             attackers[f"random_eps{eps * 255:g}"] = noise
-        for name, uap in attackers.items():
+        for name, uap in loaded.items():  # the noise above is built on this target's cameras
             missing = sorted(map(str, set(keys) - set(uap.in_keys)))
             if missing:
                 raise ConfigError(f"the UAP {name} has no perturbation for {missing} of {ckpt}: compare policies "
@@ -107,6 +107,7 @@ def action_shift(uaps: Sequence[str | Path], targets: Sequence[str | Path], *, d
     return rows
 
 
+@one_line_errors
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--uaps", nargs="+", required=True, help="UAP directories (…/uaps/<name>) or files")
@@ -115,13 +116,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--filter-key", default="valid", help="demos of mask/<key> (default: valid)")
     parser.add_argument("--max-frames", type=int, default=None, help="first N frames of those demos only")
     args = parser.parse_args(argv)
-    try:
-        for row in action_shift(args.uaps, args.targets, data=args.data, filter_key=args.filter_key,
-                                max_frames=args.max_frames):
-            print(json.dumps(row))
-    except UserInputError as err:  # a missing file, a camera mismatch: one line, exit 2
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
+    for row in action_shift(args.uaps, args.targets, data=args.data, filter_key=args.filter_key,
+                            max_frames=args.max_frames):
+        print(json.dumps(row))
 
 
 if __name__ == "__main__":

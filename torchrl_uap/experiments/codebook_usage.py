@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 import torch
 
 from torchrl_uap import _bootstrap  # noqa: F401
-from torchrl_uap.errors import ConfigError, UserInputError
+from torchrl_uap.cli import one_line_errors
+from torchrl_uap.errors import ConfigError
 
 __all__ = ["codebook_usage", "main"]
 
@@ -43,18 +43,15 @@ def codebook_usage(checkpoint: str | Path, data: str | Path | None = None, *, fi
             "codebook_size": policy.config.codebook_size, **usage}
 
 
+@one_line_errors
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("checkpoints", nargs="+", help="VQ-BeT checkpoint directories (…/best)")
     parser.add_argument("--data", default=None, help="robomimic-layout .hdf5 (default: the training dataset)")
     parser.add_argument("--filter-key", default="train", help="demos of mask/<key> (default: train)")
     args = parser.parse_args(argv)
-    try:
-        for ckpt in args.checkpoints:
-            print(json.dumps(codebook_usage(ckpt, args.data, filter_key=args.filter_key)))
-    except UserInputError as err:  # a missing file, another algorithm's checkpoint: one line, exit 2
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
+    for ckpt in args.checkpoints:
+        print(json.dumps(codebook_usage(ckpt, args.data, filter_key=args.filter_key)))
 
 
 if __name__ == "__main__":
