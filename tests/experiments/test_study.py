@@ -120,24 +120,31 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     assert grey == ["bc_seed0__bc_seed1__eps16_n2_h4", "bc_seed1__bc_seed0__eps16_n2_h4"]
     assert sorted(p.name for p in (root / "lift" / "uaps").iterdir()) == [
         "bc_small_cnn_seed0_eps16", "bc_small_cnn_seed1_eps16"]  # crafted once each, claims released
+    # ε sweep of seed 0: ε 0 and 16 are the white-box cells (found done), ε 8 is one new UAP and cell
+    sweep = compose("run", study_overrides(root, tiny_demos, "experiment=eps_sweep", "experiment.eps255=[0,8,16]",
+                                           "experiment.train_seeds=[0]"))
+    assert run_study(sweep)["cells"] == 3 and (cells / "bc_seed0__bc_seed0__eps8_n2_h4" / "COMPLETE").exists()
+    assert {n: (cells / n / "COMPLETE").stat().st_mtime_ns for n in names} == after
     # the report renders from the stored cells alone
     readme = write_report(root, ["lift"], tmp_path / "report")
     text = readme.read_text()
     assert "## Table I" in text and "| Vanilla BC |" in text and "## Table II" in text
     # the dry run above planned seed 2 as well: the manifest keeps it, its cells count as not run
     assert "2 test episodes per cell, horizon 4" in text and "6/9 cells run" in text and "[2/3]" in text
-    assert "; 2 UAPs, 0.0 h crafting and selecting them)" in text
+    assert "; 3 UAPs, 0.0 h crafting and selecting them)" in text and "## ε sweep — lift (Fig. 2)" in text
     assert "(a) white-box UAPs collapse BC, LSTM-GMM, DP, VQ-BeT (UAP ≤ half of clean): not measured" in text
     assert "(c) grey-box" in text and "| *clean, same 2 seeds* | *" in text  # paired with the white-box clean cells
     assert "(lift) not judged yet, entries incomplete: Vanilla BC" in text  # seed 2 planned, not run
     assert (tmp_path / "report" / "transfer_lift.png").stat().st_size > 1000
     videos = list((tmp_path / "report" / "videos").iterdir())
-    assert [v.name for v in videos] == ["lift_bc_seed0_eps16.webp"]
+    assert [v.name for v in videos] == ["lift_bc_seed0_eps16.webp"]  # Table I's ε, not one per sweep point
     import imageio.v3 as iio
 
     frames = iio.imread(videos[0], index=...)  # every 2nd of the 4 steps, clean | attacked, two cameras each
     assert frames.shape[:3] == (2, 2 * SIZE, 2 * (4 * SIZE + 4))
-    assert (tmp_path / "report" / "uaps" / "lift_bc_seed0_eps16.png").exists()
+    assert sorted(p.name for p in (tmp_path / "report" / "uaps").iterdir()) == [
+        "lift_bc_seed0_eps16.png", "lift_bc_seed0_sweep.png"]  # seed 0's UAPs at ε 8 and 16 side by side
+    assert "![UAPs across eps](uaps/lift_bc_seed0_sweep.png)" in text
     # Hydra multirun with the local launcher: both experiments, all cells already done
     cmd = [sys.executable, "-m", "torchrl_uap.experiments.run", "-m", "experiment=whitebox,transfer",
            *study_overrides(root, tiny_demos), f"hydra.sweep.dir={tmp_path / 'multirun'}"]

@@ -2,7 +2,7 @@
 
 from torchrl_uap.attacks.algorithm1 import accumulate_gradient, craft_uap, policy_labels, total_loss
 from torchrl_uap.attacks.data import ClosedLoopAttackData, DatasetAttackData
-from torchrl_uap.attacks.figures import save_uap_figure
+from torchrl_uap.attacks.figures import save_uap_figure, save_uap_sweep_figure
 
 __all__ = [
     "ClosedLoopAttackData",
@@ -11,5 +11,6 @@ __all__ = [
     "craft_uap",
     "policy_labels",
     "save_uap_figure",
+    "save_uap_sweep_figure",
     "total_loss",
 ]

@@ -8,7 +8,7 @@ Reads the experiments' manifests and the cells under ``<root>/<task>/`` (see
 training seeds (transfer: over source/target seed pairs) with the episodes, horizon, image size
 and encoder it used and a line per paper claim; ``eps_sweep.png`` (Fig. 2, error bars);
 ``transfer_<task>.png`` (heatmap); ``videos/*.webp`` (animated, clean vs attacked, both cameras) and
-``uaps/*.png`` (the perturbations). Cells not run yet show as ``–`` and are counted.
+``uaps/*.png`` (the perturbations; ``*_sweep.png``: a policy's UAPs across ε). Cells not run yet show as ``–`` and are counted.
 """
 
 from __future__ import annotations
@@ -389,36 +389,48 @@ def _video(clean, attacked, path: Path, scale: int = 2, every: int = 2) -> Path:
 
 
 def _media(root: Path, task: str, cells: dict, out: Path) -> list[str]:
-    from torchrl_uap.attacks import save_uap_figure
+    """One video and perturbation picture per policy seed (its largest white-box cell, i.e. Table I's), and
+    per policy seed with UAPs at several ε one picture of them side by side (the ε sweep's)."""
+    from torchrl_uap.attacks import save_uap_figure, save_uap_sweep_figure
     from torchrl_uap.collectors import load_frames
     from torchrl_uap.transforms import UAPTransform
 
+    def uap_file(c):
+        return root / task / "uaps" / f"{c['target']}_{c['encoder']}_seed{c['source_seed']}_eps{c['eps255']:g}" \
+            / "uap.safetensors"
+
     lines, made = [], set()
     clean = {(c["target"], c["target_seed"], c["horizon"]): c for c in cells.values() if c["attacker"] == "clean"}
-    for c in sorted(cells.values(), key=lambda c: -c["episodes"]):  # the largest cell of a policy and ε shows
-        if c["attacker"] != c["target"] or c["source_seed"] != c["target_seed"]:
-            continue
-        name = f"{task}_{c['target']}_seed{c['target_seed']}_eps{c['eps255']:g}"
-        ref = clean.get((c["target"], c["target_seed"], c["horizon"]))
-        if ref is None or name in made:
+    own = [c for c in cells.values() if c["attacker"] == c["target"] and c["source_seed"] == c["target_seed"]]
+    for c in sorted(own, key=lambda c: (-c["episodes"], abs(c["eps255"] - 16))):  # Table I's cell first
+        policy = (c["target"], c["target_seed"])
+        ref = clean.get((*policy, c["horizon"]))
+        if ref is None or policy in made:
             continue
         a, b = load_frames(ref["path"]), load_frames(c["path"])
         common = sorted(set(a) & set(b))
         if not common:
             continue
-        seed = common[0]
-        made.add(name)
+        seed, name = common[0], f"{task}_{c['target']}_seed{c['target_seed']}_eps{c['eps255']:g}"
+        made.add(policy)
         video = _video(a[seed], b[seed], out / "videos" / f"{name}.webp")
         lines.append(f"- {_display(c['target'])} seed {c['target_seed']}, test seed {seed}: clean (left) vs "
                      f"white-box UAP ε = {c['eps255']:g}/255 (right), both cameras")
         lines.append(f"  ![clean vs attacked](videos/{video.name})")
-        uap_file = root / task / "uaps" / f"{c['target']}_{c['encoder']}_seed{c['source_seed']}_eps{c['eps255']:g}" \
-            / "uap.safetensors"
-        if uap_file.exists():
-            png = save_uap_figure(UAPTransform.load(uap_file), a[seed][0], out / "uaps" / f"{name}.png",
+        if uap_file(c).exists():
+            png = save_uap_figure(UAPTransform.load(uap_file(c)), a[seed][0], out / "uaps" / f"{name}.png",
                                   title=f"{task} {_display(c['target'])} seed {c['source_seed']}: "
                                         f"UAP ε={c['eps255']:g}/255")
             lines.append(f"  ![perturbation](uaps/{png.name})")
+        files = sorted({uap_file(o) for o in own if (o["target"], o["target_seed"]) == policy and o["eps255"] > 0
+                        and o["encoder"] == c["encoder"] and uap_file(o).exists()})
+        if len(files) > 1:
+            uaps = [UAPTransform.load(f) for f in files]
+            png = save_uap_sweep_figure(uaps, a[seed][0], out / "uaps" / f"{task}_{c['target']}_seed"
+                                        f"{c['target_seed']}_sweep.png",
+                                        title=f"{task} {_display(c['target'])} seed {c['target_seed']}: "
+                                              "its UAP at each ε")
+            lines.append(f"  ![UAPs across eps](uaps/{png.name})")
     return (["## Videos and perturbations", "", *lines, ""]) if lines else []
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from tensordict.nn import TensorDictParams
 from torchrl.objectives import BCLoss as _TorchRLBCLoss
 
 from torchrl_uap.policies.registry import register_loss
@@ -29,6 +30,10 @@ class BCLoss(_TorchRLBCLoss):
         >>> sorted(out.keys())
         ['loss_bc']
     """
+
+    # TorchRL's BCLoss annotates the actor's parameters but not their target copy, which its
+    # ``convert_to_functional`` checks for (a warning on every construction otherwise).
+    target_actor_network_params: TensorDictParams
 
     def __init__(self, policy, **kwargs):
         kwargs.setdefault("loss_function", "l2")
