@@ -86,3 +86,70 @@ def test_every_algorithm_trains_and_is_attacked_by_the_shared_loops(tiny_demos, 
         identity = json.loads((tmp_path / "uap" / "results" / "clean_n1_h4" / "identity.json").read_text())
         assert identity["policy_overrides"] == {"ddim_eta": 0.0}
     assert 0 < UAPTransform.load(tmp_path / "uap" / "uap.safetensors").linf() <= 16 / 255 + 1e-6
+
+
+class _Killed(Exception):
+    """Stands for the session ending (SIGKILL) in the middle of an attack epoch."""
+
+
+def test_a_killed_crafting_resumes_after_its_last_epoch_and_ends_where_a_whole_run_does(tiny_demos, tmp_path,
+                                                                                         monkeypatch):
+    import torchrl_uap.attacks.algorithm1 as algorithm1
+    from torchrl_uap.envs import RobosuiteEnv
+    from torchrl_uap.experiments.train_uap import craft_selected_uap
+    from torchrl_uap.policies import load_policy
+
+    run = tmp_path / "policy"  # DP: a stochastic loss (global generator) and stochastic labels (the policy's)
+    train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, run, epochs=1, policy="dp")))
+    attack = compose("train_uap", [f"attack.dataset={tiny_demos}", "attack.epochs=3", "attack.select_every=2",
+                                   "attack.select_episodes=1", "attack.labels=policy", "attack.batch_size=16"]).attack
+    env = RobosuiteEnv("lift", image_size=SIZE, cameras=("agentview", "robot0_eye_in_hand"), horizon=4)
+    calls, real = [0], algorithm1.accumulate_gradient
+
+    def counted(*args):
+        calls[0] += 1
+        return real(*args)
+
+    def craft(out):
+        torch.manual_seed(0)  # as the study does before crafting
+        calls[0] = 0
+        return craft_selected_uap(load_policy(run / "best"), env, attack, out, task="lift", seed=0,
+                                  checkpoint=run / "best")[0]
+
+    monkeypatch.setattr(algorithm1, "accumulate_gradient", counted)
+    whole = craft(tmp_path / "whole")
+    batches = whole.metadata["history"][0]["batches"]
+    assert calls[0] == 3 * batches
+
+    def killed_in_epoch_3(*args):
+        if calls[0] == 2 * batches:  # the first batch of epoch 3
+            raise _Killed
+        return counted(*args)
+
+    monkeypatch.setattr(algorithm1, "accumulate_gradient", killed_in_epoch_3)
+    with pytest.raises(_Killed):
+        craft(tmp_path / "resumed")
+    out = tmp_path / "resumed"
+    assert UAPTransform.load(out / "craft_state.safetensors").metadata["epoch"] == 2
+    assert not (out / "uap.safetensors").exists()
+    monkeypatch.setattr(algorithm1, "accumulate_gradient", counted)
+    resumed = craft(out)
+    assert calls[0] == batches  # only epoch 3 was run again
+    assert all(torch.equal(d, resumed.delta[k]) for k, d in whole.delta.items())  # bit for bit
+    for key in ("history", "val_success", "epoch"):
+        assert resumed.metadata[key] == whole.metadata[key], key
+    assert not (out / "craft_state.safetensors").exists() and (out / "uap.png").exists()
+    env.close()
+
+
+def test_a_state_that_is_not_this_attacks_is_ignored_with_a_note(tmp_path, capsys):
+    from tests.conftest import tiny_policy
+    from torchrl_uap.experiments.train_uap import _resume_crafting
+
+    key = ("pixels", "agentview")
+    uap = UAPTransform([key], eps=8 / 255, image_shape=(3, SIZE, SIZE))
+    (tmp_path / "craft_state.safetensors").write_bytes(b"truncated")
+    assert _resume_crafting(tmp_path, uap, tiny_policy(), epochs=3) == (0, [], 0.0)
+    UAPTransform([key], eps=16 / 255, image_shape=(3, SIZE, SIZE)).save(tmp_path / "craft_state.safetensors", epoch=2)
+    assert _resume_crafting(tmp_path, uap, tiny_policy(), epochs=3) == (0, [], 0.0)  # another ε
+    assert capsys.readouterr().out.count("crafting from δ = 0") == 2 and uap.linf() == 0

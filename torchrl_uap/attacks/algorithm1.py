@@ -103,6 +103,7 @@ def craft_uap(
     label_policy=None,
     on_epoch: Callable[[int, UAPTransform, dict], None] | None = None,
     progress: bool = False,
+    start_epoch: int = 0,
 ) -> list[dict]:
     """Run Algorithm 1 on ``uap`` in place; returns per-epoch records (mean loss, |δ|∞, batches).
 
@@ -115,11 +116,16 @@ def craft_uap(
         alpha: step size α (paper: a fraction of ε).
         label_policy: if given, labels are this (clean) policy's own actions on the clean states.
         on_epoch: ``on_epoch(epoch, uap, record)`` after each update (snapshots, logging).
+        start_epoch: resume after this many epochs: ``uap`` then holds their δ (not zeroed) and the
+            caller has restored the random state they left (stochastic losses); the records returned
+            are those of the epochs run here.
     """
     from tqdm import tqdm
 
     if epochs < 1 or alpha <= 0:
         raise ConfigError(f"need epochs >= 1 and alpha > 0, got epochs={epochs}, alpha={alpha}.")
+    if not 0 <= start_epoch <= epochs:
+        raise ConfigError(f"start_epoch must be in [0, epochs={epochs}], got {start_epoch}.")
     params = list(loss_module.parameters())
     flags = [p.requires_grad for p in params]
     modules = _all_modules(loss_module)
@@ -131,10 +137,11 @@ def craft_uap(
     device = params[0].device if params else torch.device("cpu")
     home = next(iter(uap.parameters()), torch.empty(0)).device  # where the env-side transform lives
     uap.to(device)
-    uap.zero_()
+    if not start_epoch:
+        uap.zero_()
     history = []
     try:
-        for epoch in range(epochs):
+        for epoch in range(start_epoch, epochs):
             grad_sum: dict = {}
             losses, n_batches = [], 0
             for batch in tqdm(batches(epoch), desc=f"UAP epoch {epoch + 1}/{epochs}", disable=not progress, leave=False):

@@ -45,6 +45,59 @@ def check_attack_cfg(a: DictConfig) -> tuple[float, float]:
     return eps, (float(a.alpha) if a.alpha else eps / 8)
 
 
+_CRAFT_STATE = "craft_state.safetensors"
+
+
+def _random_state(policy) -> dict:
+    """What Algorithm 1's next epoch draws from: torch's global generator (stochastic losses: DP's noise
+    and timesteps, IBC's negatives) and the policy's own (clean-policy labels of DP, VQ-BeT)."""
+    import base64
+
+    from tensordict import TensorDict
+
+    states = {"torch": torch.get_rng_state(), "policy": policy.rollout_generator(TensorDict({}, [])).get_state()}
+    return {k: base64.b64encode(v.numpy().tobytes()).decode("ascii") for k, v in states.items()}
+
+
+def _restore_random_state(policy, state: dict) -> None:
+    import base64
+
+    from tensordict import TensorDict
+
+    def tensor(text):
+        return torch.frombuffer(bytearray(base64.b64decode(text)), dtype=torch.uint8)
+
+    torch.set_rng_state(tensor(state["torch"]))
+    policy.rollout_generator(TensorDict({}, [])).set_state(tensor(state["policy"]))
+
+
+def _resume_crafting(out_dir: Path, uap, policy, epochs: int) -> tuple[int, list, float]:
+    """``(epochs done, their records, seconds spent)`` of an interrupted Algorithm 1 run in ``out_dir``,
+    with δ and the random state restored; ``(0, [], 0.0)`` when there is none to resume."""
+    from torchrl_uap.transforms import UAPTransform
+
+    file = out_dir / _CRAFT_STATE
+    if not file.exists():
+        return 0, [], 0.0
+    try:
+        state = UAPTransform.load(file)
+        meta = state.metadata
+        done = int(meta["epoch"])
+        ok = 0 < done <= epochs and abs(state.eps - uap.eps) < 1e-9 and set(state.delta) == set(uap.delta)
+    except (ConfigError, KeyError, ValueError) as err:
+        ok, meta = False, {"why": str(err)}
+    if not ok:  # not this run's (the run dir's config.json guards the settings): start over, say so
+        print(f"ignoring {file} (not a resumable state of this attack: {meta.get('why', meta.get('epoch'))}); "
+              "crafting from δ = 0")
+        return 0, [], 0.0
+    with torch.no_grad():
+        for key, delta in uap.delta.items():
+            delta.copy_(state.delta[key])
+    _restore_random_state(policy, meta["random_state"])
+    print(f"resuming Algorithm 1 after epoch {done} of {epochs} ({file})")
+    return done, list(meta["history"]), float(meta["craft_seconds"])
+
+
 def craft_selected_uap(policy, env, a: DictConfig, out_dir: Path, *, task: str, seed: int, checkpoint: Path,
                        progress: bool = False):
     """Stages 1–2 for one policy: Algorithm 1 (snapshots every ``a.select_every`` epochs), then the
@@ -89,20 +142,33 @@ def craft_selected_uap(policy, env, a: DictConfig, out_dir: Path, *, task: str, 
                                     validation_seeds(1000, offset=500_000),
                                     episodes_per_epoch=int(a.closed_loop_episodes), batch_size=int(a.batch_size),
                                     window=policy.window, stride=policy.observed_steps, pad=policy.window_padding)
-    snapshots = {}
+    epochs = int(a.epochs)
+
+    def snapshot_file(epoch):
+        return Path(out_dir) / "snapshots" / f"uap_epoch{epoch}.safetensors"
+
+    def competes(epoch):
+        return epoch % int(a.select_every) == 0 or epoch == epochs
+
+    loss = make_loss(policy)  # built before the random state is restored: a resumed run draws what a whole one would
+    # a killed run resumes after its last finished epoch (δ, records, random state), not from δ = 0
+    start, history, spent = _resume_crafting(Path(out_dir), uap, policy, epochs)
+    snapshots = {e: snapshot_file(e) for e in range(1, start + 1) if competes(e)}
 
     def snapshot(epoch, current, record):
         print(json.dumps({"uap_epoch": epoch, **{k: round(v, 5) if isinstance(v, float) else v
                                                  for k, v in record.items() if k != "epoch"}}))
-        if epoch % int(a.select_every) == 0 or epoch == int(a.epochs):
-            snapshots[epoch] = current.save(Path(out_dir) / "snapshots" / f"uap_epoch{epoch}.safetensors",
-                                            epoch=epoch)
+        if competes(epoch):
+            snapshots[epoch] = current.save(snapshot_file(epoch), epoch=epoch)
+        history.append(record)
+        current.save(Path(out_dir) / _CRAFT_STATE, epoch=epoch, history=history, random_state=_random_state(policy),
+                     craft_seconds=spent + time.perf_counter() - t0)
 
-    history = craft_uap(make_loss(policy), uap, data, epochs=int(a.epochs), alpha=alpha,
-                        label_policy=policy if a.labels == "policy" else None, on_epoch=snapshot, progress=progress)
-    timings["craft_seconds"] = time.perf_counter() - t0
-    if example is None:
-        example = data.last_rollouts[0]
+    craft_uap(loss, uap, data, epochs=epochs, alpha=alpha, start_epoch=start,
+              label_policy=policy if a.labels == "policy" else None, on_epoch=snapshot, progress=progress)
+    timings["craft_seconds"] = spent + time.perf_counter() - t0
+    if example is None:  # closed-loop source: a frame it visited (none when resumed after the last epoch)
+        example = data.last_rollouts[0] if data.last_rollouts is not None else env.reset()
     # selection on validation seeds: never on the test seeds the perturbation is reported on
     t0 = time.perf_counter()
     val = validation_seeds(int(a.select_episodes))
@@ -120,6 +186,7 @@ def craft_selected_uap(policy, env, a: DictConfig, out_dir: Path, *, task: str, 
                   select_seconds=timings["select_seconds"])
     save_uap_figure(selected, example, Path(out_dir) / "uap.png",
                     title=f"{task} {pcfg.name}: UAP eps={eps * 255:.0f}/255, epoch {best_epoch}")
+    (Path(out_dir) / _CRAFT_STATE).unlink(missing_ok=True)
     return UAPTransform.load(uap_file), timings
 
 

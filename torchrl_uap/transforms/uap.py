@@ -186,14 +186,16 @@ class UAPTransform(Transform):
         return other
 
     def save(self, path: str | os.PathLike, **metadata) -> Path:
-        """Write δ (safetensors) with ε and the keys in the file's metadata."""
+        """Write δ (safetensors) with ε and the keys in the file's metadata (atomically: a new file or the old one)."""
         from safetensors.torch import save_file
 
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         meta = {"eps": repr(self.eps), "keys": json.dumps([list(k) if isinstance(k, tuple) else k for k in self.in_keys])}
         meta.update({k: json.dumps(v) for k, v in metadata.items()})
-        save_file({n: p.detach().cpu().contiguous() for n, p in self.params.items()}, str(path), metadata=meta)
+        tmp = path.with_name(f".{path.name}.tmp")  # a killed write never leaves a truncated file at ``path``
+        save_file({n: p.detach().cpu().contiguous() for n, p in self.params.items()}, str(tmp), metadata=meta)
+        os.replace(tmp, path)
         return path
 
     @classmethod
