@@ -50,12 +50,15 @@ _CRAFT_STATE = "craft_state.safetensors"
 
 def _random_state(policy) -> dict:
     """What Algorithm 1's next epoch draws from: torch's global generator (stochastic losses: DP's noise
-    and timesteps, IBC's negatives) and the policy's own (clean-policy labels of DP, VQ-BeT)."""
+    and timesteps, IBC's negatives; on a GPU, the current device's) and the policy's own (clean-policy
+    labels of DP, VQ-BeT)."""
     import base64
 
     from tensordict import TensorDict
 
     states = {"torch": torch.get_rng_state(), "policy": policy.rollout_generator(TensorDict({}, [])).get_state()}
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        states["cuda"] = torch.cuda.get_rng_state()
     return {k: base64.b64encode(v.numpy().tobytes()).decode("ascii") for k, v in states.items()}
 
 
@@ -68,6 +71,8 @@ def _restore_random_state(policy, state: dict) -> None:
         return torch.frombuffer(bytearray(base64.b64decode(text)), dtype=torch.uint8)
 
     torch.set_rng_state(tensor(state["torch"]))
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state(tensor(state["cuda"]))
     policy.rollout_generator(TensorDict({}, [])).set_state(tensor(state["policy"]))
 
 
