@@ -7,6 +7,7 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_uap.attacks import save_uap_figure, save_uap_sweep_figure
+from torchrl_uap.errors import ConfigError
 from torchrl_uap.transforms import UAPTransform
 
 KEYS = [("pixels", "agentview"), ("pixels", "robot0_eye_in_hand")]
@@ -35,8 +36,8 @@ def test_sweep_figure_has_a_column_per_eps_and_two_rows_per_camera(tmp_path):
 
 
 def test_sweep_figure_refuses_no_uaps_or_mixed_cameras(tmp_path):
-    with pytest.raises(ValueError, match="at least one UAP"):
+    with pytest.raises(ConfigError, match="at least one UAP"):
         save_uap_sweep_figure([], _frame(), tmp_path / "x.png")
-    with pytest.raises(ValueError, match="different cameras"):
+    with pytest.raises(ConfigError, match="different cameras"):
         save_uap_sweep_figure([_uap(4), _uap(8, KEYS[:1])], _frame(), tmp_path / "x.png")
     assert not (tmp_path / "x.png").exists()

@@ -11,6 +11,7 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 
+from torchrl_uap.errors import ConfigError
 from torchrl_uap.policies.encoders import to_float_chw
 from torchrl_uap.transforms import UAPTransform
 
@@ -84,11 +85,11 @@ def save_uap_sweep_figure(uaps: Sequence[UAPTransform], frame: TensorDictBase, p
         '.png'
     """
     if not uaps:
-        raise ValueError("save_uap_sweep_figure needs at least one UAP; pass the policy's UAPs, one per ε")
+        raise ConfigError("save_uap_sweep_figure needs at least one UAP; pass the policy's UAPs, one per ε")
     uaps = sorted(uaps, key=lambda u: u.eps)
     keys = list(uaps[0].in_keys)
     if any(list(u.in_keys) != keys for u in uaps):
-        raise ValueError(f"the UAPs perturb different cameras ({[list(u.in_keys) for u in uaps]}); "
+        raise ConfigError(f"the UAPs perturb different cameras ({[list(u.in_keys) for u in uaps]}); "
                          "pass UAPs of one policy, which all perturb its cameras")
     fig, axes = _subplots(2 * len(keys), len(uaps), 1.9, 2.0)
     for k, key in enumerate(keys):

@@ -8,7 +8,8 @@ Reads the experiments' manifests and the cells under ``<root>/<task>/`` (see
 training seeds (transfer: over source/target seed pairs) with the episodes, horizon, image size
 and encoder it used and a line per paper claim; ``eps_sweep.png`` (Fig. 2, error bars);
 ``transfer_<task>.png`` (heatmap); ``videos/*.webp`` (animated, clean vs attacked, both cameras) and
-``uaps/*.png`` (the perturbations; ``*_sweep.png``: a policy's UAPs across ε). Cells not run yet show as ``–`` and are counted.
+``uaps/*.png`` (the perturbations; ``*_sweep.png``: a policy's UAPs across ε). Cells not run yet show
+as ``–`` and are counted.
 """
 
 from __future__ import annotations
