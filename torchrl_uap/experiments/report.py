@@ -394,11 +394,11 @@ def _media(root: Path, task: str, cells: dict, out: Path) -> list[str]:
     per policy seed with UAPs at several ε one picture of them side by side (the ε sweep's)."""
     from torchrl_uap.attacks import save_uap_figure, save_uap_sweep_figure
     from torchrl_uap.collectors import load_frames
+    from torchrl_uap.experiments.study import uap_dir
     from torchrl_uap.transforms import UAPTransform
 
     def uap_file(c):
-        return root / task / "uaps" / f"{c['target']}_{c['encoder']}_seed{c['source_seed']}_eps{c['eps255']:g}" \
-            / "uap.safetensors"
+        return uap_dir(root, task, c["target"], c["encoder"], c["source_seed"], c["eps255"]) / "uap.safetensors"
 
     lines, made = [], set()
     clean = {(c["target"], c["target_seed"], c["horizon"]): c for c in cells.values() if c["attacker"] == "clean"}
