@@ -46,7 +46,8 @@ def test_incomplete_entries_are_named_not_judged():
            in text and "(d) black-box UAPs transfer" in text and "not measured;" in text
 
 
-def _sweep_text(tmp_path, seeds):
+def _sweep_text(tmp_path, seeds, attacked=None):
+    """The sweep section for ``seeds``; the ε = 8 cells exist for ``attacked`` (default: all of them)."""
     import json
 
     from torchrl_uap.experiments.report import _sweep
@@ -59,6 +60,7 @@ def _sweep_text(tmp_path, seeds):
     cells = {}
     for s in seeds:
         cells[("clean", None, "bc", s, 0.0, 20, 200)] = {"success": 1.0, "failed": 0}
+    for s in seeds if attacked is None else attacked:
         cells[("bc", s, "bc", s, 8.0, 20, 200)] = {"success": 0.5 + 0.1 * s, "failed": 0}
     lines, _ = _sweep(tmp_path, ["lift"], {"lift": cells}, tmp_path)
     assert (tmp_path / "eps_sweep_lift.png").stat().st_size > 1000
@@ -78,6 +80,13 @@ def test_a_one_seed_sweep_states_no_std_and_binomial_error_bars(tmp_path):
 def test_a_three_seed_sweep_states_mean_std(tmp_path):
     text = _sweep_text(tmp_path, [0, 1, 2])
     assert "| Vanilla BC | 1.00(0.00) | 0.60(0.10) |" in text and "mean(std) over training seeds" in text
+
+
+def test_a_sweep_point_with_seeds_missing_says_how_many_and_states_no_std_for_one(tmp_path):
+    text = _sweep_text(tmp_path, [0, 1, 2], attacked=[0])
+    assert "| Vanilla BC | 1.00(0.00) | 0.50 [1/3] |" in text and "open markers" in text
+    text = _sweep_text(tmp_path / "two", [0, 1, 2], attacked=[0, 2])
+    assert "| 0.60(0.14) [2/3] |" in text
 
 
 def test_transfer_is_judged_against_clean_success_on_the_same_test_seeds():

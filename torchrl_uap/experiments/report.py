@@ -92,9 +92,9 @@ class _Stat:
         if not self.values:
             return "–"
         m, s = mean_std(self.values)
-        if self.expected == 1:  # one training seed: there is no spread over seeds to state
-            return f"{m:.2f}"
         note = "" if len(self.values) == self.expected else f" [{len(self.values)}/{self.expected}]"
+        if len(self.values) == 1:  # one training seed in: there is no spread over seeds to state
+            return f"{m:.2f}{note}"
         return f"{m:.2f}({s:.2f}){note}"
 
 
@@ -190,7 +190,9 @@ def _sweep(root: Path, tasks: list[str], cells: dict, out: Path) -> tuple[list[s
         _plot_sweep(stats, t, m["algorithms"], eps, png, episodes=n)
         bars = ("one training seed: entries are that seed's success (no std); the plot's error bars are the "
                 f"binomial standard error over its {n} episodes" if len(seeds) == 1
-                else "mean(std) over training seeds, the plot's error bars that std")
+                else "mean(std) over training seeds, the plot's error bars that std (for an entry with one seed "
+                f"in, the binomial standard error over its {n} episodes); [k/n]: k of n training seeds run so "
+                "far, drawn as open markers")
         lines += ["", f"![success vs eps]({png.name})", "",
                   f"- {t}: UAP crafted per ε; seeds {seeds}; {bars}; " + _setting(m, cells[t], keys), ""]
     return lines, stats
@@ -210,17 +212,25 @@ def _plot_sweep(stats, task, algos, eps, path: Path, *, episodes: int) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    partial = False
     for a in algos:
-        pts = [(e, *_error_bar(stats[(task, a, e)].values, episodes)) for e in eps if stats[(task, a, e)].values]
+        pts = [(e, *_error_bar(stats[(task, a, e)].values, episodes), stats[(task, a, e)].complete)
+               for e in eps if stats[(task, a, e)].values]
         if pts:
-            xs, ms, ss = zip(*pts)
-            ax.errorbar(xs, ms, yerr=ss, marker="o", capsize=3, label=_display(a))
+            xs, ms, ss, done = zip(*pts)
+            line = ax.errorbar(xs, ms, yerr=ss, marker="o", capsize=3, label=_display(a))
+            # a point that still misses training seeds: open marker
+            open_x = [(x, m) for x, m, d in zip(xs, ms, done) if not d]
+            if open_x:
+                partial = True
+                ax.plot(*zip(*open_x), "o", markerfacecolor="white", color=line[0].get_color(), zorder=3)
     ax.set_xscale("symlog", linthresh=1)
     ax.set_xticks(eps, [f"{e:g}" for e in eps])
     ax.set_xlabel("ε (× 1/255)")
     ax.set_ylabel("success rate")
     ax.set_ylim(-0.05, 1.05)
-    ax.set_title(f"{task}: success under the white-box UAP vs ε")
+    ax.set_title(f"{task}: success under the white-box UAP vs ε"
+                 + ("\n(open marker: not all training seeds run yet)" if partial else ""), fontsize=9)
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
