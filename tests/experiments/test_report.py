@@ -73,6 +73,7 @@ def test_a_one_seed_sweep_states_no_std_and_binomial_error_bars(tmp_path):
     text = _sweep_text(tmp_path, [0])
     assert "| Vanilla BC | 1.00 | 0.50 |" in text  # no "(0.00)": one seed has no spread
     assert "binomial standard error over its 20 episodes" in text and "2/2 cells run" in text
+    assert "UAP crafted per ε; sweep seeds [0]; " in text and "training seeds [0, 1, 2]" in text
     assert _error_bar([0.5], 20) == (0.5, (0.25 / 20) ** 0.5) and _error_bar([1.0], 20) == (1.0, 0.0)
     assert _error_bar([0.5, 0.7], 20)[1] > 0.14  # seeds: their std
 
@@ -80,6 +81,7 @@ def test_a_one_seed_sweep_states_no_std_and_binomial_error_bars(tmp_path):
 def test_a_three_seed_sweep_states_mean_std(tmp_path):
     text = _sweep_text(tmp_path, [0, 1, 2])
     assert "| Vanilla BC | 1.00(0.00) | 0.60(0.10) |" in text and "mean(std) over training seeds" in text
+    assert "sweep seeds" not in text  # the sweep runs the study's seeds: said once
 
 
 def test_a_sweep_point_with_seeds_missing_says_how_many_and_states_no_std_for_one(tmp_path):

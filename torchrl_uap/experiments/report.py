@@ -194,7 +194,8 @@ def _sweep(root: Path, tasks: list[str], cells: dict, out: Path) -> tuple[list[s
                 f"in, the binomial standard error over its {n} episodes); [k/n]: k of n training seeds run so "
                 "far, drawn as open markers")
         lines += ["", f"![success vs eps]({png.name})", "",
-                  f"- {t}: UAP crafted per ε; seeds {seeds}; {bars}; " + _setting(m, cells[t], keys), ""]
+                  f"- {t}: UAP crafted per ε; " + ("" if seeds == m["train_seeds"] else f"sweep seeds {seeds}; ")
+                  + f"{bars}; " + _setting(m, cells[t], keys), ""]
     return lines, stats
 
 
