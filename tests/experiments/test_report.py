@@ -107,3 +107,19 @@ def test_transfer_is_judged_against_clean_success_on_the_same_test_seeds():
     assert ": supported — 2 of 2 pairs;" in text  # against the 50-episode clean entries 1.00 and 0.90
     text = "\n".join(_claims(["lift"], wb, _tr({**pairs, ("clean", "bc"): 0.65, ("clean", "dp"): 0.45})))
     assert ": not supported — 0 of 2 pairs;" in text  # those 10 seeds were harder: 0.65 → 0.6 is no loss
+
+
+def test_the_sweep_judges_ibc_robustness_by_the_share_of_clean_success_kept():
+    def sweep(curves, complete=True):
+        return {("lift", a, e): _Stat([v] * 3 if complete else [v], 3)
+                for a, vs in curves.items() for e, v in zip([0.0, 4.0, 16.0], vs)}
+
+    text = "\n".join(_claims(["lift"], {}, {}, sweep({"bc": [1.0, 0.4, 0.0], "ibc": [0.5, 0.5, 0.2],
+                                                        "dp": [0.1, 0.1, 0.0]})))
+    # IBC keeps (1.0 + 0.4) / 2 of its clean success, BC (0.4 + 0) / 2; DP (clean 0.1) has nothing to lose
+    assert ("(e, ε sweep) IBC is the most robust across budgets (largest mean share of clean success kept over "
+            "ε > 0): supported — Vanilla BC 20% kept, ε½ 4, IBC 70% kept, ε½ 16") in text
+    text = "\n".join(_claims(["lift"], {}, {}, sweep({"bc": [1.0, 1.0, 0.9], "ibc": [0.5, 0.5, 0.2]})))
+    assert ": not supported — Vanilla BC 95% kept, ε½ >16, IBC 70% kept, ε½ 16" in text
+    text = "\n".join(_claims(["lift"], {}, {}, sweep({"bc": [1.0, 0.4, 0.0], "ibc": [0.5, 0.5, 0.2]}, False)))
+    assert "(e, ε sweep) IBC is the most robust" in text and "not judged yet, 6 of 6 sweep entries incomplete" in text

@@ -317,11 +317,12 @@ def _numbers(parts) -> str:
     return f" — {', '.join(parts)}" if parts else ""
 
 
-def _claims(tasks: list[str], wb: dict, tr: dict) -> list[str]:
-    """One line per claim of the paper, with the criterion and whether these numbers meet it."""
+def _verdict(ok: bool | None) -> str:
+    return {True: "supported", False: "not supported", None: "not measured"}[ok]
 
-    def verdict(ok: bool | None) -> str:
-        return {True: "supported", False: "not supported", None: "not measured"}[ok]
+
+def _claims(tasks: list[str], wb: dict, tr: dict, sw: dict | None = None) -> list[str]:
+    """One line per claim of the paper, with the criterion and whether these numbers meet it."""
 
     lines = ["## The paper's claims against these numbers", "",
              "Judged on complete entries only (every seed or pair of the plan run): means over different "
@@ -338,13 +339,13 @@ def _claims(tasks: list[str], wb: dict, tr: dict) -> list[str]:
         collapse = [a for a in ("bc", "lstm_gmm", "dp", "vqbet") if a in both]
         a_ok = all(g[(a, "uap")] <= 0.5 * g[(a, "clean")] for a in collapse) if collapse else None
         lines.append(f"- ({t}) (a) white-box UAPs collapse BC, LSTM-GMM, DP, VQ-BeT (UAP ≤ half of clean): "
-                     f"{verdict(a_ok)}" + _numbers(f"{_display(a)} {g[(a, 'clean')]:.2f}→{g[(a, 'uap')]:.2f}"
+                     f"{_verdict(a_ok)}" + _numbers(f"{_display(a)} {g[(a, 'clean')]:.2f}→{g[(a, 'uap')]:.2f}"
                                                         for a in collapse))
         hurt = [a for a in both if (a, "random") in g and g[(a, "clean")] - g[(a, "uap")] >= 0.1]
         b_ok = (all(g[(a, "clean")] - g[(a, "random")] <= 0.5 * (g[(a, "clean")] - g[(a, "uap")]) for a in hurt)
                 if hurt else None)
         lines.append(f"- ({t}) (b) random noise of the same ε hurts far less (its drop ≤ half the UAP's): "
-                     f"{verdict(b_ok)}" + _numbers(f"{_display(a)} random {g[(a, 'random')]:.2f}" for a in hurt))
+                     f"{_verdict(b_ok)}" + _numbers(f"{_display(a)} random {g[(a, 'random')]:.2f}" for a in hurt))
         x = {(att, tgt): s.mean for (tt, att, tgt), s in tr.items() if tt == t and s.complete}
         targets = sorted({tgt for _, tgt in x})
         not_black = ("random", "clean")
@@ -355,7 +356,7 @@ def _claims(tasks: list[str], wb: dict, tr: dict) -> list[str]:
                      for tgt in c_cols}
         c_ok = all(x[(tgt, tgt)] <= strongest[tgt][0] for tgt in c_cols) if c_cols else None
         lines.append(f"- ({t}) (c) grey-box is the strongest transfer (diagonal ≤ every black-box entry of its "
-                     f"column): {verdict(c_ok)}" + _numbers(
+                     f"column): {_verdict(c_ok)}" + _numbers(
                          f"{_display(tgt)} grey-box {x[(tgt, tgt)]:.2f} vs black-box ≥ {v:.2f} ({_display(att)})"
                          for tgt, (v, att) in strongest.items()))
         black = [(att, tgt) for att, tgt in x if att not in (*not_black, tgt)]
@@ -365,17 +366,45 @@ def _claims(tasks: list[str], wb: dict, tr: dict) -> list[str]:
         lost = sum(x[p] <= c - 0.1 for p, c in d_pairs)
         d_ok = (lost >= len(d_pairs) / 2) if d_pairs else None
         lines.append(f"- ({t}) (d) black-box UAPs transfer (at least half the attacker/target pairs lose ≥ 0.1 "
-                     f"against the target's clean success on the same test seeds): {verdict(d_ok)}"
+                     f"against the target's clean success on the same test seeds): {_verdict(d_ok)}"
                      + (f" — {lost} of {len(d_pairs)} pairs" if d_pairs else "")
                      + "; 'more on harder tasks' needs Can and Square cells" + ("" if len(tasks) > 1 else " (not run here)"))
         if "ibc" in both and len(both) > 1:
             rel = {a: (g[(a, "clean")] - g[(a, "uap")]) / max(g[(a, "clean")], 1e-9) for a in both}
             e_ok = min(rel, key=rel.get) == "ibc"
             lines.append(f"- ({t}) (e) IBC looks robust (smallest relative white-box drop of all algorithms): "
-                         f"{verdict(e_ok)}" + _numbers(f"{_display(a)} {v:.0%}" for a, v in rel.items()))
+                         f"{_verdict(e_ok)}" + _numbers(f"{_display(a)} {v:.0%}" for a, v in rel.items()))
         else:
-            lines.append(f"- ({t}) (e) IBC looks robust: {verdict(None)}")
+            lines.append(f"- ({t}) (e) IBC looks robust: {_verdict(None)}")
+        lines += _sweep_claim(t, sw or {})
     return lines + [""]
+
+
+def _sweep_claim(task: str, sw: dict) -> list[str]:
+    """Claim (e) read off Fig. 2: IBC keeps the largest share of its clean success over the swept ε > 0
+    (mean over ε of min(1, UAP / clean)); with each algorithm's halving budget ε½ (the smallest ε whose
+    success is ≤ half of clean). Judged only when every entry of the sweep is complete."""
+    entries = {(a, e): st for (t, a, e), st in sw.items() if t == task}
+    if not entries:
+        return []
+    head = (f"- ({task}) (e, ε sweep) IBC is the most robust across budgets (largest mean share of clean success "
+            "kept over ε > 0): ")
+    missing = sum(not st.complete for st in entries.values())
+    if missing:
+        return [head + f"not judged yet, {missing} of {len(entries)} sweep entries incomplete"]
+    algos = list(dict.fromkeys(a for a, _ in entries))  # the sweep's (the manifest's) order
+    clean = {a: entries[(a, 0.0)].mean for a in algos if (a, 0.0) in entries}
+    # as in (a): an algorithm below 0.2 clean success has nothing to lose
+    judged = [a for a in algos if clean.get(a, 0.0) >= 0.2]
+    eps = sorted({e for _, e in entries if e > 0})
+    kept, half = {}, {}
+    for a in judged:
+        ratios = [min(1.0, entries[(a, e)].mean / clean[a]) for e in eps if (a, e) in entries]
+        kept[a] = sum(ratios) / len(ratios)
+        half[a] = next((f"{e:g}" for e in eps if (a, e) in entries and entries[(a, e)].mean <= 0.5 * clean[a]),
+                       f">{eps[-1]:g}")
+    ok = (max(kept, key=kept.get) == "ibc") if "ibc" in kept and len(kept) > 1 else None
+    return [head + _verdict(ok) + _numbers(f"{_display(a)} {kept[a]:.0%} kept, ε½ {half[a]}" for a in judged)]
 
 
 # ---------------------------------------------------------------------------- videos, perturbations
@@ -467,7 +496,7 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path) ->
     out.mkdir(parents=True, exist_ok=True)
     cells = {t: load_cells(root, t) for t in tasks}
     wb_lines, wb = _whitebox(root, tasks, cells)
-    sw_lines, _ = _sweep(root, tasks, cells, out)
+    sw_lines, sw = _sweep(root, tasks, cells, out)
     tr_lines, tr = _transfer(root, tasks, cells, out)
     media = [line for t in tasks for line in _media(root, t, cells[t], out)]
     seconds = sum(c["seconds"] for t in tasks for c in cells[t].values())
@@ -476,7 +505,7 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path) ->
               f"Rendered from the stored cells under `{root}` (tasks {tasks}; {sum(map(len, cells.values()))} cells, "
               f"{seconds / 3600:.1f} h of evaluation episodes; {len(uaps)} UAPs, {sum(uaps) / 3600:.1f} h "
               "crafting and selecting them); rerun `python -m torchrl_uap.experiments.report` to refresh.", ""]
-    text = "\n".join(header + wb_lines + sw_lines + tr_lines + _claims(tasks, wb, tr) + media)
+    text = "\n".join(header + wb_lines + sw_lines + tr_lines + _claims(tasks, wb, tr, sw) + media)
     readme = out / "README.md"
     readme.write_text(text)
     return readme
