@@ -29,5 +29,6 @@ def test_sampler_draws_every_window_once_per_pass():
     seen = [tuple(w.tolist()) for _ in range(windows // 4) for w in rb.sample().reshape(-1, 3)["step"]]
     assert len(seen) == len(set(seen)) == windows  # one pass: no window twice
     assert (0, 0, 1) in seen and (10, 11, 11) in seen
-    with pytest.raises(ValueError, match="multiple of the window"):
+    with pytest.raises(ValueError, match="multiple of the window"), \
+            pytest.warns(UserWarning, match="conflicting batch_sizes"):  # TorchRL's own note on the override
         rb.sample(batch_size=7)

@@ -18,7 +18,7 @@ def test_infonce_is_log_n_plus_one_for_a_constant_energy():
         last.bias.fill_(2.5)
     for n in (1, 15, 100):
         out = make_loss(policy, num_negatives=n)(image_batch(6))
-        assert math.isclose(float(out["loss_infonce"]), math.log(n + 1), rel_tol=1e-5)
+        assert math.isclose(float(out["loss_infonce"].detach()), math.log(n + 1), rel_tol=1e-5)
         assert float(out["energy_gap"]) == 0.0
 
 
@@ -26,7 +26,7 @@ def test_infonce_falls_when_the_demonstrated_action_gets_the_lowest_energy():
     policy = tiny_policy("ibc").eval()
     batch = image_batch(6)
     loss = make_loss(policy, num_negatives=31)
-    before = float(loss(batch)["loss_infonce"])
+    before = float(loss(batch)["loss_infonce"].detach())
     target = policy.normalize(batch["action"])[:, None]
     policy.energy = lambda feats, actions: 10 * ((actions - target) ** 2).sum(-1)
     after = loss(batch)
