@@ -117,7 +117,7 @@ def test_clone_shares_delta_and_needs_its_own_parent():
     assert twin.params["pixels__agentview"] is uap.params["pixels__agentview"]
     with torch.no_grad():
         uap.delta[("pixels", "agentview")].fill_(0.05)
-    assert float(twin.delta[("pixels", "agentview")].mean()) == pytest.approx(0.05)
+    assert float(twin.delta[("pixels", "agentview")].detach().mean()) == pytest.approx(0.05)
 
 
 def test_save_load_round_trip(tmp_path):
