@@ -123,3 +123,6 @@ def test_the_sweep_judges_ibc_robustness_by_the_share_of_clean_success_kept():
     assert ": not supported — Vanilla BC 95% kept, ε½ >16, IBC 70% kept, ε½ 16" in text
     text = "\n".join(_claims(["lift"], {}, {}, sweep({"bc": [1.0, 0.4, 0.0], "ibc": [0.5, 0.5, 0.2]}, False)))
     assert "(e, ε sweep) IBC is the most robust" in text and "not judged yet, 6 of 6 sweep entries incomplete" in text
+    only_clean = {k: v for k, v in sweep({"bc": [1.0, 0.4, 0.0], "ibc": [0.5, 0.5, 0.2]}).items() if k[2] == 0.0}
+    assert "(largest mean share of clean success kept over ε > 0): not measured" in "\n".join(
+        _claims(["lift"], {}, {}, only_clean))  # a sweep of ε = 0 alone has nothing to compare

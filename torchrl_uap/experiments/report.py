@@ -395,8 +395,8 @@ def _sweep_claim(task: str, sw: dict) -> list[str]:
     algos = list(dict.fromkeys(a for a, _ in entries))  # the sweep's (the manifest's) order
     clean = {a: entries[(a, 0.0)].mean for a in algos if (a, 0.0) in entries}
     # as in (a): an algorithm below 0.2 clean success has nothing to lose
-    judged = [a for a in algos if clean.get(a, 0.0) >= 0.2]
     eps = sorted({e for _, e in entries if e > 0})
+    judged = [a for a in algos if clean.get(a, 0.0) >= 0.2] if eps else []
     kept, half = {}, {}
     for a in judged:
         ratios = [min(1.0, entries[(a, e)].mean / clean[a]) for e in eps if (a, e) in entries]
