@@ -67,7 +67,7 @@ class UAPTransform(Transform):
         >>> with torch.no_grad():
         ...     _ = uap.delta[("pixels", "agentview")].fill_(1.0)
         >>> uap.project_()
-        >>> round(float(uap(td)["pixels", "agentview"].max()) * 255, 3)  # 128/255 + ε
+        >>> round(float(uap(td)["pixels", "agentview"].detach().max()) * 255, 3)  # 128/255 + ε
         136.0
     """
 
