@@ -399,10 +399,9 @@ def _sweep_claim(task: str, sw: dict) -> list[str]:
     judged = [a for a in algos if clean.get(a, 0.0) >= 0.2] if eps else []
     kept, half = {}, {}
     for a in judged:
-        ratios = [min(1.0, entries[(a, e)].mean / clean[a]) for e in eps if (a, e) in entries]
+        ratios = [min(1.0, entries[(a, e)].mean / clean[a]) for e in eps]  # the sweep is a full grid
         kept[a] = sum(ratios) / len(ratios)
-        half[a] = next((f"{e:g}" for e in eps if (a, e) in entries and entries[(a, e)].mean <= 0.5 * clean[a]),
-                       f">{eps[-1]:g}")
+        half[a] = next((f"{e:g}" for e, r in zip(eps, ratios) if r <= 0.5), f">{eps[-1]:g}")
     ok = (max(kept, key=kept.get) == "ibc") if "ibc" in kept and len(kept) > 1 else None
     return [head + _verdict(ok) + _numbers(f"{_display(a)} {kept[a]:.0%} kept, ε½ {half[a]}" for a in judged)]
 
