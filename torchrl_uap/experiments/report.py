@@ -9,7 +9,9 @@ training seeds (transfer: over source/target seed pairs) with the episodes, hori
 and encoder it used and a line per paper claim; ``eps_sweep.png`` (Fig. 2, error bars);
 ``transfer_<task>.png`` (heatmap); ``videos/*.webp`` (animated, clean vs attacked, both cameras) and
 ``uaps/*.png`` (the perturbations; ``*_sweep.png``: a policy's UAPs across ε). Cells not run yet show
-as ``–`` and are counted.
+as ``–`` and are counted. With ``archive`` (the command's default: ``<out_dir>/archive``) the results
+are exported beside the report in a form small enough for git (:mod:`torchrl_uap.experiments.archive`),
+and ``root`` may be such an archive.
 """
 
 from __future__ import annotations
@@ -39,28 +41,39 @@ def _display(name: str) -> str:
 
 
 def load_cells(root: str | Path, task: str) -> dict[tuple, dict]:
-    """Every complete cell of ``task``: ``{cell fields as a tuple: {"success", "failed", "path", …}}``."""
+    """Every complete cell of ``task``: ``{cell fields as a tuple: {"success", "failed", "path", …}}``.
+
+    Reads the memory-mapped cells under ``<root>/<task>/cells/`` and, for cells not stored there, the
+    archived ones of ``<root>/<task>/cells.jsonl`` (:mod:`~torchrl_uap.experiments.archive`; their
+    ``path`` is ``None``: no episode images).
+    """
     from tensordict import TensorDict
+
+    from torchrl_uap.experiments.archive import read_archive
 
     out = {}
     cells = Path(root) / task / "cells"
-    if not cells.is_dir():
-        return out
-    for path in sorted(cells.iterdir()):
+    for path in sorted(cells.iterdir()) if cells.is_dir() else []:
         if not (path / "COMPLETE").exists() or not (path / "identity.json").exists():
             continue
         ident = json.loads((path / "identity.json").read_text())
-        c = ident["cell"]
         try:
             res = TensorDict.load_memmap(path)
         except Exception as err:  # noqa: BLE001 - a damaged cell is reported missing, the rest still renders
             print(f"{path}: unreadable ({type(err).__name__}), left out of the report")
             continue
-        key = _key(c)
-        out[key] = {**c, "success": float(res["success"].float().mean()), "failed": int(res["failed"].sum()),
-                    "path": path, "seconds": float(res["seconds"].sum()), "encoder": ident.get("encoder"),
-                    "by_seed": dict(zip(res["seed"].tolist(), res["success"].tolist()))}
+        out[_key(ident["cell"])] = _entry(ident, {k: res[k].tolist() for k in ("seed", "success", "failed", "seconds")},
+                                          path)
+    for record in read_archive(root, task):
+        out.setdefault(_key(record["identity"]["cell"]), _entry(record["identity"], record["episodes"], None))
     return out
+
+
+def _entry(ident: dict, episodes: dict, path: Path | None) -> dict:
+    success = [float(s) for s in episodes["success"]]
+    return {**ident["cell"], "success": statistics.fmean(success), "failed": int(sum(episodes["failed"])),
+            "path": path, "seconds": float(sum(episodes["seconds"])), "encoder": ident.get("encoder"),
+            "by_seed": dict(zip(episodes["seed"], success))}
 
 
 def _key(c: dict) -> tuple:
@@ -445,8 +458,8 @@ def _media(root: Path, task: str, cells: dict, out: Path) -> list[str]:
     for c in sorted(own, key=lambda c: (-c["episodes"], abs(c["eps255"] - 16))):  # Table I's cell first
         policy = (c["target"], c["target_seed"])
         ref = clean.get((*policy, c["horizon"]))
-        if ref is None or policy in made:
-            continue
+        if ref is None or policy in made or ref["path"] is None or c["path"] is None:
+            continue  # not yet run, done, or an archived cell (no episode images)
         a, b = load_frames(ref["path"]), load_frames(c["path"])
         common = sorted(set(a) & set(b))
         if not common:
@@ -485,14 +498,23 @@ def _uap_seconds(root: Path, task: str) -> list[float]:
     return out
 
 
-def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path) -> Path:
-    """Render the study's report for ``tasks`` from ``root`` into ``out_dir``; returns its README."""
+def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
+                 archive: str | Path | None = None) -> Path:
+    """Render the study's report for ``tasks`` from ``root`` (a study root or an archive of one) into
+    ``out_dir``; returns its README. With ``archive``, the results it renders are first exported there
+    (:func:`~torchrl_uap.experiments.archive.export_archive`), so that a committed report carries its data."""
+    from torchrl_uap.experiments.archive import export_archive
+
     root, out = Path(root), Path(out_dir)
     tasks = [str(t) for t in tasks]
     if not any((root / t / "manifests").is_dir() for t in tasks):
         raise ConfigError(f"no study results under {root} for {tasks}: run "
                           "`python -m torchrl_uap.experiments.run experiment=whitebox task=<task>` first.")
     out.mkdir(parents=True, exist_ok=True)
+    if archive is not None:
+        for t in tasks:
+            if (root / t / "manifests").is_dir():
+                export_archive(root, t, archive)
     cells = {t: load_cells(root, t) for t in tasks}
     wb_lines, wb = _whitebox(root, tasks, cells)
     sw_lines, sw = _sweep(root, tasks, cells, out)
@@ -504,6 +526,12 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path) ->
               f"Rendered from the stored cells under `{root}` (tasks {tasks}; {sum(map(len, cells.values()))} cells, "
               f"{seconds / 3600:.1f} h of evaluation episodes; {len(uaps)} UAPs, {sum(uaps) / 3600:.1f} h "
               "crafting and selecting them); rerun `python -m torchrl_uap.experiments.report` to refresh.", ""]
+    if archive is not None:
+        where = Path(archive)
+        where = where.relative_to(out) if where.is_relative_to(out) else where
+        header[-1:] = [f"Its results (every cell's episodes, the manifests, the UAPs, the checkpoints' training records) "
+                       f"are archived in [`{where}`]({where}): render from them alone with "
+                       f"`python -m torchrl_uap.experiments.report root={archive} out_dir={out}`.", ""]
     text = "\n".join(header + wb_lines + sw_lines + tr_lines + _claims(tasks, wb, tr, sw) + media)
     readme = out / "README.md"
     readme.write_text(text)
@@ -513,7 +541,7 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path) ->
 @hydra.main(config_path="../../configs", config_name="report", version_base="1.3")
 @one_line_errors
 def main(cfg: DictConfig) -> None:
-    print(write_report(cfg.root, list(cfg.tasks), cfg.out_dir))
+    print(write_report(cfg.root, list(cfg.tasks), cfg.out_dir, archive=cfg.get("archive")))
 
 
 if __name__ == "__main__":

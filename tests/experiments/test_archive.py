@@ -1,0 +1,123 @@
+"""The study archive: results that survive the machine (export, render from it, restore where inputs match)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import pytest
+import torch
+
+from tests.experiments.conftest import compose
+
+
+def _fake_study(tmp_path, monkeypatch):
+    """A one-policy white-box study stored the way the runner stores it, without simulating anything:
+    a checkpoint file, its UAP and three cells (clean, random, UAP) of 3 episodes each."""
+    from tensordict import TensorDict
+
+    from torchrl_uap.experiments.runs import cached_results, file_digest
+    from torchrl_uap.experiments.study import _Study, plan, write_manifest
+    from torchrl_uap.transforms import UAPTransform
+
+    monkeypatch.chdir(tmp_path)  # checkpoints are found under ./runs/policies
+    run = tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0"
+    (run / "best").mkdir(parents=True)
+    (run / "best" / "model.safetensors").write_bytes(b"weights of seed 0")
+    (run / "best" / "config.json").write_text(json.dumps({"algorithm": "bc"}))
+    (run / "summary.json").write_text(json.dumps({"epochs": 60, "best_val_success": 1.0}))
+    cfg = compose("run", ["experiment=whitebox", "root=study", "algorithms=[bc]", "train_seeds=[0]",
+                          "experiment.episodes=3", "profile.horizon=4"])
+    cells = plan(cfg)
+    write_manifest(cfg, cells)
+    study = _Study(cfg)
+    ckpt = study.checkpoint("bc", 0)
+    uap = [c for c in cells if c.uses_uap][0]
+    out = study.uap_file(uap).parent
+    out.mkdir(parents=True)
+    (out / "config.json").write_text(json.dumps(study.uap_settings(uap, ckpt)))
+    delta = UAPTransform([("pixels", "agentview")], eps=uap.eps, image_shape=(3, 8, 8))
+    delta.save(out / "uap.safetensors", craft_seconds=12.5, epoch=10)
+    for k, cell in enumerate(cells):
+        def episodes(tmp, k=k, cell=cell):
+            res = TensorDict({"seed": torch.tensor([1000000, 1000001, 1000002]),
+                              "success": torch.tensor([True, k == 0, False]), "length": torch.tensor([40, 57, 4]),
+                              "return": torch.tensor([1.0, 0.25, 1 / 3]), "seconds": torch.tensor([1.5, 2.25, 0.1],
+                                                                                                  dtype=torch.float64),
+                              "failed": torch.tensor([False, False, k == 2]),
+                              "eps": torch.full((3,), cell.eps, dtype=torch.float64)}, batch_size=[3])
+            res.set_non_tensor("attack", cell.kind)
+            res.set_non_tensor("errors", {"1000002": "MujocoException: unstable"} if k == 2 else {})
+            res.memmap(tmp)
+        files = [ckpt / "model.safetensors"] + ([study.uap_file(cell)] if cell.uses_uap else [])
+        cached_results(study.path(cell), episodes, identity=study.identity(cell), inputs=files)
+    assert file_digest(ckpt / "model.safetensors")
+    return cfg, study, cells
+
+
+def _tables(readme):
+    """The report without its header (which names the directory it was rendered from)."""
+    return readme.read_text().split("## Table I", 1)[1]
+
+
+def test_an_archive_renders_the_same_tables_and_restores_the_cells_losslessly(tmp_path, monkeypatch):
+    from tensordict import TensorDict
+
+    from torchrl_uap.experiments.archive import read_archive, restore_archive
+    from torchrl_uap.experiments.report import write_report
+
+    cfg, study, cells = _fake_study(tmp_path, monkeypatch)
+    readme = write_report("study", ["lift"], "report", archive="report/archive")
+    archive = tmp_path / "report" / "archive" / "lift"
+    assert sorted(p.name for p in archive.iterdir()) == ["cells.jsonl", "manifests", "policies", "uaps"]
+    records = read_archive(tmp_path / "report" / "archive", "lift")
+    assert [r["name"] for r in records] == sorted(c.name for c in cells)
+    assert (archive / "uaps" / "bc_small_cnn_seed0_eps16" / "uap.safetensors").exists()
+    assert json.loads((archive / "policies" / "lift_bc_small_cnn_seed0" / "summary.json").read_text())["epochs"] == 60
+    assert "Its results (every cell's episodes" in readme.read_text() and "](archive)" in readme.read_text()
+    # the report renders from the archive alone, with the same tables
+    from_archive = write_report("report/archive", ["lift"], "report2")
+    assert _tables(from_archive) == _tables(readme)
+    assert "| Vanilla BC | 0.67 | 0.33 | 0.33 |" in _tables(readme)  # one seed: no std
+    # the study's directory is lost: restore brings back every cell, byte-equal, and the runner counts them done
+    originals = {c.name: TensorDict.load_memmap(study.path(c)).to_dict() for c in cells}
+    shutil.rmtree(tmp_path / "study")
+    assert restore_archive(tmp_path / "report" / "archive", "lift", "study") == {"cells": 3, "uaps": 1, "stale": 0}
+    for c in cells:
+        restored = TensorDict.load_memmap(study.path(c))
+        for key, value in originals[c.name].items():
+            if isinstance(value, torch.Tensor):
+                assert restored[key].dtype == value.dtype and torch.equal(restored[key], value), (c.name, key)
+        assert restored.get_non_tensor("errors") == originals[c.name]["errors"]
+        assert study.done(c), c.name
+    # restoring again overwrites nothing
+    assert restore_archive(tmp_path / "report" / "archive", "lift", "study") == {"cells": 0, "uaps": 0, "stale": 0}
+
+
+def test_restore_leaves_out_what_another_checkpoint_computed(tmp_path, monkeypatch):
+    from torchrl_uap.experiments.archive import export_archive, restore_archive
+
+    cfg, study, cells = _fake_study(tmp_path, monkeypatch)
+    export_archive("study", "lift", "archive")
+    shutil.rmtree(tmp_path / "study")
+    # retrained: other weights under the same name — none of its cells or UAPs is evidence about it
+    (tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0" / "best" / "model.safetensors").write_bytes(b"new")
+    assert restore_archive("archive", "lift", "study") == {"cells": 0, "uaps": 0, "stale": 4}
+    assert not any(study.done(c) for c in cells)
+    assert (tmp_path / "study" / "lift" / "manifests" / "whitebox.json").exists()  # the plan itself comes back
+
+
+def test_bad_archives_and_empty_studies_get_one_line_errors(tmp_path, monkeypatch):
+    from torchrl_uap.errors import ConfigError
+    from torchrl_uap.experiments.archive import export_archive, read_archive, restore_archive
+
+    with pytest.raises(ConfigError, match="no study results for lift under .* run the study first"):
+        export_archive(tmp_path / "nothing", "lift", tmp_path / "archive")
+    with pytest.raises(ConfigError, match="no archive for lift .* export one first"):
+        restore_archive(tmp_path / "archive", "lift", tmp_path / "study")
+    cfg, study, cells = _fake_study(tmp_path, monkeypatch)
+    export_archive("study", "lift", "archive")
+    lines = (tmp_path / "archive" / "lift" / "cells.jsonl").read_text().splitlines()
+    (tmp_path / "archive" / "lift" / "cells.jsonl").write_text("\n".join([lines[0], lines[1][:40], lines[2]]))
+    with pytest.raises(ConfigError, match=r"cells.jsonl:2 is not a JSON line .*git checkout"):
+        read_archive(tmp_path / "archive", "lift")

@@ -1,0 +1,207 @@
+"""The study's results in git: what survives the machine they were computed on.
+
+    python -m torchrl_uap.experiments.archive tasks=[lift] archive=docs/results/study/archive
+    python -m torchrl_uap.experiments.archive action=restore tasks=[lift] archive=docs/results/study/archive
+
+A study root (``runs/study/<profile>``) holds memory-mapped cells, their episode images and the
+UAPs — too many files and too many bytes to commit, and lost with the machine. ``export`` writes,
+per task, a copy that is small enough for git and has the study root's own layout:
+
+* ``<archive>/<task>/cells.jsonl`` — every complete cell, one JSON line each: its identity (the cell,
+  test seeds, encoder, inference options and the digests of the checkpoint and UAP it was computed
+  from) and its per-episode results (seed, success, length, return, seconds, failed, ε) plus the
+  reasons of failed episodes; lossless for everything the report reads (no images);
+* ``<archive>/<task>/manifests/*.json`` — what each experiment consists of;
+* ``<archive>/<task>/uaps/<name>/{uap.safetensors,config.json}`` — the perturbations (δ, ε, selection
+  metadata, the weights digest they were crafted on);
+* ``<archive>/<task>/policies/<name>/{summary.json,config.json,digest}`` — each checkpoint's training
+  record (per-epoch seconds and validation success) and the digest of its weights (not the weights).
+
+:func:`~torchrl_uap.experiments.report.write_report` renders from an archive as from a study root
+(``root=docs/results/study/archive``), and exports one beside every report it writes. ``restore``
+puts archived cells and UAPs back into a study root, but only those whose recorded inputs match the
+checkpoints (and perturbations) on disk now, byte for byte: a cell of another checkpoint is not
+evidence about this one, so the runner computes it afresh.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig
+
+from torchrl_uap import _bootstrap  # noqa: F401
+from torchrl_uap.cli import one_line_errors
+from torchrl_uap.errors import ConfigError
+from torchrl_uap.experiments.runs import file_digest
+
+__all__ = ["EPISODE_KEYS", "export_archive", "read_archive", "restore_archive", "main"]
+
+#: the per-episode entries of a cell (see :func:`~torchrl_uap.collectors.evaluate_policy`) and their dtypes
+EPISODE_KEYS = {"seed": "int64", "success": "bool", "length": "int64", "return": "float32", "seconds": "float64",
+                "failed": "bool", "eps": "float64"}
+
+
+def _cell_record(path: Path) -> dict | None:
+    from tensordict import TensorDict
+
+    if not (path / "COMPLETE").exists() or not (path / "identity.json").exists():
+        return None
+    try:
+        res = TensorDict.load_memmap(path)
+    except Exception as err:  # noqa: BLE001 - a damaged cell is left out, named, the rest is archived
+        print(f"{path}: unreadable ({type(err).__name__}), not archived")
+        return None
+    missing = sorted(set(EPISODE_KEYS) - set(res.keys()))
+    if missing:
+        print(f"{path}: lacks {missing}, not archived")
+        return None
+    record = {"name": path.name, "identity": json.loads((path / "identity.json").read_text()),
+              "episodes": {k: res[k].tolist() for k in EPISODE_KEYS}}
+    for key in ("attack", "errors"):
+        if key in res.keys():
+            record[key] = res.get_non_tensor(key)
+    return record
+
+
+def export_archive(root: str | Path, task: str, archive: str | Path, *, policies: str | Path = "runs/policies") -> Path:
+    """Write the archive of ``task``'s study under ``root`` into ``archive/<task>``; returns that directory.
+
+    The export replaces the task's previous archive: it is the state of the study root, not a log. An empty
+    study root (nothing stored yet) is refused rather than overwriting an archive with nothing.
+
+    Examples:
+        >>> import tempfile, pathlib
+        >>> export_archive(pathlib.Path(tempfile.mkdtemp()), "lift", "archive")
+        Traceback (most recent call last):
+        ...
+        torchrl_uap.errors.ConfigError: no study results for lift under ... to archive: run the study first (python -m torchrl_uap.experiments.run task=lift).
+    """
+    src, dst = Path(root) / task, Path(archive) / task
+    if not (src / "manifests").is_dir():
+        raise ConfigError(f"no study results for {task} under {Path(root)} to archive: run the study first "
+                          f"(python -m torchrl_uap.experiments.run task={task}).")
+    if src.resolve() == dst.resolve():
+        return dst  # rendering from the archive itself
+    tmp = dst.with_name(dst.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    (tmp / "manifests").mkdir(parents=True)
+    for manifest in sorted((src / "manifests").glob("*.json")):
+        shutil.copy2(manifest, tmp / "manifests" / manifest.name)
+    cells = src / "cells"
+    records = [_cell_record(p) for p in sorted(cells.iterdir()) if p.is_dir()] if cells.is_dir() else []
+    with open(tmp / "cells.jsonl", "w") as f:
+        for record in filter(None, records):
+            f.write(json.dumps(record, sort_keys=True) + "\n")
+    for uap in sorted((src / "uaps").glob("*/uap.safetensors")):
+        out = tmp / "uaps" / uap.parent.name
+        out.mkdir(parents=True)
+        for name in ("uap.safetensors", "config.json"):
+            if (uap.parent / name).exists():
+                shutil.copy2(uap.parent / name, out / name)
+    for run in sorted(Path(policies).glob(f"{task}_*")):
+        best = run / "best" / "model.safetensors"
+        if not best.exists():
+            continue
+        out = tmp / "policies" / run.name
+        out.mkdir(parents=True)
+        for file, name in ((run / "summary.json", "summary.json"), (run / "best" / "config.json", "config.json")):
+            if file.exists():
+                shutil.copy2(file, out / name)
+        (out / "digest").write_text(f"{file_digest(best)}  {best}\n")
+    shutil.rmtree(dst, ignore_errors=True)
+    tmp.rename(dst)
+    return dst
+
+
+def read_archive(archive: str | Path, task: str) -> list[dict]:
+    """The archived cells of ``task``: ``[{"name", "identity", "episodes": {key: list}, "errors", …}]``."""
+    file = Path(archive) / task / "cells.jsonl"
+    if not file.exists():
+        return []
+    out = []
+    for i, line in enumerate(file.read_text().splitlines(), 1):
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError as err:
+            raise ConfigError(f"{file}:{i} is not a JSON line ({err.msg}): restore the file from git "
+                              "(git checkout -- <file>) or export the archive again.") from None
+    return out
+
+
+def _inputs_match(inputs: dict) -> bool:
+    return all(Path(p).exists() and file_digest(p) == digest for p, digest in inputs.items())
+
+
+def restore_archive(archive: str | Path, task: str, root: str | Path) -> dict[str, int]:
+    """Put archived UAPs and cells of ``task`` back under ``root`` where their inputs match the files on disk.
+
+    A UAP comes back when the checkpoint it was crafted on has the weights digest its ``config.json``
+    records; a cell when every input file it names (checkpoint weights, UAP) has its recorded digest.
+    Stored cells and UAPs are never overwritten. Returns ``{"cells": n, "uaps": n, "stale": n}`` (stale:
+    left out because their inputs differ or are missing).
+    """
+    import torch
+    from tensordict import TensorDict
+
+    src, dst = Path(archive) / task, Path(root) / task
+    if not src.is_dir():
+        raise ConfigError(f"no archive for {task} under {Path(archive)}: export one first "
+                          f"(python -m torchrl_uap.experiments.archive tasks=[{task}]).")
+    counts = {"cells": 0, "uaps": 0, "stale": 0}
+    for manifest in sorted((src / "manifests").glob("*.json")):
+        if not (dst / "manifests" / manifest.name).exists():
+            (dst / "manifests").mkdir(parents=True, exist_ok=True)
+            shutil.copy2(manifest, dst / "manifests" / manifest.name)
+    for uap in sorted((src / "uaps").glob("*/uap.safetensors")):
+        out = dst / "uaps" / uap.parent.name
+        if (out / "uap.safetensors").exists():
+            continue
+        cfg = json.loads((uap.parent / "config.json").read_text())
+        ckpt = Path(cfg["checkpoint"]) / "model.safetensors"
+        if not (ckpt.exists() and file_digest(ckpt) == cfg["weights"]):
+            counts["stale"] += 1
+            continue
+        out.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(uap.parent / "config.json", out / "config.json")
+        shutil.copy2(uap, out / "uap.safetensors")
+        counts["uaps"] += 1
+    for record in read_archive(archive, task):
+        path = dst / "cells" / record["name"]
+        if (path / "COMPLETE").exists():
+            continue
+        if not _inputs_match(record["identity"].get("inputs", {})):
+            counts["stale"] += 1
+            continue
+        res = TensorDict({k: torch.tensor(v, dtype=getattr(torch, EPISODE_KEYS[k]))
+                          for k, v in record["episodes"].items()}, batch_size=[len(record["episodes"]["seed"])])
+        for key in ("attack", "errors"):
+            if key in record:
+                res.set_non_tensor(key, record[key])
+        tmp = path.with_name(path.name + ".tmp")
+        shutil.rmtree(tmp, ignore_errors=True)
+        res.memmap(tmp)
+        (tmp / "identity.json").write_text(json.dumps(record["identity"], indent=2))
+        (tmp / "COMPLETE").write_text("")
+        tmp.rename(path)
+        counts["cells"] += 1
+    return counts
+
+
+@hydra.main(config_path="../../configs", config_name="archive", version_base="1.3")
+@one_line_errors
+def main(cfg: DictConfig) -> None:
+    for task in cfg.tasks:
+        if cfg.action == "export":
+            print(export_archive(cfg.root, str(task), cfg.archive, policies=cfg.policies))
+        elif cfg.action == "restore":
+            print(json.dumps({"task": str(task), **restore_archive(cfg.archive, str(task), cfg.root)}))
+        else:
+            raise ConfigError(f"action={cfg.action!r}: use action=export or action=restore.")
+
+
+if __name__ == "__main__":
+    main()
