@@ -25,9 +25,16 @@ def _flatten_optimizer(optimizer: torch.optim.Optimizer) -> tuple[dict[str, torc
     return tensors, {"param_groups": sd["param_groups"], "scalars": scalars}
 
 
+def _split(state: dict, prefix: str) -> tuple[dict[str, torch.Tensor], dict]:
+    """A flat state dict as (tensors under ``prefix``, the JSON-able rest)."""
+    tensors = {f"{prefix}{k}": v.detach().cpu().contiguous().clone() for k, v in state.items() if torch.is_tensor(v)}
+    return tensors, {k: v for k, v in state.items() if not torch.is_tensor(v)}
+
+
 def save_training_state(path: str | os.PathLike, *, model: torch.nn.Module, optimizer: torch.optim.Optimizer,
-                        info: dict) -> Path:
-    """Write ``model`` weights, ``optimizer`` state, the torch RNG and ``info`` (JSON) to directory ``path``."""
+                        info: dict, sampler=None) -> Path:
+    """Write ``model`` weights, ``optimizer`` state, the torch RNG, ``info`` (JSON) and, if given, the data
+    ``sampler``'s state (a flat ``state_dict()``: where its current pass stands) to directory ``path``."""
     from safetensors.torch import save_file
 
     path = Path(path)
@@ -37,19 +44,25 @@ def save_training_state(path: str | os.PathLike, *, model: torch.nn.Module, opti
     tensors = {f"model.{k}": v.detach().cpu().contiguous().clone() for k, v in model.state_dict().items()}
     opt_tensors, opt_meta = _flatten_optimizer(optimizer)
     tensors.update(opt_tensors)
+    sampler_meta = None
+    if sampler is not None:
+        sampler_tensors, sampler_meta = _split(dict(sampler.state_dict()), "sampler.")
+        tensors.update(sampler_tensors)
     tensors["rng.torch"] = torch.get_rng_state()
     if torch.cuda.is_available() and torch.cuda.is_initialized():  # random crops etc. on a GPU draw from it
         tensors["rng.cuda"] = torch.cuda.get_rng_state()
     save_file(tensors, str(tmp / "state.safetensors"))
-    (tmp / "state.json").write_text(json.dumps({"info": info, "optimizer": opt_meta}, indent=2))
+    (tmp / "state.json").write_text(json.dumps({"info": info, "optimizer": opt_meta, "sampler": sampler_meta},
+                                               indent=2))
     shutil.rmtree(path, ignore_errors=True)
     os.replace(tmp, path)
     return path
 
 
 def load_training_state(path: str | os.PathLike, *, model: torch.nn.Module,
-                        optimizer: torch.optim.Optimizer) -> dict:
-    """Restore what :func:`save_training_state` wrote; returns its ``info``."""
+                        optimizer: torch.optim.Optimizer, sampler=None) -> dict:
+    """Restore what :func:`save_training_state` wrote; returns its ``info``. A state saved without a
+    sampler's leaves ``sampler`` as it is (its pass starts afresh)."""
     from safetensors.torch import load_file
 
     path = Path(path)
@@ -65,6 +78,9 @@ def load_training_state(path: str | os.PathLike, *, model: torch.nn.Module,
             idx, name = key[len("optim."):].split(".", 1)
             state.setdefault(int(idx), {})[name] = value
     optimizer.load_state_dict({"state": state, "param_groups": meta["optimizer"]["param_groups"]})
+    if sampler is not None and meta.get("sampler") is not None:
+        sampler.load_state_dict({**meta["sampler"], **{k[len("sampler."):]: v for k, v in tensors.items()
+                                                       if k.startswith("sampler.")}})
     torch.set_rng_state(tensors["rng.torch"])
     if "rng.cuda" in tensors and torch.cuda.is_available():
         torch.cuda.set_rng_state(tensors["rng.cuda"])

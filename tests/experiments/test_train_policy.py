@@ -63,3 +63,20 @@ def test_image_reliance_is_not_drowned_by_a_stochastic_loss():
     # difference would be pure noise
     assert image_reliance(loss, batch) == 0.0
     assert image_reliance(loss, image_batch(6, window=policy.window)) != 0.0  # different images: it moves
+
+
+@pytest.mark.parametrize("policy", ["bc", "lstm_gmm", "dp"])  # the three kinds of sampler
+def test_the_same_command_trains_the_same_bytes_even_across_a_kill(tiny_demos, tmp_path, policy):
+    """One thread on one machine type: a checkpoint is a function of its command (what lets an archived
+    study's cells be restored after retraining, see ``experiments/archive.py``), resumed or not."""
+    from torchrl_uap.experiments.runs import file_digest
+
+    def train(run, epochs):
+        overrides = tiny_policy_overrides(tiny_demos, run, epochs=epochs, policy=policy) + ["num_threads=1"]
+        train_policy(compose("train_policy", overrides))
+        return file_digest(run / "final" / "model.safetensors")
+
+    straight, again = train(tmp_path / "a", 2), train(tmp_path / "b", 2)
+    train(tmp_path / "c", 1)  # "killed" after epoch 1, then the same command resumed
+    resumed = train(tmp_path / "c", 2)
+    assert (straight, again) == (resumed, resumed)

@@ -85,16 +85,19 @@ class PaddedWindowSampler(Sampler):
         self.window, self.pad, self.traj_key = int(window), (int(pad[0]), int(pad[1])), traj_key
         self.generator = generator
         self._index: torch.Tensor | None = None
+        self._size: int | None = None  # the storage length the order below was drawn for
         self._order: torch.Tensor | None = None
         self._pos = 0
 
     def _table(self, storage) -> torch.Tensor:
         if self._index is None or self._size != len(storage):
             episode = storage[: len(storage)].get(self.traj_key)
-            self._index, self._size = window_index(episode, self.window, stride=1, pad=self.pad), len(storage)
+            self._index = window_index(episode, self.window, stride=1, pad=self.pad)
             if not len(self._index):
                 raise ValueError(f"no episode is long enough for windows of {self.window} steps (padding {self.pad}).")
-            self._order, self._pos = None, 0
+            if self._size != len(storage):  # other data (not a restored pass over the same): a new pass
+                self._order, self._pos = None, 0
+            self._size = len(storage)
         return self._index
 
     def __len__(self) -> int:
@@ -116,13 +119,17 @@ class PaddedWindowSampler(Sampler):
         return table[torch.cat(picks)].reshape(-1), {}
 
     def _empty(self) -> None:
-        self._index, self._order, self._pos = None, None, 0
+        self._index, self._size, self._order, self._pos = None, None, None, 0
 
     def state_dict(self) -> dict[str, Any]:
-        return {}
+        """Where the current pass stands (its order and position), so that a resumed run draws the same
+        windows as one that was never stopped; the window table itself is rebuilt from the storage."""
+        return {"size": self._size, "order": self._order, "pos": self._pos}
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        return None
+        size = state_dict.get("size")
+        self._index, self._size = None, None if size is None else int(size)
+        self._order, self._pos = state_dict.get("order"), int(state_dict.get("pos", 0))
 
     def dumps(self, path) -> None:
         return None

@@ -128,7 +128,7 @@ def _train_policy(cfg: DictConfig) -> dict:
 
     start_epoch, best, history = 0, -1.0, []
     if (run_dir / "last").exists():
-        info = load_training_state(run_dir / "last", model=policy, optimizer=optimizer)
+        info = load_training_state(run_dir / "last", model=policy, optimizer=optimizer, sampler=dataset.sampler)
         start_epoch, best, history = info["epoch"], info["best_success"], info["history"]
         print(f"resuming {run_dir} after epoch {start_epoch} (best validation success {best:.2f})")
 
@@ -172,7 +172,7 @@ def _train_policy(cfg: DictConfig) -> dict:
         history.append(record)
         print(json.dumps(record))
         save_policy(policy, run_dir / "final", meta={"epoch": epoch + 1, "task": task.name})
-        save_training_state(run_dir / "last", model=policy, optimizer=optimizer,
+        save_training_state(run_dir / "last", model=policy, optimizer=optimizer, sampler=dataset.sampler,
                             info={"epoch": epoch + 1, "best_success": best, "history": history,
                                   "policy_config": dataclasses.asdict(pcfg)})
     env.close()
