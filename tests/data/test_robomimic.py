@@ -30,6 +30,18 @@ def _write(path, episodes, env_args=None):
             w.add_demo(episode_to_robomimic(ep), model_file="<mujoco/>")
 
 
+def test_collecting_again_with_the_same_seed_writes_the_same_bytes(collected, tmp_path):
+    """Demonstrations are a function of their command: a lost data/ directory comes back as it was."""
+    import hashlib
+
+    from torchrl_uap.collect_demos import collect_demos
+
+    path, _ = collected
+    again = tmp_path / "again.hdf5"
+    collect_demos("lift", 2, again, image_size=SIZE, horizon=120, seed=3, valid_fraction=0.5, progress=False)
+    assert hashlib.sha256(again.read_bytes()).digest() == hashlib.sha256(path.read_bytes()).digest()
+
+
 def test_collection_writes_robomimic_layout(collected):
     path, summary = collected
     assert summary["demos"] == 2 and path.exists()

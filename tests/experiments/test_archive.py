@@ -24,7 +24,8 @@ def _fake_study(tmp_path, monkeypatch):
     run = tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0"
     (run / "best").mkdir(parents=True)
     (run / "best" / "model.safetensors").write_bytes(b"weights of seed 0")
-    (run / "best" / "config.json").write_text(json.dumps({"algorithm": "bc"}))
+    (tmp_path / "demos.hdf5").write_bytes(b"the demonstrations")
+    (run / "best" / "config.json").write_text(json.dumps({"algorithm": "bc", "meta": {"data": "demos.hdf5"}}))
     (run / "summary.json").write_text(json.dumps({"epochs": 60, "best_val_success": 1.0}))
     cfg = compose("run", ["experiment=whitebox", "root=study", "algorithms=[bc]", "train_seeds=[0]",
                           "experiment.episodes=3", "profile.horizon=4"])
@@ -74,6 +75,12 @@ def test_an_archive_renders_the_same_tables_and_restores_the_cells_losslessly(tm
     assert [r["name"] for r in records] == sorted(c.name for c in cells)
     assert (archive / "uaps" / "bc_small_cnn_seed0_eps16" / "uap.safetensors").exists()
     assert json.loads((archive / "policies" / "lift_bc_small_cnn_seed0" / "summary.json").read_text())["epochs"] == 60
+    from torchrl_uap.experiments.runs import file_digest
+
+    digests = (archive / "policies" / "lift_bc_small_cnn_seed0" / "digest").read_text().splitlines()
+    assert digests == [f"{file_digest(study.checkpoint('bc', 0) / 'model.safetensors')}  "
+                       "runs/policies/lift_bc_small_cnn_seed0/best/model.safetensors",
+                       f"{file_digest('demos.hdf5')}  demos.hdf5"]  # weights, and the demos they were trained on
     assert "Its results (every cell's episodes" in readme.read_text() and "](archive)" in readme.read_text()
     # the report renders from the archive alone, with the same tables
     from_archive = write_report("report/archive", ["lift"], "report2")

@@ -15,7 +15,8 @@ per task, a copy that is small enough for git and has the study root's own layou
 * ``<archive>/<task>/uaps/<name>/{uap.safetensors,config.json}`` — the perturbations (δ, ε, selection
   metadata, the weights digest they were crafted on);
 * ``<archive>/<task>/policies/<name>/{summary.json,config.json,digest}`` — each checkpoint's training
-  record (per-epoch seconds and validation success) and the digest of its weights (not the weights).
+  record (per-epoch seconds and validation success) and the digests of its weights and of the demonstrations
+  it was trained on (not the files themselves).
 
 :func:`~torchrl_uap.experiments.report.write_report` renders from an archive as from a study root
 (``root=docs/results/study/archive``), and exports one beside every report it writes. ``restore``
@@ -102,6 +103,7 @@ def export_archive(root: str | Path, task: str, archive: str | Path, *, policies
         for name in ("uap.safetensors", "config.json"):
             if (uap.parent / name).exists():
                 shutil.copy2(uap.parent / name, out / name)
+    data_digests: dict[str, str] = {}
     for run in sorted(Path(policies).glob(f"{task}_*")):
         best = run / "best" / "model.safetensors"
         if not best.exists():
@@ -111,7 +113,12 @@ def export_archive(root: str | Path, task: str, archive: str | Path, *, policies
         for file, name in ((run / "summary.json", "summary.json"), (run / "best" / "config.json", "config.json")):
             if file.exists():
                 shutil.copy2(file, out / name)
-        (out / "digest").write_text(f"{file_digest(best)}  {best}\n")
+        lines = [f"{file_digest(best)}  {best}"]
+        data = json.loads((run / "best" / "config.json").read_text()).get("meta", {}).get("data")
+        if data and Path(data).exists():  # the demonstrations it was trained on
+            data_digests.setdefault(data, file_digest(data))
+            lines.append(f"{data_digests[data]}  {data}")
+        (out / "digest").write_text("\n".join(lines) + "\n")
     shutil.rmtree(dst, ignore_errors=True)
     tmp.rename(dst)
     return dst
