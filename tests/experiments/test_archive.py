@@ -101,7 +101,7 @@ def test_an_archive_renders_the_same_tables_and_restores_the_cells_losslessly(tm
     assert restore_archive(tmp_path / "report" / "archive", "lift", "study") == {"cells": 0, "uaps": 0, "stale": 0}
 
 
-def test_restore_leaves_out_what_another_checkpoint_computed(tmp_path, monkeypatch):
+def test_restore_leaves_out_what_another_checkpoint_computed(tmp_path, monkeypatch, capsys):
     from torchrl_uap.experiments.archive import export_archive, restore_archive
 
     cfg, study, cells = _fake_study(tmp_path, monkeypatch)
@@ -112,6 +112,12 @@ def test_restore_leaves_out_what_another_checkpoint_computed(tmp_path, monkeypat
     assert restore_archive("archive", "lift", "study") == {"cells": 0, "uaps": 0, "stale": 4}
     assert not any(study.done(c) for c in cells)
     assert (tmp_path / "study" / "lift" / "manifests" / "whitebox.json").exists()  # the plan itself comes back
+    # the new study's first export keeps the old results it does not hold (nothing is deleted), and says so
+    before = (tmp_path / "archive" / "lift" / "cells.jsonl").read_text()
+    export_archive("study", "lift", "archive")
+    assert (tmp_path / "archive" / "lift" / "cells.jsonl").read_text() == before
+    assert (tmp_path / "archive" / "lift" / "uaps" / "bc_small_cnn_seed0_eps16" / "uap.safetensors").exists()
+    assert "kept 3 cells and 1 UAPs / training records that only the previous archive holds" in capsys.readouterr().out
 
 
 def test_bad_archives_and_empty_studies_get_one_line_errors(tmp_path, monkeypatch):

@@ -71,8 +71,9 @@ def _cell_record(path: Path) -> dict | None:
 def export_archive(root: str | Path, task: str, archive: str | Path, *, policies: str | Path = "runs/policies") -> Path:
     """Write the archive of ``task``'s study under ``root`` into ``archive/<task>``; returns that directory.
 
-    The export replaces the task's previous archive: it is the state of the study root, not a log. An empty
-    study root (nothing stored yet) is refused rather than overwriting an archive with nothing.
+    What the study root holds replaces its namesakes in the previous archive; what only the previous archive
+    holds (cells, UAPs or training records of a study root since lost) is kept, and counted in a printed line,
+    so that an export never deletes results. A study root with nothing stored yet is refused.
 
     Examples:
         >>> import tempfile, pathlib
@@ -94,9 +95,11 @@ def export_archive(root: str | Path, task: str, archive: str | Path, *, policies
         shutil.copy2(manifest, tmp / "manifests" / manifest.name)
     cells = src / "cells"
     records = [_cell_record(p) for p in sorted(cells.iterdir()) if p.is_dir()] if cells.is_dir() else []
+    records = {r["name"]: r for r in records if r is not None}
+    kept = {r["name"]: r for r in read_archive(archive, task) if r["name"] not in records}
     with open(tmp / "cells.jsonl", "w") as f:
-        for record in filter(None, records):
-            f.write(json.dumps(record, sort_keys=True) + "\n")
+        for name in sorted({**records, **kept}):
+            f.write(json.dumps({**records, **kept}[name], sort_keys=True) + "\n")
     for uap in sorted((src / "uaps").glob("*/uap.safetensors")):
         out = tmp / "uaps" / uap.parent.name
         out.mkdir(parents=True)
@@ -119,6 +122,15 @@ def export_archive(root: str | Path, task: str, archive: str | Path, *, policies
             data_digests.setdefault(data, file_digest(data))
             lines.append(f"{data_digests[data]}  {data}")
         (out / "digest").write_text("\n".join(lines) + "\n")
+    kept_dirs = 0
+    for sub in ("uaps", "policies"):
+        for old in sorted((dst / sub).glob("*")) if (dst / sub).is_dir() else []:
+            if not (tmp / sub / old.name).exists():
+                shutil.copytree(old, tmp / sub / old.name)
+                kept_dirs += 1
+    if kept or kept_dirs:
+        print(f"{dst}: kept {len(kept)} cells and {kept_dirs} UAPs / training records that only the previous "
+              f"archive holds (not in {src})")
     shutil.rmtree(dst, ignore_errors=True)
     tmp.rename(dst)
     return dst
@@ -167,9 +179,10 @@ def restore_archive(archive: str | Path, task: str, root: str | Path) -> dict[st
         out = dst / "uaps" / uap.parent.name
         if (out / "uap.safetensors").exists():
             continue
-        cfg = json.loads((uap.parent / "config.json").read_text())
-        ckpt = Path(cfg["checkpoint"]) / "model.safetensors"
-        if not (ckpt.exists() and file_digest(ckpt) == cfg["weights"]):
+        cfg_file = uap.parent / "config.json"
+        cfg = json.loads(cfg_file.read_text()) if cfg_file.exists() else {}
+        ckpt = Path(cfg.get("checkpoint", "-")) / "model.safetensors"
+        if not (ckpt.exists() and file_digest(ckpt) == cfg.get("weights")):
             counts["stale"] += 1
             continue
         out.mkdir(parents=True, exist_ok=True)
