@@ -20,6 +20,8 @@ video_episodes: 1          # clean and white-box cells keep the images of their 
 dry_run: false             # true: write the manifest, list every cell as done / to run / skipped, render the report
                            #   (experiment=train: list every checkpoint as done / to run; nothing trained)
 workers: 1                 # processes sharing the study (cell claims); the same command run twice also works
+wait: true                 # false: return when only cells / training jobs another worker holds are left
+                           #   (listed as busy), instead of waiting for them: lanes that go on to the next experiment
 num_threads: 1             # torch threads per worker
 report: true               # render the report of this task after the run (experiments/report.py)
 report_dir: ${root}/${task}/report

@@ -107,6 +107,10 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     import shutil
 
     shutil.rmtree(cells / "bc_seed1__bc_seed1__eps16_n2_h4")
+    with CellLock(cells / "bc_seed1__bc_seed1__eps16_n2_h4"):  # held by "another worker": wait=false leaves it
+        left = run_study(OmegaConf.merge(wb, {"wait": False}))
+    assert left["busy"] == ["bc_seed1__bc_seed1__eps16_n2_h4"]
+    assert not (cells / "bc_seed1__bc_seed1__eps16_n2_h4").exists()
     run_study(wb)
     after = {n: (cells / n / "COMPLETE").stat().st_mtime_ns for n in names}
     assert [n for n in names if after[n] != stamps[n]] == ["bc_seed1__bc_seed1__eps16_n2_h4"]
@@ -206,6 +210,10 @@ def test_a_training_job_another_process_holds_is_retried_not_doubled(tiny_demos,
     assert train_jobs.run_training(dry)["dry_run"] == {"done": 0, "to run": 1}  # lists, trains nothing
     assert train_jobs.TrainJob.status(train_jobs.training_jobs(cfg)[0].config()) == (
         "to run", "new, 1 epochs, being trained by another process")
+    # wait=false: left to the other process, named, nothing trained and no waiting
+    monkeypatch.setattr(train_jobs.time, "sleep", lambda s: pytest.fail("waited although wait=false"))
+    left = train_jobs.run_training(OmegaConf.merge(cfg, {"wait": False}), poll_seconds=0.5)
+    assert left["busy"] == ["lift_bc_seed0"] and left["trained"] == []
     waits = []
     monkeypatch.setattr(train_jobs.time, "sleep", lambda s: (waits.append(s), other.release()))
     summary = train_jobs.run_training(cfg, poll_seconds=0.5)

@@ -366,8 +366,9 @@ class _Study:
 def run_study(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
     """Run (or resume) ``cfg.experiment`` on ``cfg.task`` in this process; returns a status summary.
 
-    Cells another worker holds are retried until they are done; cells whose checkpoint does not
-    exist yet are reported as skipped (train the policy, then rerun the same command).
+    Cells another worker holds are retried until they are done (with ``wait=false``: left to it, and
+    listed under ``busy``); cells whose checkpoint does not exist yet are reported as skipped (train the
+    policy, then rerun the same command).
     """
     if cfg.experiment.name == "train":
         from torchrl_uap.experiments.train_jobs import run_training
@@ -386,12 +387,16 @@ def run_study(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
         pending = list(cells)
         while pending:
             busy = [c for c in pending if study.run(c) == "busy"]
-            if busy and len(busy) == len(pending):
-                time.sleep(poll_seconds)  # everything left is in another worker's hands
+            if busy and len(busy) == len(pending):  # everything left is in another worker's hands
+                if not cfg.get("wait", True):
+                    break
+                time.sleep(poll_seconds)
             pending = busy
     finally:
         study.close()
     for name, why in study.skipped.items():
         print(f"skipped {name}: {why}")
+    for cell in pending:
+        print(f"left to another worker: {cell.name}")
     return {"experiment": str(cfg.experiment.name), "task": str(cfg.task), "cells": len(cells),
-            "skipped": dict(study.skipped), "seconds": time.perf_counter() - t0}
+            "skipped": dict(study.skipped), "busy": [c.name for c in pending], "seconds": time.perf_counter() - t0}

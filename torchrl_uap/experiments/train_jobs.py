@@ -101,7 +101,8 @@ def training_jobs(cfg: DictConfig) -> list[TrainJob]:
 
 
 def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
-    """Train (or resume, or skip) every job of :func:`training_jobs` in this process."""
+    """Train (or resume, or skip) every job of :func:`training_jobs` in this process; a job another process
+    is training is retried until it is done (``wait=false``: left to it, listed under ``busy``)."""
     from torchrl_uap.experiments.train_policy import RunBusyError, train_policy
 
     t0 = time.perf_counter()
@@ -125,8 +126,12 @@ def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
                 continue
             trained.append(job.name)
             print(json.dumps({"job": job.name, "best_val_success": summary["best_val_success"]}))
-        if busy and len(busy) == len(pending):
-            time.sleep(poll_seconds)  # the rest is in another worker's hands
+        if busy and len(busy) == len(pending):  # the rest is in another worker's hands
+            if not cfg.get("wait", True):
+                break
+            time.sleep(poll_seconds)
         pending = busy
+    for job in pending:
+        print(f"left to another worker: {job.name}")
     return {"experiment": "train", "task": str(cfg.task), "jobs": len(jobs), "trained": trained,
-            "skipped": {}, "seconds": time.perf_counter() - t0}
+            "skipped": {}, "busy": [job.name for job in pending], "seconds": time.perf_counter() - t0}
