@@ -530,8 +530,9 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
         where = Path(archive)
         where = where.relative_to(out) if where.is_relative_to(out) else where
         header[-1:] = [f"Its results (every cell's episodes, the manifests, the UAPs, the checkpoints' training records) "
-                       f"are archived in [`{where}`]({where}): render from them alone with "
-                       f"`python -m torchrl_uap.experiments.report root={archive} out_dir={out}`.", ""]
+                       f"are archived in [`{where}`]({where}): render the tables and plots from them alone with "
+                       f"`python -m torchrl_uap.experiments.report root={archive} out_dir=<dir>` (the videos need "
+                       "the episode images, which are not archived).", ""]
     text = "\n".join(header + wb_lines + sw_lines + tr_lines + _claims(tasks, wb, tr, sw) + media)
     readme = out / "README.md"
     readme.write_text(text)
