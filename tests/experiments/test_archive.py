@@ -134,3 +134,26 @@ def test_bad_archives_and_empty_studies_get_one_line_errors(tmp_path, monkeypatc
     (tmp_path / "archive" / "lift" / "cells.jsonl").write_text("\n".join([lines[0], lines[1][:40], lines[2]]))
     with pytest.raises(ConfigError, match=r"cells.jsonl:2 is not a JSON line .*git checkout"):
         read_archive(tmp_path / "archive", "lift")
+
+
+def test_the_archive_command_exports_and_restores(tmp_path, monkeypatch):
+    import os
+    import subprocess
+    import sys
+
+    from tests.experiments.conftest import REPO
+
+    cfg, study, cells = _fake_study(tmp_path, monkeypatch)
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+
+    def archive(*args):
+        proc = subprocess.run([sys.executable, "-m", "torchrl_uap.experiments.archive", "root=study", "archive=saved",
+                               *args], cwd=tmp_path, capture_output=True, text=True, timeout=300, env=env)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        return proc.stdout
+
+    archive()
+    assert len((tmp_path / "saved" / "lift" / "cells.jsonl").read_text().splitlines()) == 3
+    shutil.rmtree(tmp_path / "study" / "lift" / "cells")
+    assert '"cells": 3, "uaps": 0, "stale": 0' in archive("action=restore")  # the UAP was still there
+    assert all(study.done(c) for c in cells)
