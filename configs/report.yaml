@@ -7,6 +7,7 @@ defaults:
 tasks: [lift]
 root: runs/study/${profile.name}
 out_dir: ${root}/report
+policies: runs/policies    # the study's checkpoints (their training records: the report's checkpoint table)
 archive: ${out_dir}/archive   # the rendered results, exported for git (null: none); render from it with root=<archive>
 
 hydra:

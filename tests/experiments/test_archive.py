@@ -25,8 +25,10 @@ def _fake_study(tmp_path, monkeypatch):
     (run / "best").mkdir(parents=True)
     (run / "best" / "model.safetensors").write_bytes(b"weights of seed 0")
     (tmp_path / "demos.hdf5").write_bytes(b"the demonstrations")
-    (run / "best" / "config.json").write_text(json.dumps({"algorithm": "bc", "meta": {"data": "demos.hdf5"}}))
-    (run / "summary.json").write_text(json.dumps({"epochs": 60, "best_val_success": 1.0}))
+    (run / "best" / "config.json").write_text(json.dumps({"algorithm": "bc", "meta": {"data": "demos.hdf5",
+                                                                                 "epoch": 55}}))
+    (run / "summary.json").write_text(json.dumps({"epochs": 60, "best_val_success": 1.0, "history": [
+        {"epoch": 1, "seconds": 1800.0}, {"epoch": 2, "seconds": 900.0}]}))
     cfg = compose("run", ["experiment=whitebox", "root=study", "algorithms=[bc]", "train_seeds=[0]",
                           "experiment.episodes=3", "profile.horizon=4"])
     cells = plan(cfg)
@@ -86,6 +88,7 @@ def test_an_archive_renders_the_same_tables_and_restores_the_cells_losslessly(tm
     from_archive = write_report("report/archive", ["lift"], "report2")
     assert _tables(from_archive) == _tables(readme)
     assert "| Vanilla BC | 0.67 | 0.33 | 0.33 |" in _tables(readme)  # one seed: no std
+    assert "## Checkpoints — lift" in _tables(readme) and "| Vanilla BC | 0 | 60 | 55 | 1.00 | 0.75 h |" in _tables(readme)
     # the study's directory is lost: restore brings back every cell, byte-equal, and the runner counts them done
     originals = {c.name: TensorDict.load_memmap(study.path(c)).to_dict() for c in cells}
     shutil.rmtree(tmp_path / "study")

@@ -37,7 +37,7 @@ from omegaconf import DictConfig
 from torchrl_uap import _bootstrap  # noqa: F401
 from torchrl_uap.cli import one_line_errors
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments.runs import file_digest
+from torchrl_uap.experiments.runs import file_digest, training_in_progress
 
 __all__ = ["EPISODE_KEYS", "export_archive", "read_archive", "restore_archive", "main"]
 
@@ -109,8 +109,8 @@ def export_archive(root: str | Path, task: str, archive: str | Path, *, policies
     data_digests: dict[str, str] = {}
     for run in sorted(Path(policies).glob(f"{task}_*")):
         best = run / "best" / "model.safetensors"
-        if not best.exists():
-            continue
+        if not best.exists() or training_in_progress(run):
+            continue  # not trained, or its best may still change
         out = tmp / "policies" / run.name
         out.mkdir(parents=True)
         for file, name in ((run / "summary.json", "summary.json"), (run / "best" / "config.json", "config.json")):

@@ -487,6 +487,43 @@ def _media(root: Path, task: str, cells: dict, out: Path) -> list[str]:
     return (["## Videos and perturbations", "", *lines, ""]) if lines else []
 
 
+def _checkpoints(root: Path, tasks: list[str], policies: Path) -> list[str]:
+    """Per task, the study's checkpoints as trained: epochs, the kept (best-validation) epoch and its success,
+    and the seconds of the training epochs — from an archive's training records (``<root>/<task>/policies``)
+    or, for a study root, from the ``train_policy`` runs under ``policies``."""
+    from torchrl_uap.experiments.runs import training_in_progress
+
+    lines = []
+    for t in tasks:
+        manifests = [m for m in (_manifest(root, t, n) for n in ("whitebox", "eps_sweep", "transfer")) if m]
+        if not manifests:
+            continue
+        algos = list(dict.fromkeys(a for m in manifests for a in m["algorithms"]))
+        encoders = {m["profile"]["encoder"] for m in manifests}
+        where = root / t / "policies" if (root / t / "policies").is_dir() else policies
+        rows = []
+        names = {f"{t}_{a}_{e}_seed": a for a in algos for e in encoders}  # the study's run directories
+        for run in sorted(where.glob(f"{t}_*")) if where.is_dir() else []:
+            prefix, seed = run.name.rsplit("seed", 1)[0] + "seed", run.name.rsplit("seed", 1)[-1]
+            summary = run / "summary.json"
+            config = run / "config.json" if (run / "config.json").exists() else run / "best" / "config.json"
+            if prefix not in names or not seed.isdigit() or not summary.exists() or training_in_progress(run):
+                continue  # not the study's, or not finished (an extended run's summary is its previous finish)
+            algo, done = names[prefix], json.loads(summary.read_text())
+            kept = json.loads(config.read_text()).get("meta", {}) if config.exists() else {}
+            seconds = sum(float(h.get("seconds", 0.0)) for h in done["history"])
+            rows.append((algos.index(algo), int(seed),
+                         f"| {_display(algo)} | {seed} | {done['epochs']} | {kept.get('epoch', '–')} "
+                         f"| {float(done['best_val_success']):.2f} | {seconds / 3600:.2f} h |"))
+        if rows:
+            lines += [f"## Checkpoints — {t}", "", "| BC policy | seed | epochs | kept epoch | its validation success "
+                      "| training epochs' time |", "|---|---|---|---|---|---|", *[r for *_, r in sorted(rows)], "",
+                      "- finished training runs (`experiment=train`, the profile's recipe); the kept epoch is the one "
+                      "with the best closed-loop success on the validation seeds (later epochs win ties); the time "
+                      "sums the training epochs' seconds, validation episodes not counted", ""]
+    return lines
+
+
 def _uap_seconds(root: Path, task: str) -> list[float]:
     """Crafting + selection seconds of every stored UAP of ``task`` (from the files' metadata)."""
     from torchrl_uap.transforms import UAPTransform
@@ -499,7 +536,7 @@ def _uap_seconds(root: Path, task: str) -> list[float]:
 
 
 def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
-                 archive: str | Path | None = None) -> Path:
+                 archive: str | Path | None = None, policies: str | Path = "runs/policies") -> Path:
     """Render the study's report for ``tasks`` from ``root`` (a study root or an archive of one) into
     ``out_dir``; returns its README. With ``archive``, the results it renders are first exported there
     (:func:`~torchrl_uap.experiments.archive.export_archive`), so that a committed report carries its data."""
@@ -514,7 +551,7 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
     if archive is not None:
         for t in tasks:
             if (root / t / "manifests").is_dir():
-                export_archive(root, t, archive)
+                export_archive(root, t, archive, policies=policies)
     cells = {t: load_cells(root, t) for t in tasks}
     wb_lines, wb = _whitebox(root, tasks, cells)
     sw_lines, sw = _sweep(root, tasks, cells, out)
@@ -529,11 +566,12 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
     if archive is not None:
         where = Path(archive)
         where = where.relative_to(out) if where.is_relative_to(out) else where
-        header[-1:] = [f"Its results (every cell's episodes, the manifests, the UAPs, the checkpoints' training records) "
+        header[-1:] = ["", f"Its results (every cell's episodes, the manifests, the UAPs, the checkpoints' training records) "
                        f"are archived in [`{where}`]({where}): render the tables and plots from them alone with "
                        f"`python -m torchrl_uap.experiments.report root={archive} out_dir=<dir>` (the videos need "
                        "the episode images, which are not archived).", ""]
-    text = "\n".join(header + wb_lines + sw_lines + tr_lines + _claims(tasks, wb, tr, sw) + media)
+    text = "\n".join(header + wb_lines + sw_lines + tr_lines + _claims(tasks, wb, tr, sw)
+                     + _checkpoints(root, tasks, Path(policies)) + media)
     readme = out / "README.md"
     readme.write_text(text)
     return readme
@@ -542,7 +580,8 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
 @hydra.main(config_path="../../configs", config_name="report", version_base="1.3")
 @one_line_errors
 def main(cfg: DictConfig) -> None:
-    print(write_report(cfg.root, list(cfg.tasks), cfg.out_dir, archive=cfg.get("archive")))
+    print(write_report(cfg.root, list(cfg.tasks), cfg.out_dir, archive=cfg.get("archive"),
+                       policies=cfg.get("policies", "runs/policies")))
 
 
 if __name__ == "__main__":
