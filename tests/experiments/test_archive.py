@@ -120,7 +120,8 @@ def test_restore_leaves_out_what_another_checkpoint_computed(tmp_path, monkeypat
     export_archive("study", "lift", "archive")
     assert (tmp_path / "archive" / "lift" / "cells.jsonl").read_text() == before
     assert (tmp_path / "archive" / "lift" / "uaps" / "bc_small_cnn_seed0_eps16" / "uap.safetensors").exists()
-    assert "kept 3 cells and 1 UAPs / training records that only the previous archive holds" in capsys.readouterr().out
+    assert ("kept 3 cells and 1 manifests / UAPs / training records that only the previous archive holds"
+            in capsys.readouterr().out)
 
 
 def test_bad_archives_and_empty_studies_get_one_line_errors(tmp_path, monkeypatch):

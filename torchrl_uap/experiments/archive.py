@@ -97,9 +97,10 @@ def export_archive(root: str | Path, task: str, archive: str | Path, *, policies
     records = [_cell_record(p) for p in sorted(cells.iterdir()) if p.is_dir()] if cells.is_dir() else []
     records = {r["name"]: r for r in records if r is not None}
     kept = {r["name"]: r for r in read_archive(archive, task) if r["name"] not in records}
+    merged = {**kept, **records}
     with open(tmp / "cells.jsonl", "w") as f:
-        for name in sorted({**records, **kept}):
-            f.write(json.dumps({**records, **kept}[name], sort_keys=True) + "\n")
+        for name in sorted(merged):
+            f.write(json.dumps(merged[name], sort_keys=True) + "\n")
     for uap in sorted((src / "uaps").glob("*/uap.safetensors")):
         out = tmp / "uaps" / uap.parent.name
         out.mkdir(parents=True)
@@ -117,20 +118,22 @@ def export_archive(root: str | Path, task: str, archive: str | Path, *, policies
             if file.exists():
                 shutil.copy2(file, out / name)
         lines = [f"{file_digest(best)}  {best}"]
-        data = json.loads((run / "best" / "config.json").read_text()).get("meta", {}).get("data")
+        config = run / "best" / "config.json"
+        data = json.loads(config.read_text()).get("meta", {}).get("data") if config.exists() else None
         if data and Path(data).exists():  # the demonstrations it was trained on
             data_digests.setdefault(data, file_digest(data))
             lines.append(f"{data_digests[data]}  {data}")
         (out / "digest").write_text("\n".join(lines) + "\n")
-    kept_dirs = 0
-    for sub in ("uaps", "policies"):
+    kept_entries = 0
+    for sub in ("manifests", "uaps", "policies"):
         for old in sorted((dst / sub).glob("*")) if (dst / sub).is_dir() else []:
             if not (tmp / sub / old.name).exists():
-                shutil.copytree(old, tmp / sub / old.name)
-                kept_dirs += 1
-    if kept or kept_dirs:
-        print(f"{dst}: kept {len(kept)} cells and {kept_dirs} UAPs / training records that only the previous "
-              f"archive holds (not in {src})")
+                (tmp / sub).mkdir(parents=True, exist_ok=True)
+                (shutil.copytree if old.is_dir() else shutil.copy2)(old, tmp / sub / old.name)
+                kept_entries += 1
+    if kept or kept_entries:
+        print(f"{dst}: kept {len(kept)} cells and {kept_entries} manifests / UAPs / training records that only the "
+              f"previous archive holds (not in {src})")
     shutil.rmtree(dst, ignore_errors=True)
     tmp.rename(dst)
     return dst
