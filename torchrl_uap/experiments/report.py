@@ -502,19 +502,19 @@ def _checkpoints(root: Path, tasks: list[str], policies: Path) -> list[str]:
         encoders = {m["profile"]["encoder"] for m in manifests}
         where = root / t / "policies" if (root / t / "policies").is_dir() else policies
         rows = []
-        names = {f"{t}_{a}_{e}_seed": a for a in algos for e in encoders}  # the study's run directories
-        for run in sorted(where.glob(f"{t}_*")) if where.is_dir() else []:
-            prefix, seed = run.name.rsplit("seed", 1)[0] + "seed", run.name.rsplit("seed", 1)[-1]
-            summary = run / "summary.json"
-            config = run / "config.json" if (run / "config.json").exists() else run / "best" / "config.json"
-            if prefix not in names or not seed.isdigit() or not summary.exists() or training_in_progress(run):
-                continue  # not the study's, or not finished (an extended run's summary is its previous finish)
-            algo, done = names[prefix], json.loads(summary.read_text())
-            kept = json.loads(config.read_text()).get("meta", {}) if config.exists() else {}
-            seconds = sum(float(h.get("seconds", 0.0)) for h in done["history"])
-            rows.append((algos.index(algo), int(seed),
-                         f"| {_display(algo)} | {seed} | {done['epochs']} | {kept.get('epoch', '–')} "
-                         f"| {float(done['best_val_success']):.2f} | {seconds / 3600:.2f} h |"))
+        for algo in algos:
+            for prefix in (f"{t}_{algo}_{e}_seed" for e in encoders):  # the study's run directories
+                for run in sorted(where.glob(f"{prefix}*")) if where.is_dir() else []:
+                    seed, summary = run.name[len(prefix):], run / "summary.json"
+                    if not seed.isdigit() or not summary.exists() or training_in_progress(run):
+                        continue  # not finished (an extended run's summary is its previous finish)
+                    config = run / "config.json" if (run / "config.json").exists() else run / "best" / "config.json"
+                    done = json.loads(summary.read_text())
+                    kept = json.loads(config.read_text()).get("meta", {}) if config.exists() else {}
+                    seconds = sum(float(h.get("seconds", 0.0)) for h in done["history"])
+                    rows.append((algos.index(algo), int(seed),
+                                 f"| {_display(algo)} | {seed} | {done['epochs']} | {kept.get('epoch', '–')} "
+                                 f"| {float(done['best_val_success']):.2f} | {seconds / 3600:.2f} h |"))
         if rows:
             lines += [f"## Checkpoints — {t}", "", "| BC policy | seed | epochs | kept epoch | its validation success "
                       "| training epochs' time |", "|---|---|---|---|---|---|", *[r for *_, r in sorted(rows)], "",
