@@ -1,6 +1,6 @@
 # python -m torchrl_uap.experiments.archive tasks=[lift] [action=restore]
-# export: the study's cells (one JSON line each), manifests, UAPs and training records, small enough for git;
-# restore: archived cells and UAPs back into the study root where their checkpoints are byte-identical.
+# export: the study's cells (one JSON line each), manifests, UAPs, finished checkpoints and their training records;
+# restore: archived checkpoints back where none is trained, then cells and UAPs where their inputs are byte-identical.
 defaults:
   - profile: cpu
   - _self_
@@ -9,7 +9,7 @@ action: export             # export | restore
 tasks: [lift]
 root: runs/study/${profile.name}
 archive: docs/results/study/archive
-policies: runs/policies    # where the study's checkpoints live (their training records are archived)
+policies: runs/policies    # where the study's checkpoints live (archived with their training records)
 
 hydra:
   run:

@@ -1,8 +1,11 @@
 #!/usr/bin/env bash
-# One lane of the Lift study on this 2-core machine, as run since session 10: start it twice (lanes 1 and 2,
-# ~20 s apart, from anywhere). It runs the frozen code of a commit (a `git archive` in /tmp/snap-<commit>, so that
-# edits to the checkout do not reach running lanes) from the repository root; logs in runs/logs/. Resumable:
-# rerun it after a kill. Usage: docs/results/study_lane.sh <lane> [commit, default HEAD]
+# One lane of the Lift study on this 2-core machine: start it twice (lanes 1 and 2, ~20 s apart, from anywhere).
+# It runs the frozen code of a commit (a `git archive` in /tmp/snap-<commit>, so that edits to the checkout do not
+# reach running lanes) from the repository root; logs in runs/logs/. Resumable: rerun it after a kill.
+# Usage: [DEADLINE=<ISO time>] [TRAIN_ORDER=bc,ibc,...] docs/results/study_lane.sh <lane> [commit, default HEAD]
+#   DEADLINE: start no training job expected to end after it (a session's end on a machine that is not kept:
+#             e.g. DEADLINE=$(date -Iseconds -d '+150 min')); TRAIN_ORDER: the order training jobs are taken in
+#             (the `train` experiment's algorithms; the other experiments keep the study's).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 lane=${1:?lane number}; commit=$(git rev-parse --short "${2:-HEAD}")
@@ -12,10 +15,13 @@ if [ ! -d "$snap" ]; then  # the other lane may be making it too: the first rena
 fi
 export PYTHONPATH=$snap MUJOCO_GL=egl
 mkdir -p runs/logs; log=runs/logs/study_lane_$lane.log
-exps=experiment=train,whitebox,transfer,eps_sweep
+common="task=lift num_threads=1 report=false ${DEADLINE:+deadline=$DEADLINE}"
+order=${TRAIN_ORDER:+algorithms=[$TRAIN_ORDER]}
 for extra in wait=false wait=true; do
-  echo "$(date -Is) START $commit $exps $extra" >> "$log"; s=$(date +%s)
-  python -m torchrl_uap.experiments.run -m $exps task=lift num_threads=1 report=false $extra >> "$log" 2>&1 \
-    && rc=0 || rc=$?
-  echo "$(date -Is) END rc=$rc secs=$(( $(date +%s) - s )) $extra" >> "$log"
+  for exps in experiment=train experiment=whitebox,transfer,eps_sweep; do
+    [ "$exps" = experiment=train ] && sel=$order || sel=""
+    echo "$(date -Is) START $commit $exps $extra $common $sel" >> "$log"; s=$(date +%s)
+    python -m torchrl_uap.experiments.run -m $exps $common $extra $sel >> "$log" 2>&1 && rc=0 || rc=$?
+    echo "$(date -Is) END rc=$rc secs=$(( $(date +%s) - s )) $extra" >> "$log"
+  done
 done

@@ -92,7 +92,8 @@ def test_an_archive_renders_the_same_tables_and_restores_the_cells_losslessly(tm
     # the study's directory is lost: restore brings back every cell, byte-equal, and the runner counts them done
     originals = {c.name: TensorDict.load_memmap(study.path(c)).to_dict() for c in cells}
     shutil.rmtree(tmp_path / "study")
-    assert restore_archive(tmp_path / "report" / "archive", "lift", "study") == {"cells": 3, "uaps": 1, "stale": 0}
+    assert restore_archive(tmp_path / "report" / "archive", "lift", "study") == {"policies": 0, "cells": 3, "uaps": 1,
+                                                                                         "stale": 0}
     for c in cells:
         restored = TensorDict.load_memmap(study.path(c))
         for key, value in originals[c.name].items():
@@ -101,7 +102,8 @@ def test_an_archive_renders_the_same_tables_and_restores_the_cells_losslessly(tm
         assert restored.get_non_tensor("errors") == originals[c.name]["errors"]
         assert study.done(c), c.name
     # restoring again overwrites nothing
-    assert restore_archive(tmp_path / "report" / "archive", "lift", "study") == {"cells": 0, "uaps": 0, "stale": 0}
+    assert restore_archive(tmp_path / "report" / "archive", "lift", "study") == {"policies": 0, "cells": 0, "uaps": 0,
+                                                                                         "stale": 0}
 
 
 def test_restore_leaves_out_what_another_checkpoint_computed(tmp_path, monkeypatch, capsys):
@@ -112,7 +114,7 @@ def test_restore_leaves_out_what_another_checkpoint_computed(tmp_path, monkeypat
     shutil.rmtree(tmp_path / "study")
     # retrained: other weights under the same name — none of its cells or UAPs is evidence about it
     (tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0" / "best" / "model.safetensors").write_bytes(b"new")
-    assert restore_archive("archive", "lift", "study") == {"cells": 0, "uaps": 0, "stale": 4}
+    assert restore_archive("archive", "lift", "study") == {"policies": 0, "cells": 0, "uaps": 0, "stale": 4}
     assert not any(study.done(c) for c in cells)
     assert (tmp_path / "study" / "lift" / "manifests" / "whitebox.json").exists()  # the plan itself comes back
     # the new study's first export keeps the old results it does not hold (nothing is deleted), and says so
@@ -122,6 +124,37 @@ def test_restore_leaves_out_what_another_checkpoint_computed(tmp_path, monkeypat
     assert (tmp_path / "archive" / "lift" / "uaps" / "bc_small_cnn_seed0_eps16" / "uap.safetensors").exists()
     assert ("kept 3 cells and 1 manifests / UAPs / training records that only the previous archive holds"
             in capsys.readouterr().out)
+
+
+def test_a_new_machine_gets_the_checkpoints_back_and_with_them_every_cell(tmp_path, monkeypatch):
+    from torchrl_uap.experiments.archive import export_archive, restore_archive
+    from torchrl_uap.experiments.train_jobs import TrainJob
+    from torchrl_uap.errors import ConfigError
+
+    cfg, study, cells = _fake_study(tmp_path, monkeypatch)
+    run = tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0"
+    files = {p.relative_to(run): p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    export_archive("study", "lift", "archive")
+    record = tmp_path / "archive" / "lift" / "policies" / run.name
+    assert (record / "model.safetensors").read_bytes() == b"weights of seed 0"
+    # a new machine: only git is left
+    shutil.rmtree(tmp_path / "runs")
+    shutil.rmtree(tmp_path / "study")
+    assert restore_archive("archive", "lift", "study") == {"policies": 1, "cells": 3, "uaps": 1, "stale": 0}
+    assert {p.relative_to(run): p.read_bytes() for p in run.rglob("*") if p.is_file()} == files
+    assert all(study.done(c) for c in cells)
+    train = compose("run", ["experiment=train", "algorithms=[bc]", "train_seeds=[0]", "profile.train.bc=['epochs=60']"])
+    job = TrainJob(train, "bc", 0).config()
+    assert job.run_dir == "runs/policies/lift_bc_small_cnn_seed0" and TrainJob.finished(job)
+    # a checkpoint on disk is never replaced, and damaged archived weights are refused with the fix
+    (run / "best" / "model.safetensors").write_bytes(b"retrained")
+    assert restore_archive("archive", "lift", "study")["policies"] == 0
+    assert (run / "best" / "model.safetensors").read_bytes() == b"retrained"
+    shutil.rmtree(run)
+    (record / "model.safetensors").write_bytes(b"weights of seed 1")
+    with pytest.raises(ConfigError, match="does not have the digest .*git checkout"):
+        restore_archive("archive", "lift", "study")
+    assert not run.exists()
 
 
 def test_bad_archives_and_empty_studies_get_one_line_errors(tmp_path, monkeypatch):
@@ -159,5 +192,5 @@ def test_the_archive_command_exports_and_restores(tmp_path, monkeypatch):
     archive()
     assert len((tmp_path / "saved" / "lift" / "cells.jsonl").read_text().splitlines()) == 3
     shutil.rmtree(tmp_path / "study" / "lift" / "cells")
-    assert '"cells": 3, "uaps": 0, "stale": 0' in archive("action=restore")  # the UAP was still there
+    assert '"policies": 0, "cells": 3, "uaps": 0, "stale": 0' in archive("action=restore")  # the UAP was still there
     assert all(study.done(c) for c in cells)

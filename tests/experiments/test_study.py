@@ -221,6 +221,43 @@ def test_a_training_job_another_process_holds_is_retried_not_doubled(tiny_demos,
     assert train_jobs.run_training(dry)["dry_run"] == {"done": 1, "to run": 0}
 
 
+def test_a_deadline_defers_the_training_jobs_its_algorithms_finished_runs_say_would_end_after_it(tmp_path,
+                                                                                                 monkeypatch):
+    import json
+    import time
+    from datetime import datetime, timezone
+
+    from omegaconf import OmegaConf
+
+    from torchrl_uap.experiments import train_jobs
+
+    monkeypatch.chdir(tmp_path)
+    cfg = compose("run", ["experiment=train", "algorithms=[bc,vqbet]", "train_seeds=[0]"])
+    bc, vqbet = (job.config() for job in train_jobs.training_jobs(cfg))
+    assert train_jobs.expected_seconds(bc) is None  # nothing to go by
+    done = tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed1"  # another seed, finished: 60 s per epoch
+    done.mkdir(parents=True)
+    (done / "summary.json").write_text(json.dumps({"epochs": 2, "history": [
+        {"epoch": 1, "seconds": 50.0}, {"epoch": 2, "seconds": 40.0, "val_seconds": 30.0}]}))
+    assert train_jobs.expected_seconds(bc) == 60.0 * bc.epochs
+    state = tmp_path / bc.run_dir / "last" / "state.json"  # half trained: half the time left
+    state.parent.mkdir(parents=True)
+    state.write_text(json.dumps({"info": {"epoch": bc.epochs // 2}}))
+    assert train_jobs.expected_seconds(bc) == 60.0 * (bc.epochs - bc.epochs // 2)
+    trained = []
+    monkeypatch.setattr("torchrl_uap.experiments.train_policy.train_policy",
+                        lambda job_cfg: trained.append(job_cfg.run_dir) or {"best_val_success": 1.0})
+    soon = datetime.fromtimestamp(time.time() + 60 * bc.epochs // 4, timezone.utc).isoformat()
+    summary = train_jobs.run_training(OmegaConf.merge(cfg, {"deadline": soon}))
+    # BC needs ~half its epochs × 60 s, more than is left: deferred; VQ-BeT has no finished run to go by: started
+    assert summary["deferred"] == ["lift_bc_seed0"] and trained == [vqbet.run_dir]
+    later = datetime.fromtimestamp(time.time() + 60 * bc.epochs, timezone.utc).isoformat()
+    assert train_jobs.run_training(OmegaConf.merge(cfg, {"deadline": later}))["deferred"] == []
+    assert trained[-2:] == [bc.run_dir, vqbet.run_dir]
+    with pytest.raises(ConfigError, match="deadline='tonight' is not an ISO 8601 time: use e.g."):
+        train_jobs.run_training(OmegaConf.merge(cfg, {"deadline": "tonight"}))
+
+
 def test_inference_overrides_are_part_of_a_cells_identity():
     from torchrl_uap.experiments.study import Cell, _Study
 

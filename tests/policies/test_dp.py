@@ -86,6 +86,32 @@ def test_checkpoint_round_trip_keeps_ema_and_action_statistics(tmp_path):
     assert torch.equal(a, b)
 
 
+def test_a_checkpoint_holds_only_the_averaged_weights_and_old_whole_checkpoints_still_load(tmp_path):
+    from safetensors.torch import load_file, save_file
+
+    policy = _fitted()
+    policy.on_train_step()
+    with torch.no_grad():
+        policy.unet.final[1].weight.add_(1.0)  # live weights now differ from their average
+    policy.on_train_step()
+    policy.eval()
+    cond = torch.randn(2, 2 * policy.encoder.out_dim)
+    want = policy.sample(cond, torch.Generator().manual_seed(3))
+    path = save_policy(policy, tmp_path / "ckpt")
+    stored = load_file(str(path / "model.safetensors"))
+    assert not any(k.startswith("ema.") for k in stored)
+    assert torch.equal(stored["unet.final.1.weight"], policy.ema.module["unet"].final[1].weight)
+    assert sum(v.numel() for v in stored.values()) < 0.51 * sum(v.numel() for v in policy.state_dict().values())
+    back = load_policy(path)
+    assert torch.equal(back.sample(cond, torch.Generator().manual_seed(3)), want)
+    assert torch.equal(back.unet.final[1].weight, back.ema.module["unet"].final[1].weight)
+    # a checkpoint written before (the whole state_dict, live weights included) loads as it was
+    save_file({k: v.contiguous() for k, v in policy.state_dict().items()}, str(path / "model.safetensors"))
+    old = load_policy(path)
+    assert torch.equal(old.unet.final[1].weight, policy.unet.final[1].weight)
+    assert torch.equal(old.sample(cond, torch.Generator().manual_seed(3)), want)
+
+
 def test_a_checkpoint_loads_with_the_other_sampler_but_not_another_architecture(tmp_path):
 
     path = save_policy(_fitted(), tmp_path / "ckpt")

@@ -14,15 +14,20 @@ per task, a copy that is small enough for git and has the study root's own layou
 * ``<archive>/<task>/manifests/*.json`` — what each experiment consists of;
 * ``<archive>/<task>/uaps/<name>/{uap.safetensors,config.json}`` — the perturbations (δ, ε, selection
   metadata, the weights digest they were crafted on);
-* ``<archive>/<task>/policies/<name>/{summary.json,config.json,digest}`` — each checkpoint's training
-  record (per-epoch seconds and validation success) and the digests of its weights and of the demonstrations
-  it was trained on (not the files themselves).
+* ``<archive>/<task>/policies/<name>/{model.safetensors,config.json,summary.json,digest}`` — each finished
+  checkpoint (the weights a study evaluates and attacks, :func:`~torchrl_uap.policies.save_policy`), its
+  training record (per-epoch seconds and validation success) and the digests of its weights and of the
+  demonstrations it was trained on (not the demonstrations themselves: they are made again by
+  ``collect_demos``, and only on the same kind of CPU byte for byte).
 
 :func:`~torchrl_uap.experiments.report.write_report` renders from an archive as from a study root
 (``root=docs/results/study/archive``), and exports one beside every report it writes. ``restore``
-puts archived cells and UAPs back into a study root, but only those whose recorded inputs match the
-checkpoints (and perturbations) on disk now, byte for byte: a cell of another checkpoint is not
-evidence about this one, so the runner computes it afresh.
+puts archived checkpoints back where none is trained (so the study's ``train`` experiment counts them
+done), then cells and UAPs, but only those whose recorded inputs match the checkpoints (and
+perturbations) on disk now, byte for byte: a cell of another checkpoint is not evidence about this one,
+so the runner computes it afresh. Training is byte-reproducible on one machine, not across CPUs (their
+simulations and renderings differ in the last bits): a study carried over several machines goes on from
+the archived checkpoints rather than from retrained ones.
 """
 
 from __future__ import annotations
@@ -114,7 +119,8 @@ def export_archive(root: str | Path, task: str, archive: str | Path, *, policies
             continue  # not trained, or its best may still change
         out = tmp / "policies" / run.name
         out.mkdir(parents=True)
-        for file, name in ((run / "summary.json", "summary.json"), (run / "best" / "config.json", "config.json")):
+        for file, name in ((run / "summary.json", "summary.json"), (run / "best" / "config.json", "config.json"),
+                           (best, "model.safetensors")):
             if file.exists():
                 shutil.copy2(file, out / name)
         lines = [f"{file_digest(best)}  {best}"]
@@ -158,13 +164,36 @@ def _inputs_match(inputs: dict) -> bool:
     return all(Path(p).exists() and file_digest(p) == digest for p, digest in inputs.items())
 
 
-def restore_archive(archive: str | Path, task: str, root: str | Path) -> dict[str, int]:
-    """Put archived UAPs and cells of ``task`` back under ``root`` where their inputs match the files on disk.
+def _restore_policy(record: Path, policies: Path) -> bool:
+    """Put the archived checkpoint ``record`` back as ``<policies>/<name>`` unless a checkpoint (or a
+    training run) of that name is there; returns whether it did. A weights file whose digest is not the
+    recorded one is refused, naming the fix."""
+    weights, run = record / "model.safetensors", policies / record.name
+    if not weights.exists() or (run / "best").exists() or (run / "last").exists():
+        return False
+    recorded = (record / "digest").read_text().split()[0] if (record / "digest").exists() else None
+    if file_digest(weights) != recorded:
+        raise ConfigError(f"{weights} does not have the digest {record / 'digest'} records ({recorded}): restore "
+                          "the archive from git (git checkout -- <archive>) or export it again.")
+    tmp = run.with_name(run.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    (tmp / "best").mkdir(parents=True)
+    shutil.copy2(weights, tmp / "best" / "model.safetensors")
+    shutil.copy2(record / "config.json", tmp / "best" / "config.json")
+    shutil.copy2(record / "summary.json", tmp / "summary.json")
+    tmp.rename(run)
+    return True
+
+
+def restore_archive(archive: str | Path, task: str, root: str | Path, *,
+                    policies: str | Path = "runs/policies") -> dict[str, int]:
+    """Put archived checkpoints, UAPs and cells of ``task`` back: checkpoints under ``policies`` where none of
+    that name exists, then UAPs and cells under ``root`` where their inputs match the files on disk.
 
     A UAP comes back when the checkpoint it was crafted on has the weights digest its ``config.json``
     records; a cell when every input file it names (checkpoint weights, UAP) has its recorded digest.
-    Stored cells and UAPs are never overwritten. Returns ``{"cells": n, "uaps": n, "stale": n}`` (stale:
-    left out because their inputs differ or are missing).
+    Stored checkpoints, cells and UAPs are never overwritten. Returns ``{"policies": n, "cells": n,
+    "uaps": n, "stale": n}`` (stale: left out because their inputs differ or are missing).
     """
     import torch
     from tensordict import TensorDict
@@ -173,7 +202,9 @@ def restore_archive(archive: str | Path, task: str, root: str | Path) -> dict[st
     if not src.is_dir():
         raise ConfigError(f"no archive for {task} under {Path(archive)}: export one first "
                           f"(python -m torchrl_uap.experiments.archive tasks=[{task}]).")
-    counts = {"cells": 0, "uaps": 0, "stale": 0}
+    counts = {"policies": 0, "cells": 0, "uaps": 0, "stale": 0}
+    for record in sorted((src / "policies").glob("*")) if (src / "policies").is_dir() else []:
+        counts["policies"] += _restore_policy(record, Path(policies))
     for manifest in sorted((src / "manifests").glob("*.json")):
         if not (dst / "manifests" / manifest.name).exists():
             (dst / "manifests").mkdir(parents=True, exist_ok=True)
@@ -221,7 +252,8 @@ def main(cfg: DictConfig) -> None:
         if cfg.action == "export":
             print(export_archive(cfg.root, str(task), cfg.archive, policies=cfg.policies))
         elif cfg.action == "restore":
-            print(json.dumps({"task": str(task), **restore_archive(cfg.archive, str(task), cfg.root)}))
+            print(json.dumps({"task": str(task), **restore_archive(cfg.archive, str(task), cfg.root,
+                                                                    policies=cfg.policies)}))
         else:
             raise ConfigError(f"action={cfg.action!r}: use action=export or action=restore.")
 

@@ -10,13 +10,15 @@ cadence); the profile adds its encoder, image size, horizon and device. A job is
 ``summary.json`` reports the recipe's epochs; an unfinished one resumes from its last epoch, and
 raising a recipe's epochs extends the runs (the learning rate is constant). Workers share the jobs
 through ``train_policy``'s own claim on its run directory: a job another process is training is
-retried later.
+retried later. With a ``deadline`` (the end of a session whose machine is not kept), a job is started
+only if the finished runs of its algorithm say it ends before then (:func:`expected_seconds`).
 """
 
 from __future__ import annotations
 
 import json
 import time
+from datetime import datetime
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
@@ -24,7 +26,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.experiments.runs import CellLock, print_dry_run
 
-__all__ = ["TrainJob", "training_jobs", "run_training"]
+__all__ = ["TrainJob", "training_jobs", "run_training", "expected_seconds", "seconds_left"]
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
@@ -100,13 +102,52 @@ def training_jobs(cfg: DictConfig) -> list[TrainJob]:
     return [TrainJob(cfg, str(algo), s) for algo in cfg.algorithms for s in seeds]
 
 
+def _run_seconds(summary: dict) -> float:
+    """Seconds of a run's epochs, validations included (runs recorded before ``val_seconds``: epochs only)."""
+    return sum(float(h.get("seconds", 0.0)) + float(h.get("val_seconds", 0.0)) for h in summary["history"])
+
+
+def expected_seconds(job_cfg: DictConfig) -> float | None:
+    """Seconds the ``train_policy`` run ``job_cfg`` still needs: the mean time per epoch of the finished runs of
+    the same task, algorithm and encoder beside it (other seeds) times the epochs it has left; ``None`` when no
+    such run is finished (nothing to go by)."""
+    run_dir = Path(job_cfg.run_dir)
+    prefix = run_dir.name.rsplit("_seed", 1)[0]
+    per_epoch = []
+    for summary in sorted(run_dir.parent.glob(f"{prefix}_seed*/summary.json")):
+        try:
+            record = json.loads(summary.read_text())
+            per_epoch.append(_run_seconds(record) / len(record["history"]))
+        except (OSError, ValueError, KeyError, ZeroDivisionError):
+            continue
+    if not per_epoch:
+        return None
+    state = run_dir / "last" / "state.json"
+    done = int(json.loads(state.read_text())["info"]["epoch"]) if state.exists() else 0
+    return sum(per_epoch) / len(per_epoch) * max(0, int(job_cfg.epochs) - done)
+
+
+def seconds_left(deadline) -> float | None:
+    """Seconds until ``deadline`` (an ISO 8601 time; without a zone, this machine's), ``None`` for none."""
+    if deadline in (None, ""):
+        return None
+    try:
+        when = datetime.fromisoformat(str(deadline))
+    except ValueError:
+        raise ConfigError(f"deadline={deadline!r} is not an ISO 8601 time: use e.g. deadline=2026-12-15T06:20:00+00:00 "
+                          "(`date -Iseconds -d '+150 min'` prints one) or deadline=null.") from None
+    return when.timestamp() - time.time()
+
+
 def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
     """Train (or resume, or skip) every job of :func:`training_jobs` in this process; a job another process
-    is training is retried until it is done (``wait=false``: left to it, listed under ``busy``)."""
+    is training is retried until it is done (``wait=false``: left to it, listed under ``busy``); one that would
+    not end before ``cfg.deadline`` is not started (listed under ``deferred``)."""
     from torchrl_uap.experiments.train_policy import RunBusyError, train_policy
 
     t0 = time.perf_counter()
-    jobs, trained = training_jobs(cfg), []
+    jobs, trained, deferred = training_jobs(cfg), [], []
+    seconds_left(cfg.get("deadline"))  # a bad deadline fails before anything is trained
     if cfg.get("dry_run"):  # where every job stands, nothing trained
         counts = print_dry_run({job.name: TrainJob.status(job.config()) for job in jobs}, ("done", "to run"))
         return {"experiment": "train", "task": str(cfg.task), "jobs": len(jobs), "dry_run": counts, "trained": [],
@@ -117,6 +158,12 @@ def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
         for job in pending:
             job_cfg = job.config()
             if TrainJob.finished(job_cfg):
+                continue
+            left, need = seconds_left(cfg.get("deadline")), expected_seconds(job_cfg)
+            if left is not None and need is not None and need > left:
+                print(f"{job.name}: expected to take {need / 60:.0f} min, {max(left, 0) / 60:.0f} min left before the "
+                      f"deadline {cfg.deadline}: not started")
+                deferred.append(job.name)
                 continue
             print(f"{job.name}: train_policy {' '.join(job.overrides)}")
             try:
@@ -134,4 +181,5 @@ def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
     for job in pending:
         print(f"left to another worker: {job.name}")
     return {"experiment": "train", "task": str(cfg.task), "jobs": len(jobs), "trained": trained,
-            "skipped": {}, "busy": [job.name for job in pending], "seconds": time.perf_counter() - t0}
+            "skipped": {}, "busy": [job.name for job in pending], "deferred": deferred,
+            "seconds": time.perf_counter() - t0}

@@ -159,8 +159,10 @@ def _train_policy(cfg: DictConfig) -> dict:
                   **{key: value / count for key, value in metrics.items()}}
         if (epoch + 1) % int(cfg.eval.every) == 0 or epoch + 1 == epochs:
             record["image_reliance"] = image_reliance(loss_module, sample())
+            t_val = time.perf_counter()
             results = evaluate_policy(env, policy, val_seeds, attack="validation")  # restores train mode
             record["val_success"] = float(results["success"].float().mean())
+            record["val_seconds"] = time.perf_counter() - t_val
             if record["val_success"] >= best:
                 best = record["val_success"]
                 save_policy(policy, run_dir / "best", meta={"epoch": epoch + 1, "val_success": best,

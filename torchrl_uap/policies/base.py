@@ -76,6 +76,16 @@ class ImagePolicy(TensorDictModuleBase):
     def on_train_step(self) -> None:
         """Called by the training loop after every optimizer step (e.g. a moving average of weights)."""
 
+    def inference_state_dict(self) -> dict[str, torch.Tensor]:
+        """What a checkpoint (:func:`~torchrl_uap.policies.save_policy`) stores: the weights and buffers
+        that closed-loop inference and attacks use. Default: the whole ``state_dict``; an algorithm that
+        keeps a training-only copy (Diffusion Policy's live weights beside their average) leaves it out."""
+        return self.state_dict()
+
+    def load_inference_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        """Load what :meth:`inference_state_dict` returned (strict: every key, nothing else)."""
+        self.load_state_dict(state, strict=True)
+
     def reset(self) -> None:
         """Forget the rollout state (recurrent memory, queued actions); stateless policies: nothing."""
 

@@ -1,4 +1,5 @@
-"""Policy checkpoints: ``model.safetensors`` (weights and buffers) + ``config.json`` (algorithm, config).
+"""Policy checkpoints: ``model.safetensors`` (the weights and buffers inference uses,
+:meth:`~torchrl_uap.policies.ImagePolicy.inference_state_dict`) + ``config.json`` (algorithm, config).
 
 Never pickle: loading runs no code from the file. A checkpoint whose weights do not fit the
 architecture its config describes is rejected with the mismatching names.
@@ -28,7 +29,7 @@ def save_policy(policy, path: str | os.PathLike, *, meta: dict | None = None) ->
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     tmp.mkdir(parents=True, exist_ok=True)
-    state = {k: v.detach().cpu().contiguous().clone() for k, v in policy.state_dict().items()}
+    state = {k: v.detach().cpu().contiguous().clone() for k, v in policy.inference_state_dict().items()}
     save_file(state, str(tmp / "model.safetensors"))
     config = dataclasses.asdict(policy.config)
     (tmp / "config.json").write_text(
@@ -74,7 +75,8 @@ def load_policy(path: str | os.PathLike, *, eval_mode: bool = True, overrides: d
     if not weights.exists():
         raise ConfigError(f"{path} has a config but no model.safetensors.")
     state = load_file(str(weights))
-    own = policy.state_dict()
+    # a checkpoint holds the inference weights (save_policy) or, written before those existed, all of them
+    own = min((policy.inference_state_dict(), policy.state_dict()), key=lambda o: len(set(o) ^ set(state)))
     missing = sorted(set(own) - set(state))
     unexpected = sorted(set(state) - set(own))
     wrong = sorted(k for k in set(own) & set(state) if own[k].shape != state[k].shape)
@@ -87,7 +89,7 @@ def load_policy(path: str | os.PathLike, *, eval_mode: bool = True, overrides: d
             ) if part
         )
         raise ConfigError(f"checkpoint {path} does not match the {info['algorithm']!r} architecture of its config: {detail}.")
-    policy.load_state_dict(state, strict=True)
+    policy.load_inference_state_dict(state)
     policy.checkpoint_meta = info.get("meta", {})
     if device is not None:
         policy.to(device)

@@ -202,6 +202,27 @@ class DiffusionPolicy(ActionChunking, MinMaxActions, ImagePolicy):
         if self.ema is not None:
             self.ema.update_parameters(self._live())
 
+    def inference_state_dict(self) -> dict[str, torch.Tensor]:
+        """The averaged weights under the live names (half the bytes of the whole ``state_dict``): a
+        checkpoint serves evaluation and attacks, which use the average; training resumes from
+        :mod:`~torchrl_uap.training_state`, which keeps both."""
+        state = self.state_dict()
+        if self.ema is None:
+            return state
+        prefix = "ema.module."
+        out = {k: v for k, v in state.items() if not k.startswith("ema.")}
+        out.update({k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)})
+        return out
+
+    def load_inference_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        """Load a checkpoint of :meth:`inference_state_dict` (or a whole ``state_dict``, as written before):
+        the live weights and their average are then the same."""
+        if self.ema is None or any(k.startswith("ema.") for k in state):
+            self.load_state_dict(state, strict=True)
+            return
+        self.load_state_dict({**state, **{f"ema.{k}": v for k, v in self.ema.state_dict().items()}}, strict=True)
+        self.ema.module.load_state_dict(self._live().state_dict())
+
     def nets(self) -> tuple[nn.Module, nn.Module]:
         """(encoder, U-Net): the live ones while training, the EMA ones for evaluation and attacks."""
         if self.training or self.ema is None:
