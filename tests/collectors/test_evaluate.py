@@ -50,6 +50,9 @@ def test_results_format_and_one_call_per_step(tmp_path):
     assert policy.calls == env.steps >= int(res["length"].sum())
     back = TensorDict.load_memmap(tmp_path / "r")
     assert back.get_non_tensor("attack") == "uap" and torch.equal(back["seed"], res["seed"])
+    from torchrl_uap.provenance import machine_description
+
+    assert back.get_non_tensor("machine") == machine_description() and " cores, torch " in machine_description()
     s = summarize(back)
     assert s["episodes"] == 3 and s["success"] == 0.0 and abs(s["eps"] - 4 / 255) < 1e-9
     # the caller's transform was cloned, not attached: it can still be used elsewhere

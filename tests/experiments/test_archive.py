@@ -27,7 +27,7 @@ def _fake_study(tmp_path, monkeypatch):
     (tmp_path / "demos.hdf5").write_bytes(b"the demonstrations")
     (run / "best" / "config.json").write_text(json.dumps({"algorithm": "bc", "meta": {"data": "demos.hdf5",
                                                                                  "epoch": 55}}))
-    (run / "summary.json").write_text(json.dumps({"epochs": 60, "best_val_success": 1.0, "history": [
+    (run / "summary.json").write_text(json.dumps({"epochs": 60, "best_val_success": 1.0, "machine": "CPU A", "history": [
         {"epoch": 1, "seconds": 1800.0}, {"epoch": 2, "seconds": 900.0}]}))
     cfg = compose("run", ["experiment=whitebox", "root=study", "algorithms=[bc]", "train_seeds=[0]",
                           "experiment.episodes=3", "profile.horizon=4"])
@@ -51,6 +51,7 @@ def _fake_study(tmp_path, monkeypatch):
                               "eps": torch.full((3,), cell.eps, dtype=torch.float64)}, batch_size=[3])
             res.set_non_tensor("attack", cell.kind)
             res.set_non_tensor("errors", {"1000002": "MujocoException: unstable"} if k == 2 else {})
+            res.set_non_tensor("machine", "CPU A" if k else "CPU B")
             res.memmap(tmp)
         files = [ckpt / "model.safetensors"] + ([study.uap_file(cell)] if cell.uses_uap else [])
         cached_results(study.path(cell), episodes, identity=study.identity(cell), inputs=files)
@@ -88,6 +89,8 @@ def test_an_archive_renders_the_same_tables_and_restores_the_cells_losslessly(tm
     from_archive = write_report("report/archive", ["lift"], "report2")
     assert _tables(from_archive) == _tables(readme)
     assert "| Vanilla BC | 0.67 | 0.33 | 0.33 |" in _tables(readme)  # one seed: no std
+    assert "Computed on: CPU A (2 cells); CPU B (1 cells)." in readme.read_text()
+    assert "- trained on: CPU A (1 checkpoints)" in _tables(readme)
     assert "## Checkpoints — lift" in _tables(readme) and "| Vanilla BC | 0 | 60 | 55 | 1.00 | 0.75 h |" in _tables(readme)
     # the study's directory is lost: restore brings back every cell, byte-equal, and the runner counts them done
     originals = {c.name: TensorDict.load_memmap(study.path(c)).to_dict() for c in cells}
@@ -100,6 +103,7 @@ def test_an_archive_renders_the_same_tables_and_restores_the_cells_losslessly(tm
             if isinstance(value, torch.Tensor):
                 assert restored[key].dtype == value.dtype and torch.equal(restored[key], value), (c.name, key)
         assert restored.get_non_tensor("errors") == originals[c.name]["errors"]
+        assert restored.get_non_tensor("machine") == originals[c.name]["machine"]
         assert study.done(c), c.name
     # restoring again overwrites nothing
     assert restore_archive(tmp_path / "report" / "archive", "lift", "study") == {"policies": 0, "cells": 0, "uaps": 0,

@@ -11,6 +11,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import Compose, EnvBase, InitTracker, Transform, TransformedEnv
 
 from torchrl_uap.collectors.episodes import iter_episodes
+from torchrl_uap.provenance import machine_description
 from torchrl_uap.transforms import EpisodeSeeds
 
 __all__ = ["evaluate_episodes", "evaluate_policy", "summarize", "load_frames"]
@@ -121,7 +122,8 @@ def evaluate_policy(
 
     The result TensorDict (the format every experiment uses) has, per episode: ``seed``,
     ``success``, ``length``, ``return``, ``seconds``, ``failed`` and ``eps``; ``attack`` names the
-    condition and ``errors`` maps the seeds of failed episodes to their reasons.
+    condition, ``errors`` maps the seeds of failed episodes to their reasons and ``machine`` says where they
+    ran (:func:`~torchrl_uap.provenance.machine_description`).
     With ``out`` it is written to disk as a memory-mapped TensorDict the moment it is complete,
     and the images of the first ``keep_frames`` episodes beside it (``out/frames/<seed>``, uint8
     HWC, as the policy saw them: what videos are made from, see :func:`load_frames`).
@@ -141,6 +143,7 @@ def evaluate_policy(
         del results["frames"]
     results["eps"] = torch.full((len(seeds),), float(eps), dtype=torch.float64)
     results.set_non_tensor("attack", attack)
+    results.set_non_tensor("machine", machine_description())
     if out is not None:
         results.memmap(Path(out))
         for seed, episode in zip(results["seed"].tolist(), frames):

@@ -67,7 +67,7 @@ def _cell_record(path: Path) -> dict | None:
         return None
     record = {"name": path.name, "identity": json.loads((path / "identity.json").read_text()),
               "episodes": {k: res[k].tolist() for k in EPISODE_KEYS}}
-    for key in ("attack", "errors"):
+    for key in ("attack", "errors", "machine"):
         if key in res.keys():
             record[key] = res.get_non_tensor(key)
     return record
@@ -232,7 +232,7 @@ def restore_archive(archive: str | Path, task: str, root: str | Path, *,
             continue
         res = TensorDict({k: torch.tensor(v, dtype=getattr(torch, EPISODE_KEYS[k]))
                           for k, v in record["episodes"].items()}, batch_size=[len(record["episodes"]["seed"])])
-        for key in ("attack", "errors"):
+        for key in ("attack", "errors", "machine"):
             if key in record:
                 res.set_non_tensor(key, record[key])
         tmp = path.with_name(path.name + ".tmp")

@@ -16,6 +16,7 @@ and ``root`` may be such an archive.
 
 from __future__ import annotations
 
+import collections
 import json
 import math
 import statistics
@@ -62,18 +63,26 @@ def load_cells(root: str | Path, task: str) -> dict[tuple, dict]:
         except Exception as err:  # noqa: BLE001 - a damaged cell is reported missing, the rest still renders
             print(f"{path}: unreadable ({type(err).__name__}), left out of the report")
             continue
+        machine = res.get_non_tensor("machine") if "machine" in res.keys() else None
         out[_key(ident["cell"])] = _entry(ident, {k: res[k].tolist() for k in ("seed", "success", "failed", "seconds")},
-                                          path)
+                                          path, machine)
     for record in read_archive(root, task):
-        out.setdefault(_key(record["identity"]["cell"]), _entry(record["identity"], record["episodes"], None))
+        out.setdefault(_key(record["identity"]["cell"]),
+                       _entry(record["identity"], record["episodes"], None, record.get("machine")))
     return out
 
 
-def _entry(ident: dict, episodes: dict, path: Path | None) -> dict:
+def _entry(ident: dict, episodes: dict, path: Path | None, machine: str | None) -> dict:
     success = [float(s) for s in episodes["success"]]
     return {**ident["cell"], "success": statistics.fmean(success), "failed": int(sum(episodes["failed"])),
             "path": path, "seconds": float(sum(episodes["seconds"])), "encoder": ident.get("encoder"),
-            "by_seed": dict(zip(episodes["seed"], success))}
+            "by_seed": dict(zip(episodes["seed"], success)), "machine": machine}
+
+
+def _machines(machines: Sequence[str | None], what: str) -> str:
+    """``"<machine> (n <what>); …; not recorded (k)"``, most frequent first."""
+    counts = collections.Counter(m or "not recorded" for m in machines)
+    return "; ".join(f"{m} ({n} {what})" for m, n in counts.most_common())
 
 
 def _key(c: dict) -> tuple:
@@ -501,7 +510,7 @@ def _checkpoints(root: Path, tasks: list[str], policies: Path) -> list[str]:
         algos = list(dict.fromkeys(a for m in manifests for a in m["algorithms"]))
         encoders = {m["profile"]["encoder"] for m in manifests}
         where = root / t / "policies" if (root / t / "policies").is_dir() else policies
-        rows = []
+        rows, machines = [], []
         for algo in algos:
             for prefix in (f"{t}_{algo}_{e}_seed" for e in encoders):  # the study's run directories
                 for run in sorted(where.glob(f"{prefix}*")) if where.is_dir() else []:
@@ -512,6 +521,7 @@ def _checkpoints(root: Path, tasks: list[str], policies: Path) -> list[str]:
                     done = json.loads(summary.read_text())
                     kept = json.loads(config.read_text()).get("meta", {}) if config.exists() else {}
                     seconds = sum(float(h.get("seconds", 0.0)) for h in done["history"])
+                    machines.append(done.get("machine"))
                     rows.append((algos.index(algo), int(seed),
                                  f"| {_display(algo)} | {seed} | {done['epochs']} | {kept.get('epoch', '–')} "
                                  f"| {float(done['best_val_success']):.2f} | {seconds / 3600:.2f} h |"))
@@ -520,7 +530,8 @@ def _checkpoints(root: Path, tasks: list[str], policies: Path) -> list[str]:
                       "| training epochs' time |", "|---|---|---|---|---|---|", *[r for *_, r in sorted(rows)], "",
                       "- finished training runs (`experiment=train`, the profile's recipe); the kept epoch is the one "
                       "with the best closed-loop success on the validation seeds (later epochs win ties); the time "
-                      "sums the training epochs' seconds, validation episodes not counted", ""]
+                      "sums the training epochs' seconds, validation episodes not counted",
+                      f"- trained on: {_machines(machines, 'checkpoints')}", ""]
     return lines
 
 
@@ -563,6 +574,8 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
               f"Rendered from the stored cells under `{root}` (tasks {tasks}; {sum(map(len, cells.values()))} cells, "
               f"{seconds / 3600:.1f} h of evaluation episodes; {len(uaps)} UAPs, {sum(uaps) / 3600:.1f} h "
               "crafting and selecting them); rerun `python -m torchrl_uap.experiments.report` to refresh.", ""]
+    if any(cells.values()):
+        header += [f"Computed on: {_machines([c['machine'] for t in tasks for c in cells[t].values()], 'cells')}.", ""]
     if archive is not None:
         where = Path(archive)
         where = where.relative_to(out) if where.is_relative_to(out) else where

@@ -22,6 +22,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.experiments.runs import CellLock, claim_run_dir, resolve_device
+from torchrl_uap.provenance import machine_description
 
 __all__ = ["train_policy", "policy_config_from_cfg", "image_reliance", "RunBusyError"]
 
@@ -178,6 +179,7 @@ def _train_policy(cfg: DictConfig) -> dict:
                             info={"epoch": epoch + 1, "best_success": best, "history": history,
                                   "policy_config": dataclasses.asdict(pcfg)})
     env.close()
-    summary = {"run_dir": str(run_dir), "epochs": epochs, "best_val_success": best, "history": history}
+    summary = {"run_dir": str(run_dir), "epochs": epochs, "best_val_success": best, "history": history,
+               "machine": machine_description()}
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary

@@ -16,6 +16,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.experiments.runs import cached_results, claim_run_dir, find_checkpoint, policy_overrides, resolve_device
+from torchrl_uap.provenance import machine_description
 
 __all__ = ["train_uap", "craft_selected_uap", "check_attack_cfg", "resolve_checkpoint", "format_table"]
 
@@ -188,7 +189,7 @@ def craft_selected_uap(policy, env, a: DictConfig, out_dir: Path, *, task: str, 
     timings["select_seconds"] = time.perf_counter() - t0
     selected.save(uap_file, epoch=best_epoch, val_success=scores, history=history, alpha=alpha, source=a.source,
                   labels=a.labels, checkpoint=str(checkpoint), craft_seconds=timings["craft_seconds"],
-                  select_seconds=timings["select_seconds"])
+                  select_seconds=timings["select_seconds"], machine=machine_description())
     save_uap_figure(selected, example, Path(out_dir) / "uap.png",
                     title=f"{task} {pcfg.name}: UAP eps={eps * 255:.0f}/255, epoch {best_epoch}")
     (Path(out_dir) / _CRAFT_STATE).unlink(missing_ok=True)
