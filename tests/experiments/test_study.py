@@ -235,6 +235,8 @@ def test_a_deadline_defers_the_training_jobs_its_algorithms_finished_runs_say_wo
     cfg = compose("run", ["experiment=train", "algorithms=[bc,vqbet]", "train_seeds=[0]"])
     bc, vqbet = (job.config() for job in train_jobs.training_jobs(cfg))
     assert train_jobs.expected_seconds(bc) is None  # nothing to go by
+    assert train_jobs.expected_seconds(bc, fallback_minutes=30) == 1800.0  # the profile's train_minutes
+    OmegaConf.update(cfg, "profile.train_minutes", None)
     done = tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed1"  # another seed, finished: 60 s per epoch
     done.mkdir(parents=True)
     (done / "summary.json").write_text(json.dumps({"epochs": 2, "history": [
@@ -254,6 +256,9 @@ def test_a_deadline_defers_the_training_jobs_its_algorithms_finished_runs_say_wo
     later = datetime.fromtimestamp(time.time() + 60 * bc.epochs, timezone.utc).isoformat()
     assert train_jobs.run_training(OmegaConf.merge(cfg, {"deadline": later}))["deferred"] == []
     assert trained[-2:] == [bc.run_dir, vqbet.run_dir]
+    OmegaConf.update(cfg, "profile.train_minutes", {"vqbet": 60})  # a whole VQ-BeT run takes an hour: not started
+    assert train_jobs.run_training(OmegaConf.merge(cfg, {"deadline": soon}))["deferred"] == ["lift_bc_seed0",
+                                                                                             "lift_vqbet_seed0"]
     with pytest.raises(ConfigError, match="deadline='tonight' is not an ISO 8601 time: use e.g."):
         train_jobs.run_training(OmegaConf.merge(cfg, {"deadline": "tonight"}))
 

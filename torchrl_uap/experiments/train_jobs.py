@@ -107,10 +107,11 @@ def _run_seconds(summary: dict) -> float:
     return sum(float(h.get("seconds", 0.0)) + float(h.get("val_seconds", 0.0)) for h in summary["history"])
 
 
-def expected_seconds(job_cfg: DictConfig) -> float | None:
+def expected_seconds(job_cfg: DictConfig, fallback_minutes: float | None = None) -> float | None:
     """Seconds the ``train_policy`` run ``job_cfg`` still needs: the mean time per epoch of the finished runs of
-    the same task, algorithm and encoder beside it (other seeds) times the epochs it has left; ``None`` when no
-    such run is finished (nothing to go by)."""
+    the same task, algorithm and encoder beside it (other seeds) times the epochs it has left. With no such run,
+    ``fallback_minutes`` for a whole run (the profile's ``train_minutes``) scaled to the epochs left, else
+    ``None`` (nothing to go by)."""
     run_dir = Path(job_cfg.run_dir)
     prefix = run_dir.name.rsplit("_seed", 1)[0]
     per_epoch = []
@@ -120,11 +121,12 @@ def expected_seconds(job_cfg: DictConfig) -> float | None:
             per_epoch.append(_run_seconds(record) / len(record["history"]))
         except (OSError, ValueError, KeyError, ZeroDivisionError):
             continue
-    if not per_epoch:
-        return None
     state = run_dir / "last" / "state.json"
     done = int(json.loads(state.read_text())["info"]["epoch"]) if state.exists() else 0
-    return sum(per_epoch) / len(per_epoch) * max(0, int(job_cfg.epochs) - done)
+    left = max(0, int(job_cfg.epochs) - done)
+    if per_epoch:
+        return sum(per_epoch) / len(per_epoch) * left
+    return None if fallback_minutes is None else 60.0 * float(fallback_minutes) * left / int(job_cfg.epochs)
 
 
 def seconds_left(deadline) -> float | None:
@@ -159,7 +161,8 @@ def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
             job_cfg = job.config()
             if TrainJob.finished(job_cfg):
                 continue
-            left, need = seconds_left(cfg.get("deadline")), expected_seconds(job_cfg)
+            left = seconds_left(cfg.get("deadline"))
+            need = expected_seconds(job_cfg, (cfg.profile.get("train_minutes") or {}).get(job.algo))
             if left is not None and need is not None and need > left:
                 print(f"{job.name}: expected to take {need / 60:.0f} min, {max(left, 0) / 60:.0f} min left before the "
                       f"deadline {cfg.deadline}: not started")
