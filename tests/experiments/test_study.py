@@ -129,6 +129,27 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
                                            "experiment.train_seeds=[0]"))
     assert run_study(sweep)["cells"] == 3 and (cells / "bc_seed0__bc_seed0__eps8_n2_h4" / "COMPLETE").exists()
     assert {n: (cells / n / "COMPLETE").stat().st_mtime_ns for n in names} == after
+    # a deadline: a UAP the ones crafted so far say would not be ready by then is not started, nor is any cell after it
+    import time
+    from datetime import datetime, timezone
+
+    from torchrl_uap.experiments.study import uap_seconds
+
+    spent = uap_seconds(root, "lift", "bc_small_cnn_seed*")
+    assert len(spent) == 3 and min(spent) > 0 and uap_seconds(root, "lift", "dp_small_cnn_seed*") == []
+    four = compose("run", study_overrides(root, tiny_demos, "experiment=eps_sweep", "experiment.eps255=[0,4]",
+                                          "experiment.train_seeds=[0]"))
+    soon = datetime.fromtimestamp(time.time() + sum(spent) / len(spent) / 2, timezone.utc).isoformat()
+    deferred = run_study(OmegaConf.merge(four, {"deadline": soon}))["deferred"]
+    assert list(deferred) == ["bc_seed0__bc_seed0__eps4_n2_h4"] and not (cells / "bc_seed0__bc_seed0__eps4_n2_h4").exists()
+    assert not (root / "lift" / "uaps" / "bc_small_cnn_seed0_eps4").exists()
+    (cells / "clean__bc_seed0__eps0_n2_h4" / "COMPLETE").unlink()  # to be redone, but the deadline has passed
+    past = datetime.fromtimestamp(time.time() - 1, timezone.utc).isoformat()
+    assert run_study(OmegaConf.merge(four, {"deadline": past}))["deferred"] == {
+        name: f"the deadline {past} has passed" for name in ("clean__bc_seed0__eps0_n2_h4", "bc_seed0__bc_seed0__eps4_n2_h4")}
+    run_study(sweep)  # no deadline: the clean cell again, as it was
+    stamps["clean__bc_seed0__eps0_n2_h4"] = after["clean__bc_seed0__eps0_n2_h4"] = (
+        cells / "clean__bc_seed0__eps0_n2_h4" / "COMPLETE").stat().st_mtime_ns
     # the report renders from the stored cells alone
     readme = write_report(root, ["lift"], tmp_path / "report")
     text = readme.read_text()

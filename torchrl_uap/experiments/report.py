@@ -535,23 +535,13 @@ def _checkpoints(root: Path, tasks: list[str], policies: Path) -> list[str]:
     return lines
 
 
-def _uap_seconds(root: Path, task: str) -> list[float]:
-    """Crafting + selection seconds of every stored UAP of ``task`` (from the files' metadata)."""
-    from torchrl_uap.transforms import UAPTransform
-
-    out = []
-    for file in sorted((root / task / "uaps").glob("*/uap.safetensors")):
-        meta = UAPTransform.load(file).metadata
-        out.append(float(meta.get("craft_seconds", 0.0)) + float(meta.get("select_seconds", 0.0)))
-    return out
-
-
 def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
                  archive: str | Path | None = None, policies: str | Path = "runs/policies") -> Path:
     """Render the study's report for ``tasks`` from ``root`` (a study root or an archive of one) into
     ``out_dir``; returns its README. With ``archive``, the results it renders are first exported there
     (:func:`~torchrl_uap.experiments.archive.export_archive`), so that a committed report carries its data."""
     from torchrl_uap.experiments.archive import export_archive
+    from torchrl_uap.experiments.study import uap_seconds
 
     root, out = Path(root), Path(out_dir)
     tasks = [str(t) for t in tasks]
@@ -569,7 +559,7 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
     tr_lines, tr = _transfer(root, tasks, cells, out)
     media = [line for t in tasks for line in _media(root, t, cells[t], out)]
     seconds = sum(c["seconds"] for t in tasks for c in cells[t].values())
-    uaps = [s for t in tasks for s in _uap_seconds(root, t)]
+    uaps = [s for t in tasks for s in uap_seconds(root, t)]
     header = ["# UAP study report", "",
               f"Rendered from the stored cells under `{root}` (tasks {tasks}; {sum(map(len, cells.values()))} cells, "
               f"{seconds / 3600:.1f} h of evaluation episodes; {len(uaps)} UAPs, {sum(uaps) / 3600:.1f} h "

@@ -2,18 +2,20 @@
 
 from __future__ import annotations
 
+import datetime
 import hashlib
 import json
 import os
 import shutil
 import socket
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from torchrl_uap.errors import ConfigError
 
 __all__ = ["claim_run_dir", "changed_settings", "cached_results", "is_complete", "find_checkpoint", "file_digest",
-           "CellLock", "policy_overrides", "print_dry_run", "resolve_device", "training_in_progress"]
+           "CellLock", "policy_overrides", "print_dry_run", "resolve_device", "seconds_left", "training_in_progress"]
 
 
 def claim_run_dir(cfg_file: Path, settings: dict, *, resuming: bool, ignore: tuple[str, ...], what: str) -> None:
@@ -60,6 +62,18 @@ def training_in_progress(run_dir: str | os.PathLike) -> bool:
     except (OSError, ValueError, KeyError):
         return True
     return last > finished
+
+
+def seconds_left(deadline) -> float | None:
+    """Seconds until ``deadline`` (an ISO 8601 time; without a zone, this machine's), ``None`` for none."""
+    if deadline in (None, ""):
+        return None
+    try:
+        when = datetime.datetime.fromisoformat(str(deadline))
+    except ValueError:
+        raise ConfigError(f"deadline={deadline!r} is not an ISO 8601 time: use e.g. deadline=2026-12-15T06:20:00+00:00 "
+                          "(`date -Iseconds -d '+150 min'` prints one) or deadline=null.") from None
+    return when.timestamp() - time.time()
 
 
 def find_checkpoint(task: str, policy: str, encoder: str, seed: int, checkpoint: str | None = None) -> Path:

@@ -30,9 +30,9 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.experiments.runs import (CellLock, cached_results, changed_settings, claim_run_dir, file_digest,
                                          find_checkpoint, is_complete, policy_overrides, print_dry_run, resolve_device,
-                                         training_in_progress)
+                                         seconds_left, training_in_progress)
 
-__all__ = ["Cell", "plan", "run_study", "uap_dir", "EXPERIMENTS"]
+__all__ = ["Cell", "plan", "run_study", "uap_dir", "uap_seconds", "EXPERIMENTS"]
 
 EXPERIMENTS = ("train", "whitebox", "eps_sweep", "transfer")
 
@@ -183,6 +183,18 @@ def write_manifest(cfg: DictConfig, cells: Sequence[Cell]) -> Path:
     return path
 
 
+def uap_seconds(root: str | Path, task: str, pattern: str = "*") -> list[float]:
+    """Crafting + selection seconds of every finished UAP of ``task`` whose directory matches ``pattern``
+    (e.g. ``bc_small_cnn_seed*``), from the files' metadata."""
+    from torchrl_uap.transforms import UAPTransform
+
+    out = []
+    for file in sorted((Path(root) / task / "uaps").glob(f"{pattern}/uap.safetensors")):
+        meta = UAPTransform.load(file).metadata
+        out.append(float(meta.get("craft_seconds", 0.0)) + float(meta.get("select_seconds", 0.0)))
+    return out
+
+
 class _Study:
     """Per-process state of a study run: loaded policies, envs, and the cell / UAP bookkeeping."""
 
@@ -193,6 +205,7 @@ class _Study:
         self.device = resolve_device(cfg.profile.get("device"))  # networks only; simulation stays on the CPU
         self.policies, self.envs = {}, {}
         self.skipped: dict[str, str] = {}
+        self.deferred: dict[str, str] = {}
 
     # ------------------------------------------------------------------ inputs
     def checkpoint(self, algo: str, seed: int) -> Path:
@@ -281,6 +294,22 @@ class _Study:
                               "delete that directory to craft it again, or set root= to a new study directory.")
         return True
 
+    def deferral(self, cell: Cell) -> str | None:
+        """Why ``cell`` is not started now, with a ``deadline``: it has passed, or the cell's UAP is still to be
+        crafted and the UAPs of its algorithm crafted so far say that would end after it. ``None``: start it."""
+        deadline = self.cfg.get("deadline")
+        left = seconds_left(deadline)
+        if left is None:
+            return None
+        if left <= 0:
+            return f"the deadline {deadline} has passed"
+        if cell.uses_uap and not self.uap_file(cell).exists():
+            spent = uap_seconds(self.root, cell.task, f"{cell.attacker}_{self.encoder}_seed*")
+            need = sum(spent) / len(spent) if spent else 0.0
+            if need > left:
+                return f"its UAP would take ~{need / 60:.0f} min to craft, {left / 60:.0f} min are left before {deadline}"
+        return None
+
     # ------------------------------------------------------------------ cells
     def inputs(self, cell: Cell) -> tuple[Path, list[Path]]:
         """The target checkpoint and the files the cell's result depends on; ``ConfigError`` if one is missing,
@@ -321,7 +350,8 @@ class _Study:
         return ("done" if self.done(cell) else "to run"), ""
 
     def run(self, cell: Cell) -> str:
-        """``"done"``, ``"busy"`` (claimed by another worker, or its UAP is being crafted) or ``"skipped"``."""
+        """``"done"``, ``"busy"`` (claimed by another worker, or its UAP is being crafted), ``"skipped"`` or
+        ``"deferred"`` (not started before the deadline: :meth:`deferral`)."""
         from torchrl_uap.collectors import evaluate_policy, test_seeds
         from torchrl_uap.transforms import RandomPerturbation, UAPTransform
 
@@ -329,6 +359,10 @@ class _Study:
         try:
             if self.done(cell):
                 return "done"
+            why = self.deferral(cell)
+            if why is not None:
+                self.deferred[cell.name] = why
+                return "deferred"
             if cell.uses_uap and not self.craft(cell):
                 return "busy"
             ckpt, files = self.inputs(cell)
@@ -398,5 +432,9 @@ def run_study(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
         print(f"skipped {name}: {why}")
     for cell in pending:
         print(f"left to another worker: {cell.name}")
+    if study.deferred:
+        first, why = next(iter(study.deferred.items()))
+        print(f"deferred {len(study.deferred)} cells for a later run (deadline={cfg.deadline}), e.g. {first}: {why}")
     return {"experiment": str(cfg.experiment.name), "task": str(cfg.task), "cells": len(cells),
-            "skipped": dict(study.skipped), "busy": [c.name for c in pending], "seconds": time.perf_counter() - t0}
+            "skipped": dict(study.skipped), "busy": [c.name for c in pending], "deferred": dict(study.deferred),
+            "seconds": time.perf_counter() - t0}

@@ -18,15 +18,14 @@ from __future__ import annotations
 
 import json
 import time
-from datetime import datetime
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments.runs import CellLock, print_dry_run
+from torchrl_uap.experiments.runs import CellLock, print_dry_run, seconds_left
 
-__all__ = ["TrainJob", "training_jobs", "run_training", "expected_seconds", "seconds_left"]
+__all__ = ["TrainJob", "training_jobs", "run_training", "expected_seconds"]
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
@@ -127,18 +126,6 @@ def expected_seconds(job_cfg: DictConfig, fallback_minutes: float | None = None)
     if per_epoch:
         return sum(per_epoch) / len(per_epoch) * left
     return None if fallback_minutes is None else 60.0 * float(fallback_minutes) * left / int(job_cfg.epochs)
-
-
-def seconds_left(deadline) -> float | None:
-    """Seconds until ``deadline`` (an ISO 8601 time; without a zone, this machine's), ``None`` for none."""
-    if deadline in (None, ""):
-        return None
-    try:
-        when = datetime.fromisoformat(str(deadline))
-    except ValueError:
-        raise ConfigError(f"deadline={deadline!r} is not an ISO 8601 time: use e.g. deadline=2026-12-15T06:20:00+00:00 "
-                          "(`date -Iseconds -d '+150 min'` prints one) or deadline=null.") from None
-    return when.timestamp() - time.time()
 
 
 def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
