@@ -359,6 +359,7 @@ class _Study:
         try:
             if self.done(cell):
                 return "done"
+            self.inputs(cell)  # a checkpoint not trained yet: skipped (below), not deferred
             why = self.deferral(cell)
             if why is not None:
                 self.deferred[cell.name] = why
@@ -434,7 +435,7 @@ def run_study(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
         print(f"left to another worker: {cell.name}")
     if study.deferred:
         first, why = next(iter(study.deferred.items()))
-        print(f"deferred {len(study.deferred)} cells for a later run (deadline={cfg.deadline}), e.g. {first}: {why}")
+        print(f"deferred {len(study.deferred)} cells for a later run (deadline={cfg.get('deadline')}), e.g. {first}: {why}")
     return {"experiment": str(cfg.experiment.name), "task": str(cfg.task), "cells": len(cells),
             "skipped": dict(study.skipped), "busy": [c.name for c in pending], "deferred": dict(study.deferred),
             "seconds": time.perf_counter() - t0}
