@@ -569,7 +569,7 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
     if archive is not None:
         where = Path(archive)
         where = where.relative_to(out) if where.is_relative_to(out) else where
-        header[-1:] = ["", f"Its results (every cell's episodes, the manifests, the UAPs, the checkpoints' training records) "
+        header[-1:] = ["", f"Its results (every cell's episodes, the manifests, the UAPs, the checkpoints and their training records) "
                        f"are archived in [`{where}`]({where}): render the tables and plots from them alone with "
                        f"`python -m torchrl_uap.experiments.report root={archive} out_dir=<dir>` (the videos need "
                        "the episode images, which are not archived).", ""]
