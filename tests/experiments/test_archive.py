@@ -28,7 +28,8 @@ def _fake_study(tmp_path, monkeypatch):
     (run / "best" / "config.json").write_text(json.dumps({"algorithm": "bc", "meta": {"data": "demos.hdf5",
                                                                                  "epoch": 55}}))
     (run / "summary.json").write_text(json.dumps({"epochs": 60, "best_val_success": 1.0, "machine": "CPU A", "history": [
-        {"epoch": 1, "seconds": 1800.0}, {"epoch": 2, "seconds": 900.0}]}))
+        {"epoch": 1, "seconds": 1800.0, "val_success": 0.5},
+        {"epoch": 2, "seconds": 900.0, "val_success": 1.0, "val_seconds": 360.0}]}))
     cfg = compose("run", ["experiment=whitebox", "root=study", "algorithms=[bc]", "train_seeds=[0]",
                           "experiment.episodes=3", "profile.horizon=4"])
     cells = plan(cfg)
@@ -91,7 +92,8 @@ def test_an_archive_renders_the_same_tables_and_restores_the_cells_losslessly(tm
     assert "| Vanilla BC | 0.67 | 0.33 | 0.33 |" in _tables(readme)  # one seed: no std
     assert "Computed on: CPU A (2 cells); CPU B (1 cells)." in readme.read_text()
     assert "- trained on: CPU A (1 checkpoints)" in _tables(readme)
-    assert "## Checkpoints — lift" in _tables(readme) and "| Vanilla BC | 0 | 60 | 55 | 1.00 | 0.75 h |" in _tables(readme)
+    assert "## Checkpoints — lift" in _tables(readme) and ("| Vanilla BC | 0 | 60 | 55 | 1.00 | 0.75 h "
+                                                            "| ≥ 0.10 h (1 of 2 timed) |") in _tables(readme)
     # the study's directory is lost: restore brings back every cell, byte-equal, and the runner counts them done
     originals = {c.name: TensorDict.load_memmap(study.path(c)).to_dict() for c in cells}
     shutil.rmtree(tmp_path / "study")

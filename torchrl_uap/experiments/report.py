@@ -524,15 +524,29 @@ def _checkpoints(root: Path, tasks: list[str], policies: Path) -> list[str]:
                     machines.append(done.get("machine"))
                     rows.append((algos.index(algo), int(seed),
                                  f"| {_display(algo)} | {seed} | {done['epochs']} | {kept.get('epoch', '–')} "
-                                 f"| {float(done['best_val_success']):.2f} | {seconds / 3600:.2f} h |"))
+                                 f"| {float(done['best_val_success']):.2f} | {seconds / 3600:.2f} h "
+                                 f"| {_validation_time(done['history'])} |"))
         if rows:
             lines += [f"## Checkpoints — {t}", "", "| BC policy | seed | epochs | kept epoch | its validation success "
-                      "| training epochs' time |", "|---|---|---|---|---|---|", *[r for *_, r in sorted(rows)], "",
+                      "| training epochs' time | validation time |", "|---|---|---|---|---|---|---|",
+                      *[r for *_, r in sorted(rows)], "",
                       "- finished training runs (`experiment=train`, the profile's recipe); the kept epoch is the one "
-                      "with the best closed-loop success on the validation seeds (later epochs win ties); the time "
-                      "sums the training epochs' seconds, validation episodes not counted",
+                      "with the best closed-loop success on the validation seeds (later epochs win ties); the "
+                      "training time sums the epochs' seconds, the validation time the closed-loop validations' "
+                      "(≥ where some validations were run before their time was recorded)",
                       f"- trained on: {_machines(machines, 'checkpoints')}", ""]
     return lines
+
+
+def _validation_time(history: list[dict]) -> str:
+    """The closed-loop validations' seconds of a training history, as hours; ``≥`` and the count where some
+    validated epochs carry no time (runs trained before ``val_seconds`` was recorded), ``–`` where none do."""
+    validated = [h for h in history if "val_success" in h]
+    timed = [float(h["val_seconds"]) for h in validated if "val_seconds" in h]
+    if not timed:
+        return "–"
+    hours = f"{sum(timed) / 3600:.2f} h"
+    return hours if len(timed) == len(validated) else f"≥ {hours} ({len(timed)} of {len(validated)} timed)"
 
 
 def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
