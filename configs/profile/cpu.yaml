@@ -17,3 +17,10 @@ train_minutes:             # wall minutes per checkpoint (validation included, a
   ibc: 50
   dp: 60
   vqbet: 25
+craft_minutes:             # wall minutes per new UAP (crafting + selection, another lane beside it; sessions 5–9):
+                           #   what deadline=… goes by until a UAP of the algorithm has been crafted here
+  bc: 8
+  lstm_gmm: 13
+  ibc: 20
+  dp: 22
+  vqbet: 19

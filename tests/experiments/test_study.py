@@ -59,6 +59,8 @@ def test_a_run_on_a_subset_adds_to_the_manifest_other_settings_replace_it(tmp_pa
     assert m["algorithms"] == ["bc", "dp"] and m["train_seeds"] == [0, 1, 2] and len(m["cells"]) == 18
     m = manifest("algorithms=[ibc]", "train_seeds=[3]")
     assert m["algorithms"] == ["bc", "dp", "ibc"] and m["train_seeds"] == [0, 1, 2, 3] and len(m["cells"]) == 21
+    m = manifest("algorithms=[vqbet]", "train_seeds=[3]", "profile.craft_minutes.vqbet=1", "profile.train_minutes=null")
+    assert len(m["cells"]) == 24 and "craft_minutes" not in m["profile"]  # deadline estimates change no result
     m = manifest("algorithms=[dp]", "train_seeds=[0]", "experiment.episodes=7")  # other settings: a new plan
     assert m["algorithms"] == ["dp"] and m["train_seeds"] == [0] and len(m["cells"]) == 3
 
@@ -133,10 +135,14 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     import time
     from datetime import datetime, timezone
 
-    from torchrl_uap.experiments.study import uap_seconds
+    from torchrl_uap.experiments.study import expected_uap_seconds, uap_seconds
 
     spent = uap_seconds(root, "lift", "bc_small_cnn_seed*")
     assert len(spent) == 3 and min(spent) > 0 and uap_seconds(root, "lift", "dp_small_cnn_seed*") == []
+    # the estimate: the algorithm's UAPs so far, else (none yet) the profile's craft_minutes, else none
+    assert expected_uap_seconds(root, "lift", "bc", "small_cnn", 99) == sum(spent) / len(spent)
+    assert expected_uap_seconds(root, "lift", "dp", "small_cnn", 20) == 1200.0
+    assert expected_uap_seconds(root, "lift", "dp", "small_cnn", None) == 0.0
     four = compose("run", study_overrides(root, tiny_demos, "experiment=eps_sweep", "experiment.eps255=[0,4]",
                                           "experiment.train_seeds=[0]"))
     soon = datetime.fromtimestamp(time.time() + sum(spent) / len(spent) / 2, timezone.utc).isoformat()

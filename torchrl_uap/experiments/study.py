@@ -146,20 +146,25 @@ def uap_dir(root: Path, task: str, algo: str, encoder: str, seed: int, eps255: f
     return Path(root) / task / "uaps" / f"{algo}_{encoder}_seed{seed}_eps{eps255:g}"
 
 
+def _results_profile(profile: dict) -> dict:
+    """``profile`` less the keys that only time a run against its deadline (they change no result)."""
+    return {k: v for k, v in profile.items() if k not in ("train_minutes", "craft_minutes")}
+
+
 def _experiment_params(cfg: DictConfig) -> dict:
     extra = cfg.get("policy_overrides") or {}
     overrides = {str(a): policy_overrides(extra.get(a)) for a in cfg.algorithms if extra.get(a)}
     return {"experiment": OmegaConf.to_container(cfg.experiment, resolve=True), "algorithms": list(cfg.algorithms),
-            "train_seeds": list(cfg.train_seeds), "profile": OmegaConf.to_container(cfg.profile, resolve=True),
-            "policy_overrides": overrides}
+            "train_seeds": list(cfg.train_seeds),
+            "profile": _results_profile(OmegaConf.to_container(cfg.profile, resolve=True)), "policy_overrides": overrides}
 
 
 def _merged_manifest(old: dict, new: dict) -> dict:
     """``new`` plus ``old``'s algorithms, seeds and cells when both share their settings; else ``new``."""
     po_old, po_new = old.get("policy_overrides") or {}, new["policy_overrides"]
     common = set(old["algorithms"]) & set(new["algorithms"])
-    if any(old.get(k) != new[k] for k in ("experiment", "profile", "task")) or any(
-            po_old.get(a, {}) != po_new.get(a, {}) for a in common):
+    if (any(old.get(k) != new[k] for k in ("experiment", "task")) or _results_profile(old["profile"]) != new["profile"]
+            or any(po_old.get(a, {}) != po_new.get(a, {}) for a in common)):
         return new
     first, second = sorted((old["algorithms"], new["algorithms"]), key=len, reverse=True)  # a full list's order
     return {**new, "algorithms": first + [a for a in second if a not in first],
@@ -193,6 +198,16 @@ def uap_seconds(root: str | Path, task: str, pattern: str = "*") -> list[float]:
         meta = UAPTransform.load(file).metadata
         out.append(float(meta.get("craft_seconds", 0.0)) + float(meta.get("select_seconds", 0.0)))
     return out
+
+
+def expected_uap_seconds(root: str | Path, task: str, algo: str, encoder: str,
+                         fallback_minutes: float | None = None) -> float:
+    """Seconds a new UAP of ``algo`` is expected to take (crafting + selection): the mean of its UAPs finished
+    so far (any seed and ε), else ``fallback_minutes`` (the profile's ``craft_minutes``), else 0 (start it)."""
+    spent = uap_seconds(root, task, f"{algo}_{encoder}_seed*")
+    if spent:
+        return sum(spent) / len(spent)
+    return 60.0 * float(fallback_minutes or 0.0)
 
 
 class _Study:
@@ -304,8 +319,8 @@ class _Study:
         if left <= 0:
             return f"the deadline {deadline} has passed"
         if cell.uses_uap and not self.uap_file(cell).exists():
-            spent = uap_seconds(self.root, cell.task, f"{cell.attacker}_{self.encoder}_seed*")
-            need = sum(spent) / len(spent) if spent else 0.0
+            fallback = (self.cfg.profile.get("craft_minutes") or {}).get(cell.attacker)
+            need = expected_uap_seconds(self.root, cell.task, cell.attacker, self.encoder, fallback)
             if need > left:
                 return f"its UAP would take ~{need / 60:.0f} min to craft, {left / 60:.0f} min are left before {deadline}"
         return None
