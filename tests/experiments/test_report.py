@@ -28,10 +28,10 @@ def test_claims_judge_complete_entries_and_name_their_numbers():
     assert "(a) white-box UAPs collapse BC, LSTM-GMM, DP, VQ-BeT (UAP ≤ half of clean): supported — " \
            "Vanilla BC 1.00→0.00, DP 0.90→0.30" in text
     assert "(b) random noise of the same ε hurts far less (its drop ≤ half the UAP's): supported" in text
-    # DP's grey-box 0.50 is beaten by BC's black-box 0.40: not supported, and the line says where
-    assert ("(c) grey-box is the strongest transfer (diagonal ≤ every black-box entry of its column): not supported"
-            " — Vanilla BC grey-box 0.20 vs black-box ≥ 0.60 (DP), DP grey-box 0.50 vs black-box ≥ 0.40 "
-            "(Vanilla BC)") in text
+    # DP's grey-box 0.50 is beaten by BC's black-box 0.40: not supported, and the line says which column held
+    assert ("(c) grey-box is the strongest transfer (diagonal ≤ every black-box entry of its column): not supported,"
+            " holds in 1 of 2 columns — Vanilla BC grey-box 0.20 ≤ black-box 0.60 (DP), DP grey-box 0.50 > "
+            "black-box 0.40 (Vanilla BC)") in text
     # black-box pairs losing ≥ 0.1 against clean: dp→bc (1.0→0.6), bc→dp (0.9→0.4); not ibc→bc, ibc→dp
     assert "(d) black-box UAPs transfer" in text and ": supported — 2 of 4 pairs;" in text
     assert "(e) IBC looks robust (smallest relative white-box drop of all algorithms): supported" in text

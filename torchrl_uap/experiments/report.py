@@ -376,11 +376,13 @@ def _claims(tasks: list[str], wb: dict, tr: dict, sw: dict | None = None) -> lis
         # per target column: its grey-box entry against the black-box attacker that hurt it most
         strongest = {tgt: min(((v, att) for (att, tt), v in x.items() if tt == tgt and att not in (*not_black, tgt)))
                      for tgt in c_cols}
-        c_ok = all(x[(tgt, tgt)] <= strongest[tgt][0] for tgt in c_cols) if c_cols else None
+        held = {tgt: x[(tgt, tgt)] <= strongest[tgt][0] for tgt in c_cols}
+        c_ok = all(held.values()) if c_cols else None
         lines.append(f"- ({t}) (c) grey-box is the strongest transfer (diagonal ≤ every black-box entry of its "
-                     f"column): {_verdict(c_ok)}" + _numbers(
-                         f"{_display(tgt)} grey-box {x[(tgt, tgt)]:.2f} vs black-box ≥ {v:.2f} ({_display(att)})"
-                         for tgt, (v, att) in strongest.items()))
+                     f"column): {_verdict(c_ok)}" + (f", holds in {sum(held.values())} of {len(held)} columns"
+                                                     if held else "") + _numbers(
+                         f"{_display(tgt)} grey-box {x[(tgt, tgt)]:.2f} {'≤' if held[tgt] else '>'} black-box "
+                         f"{v:.2f} ({_display(att)})" for tgt, (v, att) in strongest.items()))
         black = [(att, tgt) for att, tgt in x if att not in (*not_black, tgt)]
         # against clean success on the same test seeds where stored, else the white-box clean entry
         reference = {tgt: x.get(("clean", tgt), g.get((tgt, "clean"))) for tgt in targets}
