@@ -75,7 +75,7 @@ def test_a_dead_workers_claim_is_taken_over(tmp_path):
 
 
 @pytest.mark.slow
-def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_demos, tmp_path, monkeypatch):
+def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_demos, tmp_path, monkeypatch, capsys):
     from omegaconf import OmegaConf
 
     from torchrl_uap.experiments.report import write_report
@@ -185,6 +185,17 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     assert proc.stdout.count('"experiment": "whitebox"') == 1 and proc.stdout.count('"experiment": "transfer"') == 1
     after2 = {n: (cells / n / "COMPLETE").stat().st_mtime_ns for n in names}
     assert after2 == after
+    # a cell another worker finished between this worker's check and its claim: found done under the claim
+    from torchrl_uap.experiments.study import _Study
+
+    late = _Study(wb)
+    real_done, checks = late.done, []
+    monkeypatch.setattr(late, "done", lambda c: bool(checks.append(c)) or (len(checks) > 1 and real_done(c)))
+    monkeypatch.setattr(late, "policy", lambda *a: pytest.fail("loaded the policy of a finished cell"))
+    capsys.readouterr()
+    assert [late.run(c) for c in plan(wb)[:1]] == ["done"] and len(checks) == 2
+    assert '{"cell": ' not in capsys.readouterr().out
+    late.close()
     # other attack settings: the stored UAPs are refused (named), not silently reused; clean/random cells stay done
     other = run_study(compose("run", study_overrides(root, tiny_demos, "experiment=whitebox", "attack.epochs=2")))
     assert sorted(other["skipped"]) == ["bc_seed0__bc_seed0__eps16_n2_h4", "bc_seed1__bc_seed1__eps16_n2_h4"]

@@ -388,6 +388,8 @@ class _Study:
         with CellLock(path) as mine:
             if not mine:
                 return "busy"
+            if self.done(cell):  # another worker finished it between the check above and this claim
+                return "done"
             policy = self.policy(ckpt, cell.target)
             cams = [("pixels", c) for c in policy.config.cameras]
             if cell.attacker == "clean":
