@@ -24,3 +24,9 @@ craft_minutes:             # wall minutes per new UAP (crafting + selection, ano
   ibc: 20
   dp: 22
   vqbet: 19
+task_cost:                 # what the two fallbacks above (measured on Lift) are multiplied by on another task, until a
+                           #   run / UAP of the algorithm has finished there: its demos' samples per epoch against
+                           #   Lift's (docs/results/datasets.md; 200 scripted demos each)
+  lift: 1.0
+  can: 3.4
+  square: 4.5

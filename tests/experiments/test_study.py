@@ -135,7 +135,10 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     import time
     from datetime import datetime, timezone
 
+    from torchrl_uap.experiments.runs import fallback_minutes
     from torchrl_uap.experiments.study import expected_uap_seconds, uap_seconds
+
+    four_profile = {"craft_minutes": {"dp": 20}, "task_cost": {"lift": 1.0, "can": 3.4}}  # none for lift2: 1
 
     spent = uap_seconds(root, "lift", "bc_small_cnn_seed*")
     assert len(spent) == 3 and min(spent) > 0 and uap_seconds(root, "lift", "dp_small_cnn_seed*") == []
@@ -143,6 +146,8 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     assert expected_uap_seconds(root, "lift", "bc", "small_cnn", 99) == sum(spent) / len(spent)
     assert expected_uap_seconds(root, "lift", "dp", "small_cnn", 20) == 1200.0
     assert expected_uap_seconds(root, "lift", "dp", "small_cnn", None) == 0.0
+    assert [fallback_minutes(four_profile, "craft_minutes", t, "dp") for t in ("lift", "can", "lift2")] == [20, 68, 20]
+    assert fallback_minutes(four_profile, "train_minutes", "can", "dp") is None
     four = compose("run", study_overrides(root, tiny_demos, "experiment=eps_sweep", "experiment.eps255=[0,4]",
                                           "experiment.train_seeds=[0]"))
     soon = datetime.fromtimestamp(time.time() + sum(spent) / len(spent) / 2, timezone.utc).isoformat()
@@ -299,6 +304,13 @@ def test_a_deadline_defers_the_training_jobs_its_algorithms_finished_runs_say_wo
                                                                                              "lift_vqbet_seed0"]
     with pytest.raises(ConfigError, match="deadline='tonight' is not an ISO 8601 time: use e.g."):
         train_jobs.run_training(OmegaConf.merge(cfg, {"deadline": "tonight"}))
+    # another task, no run of the algorithm there yet: the Lift minutes times the profile's task_cost for it
+    twenty = datetime.fromtimestamp(time.time() + 1200, timezone.utc).isoformat()
+    for task, deferred in (("lift", []), ("can", ["can_vqbet_seed0"]), ("square", ["square_vqbet_seed0"])):
+        one = compose("run", ["experiment=train", f"task={task}", "algorithms=[vqbet]", "train_seeds=[0]",
+                              "profile.train_minutes.vqbet=10", f"deadline={twenty}"])
+        assert train_jobs.run_training(one)["deferred"] == deferred, task  # 10 min, 34 min, 45 min
+    assert trained[-1].endswith("lift_vqbet_small_cnn_seed0")
 
 
 def test_inference_overrides_are_part_of_a_cells_identity():

@@ -15,7 +15,8 @@ from pathlib import Path
 from torchrl_uap.errors import ConfigError
 
 __all__ = ["claim_run_dir", "changed_settings", "cached_results", "is_complete", "find_checkpoint", "file_digest",
-           "CellLock", "policy_overrides", "print_dry_run", "resolve_device", "seconds_left", "training_in_progress"]
+           "CellLock", "fallback_minutes", "policy_overrides", "print_dry_run", "resolve_device", "seconds_left",
+           "training_in_progress"]
 
 
 def claim_run_dir(cfg_file: Path, settings: dict, *, resuming: bool, ignore: tuple[str, ...], what: str) -> None:
@@ -74,6 +75,15 @@ def seconds_left(deadline) -> float | None:
         raise ConfigError(f"deadline={deadline!r} is not an ISO 8601 time: use e.g. deadline=2026-12-15T06:20:00+00:00 "
                           "(`date -Iseconds -d '+150 min'` prints one) or deadline=null.") from None
     return when.timestamp() - time.time()
+
+
+def fallback_minutes(profile, key: str, task: str, algo: str) -> float | None:
+    """The profile's deadline estimate ``profile[key][algo]`` (minutes, measured on Lift: ``train_minutes`` or
+    ``craft_minutes``) times its ``task_cost[task]`` (1 where it names none); ``None`` where it has no such entry."""
+    minutes = (profile.get(key) or {}).get(algo)
+    if minutes is None:
+        return None
+    return float(minutes) * float((profile.get("task_cost") or {}).get(task, 1.0))
 
 
 def find_checkpoint(task: str, policy: str, encoder: str, seed: int, checkpoint: str | None = None) -> Path:

@@ -28,9 +28,9 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments.runs import (CellLock, cached_results, changed_settings, claim_run_dir, file_digest,
-                                         find_checkpoint, is_complete, policy_overrides, print_dry_run, resolve_device,
-                                         seconds_left, training_in_progress)
+from torchrl_uap.experiments.runs import (CellLock, cached_results, changed_settings, claim_run_dir, fallback_minutes,
+                                         file_digest, find_checkpoint, is_complete, policy_overrides, print_dry_run,
+                                         resolve_device, seconds_left, training_in_progress)
 
 __all__ = ["Cell", "plan", "run_study", "uap_dir", "uap_seconds", "EXPERIMENTS"]
 
@@ -148,7 +148,7 @@ def uap_dir(root: Path, task: str, algo: str, encoder: str, seed: int, eps255: f
 
 def _results_profile(profile: dict) -> dict:
     """``profile`` less the keys that only time a run against its deadline (they change no result)."""
-    return {k: v for k, v in profile.items() if k not in ("train_minutes", "craft_minutes")}
+    return {k: v for k, v in profile.items() if k not in ("train_minutes", "craft_minutes", "task_cost")}
 
 
 def _experiment_params(cfg: DictConfig) -> dict:
@@ -203,7 +203,8 @@ def uap_seconds(root: str | Path, task: str, pattern: str = "*") -> list[float]:
 def expected_uap_seconds(root: str | Path, task: str, algo: str, encoder: str,
                          fallback_minutes: float | None = None) -> float:
     """Seconds a new UAP of ``algo`` is expected to take (crafting + selection): the mean of its UAPs finished
-    so far (any seed and ε), else ``fallback_minutes`` (the profile's ``craft_minutes``), else 0 (start it)."""
+    so far (any seed and ε), else ``fallback_minutes`` (the profile's ``craft_minutes`` for the task:
+    :func:`~torchrl_uap.experiments.runs.fallback_minutes`), else 0 (start it)."""
     spent = uap_seconds(root, task, f"{algo}_{encoder}_seed*")
     if spent:
         return sum(spent) / len(spent)
@@ -319,7 +320,7 @@ class _Study:
         if left <= 0:
             return f"the deadline {deadline} has passed"
         if cell.uses_uap and not self.uap_file(cell).exists():
-            fallback = (self.cfg.profile.get("craft_minutes") or {}).get(cell.attacker)
+            fallback = fallback_minutes(self.cfg.profile, "craft_minutes", cell.task, cell.attacker)
             need = expected_uap_seconds(self.root, cell.task, cell.attacker, self.encoder, fallback)
             if need > left:
                 return f"its UAP would take ~{need / 60:.0f} min to craft, {left / 60:.0f} min are left before {deadline}"

@@ -23,7 +23,7 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments.runs import CellLock, print_dry_run, seconds_left
+from torchrl_uap.experiments.runs import CellLock, fallback_minutes, print_dry_run, seconds_left
 
 __all__ = ["TrainJob", "training_jobs", "run_training", "expected_seconds"]
 
@@ -109,7 +109,7 @@ def _run_seconds(summary: dict) -> float:
 def expected_seconds(job_cfg: DictConfig, fallback_minutes: float | None = None) -> float | None:
     """Seconds the ``train_policy`` run ``job_cfg`` still needs: the mean time per epoch of the finished runs of
     the same task, algorithm and encoder beside it (other seeds) times the epochs it has left. With no such run,
-    ``fallback_minutes`` for a whole run (the profile's ``train_minutes``) scaled to the epochs left, else
+    ``fallback_minutes`` for a whole run (the profile's ``train_minutes`` for the task) scaled to the epochs left, else
     ``None`` (nothing to go by)."""
     run_dir = Path(job_cfg.run_dir)
     prefix = run_dir.name.rsplit("_seed", 1)[0]
@@ -149,7 +149,7 @@ def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
             if TrainJob.finished(job_cfg):
                 continue
             left = seconds_left(cfg.get("deadline"))
-            need = expected_seconds(job_cfg, (cfg.profile.get("train_minutes") or {}).get(job.algo))
+            need = expected_seconds(job_cfg, fallback_minutes(cfg.profile, "train_minutes", str(cfg.task), job.algo))
             if left is not None and need is not None and need > left:
                 print(f"{job.name}: expected to take {need / 60:.0f} min, {max(left, 0) / 60:.0f} min left before the "
                       f"deadline {cfg.deadline}: not started")
