@@ -1,8 +1,13 @@
-# What fits this 2-core CPU machine: small CNN encoders at 84 px, 200-step episodes (experts need ~57 / 150 / 230).
+# What fits this 2-core CPU machine: small CNN encoders at 84 px, 200 / 300 / 400-step episodes on Lift / Can / Square.
 name: cpu
 encoder: small_cnn
 image_size: 84
-horizon: 200
+horizon: ${oc.select:profile.task_horizon.${task},200}   # steps per episode: the task's below
+task_horizon:              # ~2× the scripted demos' mean length and ≥ 1.2× the longest (Lift 42 / 55 steps, Can 145 /
+                           #   252, Square 192 mean): a policy as slow as the slowest demo can still succeed
+  lift: 200
+  can: 300
+  square: 400
 device: cpu                # networks on the CPU (auto/cuda: see profile/paper.yaml)
 train:                     # experiment=train: train_policy overrides per algorithm (docs/results/lift_*.md)
   bc: [epochs=60, batch_size=64, eval.every=5, eval.episodes=10]

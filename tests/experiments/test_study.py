@@ -12,6 +12,7 @@ import pytest
 from tests.conftest import SIZE
 from tests.experiments.conftest import REPO, compose, tiny_policy_overrides
 from torchrl_uap.errors import ConfigError
+from torchrl_uap.experiments import train_jobs
 from torchrl_uap.experiments.runs import CellLock
 from torchrl_uap.experiments.study import plan, run_study
 
@@ -44,6 +45,15 @@ def test_plans_of_whitebox_and_sweep():
     assert [c.eps255 for c in sweep] == [0, 1, 2, 4, 8, 16, 32] and sweep[0].kind == "clean"
     with pytest.raises(ConfigError, match="train_seeds is empty"):
         plan(compose("run", ["train_seeds=[]"]))
+
+
+def test_the_cpu_profiles_horizon_is_the_tasks_unless_overridden():
+    one = ["experiment=whitebox", "algorithms=[bc]", "train_seeds=[0]"]
+    horizons = {t: {c.horizon for c in plan(compose("run", [*one, f"task={t}"]))} for t in ("lift", "can", "square")}
+    assert horizons == {"lift": {200}, "can": {300}, "square": {400}}
+    assert {c.horizon for c in plan(compose("run", [*one, "task=can", "profile.horizon=250"]))} == {250}
+    job = train_jobs.TrainJob(compose("run", ["experiment=train", "task=can"]), "vqbet", 0)  # validation too
+    assert "eval.horizon=300" in job.overrides
 
 
 def test_a_run_on_a_subset_adds_to_the_manifest_other_settings_replace_it(tmp_path):
@@ -240,8 +250,6 @@ def test_training_jobs_take_the_profiles_recipe_and_name_a_missing_one():
 def test_a_training_job_another_process_holds_is_retried_not_doubled(tiny_demos, tmp_path, monkeypatch):
     from omegaconf import OmegaConf
 
-    from torchrl_uap.experiments import train_jobs
-
     monkeypatch.chdir(tmp_path)
     recipe = [o for o in tiny_policy_overrides(tiny_demos, "-", epochs=1)
               if not o.startswith(("policy=", "run_dir=", "image_size=", "progress="))]
@@ -271,8 +279,6 @@ def test_a_deadline_defers_the_training_jobs_its_algorithms_finished_runs_say_wo
     from datetime import datetime, timezone
 
     from omegaconf import OmegaConf
-
-    from torchrl_uap.experiments import train_jobs
 
     monkeypatch.chdir(tmp_path)
     cfg = compose("run", ["experiment=train", "algorithms=[bc,vqbet]", "train_seeds=[0]"])

@@ -147,8 +147,9 @@ def uap_dir(root: Path, task: str, algo: str, encoder: str, seed: int, eps255: f
 
 
 def _results_profile(profile: dict) -> dict:
-    """``profile`` less the keys that only time a run against its deadline (they change no result)."""
-    return {k: v for k, v in profile.items() if k not in ("train_minutes", "craft_minutes", "task_cost")}
+    """``profile`` less the keys that only time a run against its deadline (they change no result) and the
+    per-task horizons (the resolved ``horizon`` is what a result depends on)."""
+    return {k: v for k, v in profile.items() if k not in ("train_minutes", "craft_minutes", "task_cost", "task_horizon")}
 
 
 def _experiment_params(cfg: DictConfig) -> dict:
