@@ -12,7 +12,7 @@ archive: ${out_dir}/archive   # the rendered results, exported for git (null: no
 
 hydra:
   run:
-    dir: ${root}/hydra
+    dir: outputs/report/${now:%Y-%m-%d_%H-%M-%S}   # not under root: rendering from an archive leaves it as it was
   job:
     chdir: false
   output_subdir: null

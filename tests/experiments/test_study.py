@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -181,6 +182,11 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     assert "(a) white-box UAPs collapse BC, LSTM-GMM, DP, VQ-BeT (UAP ≤ half of clean): not measured" in text
     assert "(c) grey-box" in text and "| *clean, same 2 seeds* | *" in text  # paired with the white-box clean cells
     assert "(lift) not judged yet, entries incomplete: Vanilla BC" in text  # seed 2 planned, not run
+    # how each of Table I's UAPs was crafted (its loss over the attack epochs, the kept snapshot) beside its effect
+    crafted = re.findall(r"^\| Vanilla BC \| (\d) \| (\S+) → (\S+) \| ([+-]\d+)% \| \d+ \(\d\.\d\d\) \| \d+ min "
+                         r"\| (\d\.\d\d) → (\d\.\d\d) \|$", text, re.M)
+    assert [row[0] for row in crafted] == ["0", "1"]  # seed 2's UAP not crafted: no row
+    assert all(abs(100 * (float(b) - float(a)) / abs(float(a)) - int(rise)) <= 1 for _, a, b, rise, *_ in crafted)
     assert (tmp_path / "report" / "transfer_lift.png").stat().st_size > 1000
     videos = list((tmp_path / "report" / "videos").iterdir())
     assert [v.name for v in videos] == ["lift_bc_seed0_eps16.webp"]  # Table I's ε, not one per sweep point

@@ -187,6 +187,46 @@ def _whitebox(root: Path, tasks: list[str], cells: dict) -> tuple[list[str], dic
     return lines, stats
 
 
+def _uap_rows(root: Path, tasks: list[str], cells: dict) -> list[str]:
+    """Per task, how each of Table I's UAPs was crafted — its attack loss over Algorithm 1's epochs, the kept
+    snapshot and its validation success, the time — beside what it did (clean → UAP on the test seeds): a UAP
+    whose loss barely rose is a weak attack, which its cell alone cannot tell from a robust policy."""
+    from torchrl_uap.experiments.study import uap_dir
+    from torchrl_uap.transforms import UAPTransform
+
+    lines = []
+    for t in tasks:
+        m = _manifest(root, t, "whitebox")
+        if not m:
+            continue
+        e, n, h = float(m["experiment"]["eps255"]), int(m["experiment"]["episodes"]), int(m["profile"]["horizon"])
+        rows = []
+        for a in m["algorithms"]:
+            for s in m["train_seeds"]:
+                file = uap_dir(root, t, a, m["profile"]["encoder"], s, e) / "uap.safetensors"
+                if not file.exists():
+                    continue
+                meta = UAPTransform.load(file).metadata
+                losses = [float(r["loss"]) for r in meta.get("history") or []]
+                rise = f"{(losses[-1] - losses[0]) / abs(losses[0]):+.0%}" if losses and losses[0] else "–"
+                trend = f"{losses[0]:.4g} → {losses[-1]:.4g}" if losses else "–"
+                kept = meta.get("epoch", "–")
+                val = (meta.get("val_success") or {}).get(str(kept))
+                minutes = (float(meta.get("craft_seconds", 0.0)) + float(meta.get("select_seconds", 0.0))) / 60
+                clean, uap = (cells[t].get(k) for k in (("clean", None, a, s, 0.0, n, h), (a, s, a, s, e, n, h)))
+                effect = " → ".join("–" if c is None else f"{c['success']:.2f}" for c in (clean, uap))
+                rows.append(f"| {_display(a)} | {s} | {trend} | {rise} | {kept}"
+                            f"{'' if val is None else f' ({float(val):.2f})'} | {minutes:.0f} min | {effect} |")
+        if rows:
+            lines += [f"### How Table I's UAPs were crafted — {t}", "",
+                      "| BC policy | seed | attack loss, first → last epoch | its rise | kept epoch (validation success) "
+                      "| crafting + selection | clean → UAP |", "|---|---|---|---|---|---|---|", *rows, "",
+                      f"- {t}: ε = {e:g}/255; the loss is the algorithm's attack loss over Algorithm 1's epochs (each "
+                      "UAP's `history`), its rise (last − first) / |first|; the kept epoch is the snapshot with the "
+                      "lowest success on the validation seeds; clean → UAP: that policy seed's Table I cells", ""]
+    return lines
+
+
 # ---------------------------------------------------------------------------- Fig. 2
 def _sweep(root: Path, tasks: list[str], cells: dict, out: Path) -> tuple[list[str], dict]:
     lines, stats = [], {}
@@ -589,7 +629,7 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
                        f"are archived in [`{where}`]({where}): render the tables and plots from them alone with "
                        f"`python -m torchrl_uap.experiments.report root={archive} out_dir=<dir>` (the videos need "
                        "the episode images, which are not archived).", ""]
-    text = "\n".join(header + wb_lines + sw_lines + tr_lines + _claims(tasks, wb, tr, sw)
+    text = "\n".join(header + wb_lines + _uap_rows(root, tasks, cells) + sw_lines + tr_lines + _claims(tasks, wb, tr, sw)
                      + _checkpoints(root, tasks, Path(policies)) + media)
     readme = out / "README.md"
     readme.write_text(text)
