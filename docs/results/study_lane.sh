@@ -7,7 +7,7 @@
 #   DEADLINE: start no training job expected to end after it (a session's end on a machine that is not kept:
 #             e.g. DEADLINE=$(date -Iseconds -d '+150 min')); TRAIN_ORDER: the order training jobs are taken in
 #             (the `train` experiment's algorithms; the other experiments keep the study's); STUDY_ARGS: more
-#             overrides for every experiment (e.g. a one-seed pass first, profile.horizon=400 for Square).
+#             overrides for every experiment (e.g. train_seeds=[0]: a one-seed pass first).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 lane=${1:?lane number}; commit=$(git rev-parse --short "${2:-HEAD}")

@@ -146,7 +146,7 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     import time
     from datetime import datetime, timezone
 
-    from torchrl_uap.experiments.runs import fallback_minutes
+    from torchrl_uap.experiments.runs import estimate_minutes
     from torchrl_uap.experiments.study import expected_uap_seconds, uap_seconds
 
     four_profile = {"craft_minutes": {"dp": 20}, "task_cost": {"lift": 1.0, "can": 3.4}}  # none for lift2: 1
@@ -157,8 +157,8 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     assert expected_uap_seconds(root, "lift", "bc", "small_cnn", 99) == sum(spent) / len(spent)
     assert expected_uap_seconds(root, "lift", "dp", "small_cnn", 20) == 1200.0
     assert expected_uap_seconds(root, "lift", "dp", "small_cnn", None) == 0.0
-    assert [fallback_minutes(four_profile, "craft_minutes", t, "dp") for t in ("lift", "can", "lift2")] == [20, 68, 20]
-    assert fallback_minutes(four_profile, "train_minutes", "can", "dp") is None
+    assert [estimate_minutes(four_profile, "craft_minutes", t, "dp") for t in ("lift", "can", "lift2")] == [20, 68, 20]
+    assert estimate_minutes(four_profile, "train_minutes", "can", "dp") is None
     four = compose("run", study_overrides(root, tiny_demos, "experiment=eps_sweep", "experiment.eps255=[0,4]",
                                           "experiment.train_seeds=[0]"))
     soon = datetime.fromtimestamp(time.time() + sum(spent) / len(spent) / 2, timezone.utc).isoformat()

@@ -15,7 +15,7 @@ from pathlib import Path
 from torchrl_uap.errors import ConfigError
 
 __all__ = ["claim_run_dir", "changed_settings", "cached_results", "is_complete", "find_checkpoint", "file_digest",
-           "CellLock", "fallback_minutes", "policy_overrides", "print_dry_run", "resolve_device", "seconds_left",
+           "CellLock", "estimate_minutes", "policy_overrides", "print_dry_run", "resolve_device", "seconds_left",
            "training_in_progress"]
 
 
@@ -77,7 +77,7 @@ def seconds_left(deadline) -> float | None:
     return when.timestamp() - time.time()
 
 
-def fallback_minutes(profile, key: str, task: str, algo: str) -> float | None:
+def estimate_minutes(profile, key: str, task: str, algo: str) -> float | None:
     """The profile's deadline estimate ``profile[key][algo]`` (minutes, measured on Lift: ``train_minutes`` or
     ``craft_minutes``) times its ``task_cost[task]`` (1 where it names none); ``None`` where it has no such entry."""
     minutes = (profile.get(key) or {}).get(algo)

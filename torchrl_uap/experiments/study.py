@@ -28,7 +28,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments.runs import (CellLock, cached_results, changed_settings, claim_run_dir, fallback_minutes,
+from torchrl_uap.experiments.runs import (CellLock, cached_results, changed_settings, claim_run_dir, estimate_minutes,
                                          file_digest, find_checkpoint, is_complete, policy_overrides, print_dry_run,
                                          resolve_device, seconds_left, training_in_progress)
 
@@ -205,7 +205,7 @@ def expected_uap_seconds(root: str | Path, task: str, algo: str, encoder: str,
                          fallback_minutes: float | None = None) -> float:
     """Seconds a new UAP of ``algo`` is expected to take (crafting + selection): the mean of its UAPs finished
     so far (any seed and ε), else ``fallback_minutes`` (the profile's ``craft_minutes`` for the task:
-    :func:`~torchrl_uap.experiments.runs.fallback_minutes`), else 0 (start it)."""
+    :func:`~torchrl_uap.experiments.runs.estimate_minutes`), else 0 (start it)."""
     spent = uap_seconds(root, task, f"{algo}_{encoder}_seed*")
     if spent:
         return sum(spent) / len(spent)
@@ -321,7 +321,7 @@ class _Study:
         if left <= 0:
             return f"the deadline {deadline} has passed"
         if cell.uses_uap and not self.uap_file(cell).exists():
-            fallback = fallback_minutes(self.cfg.profile, "craft_minutes", cell.task, cell.attacker)
+            fallback = estimate_minutes(self.cfg.profile, "craft_minutes", cell.task, cell.attacker)
             need = expected_uap_seconds(self.root, cell.task, cell.attacker, self.encoder, fallback)
             if need > left:
                 return f"its UAP would take ~{need / 60:.0f} min to craft, {left / 60:.0f} min are left before {deadline}"

@@ -23,7 +23,7 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments.runs import CellLock, fallback_minutes, print_dry_run, seconds_left
+from torchrl_uap.experiments.runs import CellLock, estimate_minutes, print_dry_run, seconds_left
 
 __all__ = ["TrainJob", "training_jobs", "run_training", "expected_seconds"]
 
@@ -149,7 +149,7 @@ def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
             if TrainJob.finished(job_cfg):
                 continue
             left = seconds_left(cfg.get("deadline"))
-            need = expected_seconds(job_cfg, fallback_minutes(cfg.profile, "train_minutes", str(cfg.task), job.algo))
+            need = expected_seconds(job_cfg, estimate_minutes(cfg.profile, "train_minutes", str(cfg.task), job.algo))
             if left is not None and need is not None and need > left:
                 print(f"{job.name}: expected to take {need / 60:.0f} min, {max(left, 0) / 60:.0f} min left before the "
                       f"deadline {cfg.deadline}: not started")
