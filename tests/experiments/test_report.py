@@ -91,6 +91,15 @@ def test_a_sweep_point_with_seeds_missing_says_how_many_and_states_no_std_for_on
     assert "| 0.60(0.14) [2/3] |" in text
 
 
+def test_a_table_with_no_cell_run_has_no_figure_and_says_so(tmp_path):
+    from torchrl_uap.experiments.report import _sweep
+
+    assert "![success vs eps](eps_sweep_lift.png)" in _sweep_text(tmp_path, [0])  # drawn: a cell has run
+    lines, _ = _sweep(tmp_path, ["lift"], {"lift": {}}, tmp_path)  # e.g. a task whose checkpoints are training
+    assert "(no cell of this table has run yet: no figure)" in lines and "0/2 cells run" in "\n".join(lines)
+    assert not (tmp_path / "eps_sweep_lift.png").exists()  # the earlier, stale figure is gone too
+
+
 def test_transfer_is_judged_against_clean_success_on_the_same_test_seeds():
     from torchrl_uap.collectors import test_seeds
     from torchrl_uap.experiments.report import _clean_on

@@ -227,6 +227,16 @@ def _uap_rows(root: Path, tasks: list[str], cells: dict) -> list[str]:
     return lines
 
 
+def _figure(png: Path, alt: str, entries: list[_Stat], draw) -> str:
+    """The markdown line of a figure: ``draw()`` it into ``png`` if one of its ``entries`` has a value; else
+    no figure (an old one removed) and a line that says so."""
+    if any(entry.values for entry in entries):
+        draw()
+        return f"![{alt}]({png.name})"
+    png.unlink(missing_ok=True)
+    return "(no cell of this table has run yet: no figure)"
+
+
 # ---------------------------------------------------------------------------- Fig. 2
 def _sweep(root: Path, tasks: list[str], cells: dict, out: Path) -> tuple[list[str], dict]:
     lines, stats = [], {}
@@ -249,13 +259,14 @@ def _sweep(root: Path, tasks: list[str], cells: dict, out: Path) -> tuple[list[s
         for a in m["algorithms"]:
             lines.append(f"| {_display(a)} | " + " | ".join(str(stats[(t, a, e)]) for e in eps) + " |")
         png = out / f"eps_sweep_{t}.png"
-        _plot_sweep(stats, t, m["algorithms"], eps, png, episodes=n)
+        figure = _figure(png, "success vs eps", [stats[(t, a, e)] for a in m["algorithms"] for e in eps],
+                         lambda: _plot_sweep(stats, t, m["algorithms"], eps, png, episodes=n))
         bars = ("one training seed: entries are that seed's success (no std); the plot's error bars are the "
                 f"binomial standard error over its {n} episodes" if len(seeds) == 1
                 else "mean(std) over training seeds, the plot's error bars that std (for an entry with one seed "
                 f"in, the binomial standard error over its {n} episodes); [k/n]: k of n training seeds run so "
                 "far, drawn as open markers")
-        lines += ["", f"![success vs eps]({png.name})", "",
+        lines += ["", figure, "",
                   f"- {t}: UAP crafted per ε; " + ("" if seeds == m["train_seeds"] else f"sweep seeds {seeds}; ")
                   + f"{bars}; " + _setting(m, cells[t], keys), ""]
     return lines, stats
@@ -333,8 +344,10 @@ def _transfer(root: Path, tasks: list[str], cells: dict, out: Path) -> tuple[lis
                 (f"**{stats[(t, att, tgt)]}**" if att == tgt else str(stats[(t, att, tgt)])) for tgt in m["algorithms"])
                 + " |")
         png = out / f"transfer_{t}.png"
-        _plot_heatmap(stats, t, ["clean", *attackers], m["algorithms"], png)
-        lines += ["", f"![transfer heatmap]({png.name})", "",
+        figure = _figure(png, "transfer heatmap", [stats[(t, a, tgt)] for a in ["clean", *attackers]
+                                                   for tgt in m["algorithms"]],
+                         lambda: _plot_heatmap(stats, t, ["clean", *attackers], m["algorithms"], png))
+        lines += ["", figure, "",
                   f"- {t}: ε = {e:g}/255; bold diagonal = grey-box (UAP of seed i on seeds j ≠ i), off-diagonal = "
                   f"black-box (every source seed {sources} on every target seed); mean(std) over pairs; the clean row is "
                   f"each target seed's clean success on the same {n} test seeds (from its stored clean cell), "
