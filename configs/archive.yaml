@@ -10,6 +10,7 @@ tasks: [lift]
 root: runs/study/${profile.name}
 archive: docs/results/study/archive
 policies: runs/policies    # where the study's checkpoints live (archived with their training records)
+carry_mb: 16               # unfinished training runs up to this size (MB) are carried in the archive (training/)
 
 hydra:
   run:

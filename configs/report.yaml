@@ -8,6 +8,7 @@ tasks: [lift]
 root: runs/study/${profile.name}
 out_dir: ${root}/report
 policies: runs/policies    # the study's checkpoints (their training records: the report's checkpoint table)
+carry_mb: 16               # unfinished training runs up to this size (MB) are carried in the archive (training/)
 archive: ${out_dir}/archive   # the rendered results, exported for git (null: none); render from it with root=<archive>
 
 hydra:

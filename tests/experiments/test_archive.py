@@ -97,8 +97,8 @@ def test_an_archive_renders_the_same_tables_and_restores_the_cells_losslessly(tm
     # the study's directory is lost: restore brings back every cell, byte-equal, and the runner counts them done
     originals = {c.name: TensorDict.load_memmap(study.path(c)).to_dict() for c in cells}
     shutil.rmtree(tmp_path / "study")
-    assert restore_archive(tmp_path / "report" / "archive", "lift", "study") == {"policies": 0, "cells": 3, "uaps": 1,
-                                                                                         "stale": 0}
+    assert restore_archive(tmp_path / "report" / "archive", "lift", "study") == {"policies": 0, "training": 0,
+                                                                                         "cells": 3, "uaps": 1, "stale": 0}
     for c in cells:
         restored = TensorDict.load_memmap(study.path(c))
         for key, value in originals[c.name].items():
@@ -108,8 +108,8 @@ def test_an_archive_renders_the_same_tables_and_restores_the_cells_losslessly(tm
         assert restored.get_non_tensor("machine") == originals[c.name]["machine"]
         assert study.done(c), c.name
     # restoring again overwrites nothing
-    assert restore_archive(tmp_path / "report" / "archive", "lift", "study") == {"policies": 0, "cells": 0, "uaps": 0,
-                                                                                         "stale": 0}
+    assert restore_archive(tmp_path / "report" / "archive", "lift", "study") == {"policies": 0, "training": 0,
+                                                                                         "cells": 0, "uaps": 0, "stale": 0}
 
 
 def test_restore_leaves_out_what_another_checkpoint_computed(tmp_path, monkeypatch, capsys):
@@ -120,7 +120,8 @@ def test_restore_leaves_out_what_another_checkpoint_computed(tmp_path, monkeypat
     shutil.rmtree(tmp_path / "study")
     # retrained: other weights under the same name — none of its cells or UAPs is evidence about it
     (tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0" / "best" / "model.safetensors").write_bytes(b"new")
-    assert restore_archive("archive", "lift", "study") == {"policies": 0, "cells": 0, "uaps": 0, "stale": 4}
+    assert restore_archive("archive", "lift", "study") == {"policies": 0, "training": 0, "cells": 0, "uaps": 0,
+                                                            "stale": 4}
     assert not any(study.done(c) for c in cells)
     assert (tmp_path / "study" / "lift" / "manifests" / "whitebox.json").exists()  # the plan itself comes back
     # the new study's first export keeps the old results it does not hold (nothing is deleted), and says so
@@ -146,7 +147,8 @@ def test_a_new_machine_gets_the_checkpoints_back_and_with_them_every_cell(tmp_pa
     # a new machine: only git is left
     shutil.rmtree(tmp_path / "runs")
     shutil.rmtree(tmp_path / "study")
-    assert restore_archive("archive", "lift", "study") == {"policies": 1, "cells": 3, "uaps": 1, "stale": 0}
+    assert restore_archive("archive", "lift", "study") == {"policies": 1, "training": 0, "cells": 3, "uaps": 1,
+                                                            "stale": 0}
     assert {p.relative_to(run): p.read_bytes() for p in run.rglob("*") if p.is_file()} == files
     assert all(study.done(c) for c in cells)
     train = compose("run", ["experiment=train", "algorithms=[bc]", "train_seeds=[0]", "profile.train.bc=['epochs=60']"])
@@ -161,6 +163,72 @@ def test_a_new_machine_gets_the_checkpoints_back_and_with_them_every_cell(tmp_pa
     with pytest.raises(ConfigError, match="does not have the digest .*git checkout"):
         restore_archive("archive", "lift", "study")
     assert not run.exists()
+
+
+def _unfinished_run(run, *, epoch, best_epoch=None):
+    """A ``train_policy`` run stopped after ``epoch`` of 60 epochs, as it stores itself (real training state)."""
+    from torchrl_uap.training_state import save_training_state
+
+    model = torch.nn.Linear(3, 2)
+    optimizer = torch.optim.AdamW(model.parameters())
+    model(torch.ones(1, 3)).sum().backward()
+    optimizer.step()
+    save_training_state(run / "last", model=model, optimizer=optimizer,
+                        info={"epoch": epoch, "best_success": 0.5, "history": [{"epoch": epoch}]})
+    (run / "train_config.json").write_text(json.dumps({"task": "lift", "image_size": 84, "data": "demos.hdf5",
+                                                       "epochs": 60}))
+    if best_epoch is not None:
+        (run / "best").mkdir(exist_ok=True)
+        (run / "best" / "model.safetensors").write_bytes(b"best weights so far")
+        (run / "best" / "config.json").write_text(json.dumps({"meta": {"epoch": best_epoch, "data": "demos.hdf5"}}))
+
+
+def test_an_unfinished_run_is_carried_to_the_next_machine_until_it_finishes(tmp_path, monkeypatch, capsys):
+    from torchrl_uap.experiments.archive import export_archive, restore_archive
+    from torchrl_uap.experiments.runs import file_digest, training_in_progress
+    from torchrl_uap.errors import ConfigError
+
+    cfg, study, cells = _fake_study(tmp_path, monkeypatch)
+    run = tmp_path / "runs" / "policies" / "lift_dp_small_cnn_seed0"
+    _unfinished_run(run, epoch=20, best_epoch=20)
+    files = {p.relative_to(run): p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    export_archive("study", "lift", "archive")
+    record = tmp_path / "archive" / "lift" / "training" / run.name
+    assert not (tmp_path / "archive" / "lift" / "policies" / run.name).exists()  # its best may still change
+    digests = (record / "digest").read_text().splitlines()
+    assert digests[0] == f"{file_digest(run / 'best' / 'model.safetensors')}  best/model.safetensors"
+    assert digests[-1] == f"{file_digest('demos.hdf5')}  demos.hdf5"
+    # a new machine: the run comes back whole and is resumed where it stopped, not begun again
+    shutil.rmtree(tmp_path / "runs")
+    assert restore_archive("archive", "lift", "study")["training"] == 1
+    assert {p.relative_to(run): p.read_bytes() for p in run.rglob("*") if p.is_file()} == files
+    assert training_in_progress(run)
+    assert restore_archive("archive", "lift", "study")["training"] == 0  # a run on disk is never replaced
+    # it goes on; the next export carries the later epoch, or keeps the archived one if the run on disk is behind
+    _unfinished_run(run, epoch=40)
+    export_archive("study", "lift", "archive")
+    assert json.loads((record / "last" / "state.json").read_text())["info"]["epoch"] == 40
+    _unfinished_run(run, epoch=25)
+    export_archive("study", "lift", "archive")
+    assert json.loads((record / "last" / "state.json").read_text())["info"]["epoch"] == 40
+    assert "at epoch 25, behind the archived record of epoch 40, which is kept" in capsys.readouterr().out
+    # too large to carry: said, with the fix; the archived record stays
+    _unfinished_run(run, epoch=50)
+    export_archive("study", "lift", "archive", carry_mb=1e-4)
+    assert "training state 0.0 MB > carry_mb=0.0001: not carried" in capsys.readouterr().out
+    assert json.loads((record / "last" / "state.json").read_text())["info"]["epoch"] == 40
+    # damaged carried state is refused on restore, naming the fix
+    shutil.rmtree(tmp_path / "runs" / "policies" / run.name)
+    (record / "last" / "state.json").write_text("{}")
+    with pytest.raises(ConfigError, match="does not have the digest .*git checkout"):
+        restore_archive("archive", "lift", "study")
+    assert not run.exists()
+    # finished: its checkpoint is archived under policies/, and the carried state is dropped
+    _unfinished_run(run, epoch=60, best_epoch=55)
+    (run / "summary.json").write_text(json.dumps({"epochs": 60, "history": []}))
+    export_archive("study", "lift", "archive")
+    assert (tmp_path / "archive" / "lift" / "policies" / run.name / "model.safetensors").exists()
+    assert not record.exists()
 
 
 def test_bad_archives_and_empty_studies_get_one_line_errors(tmp_path, monkeypatch):
@@ -198,5 +266,5 @@ def test_the_archive_command_exports_and_restores(tmp_path, monkeypatch):
     archive()
     assert len((tmp_path / "saved" / "lift" / "cells.jsonl").read_text().splitlines()) == 3
     shutil.rmtree(tmp_path / "study" / "lift" / "cells")
-    assert '"policies": 0, "cells": 3, "uaps": 0, "stale": 0' in archive("action=restore")  # the UAP was still there
+    assert '"policies": 0, "training": 0, "cells": 3, "uaps": 0, "stale": 0' in archive("action=restore")  # the UAP was still there
     assert all(study.done(c) for c in cells)

@@ -18,14 +18,20 @@ per task, a copy that is small enough for git and has the study root's own layou
   checkpoint (the weights a study evaluates and attacks, :func:`~torchrl_uap.policies.save_policy`), its
   training record (per-epoch seconds and validation success) and the digests of its weights and of the
   demonstrations it was trained on (not the demonstrations themselves: they are made again by
-  ``collect_demos``, and only on the same kind of CPU byte for byte).
+  ``collect_demos``, and only on the same kind of CPU byte for byte);
+* ``<archive>/<task>/training/<name>/{last/,best/,train_config.json,digest}`` — each unfinished training run
+  small enough to carry (``carry_mb``): what :func:`~torchrl_uap.experiments.train_policy.train_policy` resumes
+  from (weights, optimizer, sampler and RNG state after its last epoch, and its best checkpoint so far), so
+  that a run longer than a machine's life goes on, epoch by epoch, on the next one. It is dropped once the
+  run has finished and its checkpoint is archived under ``policies/``.
 
 :func:`~torchrl_uap.experiments.report.write_report` renders from an archive as from a study root
 (``root=docs/results/study/archive``), and exports one beside every report it writes. ``restore``
 puts archived checkpoints back where none is trained (so the study's ``train`` experiment counts them
 done), then cells and UAPs, but only those whose recorded inputs match the checkpoints (and
 perturbations) on disk now, byte for byte: a cell of another checkpoint is not evidence about this one,
-so the runner computes it afresh. Training is byte-reproducible on one machine, not across CPUs (their
+so the runner computes it afresh. Carried training runs come back where no run of that name is, and the
+``train`` experiment resumes them. Training is byte-reproducible on one machine, not across CPUs (their
 simulations and renderings differ in the last bits): a study carried over several machines goes on from
 the archived checkpoints rather than from retrained ones.
 """
@@ -34,6 +40,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import time
 from pathlib import Path
 
 import hydra
@@ -73,12 +80,80 @@ def _cell_record(path: Path) -> dict | None:
     return record
 
 
-def export_archive(root: str | Path, task: str, archive: str | Path, *, policies: str | Path = "runs/policies") -> Path:
+def _epoch(state_dir: Path) -> int:
+    return int(json.loads((state_dir / "state.json").read_text())["info"]["epoch"])
+
+
+def _snapshot_training(run: Path, out: Path, *, tries: int = 5) -> int | None:
+    """Copy what resumes the unfinished run ``run`` (``last/``, ``best/``, ``train_config.json``) into ``out``,
+    consistently although it may be training right now: a copy during which ``last/`` moved on, or whose
+    ``best/`` is of a later epoch than its ``last/``, is taken again. Returns the epoch copied (``None``: no
+    consistent copy in ``tries``)."""
+    for _ in range(tries):
+        try:
+            before = _epoch(run / "last")
+            shutil.rmtree(out, ignore_errors=True)
+            out.mkdir(parents=True)
+            for sub in ("last", "best"):
+                if (run / sub).is_dir():
+                    shutil.copytree(run / sub, out / sub)
+            shutil.copy2(run / "train_config.json", out / "train_config.json")
+            best = out / "best" / "config.json"
+            best_epoch = json.loads(best.read_text())["meta"]["epoch"] if best.exists() else 0
+            if _epoch(run / "last") == before == _epoch(out / "last") and best_epoch <= before:
+                return before
+        except (OSError, ValueError, KeyError):
+            pass  # a file replaced while copied: copy again
+        time.sleep(1.0)
+    shutil.rmtree(out, ignore_errors=True)
+    return None
+
+
+def _write_digests(record: Path, data: str | None, data_digests: dict[str, str]) -> None:
+    """``record/digest``: the digest of every file of the record (weights first) and of the demonstrations."""
+    files = sorted(p for p in record.rglob("*") if p.is_file() and p.name != "digest")
+    files.sort(key=lambda p: p.suffix != ".safetensors")
+    lines = [f"{file_digest(p)}  {p.relative_to(record)}" for p in files]
+    if data and Path(data).exists():
+        data_digests.setdefault(data, file_digest(data))
+        lines.append(f"{data_digests[data]}  {data}")
+    (record / "digest").write_text("\n".join(lines) + "\n")
+
+
+def _carry_training(run: Path, out: Path, old: Path, carry_mb: float, data_digests: dict[str, str]) -> None:
+    """Archive the unfinished run ``run`` as ``out`` (see :func:`export_archive`), unless the previous archive's
+    record ``old`` is further along or the run is larger than ``carry_mb`` (both said in a printed line)."""
+    epoch = _snapshot_training(run, out)
+    if epoch is None:
+        print(f"{run}: no consistent copy of its training state (it kept changing): not carried this time")
+        return
+    old_epoch = _epoch(old / "last") if (old / "last" / "state.json").exists() else -1
+    if old_epoch > epoch:
+        shutil.rmtree(out)
+        print(f"{run}: at epoch {epoch}, behind the archived record of epoch {old_epoch}, which is kept (restore it "
+              "where no run of that name is: python -m torchrl_uap.experiments.archive action=restore)")
+        return
+    size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file()) / 2**20
+    if size > carry_mb:
+        shutil.rmtree(out)
+        print(f"{run}: training state {size:.1f} MB > carry_mb={carry_mb:g}: not carried (it resumes only where "
+              f"runs/ is kept; raise carry_mb to carry it in git)")
+        return
+    from torchrl_uap.data import default_demo_path
+
+    config = json.loads((out / "train_config.json").read_text())
+    data = config.get("data") or str(default_demo_path(config["task"], config["image_size"]))
+    _write_digests(out, data, data_digests)
+
+
+def export_archive(root: str | Path, task: str, archive: str | Path, *, policies: str | Path = "runs/policies",
+                   carry_mb: float = 16.0) -> Path:
     """Write the archive of ``task``'s study under ``root`` into ``archive/<task>``; returns that directory.
 
     What the study root holds replaces its namesakes in the previous archive; what only the previous archive
     holds (cells, UAPs or training records of a study root since lost) is kept, and counted in a printed line,
-    so that an export never deletes results. A study root with nothing stored yet is refused.
+    so that an export never deletes results. Unfinished training runs of at most ``carry_mb`` megabytes are
+    carried (``training/``). A study root with nothing stored yet is refused.
 
     Examples:
         >>> import tempfile, pathlib
@@ -130,9 +205,14 @@ def export_archive(root: str | Path, task: str, archive: str | Path, *, policies
             data_digests.setdefault(data, file_digest(data))
             lines.append(f"{data_digests[data]}  {data}")
         (out / "digest").write_text("\n".join(lines) + "\n")
+    for run in sorted(Path(policies).glob(f"{task}_*")):
+        if (run / "last" / "state.json").exists() and training_in_progress(run):
+            _carry_training(run, tmp / "training" / run.name, dst / "training" / run.name, carry_mb, data_digests)
     kept_entries = 0
-    for sub in ("manifests", "uaps", "policies"):
+    for sub in ("manifests", "uaps", "policies", "training"):
         for old in sorted((dst / sub).glob("*")) if (dst / sub).is_dir() else []:
+            if sub == "training" and (tmp / "policies" / old.name).exists():
+                continue  # finished since: its checkpoint is archived
             if not (tmp / sub / old.name).exists():
                 (tmp / sub).mkdir(parents=True, exist_ok=True)
                 (shutil.copytree if old.is_dir() else shutil.copy2)(old, tmp / sub / old.name)
@@ -185,15 +265,36 @@ def _restore_policy(record: Path, policies: Path) -> bool:
     return True
 
 
+def _restore_training(record: Path, policies: Path) -> bool:
+    """Put the carried training run ``record`` back as ``<policies>/<name>`` unless a run of that name is there;
+    returns whether it did. A file whose digest is not the recorded one is refused, naming the fix."""
+    run = policies / record.name
+    if run.exists():
+        return False
+    digest = record / "digest"
+    lines = [line.split("  ", 1) for line in digest.read_text().splitlines()] if digest.exists() else []
+    recorded = {name: sha for sha, name in lines}
+    for file in sorted(p for p in record.rglob("*") if p.is_file() and p.name != "digest"):
+        if file_digest(file) != recorded.get(str(file.relative_to(record))):
+            raise ConfigError(f"{file} does not have the digest {digest} records: restore the archive from git "
+                              "(git checkout -- <archive>) or export it again.")
+    tmp = run.with_name(run.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    shutil.copytree(record, tmp, ignore=shutil.ignore_patterns("digest"))
+    tmp.rename(run)
+    return True
+
+
 def restore_archive(archive: str | Path, task: str, root: str | Path, *,
                     policies: str | Path = "runs/policies") -> dict[str, int]:
     """Put archived checkpoints, UAPs and cells of ``task`` back: checkpoints under ``policies`` where none of
-    that name exists, then UAPs and cells under ``root`` where their inputs match the files on disk.
+    that name exists, carried training runs where no run of that name is (to be resumed by the ``train``
+    experiment), then UAPs and cells under ``root`` where their inputs match the files on disk.
 
     A UAP comes back when the checkpoint it was crafted on has the weights digest its ``config.json``
     records; a cell when every input file it names (checkpoint weights, UAP) has its recorded digest.
-    Stored checkpoints, cells and UAPs are never overwritten. Returns ``{"policies": n, "cells": n,
-    "uaps": n, "stale": n}`` (stale: left out because their inputs differ or are missing).
+    Stored checkpoints, runs, cells and UAPs are never overwritten. Returns ``{"policies": n, "training": n,
+    "cells": n, "uaps": n, "stale": n}`` (stale: left out because their inputs differ or are missing).
     """
     import torch
     from tensordict import TensorDict
@@ -202,9 +303,11 @@ def restore_archive(archive: str | Path, task: str, root: str | Path, *,
     if not src.is_dir():
         raise ConfigError(f"no archive for {task} under {Path(archive)}: export one first "
                           f"(python -m torchrl_uap.experiments.archive tasks=[{task}]).")
-    counts = {"policies": 0, "cells": 0, "uaps": 0, "stale": 0}
+    counts = {"policies": 0, "training": 0, "cells": 0, "uaps": 0, "stale": 0}
     for record in sorted((src / "policies").glob("*")) if (src / "policies").is_dir() else []:
         counts["policies"] += _restore_policy(record, Path(policies))
+    for record in sorted((src / "training").glob("*")) if (src / "training").is_dir() else []:
+        counts["training"] += _restore_training(record, Path(policies))
     for manifest in sorted((src / "manifests").glob("*.json")):
         if not (dst / "manifests" / manifest.name).exists():
             (dst / "manifests").mkdir(parents=True, exist_ok=True)
@@ -250,7 +353,8 @@ def restore_archive(archive: str | Path, task: str, root: str | Path, *,
 def main(cfg: DictConfig) -> None:
     for task in cfg.tasks:
         if cfg.action == "export":
-            print(export_archive(cfg.root, str(task), cfg.archive, policies=cfg.policies))
+            print(export_archive(cfg.root, str(task), cfg.archive, policies=cfg.policies,
+                                 carry_mb=float(cfg.carry_mb)))
         elif cfg.action == "restore":
             print(json.dumps({"task": str(task), **restore_archive(cfg.archive, str(task), cfg.root,
                                                                     policies=cfg.policies)}))

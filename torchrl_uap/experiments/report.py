@@ -605,10 +605,12 @@ def _validation_time(history: list[dict]) -> str:
 
 
 def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
-                 archive: str | Path | None = None, policies: str | Path = "runs/policies") -> Path:
+                 archive: str | Path | None = None, policies: str | Path = "runs/policies",
+                 carry_mb: float = 16.0) -> Path:
     """Render the study's report for ``tasks`` from ``root`` (a study root or an archive of one) into
     ``out_dir``; returns its README. With ``archive``, the results it renders are first exported there
-    (:func:`~torchrl_uap.experiments.archive.export_archive`), so that a committed report carries its data."""
+    (:func:`~torchrl_uap.experiments.archive.export_archive`, carrying unfinished training runs of at most
+    ``carry_mb`` megabytes), so that a committed report carries its data."""
     from torchrl_uap.experiments.archive import export_archive
     from torchrl_uap.experiments.study import uap_seconds
 
@@ -621,7 +623,7 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
     if archive is not None:
         for t in tasks:
             if (root / t / "manifests").is_dir():
-                export_archive(root, t, archive, policies=policies)
+                export_archive(root, t, archive, policies=policies, carry_mb=carry_mb)
     cells = {t: load_cells(root, t) for t in tasks}
     wb_lines, wb = _whitebox(root, tasks, cells)
     sw_lines, sw = _sweep(root, tasks, cells, out)
@@ -653,7 +655,7 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
 @one_line_errors
 def main(cfg: DictConfig) -> None:
     print(write_report(cfg.root, list(cfg.tasks), cfg.out_dir, archive=cfg.get("archive"),
-                       policies=cfg.get("policies", "runs/policies")))
+                       policies=cfg.get("policies", "runs/policies"), carry_mb=float(cfg.get("carry_mb", 16.0))))
 
 
 if __name__ == "__main__":
