@@ -90,6 +90,7 @@ def test_an_archive_renders_the_same_tables_and_restores_the_cells_losslessly(tm
     from_archive = write_report("report/archive", ["lift"], "report2")
     assert _tables(from_archive) == _tables(readme)
     assert "| Vanilla BC | 0.67 | 0.33 | 0.33 |" in _tables(readme)  # one seed: no std
+    assert "supported — Vanilla BC 0.67→0.33 (LSTM-GMM, DP, VQ-BeT not measured yet)" in readme.read_text()
     assert "Computed on: CPU A (2 cells); CPU B (1 cells)." in readme.read_text()
     assert "- trained on: CPU A (1 checkpoints)" in _tables(readme)
     assert "## Checkpoints — lift" in _tables(readme) and ("| Vanilla BC | 0 | 60 | 55 | 1.00 | 0.75 h "

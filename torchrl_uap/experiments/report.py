@@ -392,6 +392,11 @@ def _numbers(parts) -> str:
     return f" — {', '.join(parts)}" if parts else ""
 
 
+def _unmeasured(ok: bool | None, missing: list[str]) -> str:
+    """What a verdict reached on part of the algorithms leaves out."""
+    return f" ({', '.join(map(_display, missing))} not measured yet)" if ok is not None and missing else ""
+
+
 def _verdict(ok: bool | None) -> str:
     return {True: "supported", False: "not supported", None: "not measured"}[ok]
 
@@ -415,7 +420,9 @@ def _claims(tasks: list[str], wb: dict, tr: dict, sw: dict | None = None) -> lis
         a_ok = all(g[(a, "uap")] <= 0.5 * g[(a, "clean")] for a in collapse) if collapse else None
         lines.append(f"- ({t}) (a) white-box UAPs collapse BC, LSTM-GMM, DP, VQ-BeT (UAP ≤ half of clean): "
                      f"{_verdict(a_ok)}" + _numbers(f"{_display(a)} {g[(a, 'clean')]:.2f}→{g[(a, 'uap')]:.2f}"
-                                                        for a in collapse))
+                                                        for a in collapse)
+                     + _unmeasured(a_ok, [a for a in ("bc", "lstm_gmm", "dp", "vqbet")
+                                          if (a, "clean") not in g or (a, "uap") not in g]))
         hurt = [a for a in both if (a, "random") in g and g[(a, "clean")] - g[(a, "uap")] >= 0.1]
         b_ok = (all(g[(a, "clean")] - g[(a, "random")] <= 0.5 * (g[(a, "clean")] - g[(a, "uap")]) for a in hurt)
                 if hurt else None)
