@@ -113,11 +113,16 @@ def _write_digests(record: Path, data: str | None, data_digests: dict[str, str])
     """``record/digest``: the digest of every file of the record (weights first) and of the demonstrations."""
     files = sorted(p for p in record.rglob("*") if p.is_file() and p.name != "digest")
     files.sort(key=lambda p: p.suffix != ".safetensors")
-    lines = [f"{file_digest(p)}  {p.relative_to(record)}" for p in files]
-    if data and Path(data).exists():
-        data_digests.setdefault(data, file_digest(data))
-        lines.append(f"{data_digests[data]}  {data}")
+    lines = [f"{file_digest(p)}  {p.relative_to(record)}" for p in files] + _data_line(data, data_digests)
     (record / "digest").write_text("\n".join(lines) + "\n")
+
+
+def _data_line(data: str | None, data_digests: dict[str, str]) -> list[str]:
+    """The digest line of the demonstrations ``data`` (each file hashed once per export), if they are here."""
+    if not data or not Path(data).exists():
+        return []
+    data_digests.setdefault(data, file_digest(data))
+    return [f"{data_digests[data]}  {data}"]
 
 
 def _carry_training(run: Path, out: Path, old: Path, carry_mb: float, data_digests: dict[str, str]) -> None:
@@ -201,9 +206,7 @@ def export_archive(root: str | Path, task: str, archive: str | Path, *, policies
         lines = [f"{file_digest(best)}  {best}"]
         config = run / "best" / "config.json"
         data = json.loads(config.read_text()).get("meta", {}).get("data") if config.exists() else None
-        if data and Path(data).exists():  # the demonstrations it was trained on
-            data_digests.setdefault(data, file_digest(data))
-            lines.append(f"{data_digests[data]}  {data}")
+        lines += _data_line(data, data_digests)  # the demonstrations it was trained on
         (out / "digest").write_text("\n".join(lines) + "\n")
     for run in sorted(Path(policies).glob(f"{task}_*")):
         if (run / "last" / "state.json").exists() and training_in_progress(run):
