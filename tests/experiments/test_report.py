@@ -135,3 +135,23 @@ def test_the_sweep_judges_ibc_robustness_by_the_share_of_clean_success_kept():
     only_clean = {k: v for k, v in sweep({"bc": [1.0, 0.4, 0.0], "ibc": [0.5, 0.5, 0.2]}).items() if k[2] == 0.0}
     assert "(largest mean share of clean success kept over ε > 0): not measured" in "\n".join(
         _claims(["lift"], {}, {}, only_clean))  # a sweep of ε = 0 alone has nothing to compare
+
+
+def test_black_box_transfer_is_compared_across_tasks_on_the_pairs_both_measured():
+    def tr(task, pairs):
+        return {(task, att, tgt): _Stat([v] * 6, 6) for (att, tgt), v in pairs.items()}
+
+    wb = {(t, a, "clean"): _Stat([c] * 3, 3) for t in ("lift", "can") for a, c in (("bc", 1.0), ("vqbet", 0.8))}
+    lift = tr("lift", {("bc", "vqbet"): 0.6, ("vqbet", "bc"): 0.5, ("dp", "bc"): 0.0})
+    can = tr("can", {("bc", "vqbet"): 0.4, ("vqbet", "bc"): 0.0})
+    text = "\n".join(_claims(["lift", "can"], wb, {**lift, **can}))
+    # over the two pairs both tasks measured (not lift's dp→bc): lift (0.25 + 0.5) / 2, can (0.5 + 1.0) / 2
+    assert ("(lift → can) (d, harder task) black-box UAPs transfer more on the harder task (mean share of the "
+            "target's clean success lost, over the black-box pairs measured on both): supported — lift 38%, can 75% "
+            "over 2 pairs (Vanilla BC→VQ-BeT, VQ-BeT→Vanilla BC)") in text
+    assert "(lift) (d) black-box UAPs transfer" in text and "see (d, harder task) below" in text
+    text = "\n".join(_claims(["can", "lift"], wb, {**tr("lift", {("bc", "vqbet"): 0.2}), **can}))
+    assert "(lift → can) (d, harder task)" in text and ": not supported — lift 75%, can 50% over 1 pair (" in text
+    text = "\n".join(_claims(["lift", "can"], wb, {**lift, **tr("can", {("dp", "vqbet"): 0.0})}))
+    assert "over the black-box pairs measured on both): not measured" in text
+    assert "needs another task's cells (not run here)" in "\n".join(_claims(["lift"], wb, lift))

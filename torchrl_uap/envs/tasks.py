@@ -31,6 +31,7 @@ class TaskSpec:
     expert_steps: int = 100
 
 
+#: Easiest first, the paper's order (the report's 'harder task' comparisons go by it).
 TASKS: dict[str, TaskSpec] = {
     "lift": TaskSpec("lift", "Lift", ("cube_pos", "cube_quat", "gripper_to_cube_pos"), expert_steps=60),
     "can": TaskSpec(

@@ -407,6 +407,7 @@ def _claims(tasks: list[str], wb: dict, tr: dict, sw: dict | None = None) -> lis
     lines = ["## The paper's claims against these numbers", "",
              "Judged on complete entries only (every seed or pair of the plan run): means over different "
              "subsets of seeds would not compare.", ""]
+    black_box = {}  # task -> {(attacker, target): (success, the target's clean success on the same seeds)}
     for t in tasks:
         pending = sorted({_display(a) for (tt, a, _), s in [*wb.items(), *tr.items()]
                           if tt == t and s.values and not s.complete})
@@ -449,10 +450,12 @@ def _claims(tasks: list[str], wb: dict, tr: dict, sw: dict | None = None) -> lis
         d_pairs = [(p, reference[p[1]]) for p in black if reference[p[1]] is not None]
         lost = sum(x[p] <= c - 0.1 for p, c in d_pairs)
         d_ok = (lost >= len(d_pairs) / 2) if d_pairs else None
+        black_box[t] = {p: (x[p], c) for p, c in d_pairs}
         lines.append(f"- ({t}) (d) black-box UAPs transfer (at least half the attacker/target pairs lose ≥ 0.1 "
                      f"against the target's clean success on the same test seeds): {_verdict(d_ok)}"
                      + (f" — {lost} of {len(d_pairs)} pairs" if d_pairs else "")
-                     + "; 'more on harder tasks' needs Can and Square cells" + ("" if len(tasks) > 1 else " (not run here)"))
+                     + ("; 'more on harder tasks': see (d, harder task) below" if len(tasks) > 1
+                        else "; 'more on harder tasks' needs another task's cells (not run here)"))
         if "ibc" in both and len(both) > 1:
             rel = {a: (g[(a, "clean")] - g[(a, "uap")]) / max(g[(a, "clean")], 1e-9) for a in both}
             e_ok = min(rel, key=rel.get) == "ibc"
@@ -461,7 +464,31 @@ def _claims(tasks: list[str], wb: dict, tr: dict, sw: dict | None = None) -> lis
         else:
             lines.append(f"- ({t}) (e) IBC looks robust: {_verdict(None)}")
         lines += _sweep_claim(t, sw or {})
-    return lines + [""]
+    return lines + _harder_task_claim(black_box) + [""]
+
+
+def _harder_task_claim(black_box: dict) -> list[str]:
+    """Claim (d)'s second half, for each pair of consecutive tasks in the paper's order of difficulty (``TASKS``'
+    order): over the black-box (attacker, target) pairs complete on both, whose target has ≥ 0.2 clean success on
+    both, the mean share of that clean success the transferred UAP takes away is larger on the harder task."""
+    from torchrl_uap.envs.tasks import TASKS
+
+    order = [t for t in TASKS if t in black_box]
+    lines = []
+    for easy, hard in zip(order, order[1:]):
+        common = sorted(p for p in set(black_box[easy]) & set(black_box[hard])
+                        if min(black_box[easy][p][1], black_box[hard][p][1]) >= 0.2)
+        head = (f"- ({easy} → {hard}) (d, harder task) black-box UAPs transfer more on the harder task (mean share "
+                f"of the target's clean success lost, over the black-box pairs measured on both): ")
+        if not common:
+            lines.append(head + _verdict(None))
+            continue
+        share = {t: sum(1 - black_box[t][p][0] / black_box[t][p][1] for p in common) / len(common)
+                 for t in (easy, hard)}
+        pairs = ", ".join(f"{_display(att)}→{_display(tgt)}" for att, tgt in common)
+        lines.append(head + f"{_verdict(share[hard] > share[easy])} — {easy} {share[easy]:.0%}, {hard} "
+                            f"{share[hard]:.0%} over {len(common)} pair{'s' * (len(common) > 1)} ({pairs})")
+    return lines
 
 
 def _sweep_claim(task: str, sw: dict) -> list[str]:
