@@ -429,6 +429,7 @@ def run_study(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
 
         return run_training(cfg, poll_seconds=poll_seconds)
     torch.set_num_threads(int(cfg.num_threads))
+    torch.set_flush_denormal(True)  # subnormal floats made trained IBC steps 3.7x slower (benchmarks/bench_denormals.py)
     cells = plan(cfg)
     write_manifest(cfg, cells)
     study = _Study(cfg)

@@ -96,6 +96,7 @@ def _train_policy(cfg: DictConfig) -> dict:
     task = get_task(cfg.task)
     device = resolve_device(cfg.get("device"))
     torch.set_num_threads(int(cfg.num_threads))
+    torch.set_flush_denormal(True)  # subnormal floats made trained IBC steps 3.7x slower (benchmarks/bench_denormals.py)
     torch.manual_seed(int(cfg.seed))
     pcfg = policy_config_from_cfg(cfg)
     run_dir = Path(cfg.run_dir)

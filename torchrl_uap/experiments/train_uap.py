@@ -206,6 +206,7 @@ def train_uap(cfg: DictConfig) -> dict:
     a = cfg.attack
     eps, alpha = check_attack_cfg(a)
     torch.set_num_threads(int(cfg.get("num_threads", 2)))
+    torch.set_flush_denormal(True)  # subnormal floats made trained IBC steps 3.7x slower (benchmarks/bench_denormals.py)
     torch.manual_seed(int(cfg.seed))
     ckpt = resolve_checkpoint(cfg)
     overrides = policy_overrides(cfg.get("policy_overrides"))
