@@ -13,6 +13,11 @@ SIZE = 32
 @pytest.fixture(autouse=True)
 def _one_thread():
     torch.set_num_threads(1)
+    yield
+    # flush-to-zero is process-wide: a leak breaks later tests (hypothesis refuses to draw floats)
+    leaked = torch.tensor([1e-39]).mul(1.0).item() == 0.0
+    torch.set_flush_denormal(False)  # only the leaking test fails, not every test after it
+    assert not leaked, "this test left subnormal floats flushed to zero (use experiments.runs.cpu_math)"
 
 
 @pytest.fixture(scope="session")

@@ -9,7 +9,8 @@ import torch
 from omegaconf import OmegaConf
 
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments.runs import claim_run_dir, policy_overrides, resolve_device, training_in_progress
+from torchrl_uap.experiments.runs import (claim_run_dir, cpu_math, policy_overrides, resolve_device,
+                                         training_in_progress)
 
 
 def test_a_resumed_run_refuses_other_settings_but_not_a_new_empty_option(tmp_path):
@@ -60,3 +61,25 @@ def test_a_run_is_in_progress_until_its_summary_covers_its_last_epoch(tmp_path):
     assert not training_in_progress(run)
     (run / "last" / "state.json").write_text(json.dumps({"info": {"epoch": 7}}))
     assert training_in_progress(run)  # resumed with more epochs: its best may still change
+
+
+def _subnormals_flushed() -> bool:
+    return torch.tensor([1e-39]).mul(1.0).item() == 0.0
+
+
+def test_cpu_math_flushes_subnormals_inside_and_puts_the_process_back_after_even_on_error():
+    threads = torch.get_num_threads()
+    assert not _subnormals_flushed()
+    with cpu_math(1):
+        assert _subnormals_flushed() and torch.get_num_threads() == 1
+    assert not _subnormals_flushed() and torch.get_num_threads() == threads
+    with pytest.raises(KeyError), cpu_math(1):
+        raise KeyError("boom")
+    assert not _subnormals_flushed() and torch.get_num_threads() == threads
+    torch.set_flush_denormal(True)  # a caller that flushes itself keeps flushing
+    try:
+        with cpu_math(1):
+            pass
+        assert _subnormals_flushed()
+    finally:
+        torch.set_flush_denormal(False)

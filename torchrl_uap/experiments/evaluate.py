@@ -14,24 +14,27 @@ import statistics
 from pathlib import Path
 
 import hydra
-import torch
 from omegaconf import DictConfig
 
 from torchrl_uap import _bootstrap  # noqa: F401
 from torchrl_uap.cli import one_line_errors
-from torchrl_uap.experiments.runs import cached_results, find_checkpoint, policy_overrides, resolve_device
+from torchrl_uap.experiments.runs import cached_results, cpu_math, find_checkpoint, policy_overrides, resolve_device
 
 __all__ = ["evaluate_seeds", "main"]
 
 
 def evaluate_seeds(cfg: DictConfig) -> dict:
+    with cpu_math(cfg.num_threads):
+        return _evaluate_seeds(cfg)
+
+
+def _evaluate_seeds(cfg: DictConfig) -> dict:
     from torchrl_uap.collectors import evaluate_policy, summarize, test_seeds
     from torchrl_uap.envs import RobosuiteEnv, get_task
     from torchrl_uap.errors import ConfigError
     from torchrl_uap.policies import load_policy
 
     task = get_task(cfg.task)
-    torch.set_num_threads(int(cfg.num_threads))
     train_seeds = [int(s) for s in cfg.train_seeds]
     if not train_seeds:
         raise ConfigError("train_seeds is empty: list the training seeds to evaluate, e.g. train_seeds=[0,1,2].")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import hashlib
 import json
@@ -15,7 +16,7 @@ from pathlib import Path
 from torchrl_uap.errors import ConfigError
 
 __all__ = ["claim_run_dir", "changed_settings", "cached_results", "is_complete", "find_checkpoint", "file_digest",
-           "CellLock", "estimate_minutes", "policy_overrides", "print_dry_run", "resolve_device", "seconds_left",
+           "CellLock", "cpu_math", "estimate_minutes", "policy_overrides", "print_dry_run", "resolve_device", "seconds_left",
            "training_in_progress"]
 
 
@@ -102,6 +103,41 @@ def find_checkpoint(task: str, policy: str, encoder: str, seed: int, checkpoint:
         f"no checkpoint for {name}: run `python train_policy.py task={task} policy={policy} seed={seed}` "
         "or pass checkpoint=PATH."
     )
+
+
+def _flushing_denormals() -> bool:
+    import torch
+
+    return torch.tensor([1e-39]).mul(1.0).item() == 0.0  # 1e-39 is a float32 subnormal: zero when flushed
+
+
+@contextlib.contextmanager
+def cpu_math(num_threads: int):
+    """Run the block on ``num_threads`` CPU threads with subnormal floats flushed to zero; both are put
+    back as they were on exit (they are process-wide: a test or caller in the same process is not left
+    in flush-to-zero mode).
+
+    Trained networks carry tiny activations and gradients; computing on subnormals made a trained Can IBC
+    step 3.7x slower on this CPU (``benchmarks/bench_denormals.py``). Flushing changes results only in
+    values below ~1e-38.
+
+    >>> import torch
+    >>> with cpu_math(1):
+    ...     torch.tensor([1e-39]).mul(1.0).item()
+    0.0
+    >>> torch.tensor([1e-39]).mul(1.0).item() > 0
+    True
+    """
+    import torch
+
+    threads, flushing = torch.get_num_threads(), _flushing_denormals()
+    torch.set_num_threads(int(num_threads))
+    torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        torch.set_flush_denormal(flushing)
+        torch.set_num_threads(threads)
 
 
 def resolve_device(name: str | None):

@@ -28,9 +28,9 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments.runs import (CellLock, cached_results, changed_settings, claim_run_dir, estimate_minutes,
-                                         file_digest, find_checkpoint, is_complete, policy_overrides, print_dry_run,
-                                         resolve_device, seconds_left, training_in_progress)
+from torchrl_uap.experiments.runs import (CellLock, cached_results, changed_settings, claim_run_dir, cpu_math,
+                                         estimate_minutes, file_digest, find_checkpoint, is_complete, policy_overrides,
+                                         print_dry_run, resolve_device, seconds_left, training_in_progress)
 
 __all__ = ["Cell", "plan", "run_study", "uap_dir", "uap_seconds", "EXPERIMENTS"]
 
@@ -428,8 +428,11 @@ def run_study(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
         from torchrl_uap.experiments.train_jobs import run_training
 
         return run_training(cfg, poll_seconds=poll_seconds)
-    torch.set_num_threads(int(cfg.num_threads))
-    torch.set_flush_denormal(True)  # subnormal floats made trained IBC steps 3.7x slower (benchmarks/bench_denormals.py)
+    with cpu_math(cfg.num_threads):
+        return _run_cells(cfg, poll_seconds)
+
+
+def _run_cells(cfg: DictConfig, poll_seconds: float) -> dict:
     cells = plan(cfg)
     write_manifest(cfg, cells)
     study = _Study(cfg)

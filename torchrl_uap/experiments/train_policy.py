@@ -21,7 +21,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments.runs import CellLock, claim_run_dir, resolve_device
+from torchrl_uap.experiments.runs import CellLock, claim_run_dir, cpu_math, resolve_device
 from torchrl_uap.provenance import machine_description
 
 __all__ = ["train_policy", "policy_config_from_cfg", "image_reliance", "RunBusyError"]
@@ -76,7 +76,8 @@ def train_policy(cfg: DictConfig) -> dict:
         raise RunBusyError(f"{run_dir} is being trained by another process ({lock.file.read_text().strip()}): "
                           "wait for it to finish, or pick another run_dir.")
     try:
-        return _train_policy(cfg)
+        with cpu_math(cfg.num_threads):
+            return _train_policy(cfg)
     finally:
         lock.release()
 
@@ -95,8 +96,6 @@ def _train_policy(cfg: DictConfig) -> dict:
 
     task = get_task(cfg.task)
     device = resolve_device(cfg.get("device"))
-    torch.set_num_threads(int(cfg.num_threads))
-    torch.set_flush_denormal(True)  # subnormal floats made trained IBC steps 3.7x slower (benchmarks/bench_denormals.py)
     torch.manual_seed(int(cfg.seed))
     pcfg = policy_config_from_cfg(cfg)
     run_dir = Path(cfg.run_dir)

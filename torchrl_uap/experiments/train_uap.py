@@ -15,7 +15,8 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments.runs import cached_results, claim_run_dir, find_checkpoint, policy_overrides, resolve_device
+from torchrl_uap.experiments.runs import (cached_results, claim_run_dir, cpu_math, find_checkpoint, policy_overrides,
+                                         resolve_device)
 from torchrl_uap.provenance import machine_description
 
 __all__ = ["train_uap", "craft_selected_uap", "check_attack_cfg", "resolve_checkpoint", "format_table"]
@@ -197,6 +198,12 @@ def craft_selected_uap(policy, env, a: DictConfig, out_dir: Path, *, task: str, 
 
 
 def train_uap(cfg: DictConfig) -> dict:
+    """Craft (or resume) the UAP of ``cfg`` in ``cfg.out_dir``, then test clean / random / UAP on the test seeds."""
+    with cpu_math(cfg.get("num_threads", 2)):
+        return _train_uap(cfg)
+
+
+def _train_uap(cfg: DictConfig) -> dict:
     from torchrl_uap.collectors import evaluate_policy, summarize, test_seeds
     from torchrl_uap.envs import RobosuiteEnv, get_task
     from torchrl_uap.policies import load_policy
@@ -205,8 +212,6 @@ def train_uap(cfg: DictConfig) -> dict:
     task = get_task(cfg.task)
     a = cfg.attack
     eps, alpha = check_attack_cfg(a)
-    torch.set_num_threads(int(cfg.get("num_threads", 2)))
-    torch.set_flush_denormal(True)  # subnormal floats made trained IBC steps 3.7x slower (benchmarks/bench_denormals.py)
     torch.manual_seed(int(cfg.seed))
     ckpt = resolve_checkpoint(cfg)
     overrides = policy_overrides(cfg.get("policy_overrides"))
