@@ -128,8 +128,11 @@ def cpu_math(num_threads: int):
     >>> torch.tensor([1e-39]).mul(1.0).item() > 0
     True
     """
+    import numpy as np
     import torch
 
+    for dtype in (np.float16, np.float32, np.float64):  # numpy caches these; met first while flushing, it warns
+        np.finfo(dtype)
     threads, flushing = torch.get_num_threads(), _flushing_denormals()
     torch.set_num_threads(int(num_threads))
     torch.set_flush_denormal(True)
