@@ -26,10 +26,10 @@ from torchrl_uap.policies import make_loss, make_policy
 from torchrl_uap.training_state import load_training_state
 
 
-def seconds_per_step(run: Path, cfg, pcfg, batches, trained: bool, flush: bool) -> float:
+def seconds_per_step(run: Path, cfg, pcfg, data, batches, trained: bool, flush: bool) -> float:
     torch.manual_seed(0)
     policy = make_policy(pcfg)
-    policy.fit_stats(DATA.data)
+    policy.fit_stats(data.data)
     loss = make_loss(policy)
     optimizer = torch.optim.AdamW(loss.parameters(), lr=float(cfg.lr), weight_decay=float(cfg.weight_decay))
     if trained:
@@ -58,10 +58,11 @@ if __name__ == "__main__":
     cfg = OmegaConf.create(json.loads((run / "train_config.json").read_text()))
     pcfg = policy_config_from_cfg(cfg)
     data_path = Path(cfg.data) if cfg.get("data") else default_demo_path(cfg.task, cfg.image_size)
-    DATA = RobomimicDataset(data_path, batch_size=int(cfg.batch_size), cameras=pcfg.cameras,
-                            image_size=pcfg.image_size, filter_key="train", sampler=SamplerWithoutReplacement(drop_last=True))
-    batches = [DATA.sample() for _ in range(args.steps)]
-    t = {(trained, flush): seconds_per_step(run, cfg, pcfg, batches, trained, flush)
+    data = RobomimicDataset(data_path, batch_size=int(cfg.batch_size), cameras=pcfg.cameras,
+                            image_size=pcfg.image_size, filter_key="train",
+                            sampler=SamplerWithoutReplacement(drop_last=True))
+    batches = [data.sample() for _ in range(args.steps)]
+    t = {(trained, flush): seconds_per_step(run, cfg, pcfg, data, batches, trained, flush)
          for trained in (False, True) for flush in (False, True)}
     for (trained, flush), s in t.items():
         print(f"{'last/ state' if trained else 'fresh init '}  flush_denormal={flush!s:5}  {s:.3f} s/step")
