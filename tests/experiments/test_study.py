@@ -172,9 +172,10 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     run_study(sweep)  # no deadline: the clean cell again, as it was
     stamps["clean__bc_seed0__eps0_n2_h4"] = after["clean__bc_seed0__eps0_n2_h4"] = (
         cells / "clean__bc_seed0__eps0_n2_h4" / "COMPLETE").stat().st_mtime_ns
-    # the report renders from the stored cells alone
-    readme = write_report(root, ["lift"], tmp_path / "report")
+    # the report renders from the stored cells alone; a task asked for and never run is named as such
+    readme = write_report(root, ["lift", "square"], tmp_path / "report")
     text = readme.read_text()
+    assert "\nNot run: square — nothing is stored for it under" in text and "(square) (e) IBC looks robust: not measured" in text
     assert "## Table I" in text and "| Vanilla BC |" in text and "## Table II" in text
     # the dry run above planned seed 2 as well: the manifest keeps it, its cells count as not run
     assert "2 test episodes per cell, horizon 4" in text and "6/9 cells run" in text and "[2/3]" in text

@@ -671,6 +671,13 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
               "crafting and selecting them); rerun `python -m torchrl_uap.experiments.report` to refresh.", ""]
     if any(cells.values()):
         header += [f"Computed on: {_machines([c['machine'] for t in tasks for c in cells[t].values()], 'cells')}.", ""]
+    not_run = [t for t in tasks if not (root / t / "manifests").is_dir()]
+    if not_run:
+        one = len(not_run) == 1
+        header += [f"Not run: {', '.join(not_run)} — nothing is stored for {'it' if one else 'them'} under `{root}` "
+                   f"(no manifests), so {'its' if one else 'their'} claims below read 'not measured'; start with "
+                   "`python -m torchrl_uap.experiments.run -m experiment=train,whitebox,transfer,eps_sweep "
+                   f"task={not_run[0] if one else '<task>'}`.", ""]
     if archive is not None:
         where = Path(archive)
         where = where.relative_to(out) if where.is_relative_to(out) else where
