@@ -650,13 +650,14 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
 
     root, out = Path(root), Path(out_dir)
     tasks = [str(t) for t in tasks]
-    if not any((root / t / "manifests").is_dir() for t in tasks):
+    not_run = [t for t in tasks if not (root / t / "manifests").is_dir()]
+    if len(not_run) == len(tasks):
         raise ConfigError(f"no study results under {root} for {tasks}: run "
                           "`python -m torchrl_uap.experiments.run experiment=whitebox task=<task>` first.")
     out.mkdir(parents=True, exist_ok=True)
     if archive is not None:
         for t in tasks:
-            if (root / t / "manifests").is_dir():
+            if t not in not_run:
                 export_archive(root, t, archive, policies=policies, carry_mb=carry_mb)
     cells = {t: load_cells(root, t) for t in tasks}
     wb_lines, wb = _whitebox(root, tasks, cells)
@@ -671,7 +672,6 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
               "crafting and selecting them); rerun `python -m torchrl_uap.experiments.report` to refresh.", ""]
     if any(cells.values()):
         header += [f"Computed on: {_machines([c['machine'] for t in tasks for c in cells[t].values()], 'cells')}.", ""]
-    not_run = [t for t in tasks if not (root / t / "manifests").is_dir()]
     if not_run:
         one = len(not_run) == 1
         header += [f"Not run: {', '.join(not_run)} — nothing is stored for {'it' if one else 'them'} under `{root}` "
