@@ -22,6 +22,8 @@ dry_run: false             # true: write the manifest, list every cell as done /
 workers: 1                 # processes sharing the study (cell claims); the same command run twice also works
 wait: true                 # false: return when only cells / training jobs another worker holds are left
                            #   (listed as busy), instead of waiting for them: lanes that go on to the next experiment
+max_new: null              # N: return after N new cells (experiment=train: N new checkpoints); a lane that reruns
+                           #   its experiments after each (docs/results/study_lane.sh) takes new checkpoints' cells first
 deadline: null             # ISO 8601 time (e.g. 2026-12-15T06:20:00+00:00): start no training job (no UAP) that the
                            #   finished runs (UAPs) of its algorithm say would end after it, and no cell after it
                            #   (the end of a session whose machine is not kept: work in flight then is lost)

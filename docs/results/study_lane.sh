@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # One lane of the study (Lift by default) on this 2-core machine: start it twice (lanes 1 and 2, ~20 s apart, from anywhere).
-# It runs the frozen code of a commit (a `git archive` in /tmp/snap-<commit>, so that edits to the checkout do not
+# Each command makes at most one new checkpoint or cell (max_new=1), and the lane starts again from training after
+# it. It runs the frozen code of a commit (a `git archive` in /tmp/snap-<commit>, so that edits to the checkout do not
 # reach running lanes) from the repository root; logs in runs/logs/. Resumable: rerun it after a kill.
 # Usage: [TASK=lift|can|square] [DEADLINE=<ISO time>] [TRAIN_ORDER=bc,ibc,...] [STUDY_ARGS='train_seeds=[0]']
 #        docs/results/study_lane.sh <lane> [commit, default HEAD]
@@ -20,11 +21,24 @@ task=${TASK:-lift}; mkdir -p runs/logs
 log=runs/logs/study_lane_$lane.log; [ "$task" = lift ] || log=runs/logs/study_${task}_lane_$lane.log
 common="task=$task num_threads=1 ${STUDY_ARGS:-} report=false ${DEADLINE:+deadline=$DEADLINE}"
 order=${TRAIN_ORDER:+algorithms=[$TRAIN_ORDER]}
-for extra in wait=false wait=true; do
-  for exps in experiment=train experiment=whitebox,transfer,eps_sweep; do
-    [ "$exps" = experiment=train ] && sel=$order || sel=""
-    echo "$(date -Is) START $commit $exps $extra $common $sel" >> "$log"; s=$(date +%s)
-    python -m torchrl_uap.experiments.run -m $exps $common $extra $sel >> "$log" 2>&1 && rc=0 || rc=$?
-    echo "$(date -Is) END rc=$rc secs=$(( $(date +%s) - s )) $extra" >> "$log"
+out=$(mktemp "/tmp/study-lane-$lane.XXXXXX"); trap 'rm -f "$out"' EXIT
+new=0
+run() {  # run.py on <experiments> <extra> [<selection>], output to the log; sets new (1 if it made a cell/checkpoint)
+  echo "$(date -Is) START $commit $1 $2 $common ${3:-}" >> "$log"; local s rc; s=$(date +%s)
+  python -m torchrl_uap.experiments.run -m $1 $common $2 ${3:-} 2>&1 | tee "$out" >> "$log" && rc=0 || rc=$?
+  new=$(grep -c '^  "new": [1-9]' "$out" || true)
+  echo "$(date -Is) END rc=$rc new=$new secs=$(( $(date +%s) - s )) $2" >> "$log"
+}
+# wait=false: one new checkpoint or cell at a time, in the study's order (training, white-box, transfer, sweep),
+# starting again from training after each, so the cells of a checkpoint trained meanwhile come before the sweep's
+while :; do
+  for exp in train whitebox transfer eps_sweep; do
+    [ "$exp" = train ] && sel=$order || sel=""
+    run experiment=$exp "wait=false max_new=1" "$sel"
+    [ "$new" -gt 0 ] && break
   done
+  [ "$new" -gt 0 ] || break
 done
+# then what the other lane still holds: wait for it, and finish
+run experiment=train wait=true "$order"
+run experiment=whitebox,transfer,eps_sweep wait=true

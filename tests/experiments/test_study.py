@@ -104,9 +104,14 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     assert json.loads((tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed1" / "summary.json").read_text())[
         "epochs"] == 1
     wb = compose("run", study_overrides(root, tiny_demos, "experiment=whitebox"))
-    summary = run_study(wb)
-    assert summary["cells"] == 6 and not summary["skipped"]
     cells = root / "lift" / "cells"
+    with pytest.raises(ConfigError, match=r"max_new=0 is not a positive whole number: use e.g. max_new=1"):
+        run_study(OmegaConf.merge(wb, {"max_new": 0}))
+    assert not cells.exists()  # refused before anything was written
+    two = run_study(OmegaConf.merge(wb, {"max_new": 2}))  # two new cells, then it returns
+    assert two["new"] == 2 and len(list(cells.glob("*/COMPLETE"))) == 2
+    summary = run_study(wb)
+    assert summary["cells"] == 6 and summary["new"] == 4 and not summary["skipped"]
     names = sorted(p.name for p in cells.iterdir() if not p.name.endswith(".lock"))
     assert names == sorted(f"{a}__bc_seed{s}__eps{e}_n2_h4" for s in (0, 1)
                            for a, e in (("clean", 0), ("random", 16), (f"bc_seed{s}", 16)))
@@ -315,6 +320,10 @@ def test_a_deadline_defers_the_training_jobs_its_algorithms_finished_runs_say_wo
     OmegaConf.update(cfg, "profile.train_minutes", {"vqbet": 60})  # a whole VQ-BeT run takes an hour: not started
     assert train_jobs.run_training(OmegaConf.merge(cfg, {"deadline": soon}))["deferred"] == ["lift_bc_seed0",
                                                                                              "lift_vqbet_seed0"]
+    one = train_jobs.run_training(OmegaConf.merge(cfg, {"max_new": 1}))  # max_new: one new checkpoint, then return
+    assert (one["new"], one["trained"], trained[-1]) == (1, ["lift_bc_seed0"], bc.run_dir)
+    with pytest.raises(ConfigError, match="max_new=-1 is not a positive whole number"):
+        train_jobs.run_training(OmegaConf.merge(cfg, {"max_new": -1}))
     with pytest.raises(ConfigError, match="deadline='tonight' is not an ISO 8601 time: use e.g."):
         train_jobs.run_training(OmegaConf.merge(cfg, {"deadline": "tonight"}))
     # another task, no run of the algorithm there yet: the Lift minutes times the profile's task_cost for it

@@ -78,6 +78,23 @@ def seconds_left(deadline) -> float | None:
     return when.timestamp() - time.time()
 
 
+def max_new(cfg) -> int | None:
+    """``cfg.max_new``: how many new cells (``experiment=train``: checkpoints) a run computes before it returns;
+    ``None`` for all. A lane that reruns its experiments after each one takes a checkpoint trained meanwhile first."""
+    limit = cfg.get("max_new")
+    if limit is None:
+        return None
+    if isinstance(limit, bool) or not isinstance(limit, int) or limit < 1:
+        raise ConfigError(f"max_new={limit!r} is not a positive whole number: use e.g. max_new=1 (one new cell, "
+                          "then return) or max_new=null (all).")
+    return limit
+
+
+def limit_reached(limit: int | None, new: Sequence) -> bool:
+    """Whether the run has computed its ``max_new`` (:func:`max_new`) new results ``new``."""
+    return limit is not None and len(new) >= limit
+
+
 def estimate_minutes(profile, key: str, task: str, algo: str) -> float | None:
     """The profile's deadline estimate ``profile[key][algo]`` (minutes, measured on Lift: ``train_minutes`` or
     ``craft_minutes``) times its ``task_cost[task]`` (1 where it names none); ``None`` where it has no such entry."""

@@ -29,8 +29,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.experiments.runs import (CellLock, cached_results, changed_settings, claim_run_dir, cpu_math,
-                                         estimate_minutes, file_digest, find_checkpoint, is_complete, policy_overrides,
-                                         print_dry_run, resolve_device, seconds_left, training_in_progress)
+                                         estimate_minutes, file_digest, find_checkpoint, is_complete, limit_reached,
+                                         max_new, policy_overrides, print_dry_run, resolve_device, seconds_left, training_in_progress)
 
 __all__ = ["Cell", "plan", "run_study", "uap_dir", "uap_seconds", "EXPERIMENTS"]
 
@@ -367,8 +367,8 @@ class _Study:
         return ("done" if self.done(cell) else "to run"), ""
 
     def run(self, cell: Cell) -> str:
-        """``"done"``, ``"busy"`` (claimed by another worker, or its UAP is being crafted), ``"skipped"`` or
-        ``"deferred"`` (not started before the deadline: :meth:`deferral`)."""
+        """``"new"`` (computed now), ``"done"`` (found done), ``"busy"`` (claimed by another worker, or its UAP is
+        being crafted), ``"skipped"`` or ``"deferred"`` (not started before the deadline: :meth:`deferral`)."""
         from torchrl_uap.collectors import evaluate_policy, test_seeds
         from torchrl_uap.transforms import RandomPerturbation, UAPTransform
 
@@ -414,7 +414,7 @@ class _Study:
                 inputs=files)
             print(json.dumps({"cell": cell.name, "success": round(float(res["success"].float().mean()), 3),
                               "failed": int(res["failed"].sum()), "seconds": round(time.perf_counter() - t0, 1)}))
-        return "done"
+        return "new"
 
 
 def run_study(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
@@ -433,6 +433,7 @@ def run_study(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
 
 
 def _run_cells(cfg: DictConfig, poll_seconds: float) -> dict:
+    limit, new = max_new(cfg), []  # a bad max_new fails before anything is written
     cells = plan(cfg)
     write_manifest(cfg, cells)
     study = _Study(cfg)
@@ -443,8 +444,16 @@ def _run_cells(cfg: DictConfig, poll_seconds: float) -> dict:
                 "dry_run": counts, "skipped": {}, "seconds": time.perf_counter() - t0}
     try:
         pending = list(cells)
-        while pending:
-            busy = [c for c in pending if study.run(c) == "busy"]
+        while pending and not limit_reached(limit, new):
+            busy = []
+            for cell in pending:
+                if limit_reached(limit, new):
+                    break
+                state = study.run(cell)
+                if state == "new":
+                    new.append(cell.name)
+                elif state == "busy":
+                    busy.append(cell)
             if busy and len(busy) == len(pending):  # everything left is in another worker's hands
                 if not cfg.get("wait", True):
                     break
@@ -452,6 +461,9 @@ def _run_cells(cfg: DictConfig, poll_seconds: float) -> dict:
             pending = busy
     finally:
         study.close()
+    if limit_reached(limit, new):
+        print(f"stopped after max_new={limit} new cells: rerun to go on")
+        pending = []
     for name, why in study.skipped.items():
         print(f"skipped {name}: {why}")
     for cell in pending:
@@ -459,6 +471,6 @@ def _run_cells(cfg: DictConfig, poll_seconds: float) -> dict:
     if study.deferred:
         first, why = next(iter(study.deferred.items()))
         print(f"deferred {len(study.deferred)} cells for a later run (deadline={cfg.get('deadline')}), e.g. {first}: {why}")
-    return {"experiment": str(cfg.experiment.name), "task": str(cfg.task), "cells": len(cells),
+    return {"experiment": str(cfg.experiment.name), "task": str(cfg.task), "cells": len(cells), "new": len(new),
             "skipped": dict(study.skipped), "busy": [c.name for c in pending], "deferred": dict(study.deferred),
             "seconds": time.perf_counter() - t0}

@@ -23,7 +23,8 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments.runs import CellLock, estimate_minutes, print_dry_run, seconds_left
+from torchrl_uap.experiments.runs import (CellLock, estimate_minutes, limit_reached, max_new, print_dry_run,
+                                         seconds_left)
 
 __all__ = ["TrainJob", "training_jobs", "run_training", "expected_seconds"]
 
@@ -136,15 +137,18 @@ def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
 
     t0 = time.perf_counter()
     jobs, trained, deferred = training_jobs(cfg), [], []
-    seconds_left(cfg.get("deadline"))  # a bad deadline fails before anything is trained
+    seconds_left(cfg.get("deadline"))  # a bad deadline (max_new) fails before anything is trained
+    limit = max_new(cfg)
     if cfg.get("dry_run"):  # where every job stands, nothing trained
         counts = print_dry_run({job.name: TrainJob.status(job.config()) for job in jobs}, ("done", "to run"))
         return {"experiment": "train", "task": str(cfg.task), "jobs": len(jobs), "dry_run": counts, "trained": [],
                 "skipped": {}, "seconds": time.perf_counter() - t0}
     pending = list(jobs)
-    while pending:
+    while pending and not limit_reached(limit, trained):
         busy = []
         for job in pending:
+            if limit_reached(limit, trained):
+                break
             job_cfg = job.config()
             if TrainJob.finished(job_cfg):
                 continue
@@ -168,8 +172,11 @@ def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
                 break
             time.sleep(poll_seconds)
         pending = busy
+    if limit_reached(limit, trained):
+        print(f"stopped after max_new={limit} new checkpoints: rerun to go on")
+        pending = []
     for job in pending:
         print(f"left to another worker: {job.name}")
-    return {"experiment": "train", "task": str(cfg.task), "jobs": len(jobs), "trained": trained,
+    return {"experiment": "train", "task": str(cfg.task), "jobs": len(jobs), "new": len(trained), "trained": trained,
             "skipped": {}, "busy": [job.name for job in pending], "deferred": deferred,
             "seconds": time.perf_counter() - t0}
