@@ -422,7 +422,7 @@ def run_study(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
 
     Cells another worker holds are retried until they are done (with ``wait=false``: left to it, and
     listed under ``busy``); cells whose checkpoint does not exist yet are reported as skipped (train the
-    policy, then rerun the same command).
+    policy, then rerun the same command); with ``max_new=N`` it returns after N new cells (``new`` counts them).
     """
     if cfg.experiment.name == "train":
         from torchrl_uap.experiments.train_jobs import run_training

@@ -132,7 +132,8 @@ def expected_seconds(job_cfg: DictConfig, fallback_minutes: float | None = None)
 def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
     """Train (or resume, or skip) every job of :func:`training_jobs` in this process; a job another process
     is training is retried until it is done (``wait=false``: left to it, listed under ``busy``); one that would
-    not end before ``cfg.deadline`` is not started (listed under ``deferred``)."""
+    not end before ``cfg.deadline`` is not started (listed under ``deferred``); with ``cfg.max_new`` it returns
+    after that many new checkpoints (``new``)."""
     from torchrl_uap.experiments.train_policy import RunBusyError, train_policy
 
     t0 = time.perf_counter()
