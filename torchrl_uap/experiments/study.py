@@ -30,7 +30,8 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.experiments.runs import (CellLock, cached_results, changed_settings, claim_run_dir, cpu_math,
                                          estimate_minutes, file_digest, find_checkpoint, is_complete, limit_reached,
-                                         max_new, policy_overrides, print_dry_run, resolve_device, seconds_left, training_in_progress)
+                                         max_new, policy_overrides, print_dry_run, resolve_device, seconds_left,
+                                         training_in_progress)
 
 __all__ = ["Cell", "plan", "run_study", "uap_dir", "uap_seconds", "EXPERIMENTS"]
 
