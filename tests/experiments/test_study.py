@@ -188,6 +188,10 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     assert "(a) white-box UAPs collapse BC, LSTM-GMM, DP, VQ-BeT (UAP ≤ half of clean): not measured" in text
     assert "(c) grey-box" in text and "| *clean, same 2 seeds* | *" in text  # paired with the white-box clean cells
     assert "(lift) not judged yet, entries incomplete: Vanilla BC" in text  # seed 2 planned, not run
+    # ... so its claims are judged again on seed 0 alone, which every entry has (no grey-box pair within one seed)
+    assert "- (lift, seed 0 alone) (a) white-box UAPs collapse" in text and "(square, seed 0 alone)" not in text
+    assert "- (lift, seed 0 alone) (c) grey-box is the strongest transfer (diagonal ≤ every black-box entry of its " \
+           "column): not measured" in text
     # how each of Table I's UAPs was crafted (its loss over the attack epochs, the kept snapshot) beside its effect
     crafted = re.findall(r"^\| Vanilla BC \| (\d) \| (\S+) → (\S+) \| ([+-]\d+)% \| \d+ \(\d\.\d\d\) \| \d+ min "
                          r"\| (\d\.\d\d) → (\d\.\d\d) \|$", text, re.M)

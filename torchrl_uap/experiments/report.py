@@ -156,7 +156,8 @@ def _setting(m: dict, cells: dict, keys: list[tuple]) -> str:
 
 
 # ---------------------------------------------------------------------------- Table I
-def _whitebox(root: Path, tasks: list[str], cells: dict) -> tuple[list[str], dict]:
+def _whitebox(root: Path, tasks: list[str], cells: dict, only: dict | None = None) -> tuple[list[str], dict]:
+    """Table I's lines and entries; ``only``: ``{task: seeds}`` to take instead of the manifest's training seeds."""
     lines, stats = [], {}
     manifests = {t: _manifest(root, t, "whitebox") for t in tasks}
     manifests = {t: m for t, m in manifests.items() if m}
@@ -171,7 +172,7 @@ def _whitebox(root: Path, tasks: list[str], cells: dict) -> tuple[list[str], dic
         e, n, h = float(m["experiment"]["eps255"]), int(m["experiment"]["episodes"]), int(m["profile"]["horizon"])
         keys = []
         for a in m["algorithms"]:
-            seeds = m["train_seeds"]
+            seeds = (only or {}).get(t, m["train_seeds"])
             groups = {"clean": [("clean", None, a, s, 0.0, n, h) for s in seeds],
                       "random": [("random", None, a, s, e, n, h) for s in seeds],
                       "uap": [(a, s, a, s, e, n, h) for s in seeds]}
@@ -312,7 +313,10 @@ def _plot_sweep(stats, task, algos, eps, path: Path, *, episodes: int) -> None:
 
 
 # ---------------------------------------------------------------------------- Table II
-def _transfer(root: Path, tasks: list[str], cells: dict, out: Path) -> tuple[list[str], dict]:
+def _transfer(root: Path, tasks: list[str], cells: dict, out: Path | None,
+              only: dict | None = None) -> tuple[list[str], dict]:
+    """Table II's lines and entries (``out``: where its heatmap goes, ``None`` for none); ``only``: as
+    :func:`_whitebox`'s."""
     lines, stats = [], {}
     for t in tasks:
         m = _manifest(root, t, "transfer")
@@ -320,8 +324,8 @@ def _transfer(root: Path, tasks: list[str], cells: dict, out: Path) -> tuple[lis
             continue
         x = m["experiment"]
         e, n, h = float(x["eps255"]), int(x["episodes"]), int(m["profile"]["horizon"])
-        seeds = m["train_seeds"]
-        sources = x.get("source_seeds") or seeds
+        seeds = (only or {}).get(t, m["train_seeds"])
+        sources = [i for i in (x.get("source_seeds") or m["train_seeds"]) if i in seeds]
         attackers = x.get("attackers") or ["random", *m["algorithms"]]
         keys = []
         for tgt in m["algorithms"]:  # the reference row: clean success on the same test seeds as the cells
@@ -343,10 +347,10 @@ def _transfer(root: Path, tasks: list[str], cells: dict, out: Path) -> tuple[lis
             lines.append(f"| {_display(att)} | " + " | ".join(
                 (f"**{stats[(t, att, tgt)]}**" if att == tgt else str(stats[(t, att, tgt)])) for tgt in m["algorithms"])
                 + " |")
-        png = out / f"transfer_{t}.png"
-        figure = _figure(png, "transfer heatmap", [stats[(t, a, tgt)] for a in ["clean", *attackers]
-                                                   for tgt in m["algorithms"]],
-                         lambda: _plot_heatmap(stats, t, ["clean", *attackers], m["algorithms"], png))
+        png = None if out is None else out / f"transfer_{t}.png"
+        figure = "" if png is None else _figure(png, "transfer heatmap", [stats[(t, a, tgt)] for a in
+                                                                         ["clean", *attackers] for tgt in m["algorithms"]],
+                                                lambda: _plot_heatmap(stats, t, ["clean", *attackers], m["algorithms"], png))
         lines += ["", figure, "",
                   f"- {t}: ε = {e:g}/255; bold diagonal = grey-box (UAP of seed i on seeds j ≠ i), off-diagonal = "
                   f"black-box (every source seed {sources} on every target seed); mean(std) over pairs; the clean row is "
@@ -406,7 +410,8 @@ def _claims(tasks: list[str], wb: dict, tr: dict, sw: dict | None = None) -> lis
 
     lines = ["## The paper's claims against these numbers", "",
              "Judged on complete entries only (every seed or pair of the plan run): means over different "
-             "subsets of seeds would not compare.", ""]
+             "subsets of seeds would not compare. Where a task's entries are incomplete, its claims are judged again "
+             "on its first training seed alone (what a one-seed pass runs first), marked `(task, seed k alone)`.", ""]
     black_box = {}  # task -> {(attacker, target): (success, the target's clean success on the same seeds)}
     for t in tasks:
         pending = sorted({_display(a) for (tt, a, _), s in [*wb.items(), *tr.items()]
@@ -465,6 +470,23 @@ def _claims(tasks: list[str], wb: dict, tr: dict, sw: dict | None = None) -> lis
             lines.append(f"- ({t}) (e) IBC looks robust: {_verdict(None)}")
         lines += _sweep_claim(t, sw or {})
     return lines + _harder_task_claim(black_box) + [""]
+
+
+def _first_seed_claims(root: Path, tasks: list[str], cells: dict, wb: dict, tr: dict) -> list[str]:
+    """The claims of each task whose entries are incomplete (e.g. a second training seed under way), judged again
+    on its first training seed alone; none for a task whose entries are all complete."""
+    lines = []
+    for t in tasks:
+        m = _manifest(root, t, "whitebox")
+        if not m or len(m["train_seeds"]) < 2 or all(s.complete or not s.values for (tt, *_), s in
+                                                     [*wb.items(), *tr.items()] if tt == t):
+            continue
+        only = {t: m["train_seeds"][:1]}
+        one = _claims([t], _whitebox(root, [t], cells, only)[1], _transfer(root, [t], cells, None, only)[1])
+        tag = f"- ({t}) "
+        lines += [f"- ({t}, seed {only[t][0]} alone) " + line[len(tag):].split("; 'more on harder tasks'")[0]
+                  for line in one if line.startswith(tag) and "ε sweep" not in line and "not judged yet" not in line]
+    return lines
 
 
 def _harder_task_claim(black_box: dict) -> list[str]:
@@ -685,8 +707,8 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
                        f"are archived in [`{where}`]({where}): render the tables and plots from them alone with "
                        f"`python -m torchrl_uap.experiments.report root={archive} out_dir=<dir>` (the videos need "
                        "the episode images, which are not archived).", ""]
-    text = "\n".join(header + wb_lines + _uap_rows(root, tasks, cells) + sw_lines + tr_lines + _claims(tasks, wb, tr, sw)
-                     + _checkpoints(root, tasks, Path(policies)) + media)
+    text = "\n".join(header + wb_lines + _uap_rows(root, tasks, cells) + sw_lines + tr_lines + _claims(tasks, wb, tr, sw)[:-1]
+                     + _first_seed_claims(root, tasks, cells, wb, tr) + [""] + _checkpoints(root, tasks, Path(policies)) + media)
     readme = out / "README.md"
     readme.write_text(text)
     return readme
