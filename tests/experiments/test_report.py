@@ -155,3 +155,50 @@ def test_black_box_transfer_is_compared_across_tasks_on_the_pairs_both_measured(
     text = "\n".join(_claims(["lift", "can"], wb, {**lift, **tr("can", {("dp", "vqbet"): 0.0})}))
     assert "over the black-box pairs measured on both): not measured" in text
     assert "needs another task's cells (not run here)" in "\n".join(_claims(["lift"], wb, lift))
+
+
+def test_a_task_with_a_second_seed_under_way_is_judged_again_on_its_first_seed(tmp_path):
+    import json
+
+    from torchrl_uap.collectors import test_seeds
+    from torchrl_uap.experiments.report import _first_seed_claims, _transfer, _whitebox
+
+    n, h, e = 10, 200, 16.0
+    profile = {"horizon": h, "image_size": 32, "encoder": "small_cnn"}
+
+    def cell(success):  # a stored cell: its mean and, for the paired clean reference, its test seeds
+        return {"success": success, "failed": 0, "by_seed": {s: float(i < success * n) for i, s in
+                                                             enumerate(test_seeds(n))}}
+
+    cells, seeds = {}, {"lift": [0], "can": [0, 1]}
+    clean = {"lift": {"bc": 1.0, "vqbet": 0.8}, "can": {"bc": 1.0, "vqbet": 1.0}}
+    black = {"lift": {("bc", "vqbet"): 0.6, ("vqbet", "bc"): 0.5}, "can": {("bc", "vqbet"): 0.4, ("vqbet", "bc"): 0.0}}
+    for t in seeds:
+        for name in ("whitebox", "transfer"):
+            (tmp_path / t / "manifests").mkdir(parents=True, exist_ok=True)
+            (tmp_path / t / "manifests" / f"{name}.json").write_text(json.dumps(
+                {"experiment": {"name": name, "eps255": e, "episodes": n}, "profile": profile,
+                 "train_seeds": seeds[t], "algorithms": ["bc", "vqbet"]}))
+        cells[t] = {}
+        for a, c in clean[t].items():
+            cells[t].update({("clean", None, a, 0, 0.0, n, h): cell(c), ("random", None, a, 0, e, n, h): cell(c),
+                             (a, 0, a, 0, e, n, h): cell(0.0)})
+        for (att, tgt), v in black[t].items():
+            cells[t][(att, 0, tgt, 0, e, n, h)] = cell(v)
+    cells["can"][("clean", None, "vqbet", 1, 0.0, n, h)] = cell(1.0)  # can's seed 1: one cell so far
+    root, tasks = tmp_path, ["lift", "can"]
+    wb, tr = _whitebox(root, tasks, cells)[1], _transfer(root, tasks, cells, None)[1]
+    text = "\n".join(_first_seed_claims(root, tasks, cells, wb, tr))
+    assert "(lift, seed 0 alone)" not in text.replace("(lift → can, seed 0 alone)", "")  # lift is complete
+    assert ("- (can, seed 0 alone) (a) white-box UAPs collapse BC, LSTM-GMM, DP, VQ-BeT (UAP ≤ half of clean): "
+            "supported — Vanilla BC 1.00→0.00, VQ-BeT 1.00→0.00") in text
+    assert "- (can, seed 0 alone) (d) black-box UAPs transfer" in text and "more on harder tasks" not in text
+    # lift (0.25 + 0.5) / 2 lost, can (0.6 + 1.0) / 2, both on seed 0
+    assert ("- (lift → can, seed 0 alone) (d, harder task) black-box UAPs transfer more on the harder task (mean "
+            "share of the target's clean success lost, over the black-box pairs measured on both): supported — "
+            "lift 38%, can 80% over 2 pairs") in text
+    seeds["can"] = [0]  # a one-seed can: nothing to judge again
+    (tmp_path / "can" / "manifests" / "whitebox.json").write_text(json.dumps(
+        {"experiment": {"name": "whitebox", "eps255": e, "episodes": n}, "profile": profile, "train_seeds": [0],
+         "algorithms": ["bc", "vqbet"]}))
+    assert _first_seed_claims(root, tasks, cells, wb, tr) == []

@@ -406,90 +406,104 @@ def _verdict(ok: bool | None) -> str:
 
 
 def _claims(tasks: list[str], wb: dict, tr: dict, sw: dict | None = None) -> list[str]:
-    """One line per claim of the paper, with the criterion and whether these numbers meet it."""
+    """One line per claim of the paper and task, with the criterion and whether these numbers meet it."""
 
     lines = ["## The paper's claims against these numbers", "",
              "Judged on complete entries only (every seed or pair of the plan run): means over different "
              "subsets of seeds would not compare. Where a task's entries are incomplete, its claims are judged again "
              "on its first training seed alone (what a one-seed pass runs first), marked `(task, seed k alone)`.", ""]
     black_box = {}  # task -> {(attacker, target): (success, the target's clean success on the same seeds)}
+    harder = ("see (d, harder task) below" if len(tasks) > 1 else "needs another task's cells (not run here)")
     for t in tasks:
-        pending = sorted({_display(a) for (tt, a, _), s in [*wb.items(), *tr.items()]
-                          if tt == t and s.values and not s.complete})
-        if pending:
-            lines.append(f"- ({t}) not judged yet, entries incomplete: {', '.join(pending)}")
-        g = {(a, k): s.mean for (tt, a, k), s in wb.items() if tt == t and s.complete}
-        algos = sorted({a for a, _ in g})
-        # a collapse needs something to collapse: algorithms below 0.2 clean success say nothing either way
-        both = [a for a in algos if (a, "clean") in g and (a, "uap") in g and g[(a, "clean")] >= 0.2]
-        collapse = [a for a in ("bc", "lstm_gmm", "dp", "vqbet") if a in both]
-        a_ok = all(g[(a, "uap")] <= 0.5 * g[(a, "clean")] for a in collapse) if collapse else None
-        lines.append(f"- ({t}) (a) white-box UAPs collapse BC, LSTM-GMM, DP, VQ-BeT (UAP ≤ half of clean): "
-                     f"{_verdict(a_ok)}" + _numbers(f"{_display(a)} {g[(a, 'clean')]:.2f}→{g[(a, 'uap')]:.2f}"
-                                                        for a in collapse)
-                     + _unmeasured(a_ok, [a for a in ("bc", "lstm_gmm", "dp", "vqbet")
-                                          if (a, "clean") not in g or (a, "uap") not in g]))
-        hurt = [a for a in both if (a, "random") in g and g[(a, "clean")] - g[(a, "uap")] >= 0.1]
-        b_ok = (all(g[(a, "clean")] - g[(a, "random")] <= 0.5 * (g[(a, "clean")] - g[(a, "uap")]) for a in hurt)
-                if hurt else None)
-        lines.append(f"- ({t}) (b) random noise of the same ε hurts far less (its drop ≤ half the UAP's): "
-                     f"{_verdict(b_ok)}" + _numbers(f"{_display(a)} random {g[(a, 'random')]:.2f}" for a in hurt))
-        x = {(att, tgt): s.mean for (tt, att, tgt), s in tr.items() if tt == t and s.complete}
-        targets = sorted({tgt for _, tgt in x})
-        not_black = ("random", "clean")
-        c_cols = [tgt for tgt in targets if (tgt, tgt) in x
-                  and any(att not in (*not_black, tgt) for att, tt in x if tt == tgt)]
-        # per target column: its grey-box entry against the black-box attacker that hurt it most
-        strongest = {tgt: min(((v, att) for (att, tt), v in x.items() if tt == tgt and att not in (*not_black, tgt)))
-                     for tgt in c_cols}
-        held = {tgt: x[(tgt, tgt)] <= strongest[tgt][0] for tgt in c_cols}
-        c_ok = all(held.values()) if c_cols else None
-        lines.append(f"- ({t}) (c) grey-box is the strongest transfer (diagonal ≤ every black-box entry of its "
-                     f"column): {_verdict(c_ok)}" + (f", holds in {sum(held.values())} of {len(held)} columns"
-                                                     if held else "") + _numbers(
-                         f"{_display(tgt)} grey-box {x[(tgt, tgt)]:.2f} {'≤' if held[tgt] else '>'} black-box "
-                         f"{v:.2f} ({_display(att)})" for tgt, (v, att) in strongest.items()))
-        black = [(att, tgt) for att, tgt in x if att not in (*not_black, tgt)]
-        # against clean success on the same test seeds where stored, else the white-box clean entry
-        reference = {tgt: x.get(("clean", tgt), g.get((tgt, "clean"))) for tgt in targets}
-        d_pairs = [(p, reference[p[1]]) for p in black if reference[p[1]] is not None]
-        lost = sum(x[p] <= c - 0.1 for p, c in d_pairs)
-        d_ok = (lost >= len(d_pairs) / 2) if d_pairs else None
-        black_box[t] = {p: (x[p], c) for p, c in d_pairs}
-        lines.append(f"- ({t}) (d) black-box UAPs transfer (at least half the attacker/target pairs lose ≥ 0.1 "
-                     f"against the target's clean success on the same test seeds): {_verdict(d_ok)}"
-                     + (f" — {lost} of {len(d_pairs)} pairs" if d_pairs else "")
-                     + ("; 'more on harder tasks': see (d, harder task) below" if len(tasks) > 1
-                        else "; 'more on harder tasks' needs another task's cells (not run here)"))
-        if "ibc" in both and len(both) > 1:
-            rel = {a: (g[(a, "clean")] - g[(a, "uap")]) / max(g[(a, "clean")], 1e-9) for a in both}
-            e_ok = min(rel, key=rel.get) == "ibc"
-            lines.append(f"- ({t}) (e) IBC looks robust (smallest relative white-box drop of all algorithms): "
-                         f"{_verdict(e_ok)}" + _numbers(f"{_display(a)} {v:.0%}" for a, v in rel.items()))
-        else:
-            lines.append(f"- ({t}) (e) IBC looks robust: {_verdict(None)}")
-        lines += _sweep_claim(t, sw or {})
+        task_lines, black_box[t] = _task_claims(t, wb, tr, harder=harder)
+        lines += task_lines + _sweep_claim(t, sw or {})
     return lines + _harder_task_claim(black_box) + [""]
+
+
+def _task_claims(t: str, wb: dict, tr: dict, *, label: str | None = None,
+                 harder: str | None = None) -> tuple[list[str], dict]:
+    """Claims (a)–(e) on task ``t``'s complete white-box and transfer entries, each line tagged ``(label)``
+    (default: the task); (d) ends with ``'more on harder tasks': <harder>`` when given. Also returns the
+    black-box pairs (d) judged, ``{(attacker, target): (success, the target's clean success)}``."""
+    tag = f"- ({label or t})"
+    lines = []
+    pending = sorted({_display(a) for (tt, a, _), s in [*wb.items(), *tr.items()]
+                      if tt == t and s.values and not s.complete})
+    if pending:
+        lines.append(f"{tag} not judged yet, entries incomplete: {', '.join(pending)}")
+    g = {(a, k): s.mean for (tt, a, k), s in wb.items() if tt == t and s.complete}
+    algos = sorted({a for a, _ in g})
+    # a collapse needs something to collapse: algorithms below 0.2 clean success say nothing either way
+    both = [a for a in algos if (a, "clean") in g and (a, "uap") in g and g[(a, "clean")] >= 0.2]
+    collapse = [a for a in ("bc", "lstm_gmm", "dp", "vqbet") if a in both]
+    a_ok = all(g[(a, "uap")] <= 0.5 * g[(a, "clean")] for a in collapse) if collapse else None
+    lines.append(f"{tag} (a) white-box UAPs collapse BC, LSTM-GMM, DP, VQ-BeT (UAP ≤ half of clean): "
+                 f"{_verdict(a_ok)}" + _numbers(f"{_display(a)} {g[(a, 'clean')]:.2f}→{g[(a, 'uap')]:.2f}"
+                                                    for a in collapse)
+                 + _unmeasured(a_ok, [a for a in ("bc", "lstm_gmm", "dp", "vqbet")
+                                      if (a, "clean") not in g or (a, "uap") not in g]))
+    hurt = [a for a in both if (a, "random") in g and g[(a, "clean")] - g[(a, "uap")] >= 0.1]
+    b_ok = (all(g[(a, "clean")] - g[(a, "random")] <= 0.5 * (g[(a, "clean")] - g[(a, "uap")]) for a in hurt)
+            if hurt else None)
+    lines.append(f"{tag} (b) random noise of the same ε hurts far less (its drop ≤ half the UAP's): "
+                 f"{_verdict(b_ok)}" + _numbers(f"{_display(a)} random {g[(a, 'random')]:.2f}" for a in hurt))
+    x = {(att, tgt): s.mean for (tt, att, tgt), s in tr.items() if tt == t and s.complete}
+    targets = sorted({tgt for _, tgt in x})
+    not_black = ("random", "clean")
+    c_cols = [tgt for tgt in targets if (tgt, tgt) in x
+              and any(att not in (*not_black, tgt) for att, tt in x if tt == tgt)]
+    # per target column: its grey-box entry against the black-box attacker that hurt it most
+    strongest = {tgt: min(((v, att) for (att, tt), v in x.items() if tt == tgt and att not in (*not_black, tgt)))
+                 for tgt in c_cols}
+    held = {tgt: x[(tgt, tgt)] <= strongest[tgt][0] for tgt in c_cols}
+    c_ok = all(held.values()) if c_cols else None
+    lines.append(f"{tag} (c) grey-box is the strongest transfer (diagonal ≤ every black-box entry of its "
+                 f"column): {_verdict(c_ok)}" + (f", holds in {sum(held.values())} of {len(held)} columns"
+                                                 if held else "") + _numbers(
+                     f"{_display(tgt)} grey-box {x[(tgt, tgt)]:.2f} {'≤' if held[tgt] else '>'} black-box "
+                     f"{v:.2f} ({_display(att)})" for tgt, (v, att) in strongest.items()))
+    black = [(att, tgt) for att, tgt in x if att not in (*not_black, tgt)]
+    # against clean success on the same test seeds where stored, else the white-box clean entry
+    reference = {tgt: x.get(("clean", tgt), g.get((tgt, "clean"))) for tgt in targets}
+    d_pairs = [(p, reference[p[1]]) for p in black if reference[p[1]] is not None]
+    lost = sum(x[p] <= c - 0.1 for p, c in d_pairs)
+    d_ok = (lost >= len(d_pairs) / 2) if d_pairs else None
+    lines.append(f"{tag} (d) black-box UAPs transfer (at least half the attacker/target pairs lose ≥ 0.1 "
+                 f"against the target's clean success on the same test seeds): {_verdict(d_ok)}"
+                 + (f" — {lost} of {len(d_pairs)} pairs" if d_pairs else "")
+                 + (f"; 'more on harder tasks': {harder}" if harder else ""))
+    if "ibc" in both and len(both) > 1:
+        rel = {a: (g[(a, "clean")] - g[(a, "uap")]) / max(g[(a, "clean")], 1e-9) for a in both}
+        e_ok = min(rel, key=rel.get) == "ibc"
+        lines.append(f"{tag} (e) IBC looks robust (smallest relative white-box drop of all algorithms): "
+                     f"{_verdict(e_ok)}" + _numbers(f"{_display(a)} {v:.0%}" for a, v in rel.items()))
+    else:
+        lines.append(f"{tag} (e) IBC looks robust: {_verdict(None)}")
+    return lines, {p: (x[p], c) for p, c in d_pairs}
 
 
 def _first_seed_claims(root: Path, tasks: list[str], cells: dict, wb: dict, tr: dict) -> list[str]:
     """The claims of each task whose entries are incomplete (e.g. a second training seed under way), judged again
-    on its first training seed alone; none for a task whose entries are all complete."""
-    lines = []
+    on its first training seed alone; none for a task whose entries are all complete. Where there is such a task,
+    (d, harder task) is judged again on every task's first seed alone too (when all tasks share that seed)."""
+    lines, black_box, first = [], {}, set()
     for t in tasks:
         m = _manifest(root, t, "whitebox")
-        if not m or len(m["train_seeds"]) < 2 or all(s.complete or not s.values for (tt, *_), s in
-                                                     [*wb.items(), *tr.items()] if tt == t):
+        if not m:
             continue
         only = {t: m["train_seeds"][:1]}
-        one = _claims([t], _whitebox(root, [t], cells, only)[1], _transfer(root, [t], cells, None, only)[1])
-        tag = f"- ({t}) "
-        lines += [f"- ({t}, seed {only[t][0]} alone) " + line[len(tag):].split("; 'more on harder tasks'")[0]
-                  for line in one if line.startswith(tag) and "ε sweep" not in line and "not judged yet" not in line]
+        first.add(only[t][0])
+        one_wb, one_tr = _whitebox(root, [t], cells, only)[1], _transfer(root, [t], cells, None, only)[1]
+        task_lines, black_box[t] = _task_claims(t, one_wb, one_tr, label=f"{t}, seed {only[t][0]} alone")
+        if len(m["train_seeds"]) > 1 and not all(s.complete or not s.values for (tt, *_), s in
+                                                 [*wb.items(), *tr.items()] if tt == t):
+            lines += task_lines
+    if lines and len(black_box) > 1 and len(first) == 1:
+        lines += _harder_task_claim(black_box, label=f", seed {first.pop()} alone")
     return lines
 
 
-def _harder_task_claim(black_box: dict) -> list[str]:
+def _harder_task_claim(black_box: dict, label: str = "") -> list[str]:
     """Claim (d)'s second half, for each pair of consecutive tasks in the paper's order of difficulty (``TASKS``'
     order): over the black-box (attacker, target) pairs complete on both, whose target has ≥ 0.2 clean success on
     both, the mean share of that clean success the transferred UAP takes away is larger on the harder task."""
@@ -500,8 +514,8 @@ def _harder_task_claim(black_box: dict) -> list[str]:
     for easy, hard in zip(order, order[1:]):
         common = sorted(p for p in set(black_box[easy]) & set(black_box[hard])
                         if min(black_box[easy][p][1], black_box[hard][p][1]) >= 0.2)
-        head = (f"- ({easy} → {hard}) (d, harder task) black-box UAPs transfer more on the harder task (mean share "
-                f"of the target's clean success lost, over the black-box pairs measured on both): ")
+        head = (f"- ({easy} → {hard}{label}) (d, harder task) black-box UAPs transfer more on the harder task (mean "
+                f"share of the target's clean success lost, over the black-box pairs measured on both): ")
         if not common:
             lines.append(head + _verdict(None))
             continue
