@@ -152,6 +152,11 @@ def test_black_box_transfer_is_compared_across_tasks_on_the_pairs_both_measured(
     assert "(lift) (d) black-box UAPs transfer" in text and "see (d, harder task) below" in text
     text = "\n".join(_claims(["can", "lift"], wb, {**tr("lift", {("bc", "vqbet"): 0.2}), **can}))
     assert "(lift → can) (d, harder task)" in text and ": not supported — lift 75%, can 50% over 1 pair (" in text
+    assert "did better than clean" not in text
+    text = "\n".join(_claims(["lift", "can"], wb, {**tr("lift", {("bc", "vqbet"): 1.0}), **can}))
+    # a black-box UAP that raised vqbet's success from 0.8 to 1.0 counts as a loss of -25%: the line says so
+    assert (": supported — lift -25%, can 50% over 1 pair (Vanilla BC→VQ-BeT); the target did better than clean in "
+            "1 (lift) and 0 (can) of them, counted as negative losses") in text
     text = "\n".join(_claims(["lift", "can"], wb, {**lift, **tr("can", {("dp", "vqbet"): 0.0})}))
     assert "over the black-box pairs measured on both): not measured" in text
     assert "needs another task's cells (not run here)" in "\n".join(_claims(["lift"], wb, lift))

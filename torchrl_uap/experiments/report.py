@@ -522,8 +522,12 @@ def _harder_task_claim(black_box: dict, label: str = "") -> list[str]:
         share = {t: sum(1 - black_box[t][p][0] / black_box[t][p][1] for p in common) / len(common)
                  for t in (easy, hard)}
         pairs = ", ".join(f"{_display(att)}→{_display(tgt)}" for att, tgt in common)
+        # a gain counts as a negative loss: say where, since a few-episode cell can gain by chance
+        rose = {t: sum(black_box[t][p][0] > black_box[t][p][1] for p in common) for t in (easy, hard)}
         lines.append(head + f"{_verdict(share[hard] > share[easy])} — {easy} {share[easy]:.0%}, {hard} "
-                            f"{share[hard]:.0%} over {len(common)} pair{'s' * (len(common) > 1)} ({pairs})")
+                            f"{share[hard]:.0%} over {len(common)} pair{'s' * (len(common) > 1)} ({pairs})"
+                     + (f"; the target did better than clean in {rose[easy]} ({easy}) and {rose[hard]} ({hard}) of "
+                        "them, counted as negative losses" if any(rose.values()) else ""))
     return lines
 
 
