@@ -171,8 +171,8 @@ def _whitebox(root: Path, tasks: list[str], cells: dict, only: dict | None = Non
     for t, m in manifests.items():
         e, n, h = float(m["experiment"]["eps255"]), int(m["experiment"]["episodes"]), int(m["profile"]["horizon"])
         keys = []
+        seeds = (only or {}).get(t, m["train_seeds"])
         for a in m["algorithms"]:
-            seeds = (only or {}).get(t, m["train_seeds"])
             groups = {"clean": [("clean", None, a, s, 0.0, n, h) for s in seeds],
                       "random": [("random", None, a, s, e, n, h) for s in seeds],
                       "uap": [(a, s, a, s, e, n, h) for s in seeds]}
@@ -486,19 +486,18 @@ def _first_seed_claims(root: Path, tasks: list[str], cells: dict, wb: dict, tr: 
     """The claims of each task whose entries are incomplete (e.g. a second training seed under way), judged again
     on its first training seed alone; none for a task whose entries are all complete. Where there is such a task,
     (d, harder task) is judged again on every task's first seed alone too (when all tasks share that seed)."""
-    lines, black_box, first = [], {}, set()
-    for t in tasks:
-        m = _manifest(root, t, "whitebox")
-        if not m:
-            continue
+    manifests = {t: m for t in tasks if (m := _manifest(root, t, "whitebox"))}
+    incomplete = [t for t, m in manifests.items() if len(m["train_seeds"]) > 1 and not all(
+        s.complete or not s.values for (tt, *_), s in [*wb.items(), *tr.items()] if tt == t)]
+    if not incomplete:
+        return []
+    lines, black_box, first = [], {}, {m["train_seeds"][0] for m in manifests.values()}
+    for t, m in manifests.items():
         only = {t: m["train_seeds"][:1]}
-        first.add(only[t][0])
         one_wb, one_tr = _whitebox(root, [t], cells, only)[1], _transfer(root, [t], cells, None, only)[1]
         task_lines, black_box[t] = _task_claims(t, one_wb, one_tr, label=f"{t}, seed {only[t][0]} alone")
-        if len(m["train_seeds"]) > 1 and not all(s.complete or not s.values for (tt, *_), s in
-                                                 [*wb.items(), *tr.items()] if tt == t):
-            lines += task_lines
-    if lines and len(black_box) > 1 and len(first) == 1:
+        lines += task_lines if t in incomplete else []
+    if len(black_box) > 1 and len(first) == 1:
         lines += _harder_task_claim(black_box, label=f", seed {first.pop()} alone")
     return lines
 
