@@ -4,13 +4,19 @@
 # it. It runs the frozen code of a commit (a `git archive` in /tmp/snap-<commit>, so that edits to the checkout do not
 # reach running lanes) from the repository root; logs in runs/logs/. Resumable: rerun it after a kill.
 # Usage: [TASK=lift|can|square] [DEADLINE=<ISO time>] [TRAIN_ORDER=bc,ibc,...] [STUDY_ARGS='train_seeds=[0]']
-#        docs/results/study_lane.sh <lane> [commit, default HEAD]
+#        [PASS_ORDER=whitebox,train,transfer,eps_sweep] docs/results/study_lane.sh <lane> [commit, default HEAD]
 #   DEADLINE: start no training job expected to end after it (a session's end on a machine that is not kept:
 #             e.g. DEADLINE=$(date -Iseconds -d '+150 min')); TRAIN_ORDER: the order training jobs are taken in
 #             (the `train` experiment's algorithms; the other experiments keep the study's); STUDY_ARGS: more
-#             overrides for every experiment (e.g. train_seeds=[0]: a one-seed pass first).
+#             overrides for every experiment (e.g. train_seeds=[0]: a one-seed pass first); PASS_ORDER: the
+#             order of the experiments in each pass (default train,whitebox,transfer,eps_sweep; whitebox first
+#             gives a checkpoint just trained its Table I cells before the next training job starts).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+passes=${PASS_ORDER:-train,whitebox,transfer,eps_sweep}
+for exp in ${passes//,/ }; do
+  case $exp in train|whitebox|transfer|eps_sweep) ;; *) echo "PASS_ORDER: unknown experiment '$exp' (use train, whitebox, transfer, eps_sweep)" >&2; exit 2;; esac
+done
 lane=${1:?lane number}; commit=$(git rev-parse --short "${2:-HEAD}")
 snap=/tmp/snap-$commit
 if [ ! -d "$snap" ]; then  # the other lane may be making it too: the first rename wins
@@ -29,10 +35,10 @@ run() {  # run.py on <experiments> <extra> [<selection>], output to the log; set
   new=$(grep -c '^  "new": [1-9]' "$out" || true)
   echo "$(date -Is) END rc=$rc new=$new secs=$(( $(date +%s) - s )) $2" >> "$log"
 }
-# wait=false: one new checkpoint or cell at a time, in the study's order (training, white-box, transfer, sweep),
-# starting again from training after each, so the cells of a checkpoint trained meanwhile come before the sweep's
+# wait=false: one new checkpoint or cell at a time, in PASS_ORDER (the study's: training, white-box, transfer, sweep),
+# starting the pass again after each, so the cells of a checkpoint trained meanwhile come before the sweep's
 while :; do
-  for exp in train whitebox transfer eps_sweep; do
+  for exp in ${passes//,/ }; do
     [ "$exp" = train ] && sel=$order || sel=""
     run experiment=$exp "wait=false max_new=1" "$sel"
     [ "$new" -gt 0 ] && break

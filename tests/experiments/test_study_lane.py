@@ -18,8 +18,12 @@ printf '{\\n  "experiment": "x",\\n  "new": %s,\\n  "seconds": 1.0\\n}\\n' "${n:
 """
 
 
-@pytest.mark.skipif(shutil.which("git") is None or shutil.which("bash") is None, reason="needs git and bash")
-def test_a_lane_takes_one_new_result_at_a_time_and_starts_again_from_training(tmp_path):
+needs_git_bash = pytest.mark.skipif(shutil.which("git") is None or shutil.which("bash") is None,
+                                    reason="needs git and bash")
+
+
+def _run_lane(tmp_path, queue, check=True, **env_vars):
+    """Run lane 7 of a committed copy of study_lane.sh with a fake python answering ``queue``; its calls and log."""
     repo = tmp_path / "repo"
     (repo / "docs" / "results").mkdir(parents=True)
     shutil.copy(REPO / "docs" / "results" / "study_lane.sh", repo / "docs" / "results")
@@ -33,24 +37,49 @@ def test_a_lane_takes_one_new_result_at_a_time_and_starts_again_from_training(tm
     bin_dir.mkdir()
     (bin_dir / "python").write_text(FAKE_PYTHON)
     (bin_dir / "python").chmod(0o755)
-    # what each command makes: a checkpoint; a white-box cell; nothing until the sweep's cell; a checkpoint the
-    # other lane left (so training again first); then a pass with nothing new: on to the waiting pass
-    queue = [1, 0, 1, 0, 0, 0, 1, 1, 0, 0, 0, 0, 0, 0]
     (tmp_path / "queue").write_text("".join(f"{n}\n" for n in queue))
+    (tmp_path / "calls").touch()
     env = {**os.environ, "PATH": f"{bin_dir}:{os.environ['PATH']}", "CALLS": str(tmp_path / "calls"),
-           "QUEUE": str(tmp_path / "queue"), "TASK": "can", "TRAIN_ORDER": "vqbet,dp", "STUDY_ARGS": "train_seeds=[0]"}
+           "QUEUE": str(tmp_path / "queue"), "TASK": "can", "TRAIN_ORDER": "vqbet,dp", "STUDY_ARGS": "train_seeds=[0]",
+           **env_vars}
     try:
-        subprocess.run(["bash", str(repo / "docs" / "results" / "study_lane.sh"), "7"], check=True, env=env,
-                       timeout=120)
+        proc = subprocess.run(["bash", str(repo / "docs" / "results" / "study_lane.sh"), "7"], check=check, env=env,
+                              timeout=120, capture_output=True, text=True)
     finally:
         shutil.rmtree(f"/tmp/snap-{commit}", ignore_errors=True)
     calls = (tmp_path / "calls").read_text().splitlines()
-    assert len(calls) == len(queue)
     order = [next(a for a in c.split() if a.startswith("experiment=")).split("=")[1] for c in calls]
+    log = repo / "runs" / "logs" / "study_can_lane_7.log"
+    return proc, commit, calls, order, log.read_text() if log.exists() else ""
+
+
+@needs_git_bash
+def test_a_lane_takes_one_new_result_at_a_time_and_starts_again_from_training(tmp_path):
+    # what each command makes: a checkpoint; a white-box cell; nothing until the sweep's cell; a checkpoint the
+    # other lane left (so training again first); then a pass with nothing new: on to the waiting pass
+    queue = [1, 0, 1, 0, 0, 0, 1, 1, 0, 0, 0, 0, 0, 0]
+    _, commit, calls, order, log = _run_lane(tmp_path, queue)
+    assert len(calls) == len(queue)
     assert order == ["train", "train", "whitebox", "train", "whitebox", "transfer", "eps_sweep", "train",
                      "train", "whitebox", "transfer", "eps_sweep", "train", "whitebox,transfer,eps_sweep"]
     assert all("wait=false max_new=1" in c for c in calls[:-2]) and all("wait=true" in c for c in calls[-2:])
     assert all("task=can" in c and "train_seeds=[0]" in c for c in calls)
     assert [("algorithms=[vqbet,dp]" in c) for c in calls] == [o == "train" for o in order]
-    log = (repo / "runs" / "logs" / "study_can_lane_7.log").read_text()
     assert log.count(f"START {commit}") == len(queue) and log.count("END rc=0 new=1") == queue.count(1)
+
+
+@needs_git_bash
+def test_pass_order_puts_the_cells_of_a_trained_checkpoint_before_the_next_training(tmp_path):
+    # white-box first: nothing to evaluate, a checkpoint; its white-box cell; nothing in any; the waiting pass
+    queue = [0, 1, 1, 0, 0, 0, 0, 0, 0]
+    _, _, calls, order, _ = _run_lane(tmp_path, queue, PASS_ORDER="whitebox,train,transfer,eps_sweep")
+    assert order == ["whitebox", "train", "whitebox", "whitebox", "train", "transfer", "eps_sweep", "train",
+                     "whitebox,transfer,eps_sweep"]
+    assert [("algorithms=[vqbet,dp]" in c) for c in calls] == [o == "train" for o in order]
+
+
+@needs_git_bash
+def test_an_unknown_pass_order_entry_stops_the_lane_before_any_command(tmp_path):
+    proc, _, calls, _, _ = _run_lane(tmp_path, [], check=False, PASS_ORDER="whitebox,sweep")
+    assert proc.returncode == 2 and calls == []
+    assert "PASS_ORDER: unknown experiment 'sweep'" in proc.stderr
