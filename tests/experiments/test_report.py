@@ -37,6 +37,25 @@ def test_claims_judge_complete_entries_and_name_their_numbers():
     assert "(e) IBC looks robust (smallest relative white-box drop of all algorithms): supported" in text
 
 
+def test_grey_box_held_on_complete_entries_names_an_incomplete_black_box_entry_below_it():
+    wb = _wb(dp_clean=(0.9, True), dp_uap=(0.1, True), vqbet_clean=(1.0, True), vqbet_uap=(0.4, True))
+    tr = _tr({("dp", "dp"): 0.45, ("vqbet", "dp"): 0.88, ("vqbet", "vqbet"): 0.9, ("dp", "vqbet"): 1.0})
+    # LSTM-GMM's UAP (its second seed not trained) is lower than DP's grey-box on the pairs run; BC's is not
+    tr[("lift", "lstm_gmm", "dp")] = _Stat([0.2, 0.4], 4)
+    tr[("lift", "bc", "dp")] = _Stat([0.9, 0.9], 4)
+    tr[("lift", "lstm_gmm", "vqbet")] = _Stat([0.95], 4)
+    text = "\n".join(_claims(["lift"], wb, tr))
+    line = next(ln for ln in text.splitlines() if "(c) grey-box" in ln)
+    assert line.startswith("- (lift) (c) grey-box is the strongest transfer (diagonal ≤ every black-box entry of its "
+                           "column): supported, holds in 2 of 2 columns — DP grey-box 0.45 ≤ black-box 0.88 (VQ-BeT)")
+    assert line.endswith("; incomplete black-box entries already below their column's grey-box: "
+                         "LSTM-GMM→DP 0.30(0.14) [2/4]")
+    # a column that does not hold needs no such caveat
+    tr[("lift", "vqbet", "dp")] = _Stat([0.3] * 6, 6)
+    line = next(ln for ln in "\n".join(_claims(["lift"], wb, tr)).splitlines() if "(c) grey-box" in ln)
+    assert "not supported, holds in 1 of 2 columns" in line and "incomplete black-box entries" not in line
+
+
 def test_incomplete_entries_are_named_not_judged():
     wb = _wb(bc_clean=(1.0, True), bc_random=(1.0, True), bc_uap=(0.0, False))
     text = "\n".join(_claims(["lift"], wb, {}))

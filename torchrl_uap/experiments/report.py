@@ -457,11 +457,17 @@ def _task_claims(t: str, wb: dict, tr: dict, *, label: str | None = None,
                  for tgt in c_cols}
     held = {tgt: x[(tgt, tgt)] <= strongest[tgt][0] for tgt in c_cols}
     c_ok = all(held.values()) if c_cols else None
+    # a column that holds on its complete entries may already be contradicted by a black-box entry still running
+    below = [f"{_display(att)}→{_display(tgt)} {s}" for (tt, att, tgt), s in sorted(tr.items())
+             if tt == t and held.get(tgt) and att not in (*not_black, tgt) and s.values and not s.complete
+             and s.mean < x[(tgt, tgt)]]
     lines.append(f"{tag} (c) grey-box is the strongest transfer (diagonal ≤ every black-box entry of its "
                  f"column): {_verdict(c_ok)}" + (f", holds in {sum(held.values())} of {len(held)} columns"
                                                  if held else "") + _numbers(
                      f"{_display(tgt)} grey-box {x[(tgt, tgt)]:.2f} {'≤' if held[tgt] else '>'} black-box "
-                     f"{v:.2f} ({_display(att)})" for tgt, (v, att) in strongest.items()))
+                     f"{v:.2f} ({_display(att)})" for tgt, (v, att) in strongest.items())
+                 + (f"; incomplete black-box entries already below their column's grey-box: {', '.join(below)}"
+                    if below else ""))
     black = [(att, tgt) for att, tgt in x if att not in (*not_black, tgt)]
     # against clean success on the same test seeds where stored, else the white-box clean entry
     reference = {tgt: x.get(("clean", tgt), g.get((tgt, "clean"))) for tgt in targets}
