@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # One lane of the study (Lift by default) on this 2-core machine: start it twice (lanes 1 and 2, ~20 s apart, from anywhere).
 # Each command makes at most one new checkpoint or cell (max_new=1), and the lane starts its pass (PASS_ORDER, from
-# training by default) again after it. It runs the frozen code of a commit (a `git archive` in /tmp/snap-<commit>, so that edits to the checkout do not
-# reach running lanes) from the repository root; logs in runs/logs/. Resumable: rerun it after a kill.
+# training by default) again after it. It runs the frozen code of a commit (a `git archive` in /tmp/snap-<commit>, so
+# that edits to the checkout do not reach running lanes) from the repository root; logs in runs/logs/. Resumable:
+# rerun it after a kill.
 # Usage: [TASK=lift|can|square] [DEADLINE=<ISO time>] [TRAIN_ORDER=bc,ibc,...] [STUDY_ARGS='train_seeds=[0]']
 #        [PASS_ORDER=whitebox,train,transfer,eps_sweep] docs/results/study_lane.sh <lane> [commit, default HEAD]
 #   DEADLINE: start no training job expected to end after it (a session's end on a machine that is not kept:
