@@ -16,6 +16,9 @@ root: runs/study/${profile.name}
 policy_overrides:          # inference-time options per algorithm, part of every cell's identity
   dp: {ddim_eta: 1.0}      # every DP seed on stochastic DDIM (Lift seed 0 was saved with the old default 0);
                            # the full sampler: +policy_overrides.dp.inference=ddpm (docs/results/lift_dp_vqbet.md)
+min_clean_success: 0.2     # a policy seed whose clean success (its stored clean cell with the most episodes) is below
+                           #   this is not attacked, nor used to attack: its random / UAP cells are skipped, with why,
+                           #   and the report leaves them out of its counts (the claims' own 0.2 rule); null: run all
 video_episodes: 1          # clean and white-box cells keep the images of their first N episodes (report videos)
 dry_run: false             # true: write the manifest, list every cell as done / to run / skipped, render the report
                            #   (experiment=train: list every checkpoint as done / to run; nothing trained)

@@ -226,3 +226,45 @@ def test_a_task_with_a_second_seed_under_way_is_judged_again_on_its_first_seed(t
         {"experiment": {"name": "whitebox", "eps255": e, "episodes": n}, "profile": profile, "train_seeds": [0],
          "algorithms": ["bc", "vqbet"]}))
     assert _first_seed_claims(root, tasks, cells, wb, tr) == []
+
+
+def test_a_policy_below_min_clean_success_is_left_out_of_the_counts_and_named(tmp_path):
+    import json
+
+    from torchrl_uap.collectors import test_seeds
+    from torchrl_uap.experiments.report import _transfer, _whitebox
+
+    def cell(success, episodes):
+        return {"success": success, "failed": 0,
+                "by_seed": {s: float(i < success * episodes) for i, s in enumerate(test_seeds(episodes))}}
+
+    n, h, e = 10, 400, 16.0
+    cells = {("clean", None, "bc", 0, 0.0, n, h): cell(1.0, n),
+             ("clean", None, "dp", 0, 0.0, n, h): cell(0.0, n),  # never does the task
+             ("clean", None, "dp", 0, 0.0, 2 * n, h): cell(0.05, 2 * n),  # the most episodes: this one is read
+             ("random", None, "bc", 0, e, n, h): cell(1.0, n),
+             ("bc", 0, "bc", 0, e, n, h): cell(0.0, n),
+             ("random", None, "bc", 0, e, 5, h): cell(0.8, 5)}
+
+    def render(floor):
+        for name, episodes in (("whitebox", n), ("transfer", 5)):
+            (tmp_path / "square" / "manifests").mkdir(parents=True, exist_ok=True)
+            (tmp_path / "square" / "manifests" / f"{name}.json").write_text(json.dumps(
+                {"experiment": {"name": name, "eps255": e, "episodes": episodes}, "min_clean_success": floor,
+                 "profile": {"horizon": h, "image_size": 84, "encoder": "small_cnn"}, "train_seeds": [0],
+                 "algorithms": ["bc", "dp"]}))
+        (wb_lines, wb), (tr_lines, tr) = (f(tmp_path, ["square"], {"square": cells}, None)
+                                          for f in (_whitebox, _transfer))
+        return "\n".join(wb_lines + tr_lines + _claims(["square"], wb, tr)), wb, tr
+
+    text, wb, tr = render(0.2)
+    assert ("4/4 cells run; not attacked, nor used to attack (clean success below min_clean_success=0.2; their "
+            "cells not counted): DP seed 0 (0.05)") in text
+    assert "1/1 cells run; not attacked" in text  # transfer: random → BC; DP's column and row not planned
+    assert wb[("square", "dp", "uap")].expected == 0 and tr[("square", "bc", "dp")].expected == 0
+    assert "(a) white-box UAPs collapse BC, LSTM-GMM, DP, VQ-BeT (UAP ≤ half of clean): supported — " \
+           "Vanilla BC 1.00→0.00 (LSTM-GMM, VQ-BeT not measured yet)" in text  # DP has nothing to collapse
+    # without a floor (an older manifest) DP's attacked cells count as not run yet
+    text, wb, _ = render(None)
+    assert "4/6 cells run" in text and "not attacked" not in text and wb[("square", "dp", "uap")].expected == 1
+    assert "(LSTM-GMM, VQ-BeT not measured yet)" in text  # (a)'s own rule: DP below 0.2 clean says nothing

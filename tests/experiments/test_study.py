@@ -21,7 +21,8 @@ from torchrl_uap.experiments.study import plan, run_study
 def study_overrides(root, demos, *extra):
     return [f"root={root}", "algorithms=[bc]", "train_seeds=[0,1]", f"profile.image_size={SIZE}", "profile.horizon=4",
             f"attack.dataset={demos}", "attack.epochs=1", "attack.select_every=1", "attack.select_episodes=1",
-            "attack.batch_size=16", "experiment.episodes=2", "video_episodes=1", *extra]
+            "attack.batch_size=16", "experiment.episodes=2", "video_episodes=1",
+            "min_clean_success=null", *extra]  # 4-step episodes never succeed: attack them anyway
 
 
 def test_transfer_plan_pairs_seeds_as_the_paper():
@@ -231,6 +232,23 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     other = run_study(compose("run", study_overrides(root, tiny_demos, "experiment=whitebox", "attack.epochs=2")))
     assert sorted(other["skipped"]) == ["bc_seed0__bc_seed0__eps16_n2_h4", "bc_seed1__bc_seed1__eps16_n2_h4"]
     assert "crafted with other settings (attack)" in other["skipped"]["bc_seed1__bc_seed1__eps16_n2_h4"]
+    # min_clean_success (run.yaml: 0.2): policies that never succeed (these, in 4 steps) are not attacked: a fresh
+    # study runs their clean cells only, crafts no UAP, and its report leaves the rest out of its counts
+    floor = [o for o in study_overrides(tmp_path / "study3", tiny_demos) if o != "min_clean_success=null"]
+    weak = run_study(compose("run", [*floor, "experiment=whitebox", "report=false"]))
+    assert weak["new"] == 2 and sorted(weak["skipped"]) == sorted(
+        f"{a}__bc_seed{s}__eps16_n2_h4" for s in (0, 1) for a in ("random", f"bc_seed{s}"))
+    assert weak["skipped"]["random__bc_seed1__eps16_n2_h4"].startswith(
+        "bc seed 1's clean success 0.00 is below min_clean_success=0.2: not attacked")
+    weak = run_study(compose("run", [*floor, "experiment=transfer", "report=false"]))
+    assert weak["new"] == 0 and len(weak["skipped"]) == weak["cells"] == 4
+    assert not (tmp_path / "study3" / "lift" / "uaps").exists()
+    with pytest.raises(ConfigError, match=r"min_clean_success=half is not a success rate: use a number in \[0, 1\]"):
+        run_study(compose("run", [*floor, "experiment=whitebox", "min_clean_success=half"]))
+    text = write_report(tmp_path / "study3", ["lift"], tmp_path / "report3").read_text()
+    assert "2/2 cells run; not attacked, nor used to attack (clean success below min_clean_success=0.2; their " \
+           "cells not counted): Vanilla BC seed 0 (0.00), Vanilla BC seed 1 (0.00)" in text
+    assert "0/0 cells run; not attacked" in text and "not judged yet" not in text
     # two workers on a fresh study: every cell and every UAP computed exactly once between them
     fresh = tmp_path / "study2"
     cmd = [sys.executable, "-m", "torchrl_uap.experiments.run", "experiment=whitebox", "workers=2",

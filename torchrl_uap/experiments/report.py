@@ -124,6 +124,27 @@ def _stat(cells: dict, keys: list[tuple]) -> _Stat:
     return _Stat([cells[k]["success"] for k in keys if k in cells], len(keys))
 
 
+def _not_attacked(m: dict, cells: dict) -> dict[tuple[str, int], float]:
+    """``{(algorithm, seed): clean success}`` of the manifest's policy seeds the runner does not attack: clean
+    success (the stored clean cell with the most episodes, the runner's rule) below its ``min_clean_success``."""
+    floor, h = m.get("min_clean_success"), int(m["profile"]["horizon"])
+    if floor is None:
+        return {}
+    clean = {}
+    for k, c in cells.items():
+        if k[0] == "clean" and k[6] == h and k[5] >= clean.get((k[2], k[3]), (0, 0.0))[0]:
+            clean[(k[2], k[3])] = (k[5], c["success"])
+    return {(a, s): clean[(a, s)][1] for a in m["algorithms"] for s in m["train_seeds"]
+            if (a, s) in clean and clean[(a, s)][1] < floor}
+
+
+def _planned(cells: dict, keys: list[tuple], weak: dict) -> list[tuple]:
+    """``keys`` less the cells not run because they perturb, or attack with, a ``weak`` policy seed (kept if
+    stored anyway)."""
+    return [k for k in keys if k in cells or k[0] == "clean"
+            or ((k[2], k[3]) not in weak and (k[1] is None or (k[0], k[1]) not in weak))]
+
+
 def _clean_on(cells: dict, target: str, seed: int, episodes: int, horizon: int) -> float | None:
     """Clean success of ``target`` seed ``seed`` on the first ``episodes`` test seeds, read from any stored
     clean cell that ran them all (e.g. the white-box 50-episode cell): the paired reference of a cell
@@ -143,7 +164,7 @@ def _manifest(root: Path, task: str, name: str) -> dict | None:
     return json.loads(path.read_text()) if path.exists() else None
 
 
-def _setting(m: dict, cells: dict, keys: list[tuple]) -> str:
+def _setting(m: dict, cells: dict, keys: list[tuple], weak: dict | None = None) -> str:
     p = m["profile"]
     present = sum(k in cells for k in keys)
     failed = sum(cells[k]["failed"] for k in keys if k in cells)
@@ -152,7 +173,10 @@ def _setting(m: dict, cells: dict, keys: list[tuple]) -> str:
     return (f"{m['experiment']['episodes']} test episodes per cell, horizon {p['horizon']}, {p['image_size']} px, "
             f"{p['encoder']} encoder, training seeds {m['train_seeds']}"
             + (f", inference options: {options}" if options else "") + f"; {present}/{len(keys)} cells run"
-            + (f", {failed} episode(s) failed with an exception (counted as failures)" if failed else ""))
+            + (f", {failed} episode(s) failed with an exception (counted as failures)" if failed else "")
+            + (f"; not attacked, nor used to attack (clean success below min_clean_success="
+               f"{m['min_clean_success']:g}; their cells not counted): "
+               + ", ".join(f"{_display(a)} seed {s} ({v:.2f})" for (a, s), v in weak.items()) if weak else ""))
 
 
 # ---------------------------------------------------------------------------- Table I
@@ -170,16 +194,17 @@ def _whitebox(root: Path, tasks: list[str], cells: dict, only: dict | None = Non
     settings = []
     for t, m in manifests.items():
         e, n, h = float(m["experiment"]["eps255"]), int(m["experiment"]["episodes"]), int(m["profile"]["horizon"])
-        keys = []
+        keys, weak = [], _not_attacked(m, cells[t])
         seeds = (only or {}).get(t, m["train_seeds"])
         for a in m["algorithms"]:
             groups = {"clean": [("clean", None, a, s, 0.0, n, h) for s in seeds],
                       "random": [("random", None, a, s, e, n, h) for s in seeds],
                       "uap": [(a, s, a, s, e, n, h) for s in seeds]}
             for g, ks in groups.items():
+                ks = _planned(cells[t], ks, weak)
                 stats[(t, a, g)] = _stat(cells[t], ks)
                 keys += ks
-        settings.append(f"- {t}: ε = {e:g}/255; " + _setting(m, cells[t], keys))
+        settings.append(f"- {t}: ε = {e:g}/255; " + _setting(m, cells[t], keys, weak))
     for a in algos:
         row = [str(stats.get((t, a, g), "–")) for t in manifests for g in ("clean", "random", "uap")]
         lines.append(f"| {_display(a)} | " + " | ".join(row) + " |")
@@ -249,10 +274,11 @@ def _sweep(root: Path, tasks: list[str], cells: dict, out: Path) -> tuple[list[s
         n, h = int(x["episodes"]), int(m["profile"]["horizon"])
         seeds = x.get("train_seeds") or m["train_seeds"]
         eps = [float(e) for e in x["eps255"]]
-        keys = []
+        keys, weak = [], _not_attacked(m, cells[t])
         for a in m["algorithms"]:
             for e in eps:
-                ks = [("clean", None, a, s, 0.0, n, h) if e == 0 else (a, s, a, s, e, n, h) for s in seeds]
+                ks = _planned(cells[t], [("clean", None, a, s, 0.0, n, h) if e == 0 else (a, s, a, s, e, n, h)
+                                         for s in seeds], weak)
                 stats[(t, a, e)] = _stat(cells[t], ks)
                 keys += ks
         lines += [f"## ε sweep — {t} (Fig. 2)", "", "| BC policy | " + " | ".join(f"{e:g}/255" for e in eps) + " |",
@@ -269,7 +295,7 @@ def _sweep(root: Path, tasks: list[str], cells: dict, out: Path) -> tuple[list[s
                 "far, drawn as open markers")
         lines += ["", figure, "",
                   f"- {t}: UAP crafted per ε; " + ("" if seeds == m["train_seeds"] else f"sweep seeds {seeds}; ")
-                  + f"{bars}; " + _setting(m, cells[t], keys), ""]
+                  + f"{bars}; " + _setting(m, cells[t], keys, weak), ""]
     return lines, stats
 
 
@@ -327,7 +353,7 @@ def _transfer(root: Path, tasks: list[str], cells: dict, out: Path | None,
         seeds = (only or {}).get(t, m["train_seeds"])
         sources = [i for i in (x.get("source_seeds") or m["train_seeds"]) if i in seeds]
         attackers = x.get("attackers") or ["random", *m["algorithms"]]
-        keys = []
+        keys, weak = [], _not_attacked(m, cells[t])
         for tgt in m["algorithms"]:  # the reference row: clean success on the same test seeds as the cells
             ref = [_clean_on(cells[t], tgt, j, n, h) for j in seeds]
             stats[(t, "clean", tgt)] = _Stat([v for v in ref if v is not None], len(seeds))
@@ -337,6 +363,7 @@ def _transfer(root: Path, tasks: list[str], cells: dict, out: Path | None,
                     ks = [("random", None, tgt, j, e, n, h) for j in seeds]
                 else:
                     ks = [(att, i, tgt, j, e, n, h) for i in sources for j in seeds if not (att == tgt and i == j)]
+                ks = _planned(cells[t], ks, weak)
                 stats[(t, att, tgt)] = _stat(cells[t], ks)
                 keys += ks
         lines += [f"## Table II — transfer, {t}", "", "| attacker \\ target | "
@@ -356,7 +383,7 @@ def _transfer(root: Path, tasks: list[str], cells: dict, out: Path | None,
                   f"black-box (every source seed {sources} on every target seed); mean(std) over pairs; the clean row is "
                   f"each target seed's clean success on the same {n} test seeds (from its stored clean cell), "
                   "mean(std) over target seeds; "
-                  + _setting(m, cells[t], keys), ""]
+                  + _setting(m, cells[t], keys, weak), ""]
     return lines, stats
 
 
@@ -441,7 +468,7 @@ def _task_claims(t: str, wb: dict, tr: dict, *, label: str | None = None,
                  f"{_verdict(a_ok)}" + _numbers(f"{_display(a)} {g[(a, 'clean')]:.2f}→{g[(a, 'uap')]:.2f}"
                                                     for a in collapse)
                  + _unmeasured(a_ok, [a for a in ("bc", "lstm_gmm", "dp", "vqbet")
-                                      if (a, "clean") not in g or (a, "uap") not in g]))
+                                      if (a, "clean") not in g or ((a, "uap") not in g and g[(a, "clean")] >= 0.2)]))
     hurt = [a for a in both if (a, "random") in g and g[(a, "clean")] - g[(a, "uap")] >= 0.1]
     b_ok = (all(g[(a, "clean")] - g[(a, "random")] <= 0.5 * (g[(a, "clean")] - g[(a, "uap")]) for a in hurt)
             if hurt else None)
@@ -540,7 +567,7 @@ def _sweep_claim(task: str, sw: dict) -> list[str]:
     """Claim (e) read off Fig. 2: IBC keeps the largest share of its clean success over the swept ε > 0
     (mean over ε of min(1, UAP / clean)); with each algorithm's halving budget ε½ (the smallest ε whose
     success is ≤ half of clean). Judged only when every entry of the sweep is complete."""
-    entries = {(a, e): st for (t, a, e), st in sw.items() if t == task}
+    entries = {(a, e): st for (t, a, e), st in sw.items() if t == task and st.expected}  # planned ones
     if not entries:
         return []
     head = (f"- ({task}) (e, ε sweep) IBC is the most robust across budgets (largest mean share of clean success "
@@ -552,7 +579,7 @@ def _sweep_claim(task: str, sw: dict) -> list[str]:
     clean = {a: entries[(a, 0.0)].mean for a in algos if (a, 0.0) in entries}
     # as in (a): an algorithm below 0.2 clean success has nothing to lose
     eps = sorted({e for _, e in entries if e > 0})
-    judged = [a for a in algos if clean.get(a, 0.0) >= 0.2] if eps else []
+    judged = [a for a in algos if clean.get(a, 0.0) >= 0.2 and all((a, e) in entries for e in eps)] if eps else []
     kept, half = {}, {}
     for a in judged:
         ratios = [min(1.0, entries[(a, e)].mean / clean[a]) for e in eps]  # the sweep is a full grid

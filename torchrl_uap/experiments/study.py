@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -143,6 +144,21 @@ def plan(cfg: DictConfig) -> list[Cell]:
     return list(dict.fromkeys(cells))  # unique, order kept
 
 
+def min_clean_success(cfg: DictConfig) -> float | None:
+    """``cfg.min_clean_success`` as a number in [0, 1] (``None``: attack every policy); a one-line error otherwise."""
+    value = cfg.get("min_clean_success")
+    if value is None:
+        return None
+    try:
+        floor = float(value)
+    except (TypeError, ValueError):
+        floor = math.nan
+    if not 0.0 <= floor <= 1.0:
+        raise ConfigError(f"min_clean_success={value} is not a success rate: use a number in [0, 1], e.g. "
+                          "min_clean_success=0.2, or min_clean_success=null to attack every policy.")
+    return floor
+
+
 def uap_dir(root: Path, task: str, algo: str, encoder: str, seed: int, eps255: float) -> Path:
     return Path(root) / task / "uaps" / f"{algo}_{encoder}_seed{seed}_eps{eps255:g}"
 
@@ -157,7 +173,7 @@ def _experiment_params(cfg: DictConfig) -> dict:
     extra = cfg.get("policy_overrides") or {}
     overrides = {str(a): policy_overrides(extra.get(a)) for a in cfg.algorithms if extra.get(a)}
     return {"experiment": OmegaConf.to_container(cfg.experiment, resolve=True), "algorithms": list(cfg.algorithms),
-            "train_seeds": list(cfg.train_seeds),
+            "train_seeds": list(cfg.train_seeds), "min_clean_success": min_clean_success(cfg),
             "profile": _results_profile(OmegaConf.to_container(cfg.profile, resolve=True)), "policy_overrides": overrides}
 
 
@@ -224,6 +240,8 @@ class _Study:
         self.policies, self.envs = {}, {}
         self.skipped: dict[str, str] = {}
         self.deferred: dict[str, str] = {}
+        self.floor = min_clean_success(cfg)
+        self.clean_rates: dict[tuple, float] = {}  # found once, kept: a complete clean cell does not change
 
     # ------------------------------------------------------------------ inputs
     def checkpoint(self, algo: str, seed: int) -> Path:
@@ -260,6 +278,39 @@ class _Study:
     def close(self):
         for env in self.envs.values():
             env.close()
+
+    # ------------------------------------------------------------------ policies too weak to attack
+    def clean_success(self, task: str, algo: str, seed: int, horizon: int) -> float | None:
+        """Clean success of ``algo`` seed ``seed`` at ``horizon``: its stored clean cell with the most episodes
+        (the white-box one, or a sweep's), ``None`` while none is done."""
+        from tensordict import TensorDict
+
+        key = (task, algo, seed, horizon)
+        if key not in self.clean_rates:
+            found = []
+            for path in (self.root / task / "cells").glob(f"clean__{algo}_seed{seed}__eps0_n*_h{horizon}"):
+                n = path.name.rsplit("_n", 1)[1].split("_h")[0]
+                cell = Cell(task, "clean", None, algo, seed, 0, int(n), horizon) if n.isdigit() else None
+                if cell is not None and cell.name == path.name and self.done(cell):
+                    found.append((cell.episodes, path))
+            if not found:
+                return None
+            self.clean_rates[key] = float(TensorDict.load_memmap(max(found)[1])["success"].float().mean())
+        return self.clean_rates[key]
+
+    def too_weak(self, cell: Cell) -> str | None:
+        """Why ``cell`` is not run: the policy it perturbs, or the one its UAP comes from, has a clean success
+        below ``min_clean_success`` (a policy that does not do the task has nothing to lose, and its UAP tests
+        no transfer between working policies). ``None``: run it (also while that clean cell is not done)."""
+        if self.floor is None or cell.attacker == "clean":
+            return None
+        policies = [(cell.target, cell.target_seed)] + ([(cell.attacker, cell.source_seed)] if cell.uses_uap else [])
+        for algo, seed in dict.fromkeys(policies):
+            rate = self.clean_success(cell.task, algo, seed, cell.horizon)
+            if rate is not None and rate < self.floor:
+                return (f"{algo} seed {seed}'s clean success {rate:.2f} is below min_clean_success={self.floor:g}: "
+                        "not attacked, nor used to attack (min_clean_success=null runs it)")
+        return None
 
     # ------------------------------------------------------------------ UAPs
     def uap_file(self, cell: Cell) -> Path:
@@ -365,7 +416,10 @@ class _Study:
             self.inputs(cell)
         except ConfigError as err:
             return "skipped", str(err)
-        return ("done" if self.done(cell) else "to run"), ""
+        if self.done(cell):
+            return "done", ""
+        why = self.too_weak(cell)
+        return ("to run", "") if why is None else ("skipped", why)
 
     def run(self, cell: Cell) -> str:
         """``"new"`` (computed now), ``"done"`` (found done), ``"busy"`` (claimed by another worker, or its UAP is
@@ -378,6 +432,10 @@ class _Study:
             if self.done(cell):
                 return "done"
             self.inputs(cell)  # a checkpoint not trained yet: skipped (below), not deferred
+            why = self.too_weak(cell)
+            if why is not None:
+                self.skipped[cell.name] = why
+                return "skipped"
             why = self.deferral(cell)
             if why is not None:
                 self.deferred[cell.name] = why
@@ -434,7 +492,8 @@ def run_study(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
 
 
 def _run_cells(cfg: DictConfig, poll_seconds: float) -> dict:
-    limit, new = max_new(cfg), []  # a bad max_new fails before anything is written
+    limit, new = max_new(cfg), []  # a bad max_new or min_clean_success fails before anything is written
+    min_clean_success(cfg)
     cells = plan(cfg)
     write_manifest(cfg, cells)
     study = _Study(cfg)
