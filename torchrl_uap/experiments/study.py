@@ -300,8 +300,8 @@ class _Study:
 
     def too_weak(self, cell: Cell) -> str | None:
         """Why ``cell`` is not run: the policy it perturbs, or the one its UAP comes from, has a clean success
-        below ``min_clean_success`` (a policy that does not do the task has nothing to lose, and its UAP tests
-        no transfer between working policies). ``None``: run it (also while that clean cell is not done)."""
+        below ``min_clean_success`` (a policy that seldom does the task has too little to lose to measure, and
+        its UAP tests no transfer between working policies). ``None``: run it (also while that clean cell is not done)."""
         if self.floor is None or cell.attacker == "clean":
             return None
         policies = [(cell.target, cell.target_seed)] + ([(cell.attacker, cell.source_seed)] if cell.uses_uap else [])
