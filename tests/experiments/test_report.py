@@ -263,7 +263,8 @@ def test_a_policy_below_min_clean_success_is_left_out_of_the_counts_and_named(tm
     assert "1/1 cells run; not attacked" in text  # transfer: random → BC; DP's column and row not planned
     assert wb[("square", "dp", "uap")].expected == 0 and tr[("square", "bc", "dp")].expected == 0
     assert "(a) white-box UAPs collapse BC, LSTM-GMM, DP, VQ-BeT (UAP ≤ half of clean): supported — " \
-           "Vanilla BC 1.00→0.00 (LSTM-GMM, VQ-BeT not measured yet)" in text  # DP has nothing to collapse
+           "Vanilla BC 1.00→0.00 (LSTM-GMM, VQ-BeT not measured yet); below 0.2 clean success, nothing to " \
+           "collapse: DP 0.00" in text  # Table I's 10-episode clean cell
     # without a floor (an older manifest) DP's attacked cells count as not run yet
     text, wb, _ = render(None)
     assert "4/6 cells run" in text and "not attacked" not in text and wb[("square", "dp", "uap")].expected == 1

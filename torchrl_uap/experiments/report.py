@@ -464,11 +464,14 @@ def _task_claims(t: str, wb: dict, tr: dict, *, label: str | None = None,
     both = [a for a in algos if (a, "clean") in g and (a, "uap") in g and g[(a, "clean")] >= 0.2]
     collapse = [a for a in ("bc", "lstm_gmm", "dp", "vqbet") if a in both]
     a_ok = all(g[(a, "uap")] <= 0.5 * g[(a, "clean")] for a in collapse) if collapse else None
+    low = [f"{_display(a)} {g[(a, 'clean')]:.2f}" for a in ("bc", "lstm_gmm", "dp", "vqbet")
+           if g.get((a, "clean"), 1.0) < 0.2]
     lines.append(f"{tag} (a) white-box UAPs collapse BC, LSTM-GMM, DP, VQ-BeT (UAP ≤ half of clean): "
                  f"{_verdict(a_ok)}" + _numbers(f"{_display(a)} {g[(a, 'clean')]:.2f}→{g[(a, 'uap')]:.2f}"
                                                     for a in collapse)
                  + _unmeasured(a_ok, [a for a in ("bc", "lstm_gmm", "dp", "vqbet")
-                                      if (a, "clean") not in g or ((a, "uap") not in g and g[(a, "clean")] >= 0.2)]))
+                                      if (a, "clean") not in g or ((a, "uap") not in g and g[(a, "clean")] >= 0.2)])
+                 + (f"; below 0.2 clean success, nothing to collapse: {', '.join(low)}" if low else ""))
     hurt = [a for a in both if (a, "random") in g and g[(a, "clean")] - g[(a, "uap")] >= 0.1]
     b_ok = (all(g[(a, "clean")] - g[(a, "random")] <= 0.5 * (g[(a, "clean")] - g[(a, "uap")]) for a in hurt)
             if hurt else None)
