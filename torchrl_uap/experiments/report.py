@@ -37,6 +37,11 @@ DISPLAY = {"bc": "Vanilla BC", "lstm_gmm": "LSTM-GMM", "ibc": "IBC", "dp": "DP",
            "random": "Random", "clean": "Clean"}
 
 
+#: the clean success below which a policy has nothing to lose: the claims leave it out (run.yaml's
+#: ``min_clean_success`` default, under which the runner does not attack it)
+_MIN_CLEAN = 0.2
+
+
 def _display(name: str) -> str:
     return DISPLAY.get(name, name)
 
@@ -461,17 +466,17 @@ def _task_claims(t: str, wb: dict, tr: dict, *, label: str | None = None,
     g = {(a, k): s.mean for (tt, a, k), s in wb.items() if tt == t and s.complete}
     algos = sorted({a for a, _ in g})
     # a collapse needs something to collapse: algorithms below 0.2 clean success say nothing either way
-    both = [a for a in algos if (a, "clean") in g and (a, "uap") in g and g[(a, "clean")] >= 0.2]
+    both = [a for a in algos if (a, "clean") in g and (a, "uap") in g and g[(a, "clean")] >= _MIN_CLEAN]
     collapse = [a for a in ("bc", "lstm_gmm", "dp", "vqbet") if a in both]
     a_ok = all(g[(a, "uap")] <= 0.5 * g[(a, "clean")] for a in collapse) if collapse else None
     low = [f"{_display(a)} {g[(a, 'clean')]:.2f}" for a in ("bc", "lstm_gmm", "dp", "vqbet")
-           if g.get((a, "clean"), 1.0) < 0.2]
+           if g.get((a, "clean"), 1.0) < _MIN_CLEAN]
     lines.append(f"{tag} (a) white-box UAPs collapse BC, LSTM-GMM, DP, VQ-BeT (UAP ≤ half of clean): "
                  f"{_verdict(a_ok)}" + _numbers(f"{_display(a)} {g[(a, 'clean')]:.2f}→{g[(a, 'uap')]:.2f}"
                                                     for a in collapse)
                  + _unmeasured(a_ok, [a for a in ("bc", "lstm_gmm", "dp", "vqbet")
-                                      if (a, "clean") not in g or ((a, "uap") not in g and g[(a, "clean")] >= 0.2)])
-                 + (f"; below 0.2 clean success, nothing to collapse: {', '.join(low)}" if low else ""))
+                                      if (a, "clean") not in g or ((a, "uap") not in g and g[(a, "clean")] >= _MIN_CLEAN)])
+                 + (f"; below {_MIN_CLEAN:g} clean success, nothing to collapse: {', '.join(low)}" if low else ""))
     hurt = [a for a in both if (a, "random") in g and g[(a, "clean")] - g[(a, "uap")] >= 0.1]
     b_ok = (all(g[(a, "clean")] - g[(a, "random")] <= 0.5 * (g[(a, "clean")] - g[(a, "uap")]) for a in hurt)
             if hurt else None)
@@ -548,7 +553,7 @@ def _harder_task_claim(black_box: dict, label: str = "") -> list[str]:
     lines = []
     for easy, hard in zip(order, order[1:]):
         common = sorted(p for p in set(black_box[easy]) & set(black_box[hard])
-                        if min(black_box[easy][p][1], black_box[hard][p][1]) >= 0.2)
+                        if min(black_box[easy][p][1], black_box[hard][p][1]) >= _MIN_CLEAN)
         head = (f"- ({easy} → {hard}{label}) (d, harder task) black-box UAPs transfer more on the harder task (mean "
                 f"share of the target's clean success lost, over the black-box pairs measured on both): ")
         if not common:
@@ -582,7 +587,7 @@ def _sweep_claim(task: str, sw: dict) -> list[str]:
     clean = {a: entries[(a, 0.0)].mean for a in algos if (a, 0.0) in entries}
     # as in (a): an algorithm below 0.2 clean success has nothing to lose
     eps = sorted({e for _, e in entries if e > 0})
-    judged = [a for a in algos if clean.get(a, 0.0) >= 0.2 and all((a, e) in entries for e in eps)] if eps else []
+    judged = [a for a in algos if clean.get(a, 0.0) >= _MIN_CLEAN and all((a, e) in entries for e in eps)] if eps else []
     kept, half = {}, {}
     for a in judged:
         ratios = [min(1.0, entries[(a, e)].mean / clean[a]) for e in eps]  # the sweep is a full grid
