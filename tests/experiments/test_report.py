@@ -59,10 +59,15 @@ def test_grey_box_held_on_complete_entries_names_an_incomplete_black_box_entry_b
 def test_incomplete_entries_are_named_not_judged():
     wb = _wb(bc_clean=(1.0, True), bc_random=(1.0, True), bc_uap=(0.0, False))
     text = "\n".join(_claims(["lift"], wb, {}))
-    assert "(lift) not judged yet, entries incomplete: Vanilla BC" in text
+    assert "(lift) incomplete entries, left out of the verdicts below: Table I Vanilla BC\n" in text
     assert "(a) white-box UAPs collapse BC, LSTM-GMM, DP, VQ-BeT (UAP ≤ half of clean): not measured" in text
     assert "(c) grey-box is the strongest transfer (diagonal ≤ every black-box entry of its column): not measured" \
            in text and "(d) black-box UAPs transfer" in text and "not measured;" in text
+    # a transfer entry with some of its pairs run is counted among the started ones
+    tr = {("lift", "bc", "bc"): _Stat([0.5], 2), ("lift", "random", "bc"): _Stat([0.9, 0.8], 2)}
+    text = "\n".join(_claims(["lift"], wb, tr))
+    assert "(lift) incomplete entries, left out of the verdicts below: Table I Vanilla BC; Table II 1 of 2 " \
+           "started entries\n" in text
 
 
 def _sweep_text(tmp_path, seeds, attacked=None):

@@ -188,7 +188,7 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     assert "; 3 UAPs, 0.0 h crafting and selecting them)" in text and "## ε sweep — lift (Fig. 2)" in text
     assert "(a) white-box UAPs collapse BC, LSTM-GMM, DP, VQ-BeT (UAP ≤ half of clean): not measured" in text
     assert "(c) grey-box" in text and "| *clean, same 2 seeds* | *" in text  # paired with the white-box clean cells
-    assert "(lift) not judged yet, entries incomplete: Vanilla BC" in text  # seed 2 planned, not run
+    assert "(lift) incomplete entries, left out of the verdicts below: Table I Vanilla BC" in text  # seed 2 planned, not run
     # ... so its claims are judged again on seed 0 alone, which every entry has (no grey-box pair within one seed)
     assert "- (lift, seed 0 alone) (a) white-box UAPs collapse" in text and "(square, seed 0 alone)" not in text
     assert "- (lift, seed 0 alone) (c) grey-box is the strongest transfer (diagonal ≤ every black-box entry of its " \
@@ -248,7 +248,7 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     text = write_report(tmp_path / "study3", ["lift"], tmp_path / "report3").read_text()
     assert "2/2 cells run; not attacked, nor used to attack (clean success below min_clean_success=0.2; their " \
            "cells not counted): Vanilla BC seed 0 (0.00), Vanilla BC seed 1 (0.00)" in text
-    assert "0/0 cells run; not attacked" in text and "not judged yet" not in text
+    assert "0/0 cells run; not attacked" in text and "incomplete entries" not in text
     # two workers on a fresh study: every cell and every UAP computed exactly once between them
     fresh = tmp_path / "study2"
     cmd = [sys.executable, "-m", "torchrl_uap.experiments.run", "experiment=whitebox", "workers=2",
