@@ -274,3 +274,21 @@ def test_a_policy_below_min_clean_success_is_left_out_of_the_counts_and_named(tm
     text, wb, _ = render(None)
     assert "4/6 cells run" in text and "not attacked" not in text and wb[("square", "dp", "uap")].expected == 1
     assert "(LSTM-GMM, VQ-BeT not measured yet)" in text  # (a)'s own rule: DP below 0.2 clean says nothing
+
+
+def test_the_claims_state_the_sampling_noise_of_each_tables_cells(tmp_path):
+    import json
+
+    from torchrl_uap.experiments.report import _episodes
+
+    for name, episodes in (("whitebox", 50), ("transfer", 10)):
+        for task, extra in (("lift", 0), ("can", 5)):  # tasks that differ: the smaller count bounds the noise
+            (tmp_path / task / "manifests").mkdir(parents=True, exist_ok=True)
+            (tmp_path / task / "manifests" / f"{name}.json").write_text(json.dumps(
+                {"experiment": {"name": name, "episodes": episodes + extra}}))
+    episodes = _episodes(tmp_path, ["lift", "can", "square"])  # square: no manifests, nothing to add
+    assert episodes == {"Table I": 50, "Table II": 10}
+    text = "\n".join(_claims(["lift"], {}, {}, episodes=episodes))
+    assert ("binomial standard error of at most 0.5/√n: 0.07 for Table I's 50-episode cells, 0.16 for Table II's "
+            "10-episode cells, before the mean over seeds or pairs") in text
+    assert "binomial standard error" not in "\n".join(_claims(["lift"], {}, {}))

@@ -169,6 +169,16 @@ def _manifest(root: Path, task: str, name: str) -> dict | None:
     return json.loads(path.read_text()) if path.exists() else None
 
 
+def _episodes(root: Path, tasks: list[str]) -> dict[str, int]:
+    """Episodes per cell of Table I and Table II, from the tasks' manifests (the smallest where tasks differ)."""
+    out = {}
+    for table, name in (("Table I", "whitebox"), ("Table II", "transfer")):
+        ns = [int(m["experiment"]["episodes"]) for t in tasks if (m := _manifest(root, t, name))]
+        if ns:
+            out[table] = min(ns)
+    return out
+
+
 def _setting(m: dict, cells: dict, keys: list[tuple], weak: dict | None = None) -> str:
     p = m["profile"]
     present = sum(k in cells for k in keys)
@@ -437,13 +447,26 @@ def _verdict(ok: bool | None) -> str:
     return {True: "supported", False: "not supported", None: "not measured"}[ok]
 
 
-def _claims(tasks: list[str], wb: dict, tr: dict, sw: dict | None = None) -> list[str]:
-    """One line per claim of the paper and task, with the criterion and whether these numbers meet it."""
+def _noise(episodes: dict[str, int]) -> str:
+    """How far a cell's success rate can move by chance: the binomial standard error's bound 0.5/√n for each
+    table's episodes per cell (``{table: n}``); empty without any."""
+    if not episodes:
+        return ""
+    bounds = ", ".join(f"{0.5 / math.sqrt(n):.2f} for {table}'s {n}-episode cells" for table, n in episodes.items())
+    return (f" A success rate over n episodes has a binomial standard error of at most 0.5/√n: {bounds}, before the "
+            "mean over seeds or pairs; a verdict decided by a smaller margin than that could turn with more episodes.")
+
+
+def _claims(tasks: list[str], wb: dict, tr: dict, sw: dict | None = None,
+            episodes: dict[str, int] | None = None) -> list[str]:
+    """One line per claim of the paper and task, with the criterion and whether these numbers meet it;
+    ``episodes``: ``{table: episodes per cell}``, for the paragraph on sampling noise."""
 
     lines = ["## The paper's claims against these numbers", "",
              "Judged on complete entries only (every seed or pair of the plan run): means over different "
              "subsets of seeds would not compare. Where a task's entries are incomplete, its claims are judged again "
-             "on its first training seed alone (what a one-seed pass runs first), marked `(task, seed k alone)`.", ""]
+             "on its first training seed alone (what a one-seed pass runs first), marked `(task, seed k alone)`."
+             + _noise(episodes or {}), ""]
     black_box = {}  # task -> {(attacker, target): (success, the target's clean success on the same seeds)}
     harder = ("see (d, harder task) below" if len(tasks) > 1 else "needs another task's cells (not run here)")
     for t in tasks:
@@ -769,7 +792,7 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
                        f"are archived in [`{where}`]({where}): render the tables and plots from them alone with "
                        f"`python -m torchrl_uap.experiments.report root={archive} out_dir=<dir>` (the videos need "
                        "the episode images, which are not archived).", ""]
-    text = "\n".join(header + wb_lines + _uap_rows(root, tasks, cells) + sw_lines + tr_lines + _claims(tasks, wb, tr, sw)[:-1]
+    text = "\n".join(header + wb_lines + _uap_rows(root, tasks, cells) + sw_lines + tr_lines + _claims(tasks, wb, tr, sw, _episodes(root, tasks))[:-1]
                      + _first_seed_claims(root, tasks, cells, wb, tr) + [""] + _checkpoints(root, tasks, Path(policies)) + media)
     readme = out / "README.md"
     readme.write_text(text)
