@@ -486,10 +486,10 @@ def _task_claims(t: str, wb: dict, tr: dict, *, label: str | None = None,
     wb_pending = sorted({_display(a) for (tt, a, _), s in wb.items() if tt == t and s.values and not s.complete})
     tr_started = [s for (tt, *_), s in tr.items() if tt == t and s.values]
     tr_pending = sum(not s.complete for s in tr_started)
-    if wb_pending or tr_pending:
-        lines.append(f"{tag} incomplete entries, left out of the verdicts below: "
-                     + "; ".join([f"Table I {', '.join(wb_pending)}"] * bool(wb_pending)
-                                 + [f"Table II {tr_pending} of {len(tr_started)} started entries"] * bool(tr_pending)))
+    parts = ([f"Table I {', '.join(wb_pending)}"] if wb_pending else []) + (
+        [f"Table II {tr_pending} of {len(tr_started)} started entries"] if tr_pending else [])
+    if parts:
+        lines.append(f"{tag} incomplete entries, left out of the verdicts below: {'; '.join(parts)}")
     g = {(a, k): s.mean for (tt, a, k), s in wb.items() if tt == t and s.complete}
     algos = sorted({a for a, _ in g})
     # a collapse needs something to collapse: algorithms below 0.2 clean success say nothing either way
