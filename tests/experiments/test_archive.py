@@ -232,6 +232,40 @@ def test_an_unfinished_run_is_carried_to_the_next_machine_until_it_finishes(tmp_
     assert not record.exists()
 
 
+def test_a_carried_run_resumes_only_on_the_demonstrations_it_was_trained_on(tmp_path, monkeypatch, capsys):
+    from torchrl_uap.experiments.archive import export_archive, restore_archive
+    from torchrl_uap.experiments.runs import file_digest
+
+    _fake_study(tmp_path, monkeypatch)
+    run = tmp_path / "runs" / "policies" / "lift_dp_small_cnn_seed0"
+    _unfinished_run(run, epoch=20, best_epoch=20)
+    export_archive("study", "lift", "archive")
+    record = tmp_path / "archive" / "lift" / "training" / run.name
+    shutil.rmtree(tmp_path / "runs")
+    demos = tmp_path / "demos.hdf5"
+    # a new machine whose demonstrations are not collected yet: nothing restored, the fix named
+    demos.rename(tmp_path / "demos.kept")
+    assert restore_archive("archive", "lift", "study")["training"] == 0
+    assert "demos.hdf5, is not here: collect it first" in capsys.readouterr().out
+    assert not run.exists() and record.exists()
+    # collected, with other bytes (another kind of CPU): resuming would train on two datasets, so it is not resumed
+    demos.write_bytes(b"other demonstrations")
+    assert restore_archive("archive", "lift", "study")["training"] == 0
+    assert f"has the digest {file_digest(demos)} here, not" in capsys.readouterr().out
+    assert not run.exists()
+    # the run trained afresh here replaces the archived record although it is behind it, and records these demos
+    _unfinished_run(run, epoch=3)
+    export_archive("study", "lift", "archive")
+    assert "was trained on other demonstrations than demos.hdf5: replaced by this run (epoch 3)" in (
+        capsys.readouterr().out)
+    assert json.loads((record / "last" / "state.json").read_text())["info"]["epoch"] == 3
+    assert (record / "digest").read_text().splitlines()[-1] == f"{file_digest(demos)}  demos.hdf5"
+    # the same demonstrations: restored and resumed
+    shutil.rmtree(tmp_path / "runs")
+    assert restore_archive("archive", "lift", "study")["training"] == 1
+    assert json.loads((run / "last" / "state.json").read_text())["info"]["epoch"] == 3
+
+
 def test_bad_archives_and_empty_studies_get_one_line_errors(tmp_path, monkeypatch):
     from torchrl_uap.errors import ConfigError
     from torchrl_uap.experiments.archive import export_archive, read_archive, restore_archive

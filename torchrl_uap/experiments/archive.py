@@ -30,7 +30,9 @@ per task, a copy that is small enough for git and has the study root's own layou
 puts archived checkpoints back where none is trained (so the study's ``train`` experiment counts them
 done), then cells and UAPs, but only those whose recorded inputs match the checkpoints (and
 perturbations) on disk now, byte for byte: a cell of another checkpoint is not evidence about this one,
-so the runner computes it afresh. Carried training runs come back where no run of that name is, and the
+so the runner computes it afresh. Carried training runs come back where no run of that name is and the
+demonstrations they train on are here with the digest they record (a run resumed on other demonstrations would
+be trained on two datasets; it trains afresh instead, and its record replaces the archived one), and the
 ``train`` experiment resumes them. Training is byte-reproducible on one machine, not across CPUs (their
 simulations and renderings differ in the last bits): a study carried over several machines goes on from
 the archived checkpoints rather than from retrained ones.
@@ -117,23 +119,33 @@ def _write_digests(record: Path, data: str | None, data_digests: dict[str, str])
     (record / "digest").write_text("\n".join(lines) + "\n")
 
 
-def _data_line(data: str | None, data_digests: dict[str, str]) -> list[str]:
-    """The digest line of the demonstrations ``data`` (each file hashed once per export), if they are here."""
+def _data_digest(data: str | None, data_digests: dict[str, str]) -> str | None:
+    """The digest of the demonstrations ``data`` here (``None``: not here), each file hashed once per export."""
     if not data or not Path(data).exists():
-        return []
-    data_digests.setdefault(data, file_digest(data))
-    return [f"{data_digests[data]}  {data}"]
+        return None
+    return data_digests.setdefault(data, file_digest(data))
+
+
+def _data_line(data: str | None, data_digests: dict[str, str]) -> list[str]:
+    """The digest line of the demonstrations ``data``, if they are here."""
+    digest = _data_digest(data, data_digests)
+    return [f"{digest}  {data}"] if digest else []
 
 
 def _carry_training(run: Path, out: Path, old: Path, carry_mb: float, data_digests: dict[str, str]) -> None:
     """Archive the unfinished run ``run`` as ``out`` (see :func:`export_archive`), unless the previous archive's
-    record ``old`` is further along or the run is larger than ``carry_mb`` (both said in a printed line)."""
+    record ``old`` is further along on the same demonstrations or the run is larger than ``carry_mb`` (both said
+    in a printed line)."""
     epoch = _snapshot_training(run, out)
     if epoch is None:
         print(f"{run}: no consistent copy of its training state (it kept changing): not carried this time")
         return
     old_epoch = _epoch(old / "last") if (old / "last" / "state.json").exists() else -1
-    if old_epoch > epoch:
+    data = _training_data(out)
+    if old_epoch > epoch and _recorded(old).get(data) not in (None, _data_digest(data, data_digests)):
+        print(f"{run}: the archived record of epoch {old_epoch} was trained on other demonstrations than {data}: "
+              f"replaced by this run (epoch {epoch}), which is trained on the demonstrations here")
+    elif old_epoch > epoch:
         shutil.rmtree(out)
         print(f"{run}: at epoch {epoch}, behind the archived record of epoch {old_epoch}, which is kept (restore it "
               "where no run of that name is: python -m torchrl_uap.experiments.archive action=restore)")
@@ -144,11 +156,22 @@ def _carry_training(run: Path, out: Path, old: Path, carry_mb: float, data_diges
         print(f"{run}: training state {size:.1f} MB > carry_mb={carry_mb:g}: not carried (it resumes only where "
               f"runs/ is kept; raise carry_mb to carry it in git)")
         return
+    _write_digests(out, data, data_digests)
+
+
+def _training_data(record: Path) -> str:
+    """The demonstrations file the training run (or its carried record) ``record`` trains on."""
     from torchrl_uap.data import default_demo_path
 
-    config = json.loads((out / "train_config.json").read_text())
-    data = config.get("data") or str(default_demo_path(config["task"], config["image_size"]))
-    _write_digests(out, data, data_digests)
+    config = json.loads((record / "train_config.json").read_text())
+    return config.get("data") or str(default_demo_path(config["task"], config["image_size"]))
+
+
+def _recorded(record: Path) -> dict[str, str]:
+    """``{file: digest}`` as ``record/digest`` records them (the record's own files and its demonstrations)."""
+    digest = record / "digest"
+    lines = [line.split("  ", 1) for line in digest.read_text().splitlines()] if digest.exists() else []
+    return {name: sha for sha, name in lines}
 
 
 def export_archive(root: str | Path, task: str, archive: str | Path, *, policies: str | Path = "runs/policies",
@@ -269,18 +292,25 @@ def _restore_policy(record: Path, policies: Path) -> bool:
 
 
 def _restore_training(record: Path, policies: Path) -> bool:
-    """Put the carried training run ``record`` back as ``<policies>/<name>`` unless a run of that name is there;
-    returns whether it did. A file whose digest is not the recorded one is refused, naming the fix."""
+    """Put the carried training run ``record`` back as ``<policies>/<name>`` unless a run of that name is there,
+    or the demonstrations it trains on are not here with the digest it records (then said, with the fix: a run
+    resumed on other demonstrations would be trained on two datasets); returns whether it did. A file whose
+    digest is not the recorded one is refused, naming the fix."""
     run = policies / record.name
     if run.exists():
         return False
-    digest = record / "digest"
-    lines = [line.split("  ", 1) for line in digest.read_text().splitlines()] if digest.exists() else []
-    recorded = {name: sha for sha, name in lines}
+    data, recorded = _training_data(record), _recorded(record)
+    recorded_data, here = recorded.get(data), _data_digest(data, {})
+    if recorded_data is not None and here != recorded_data:
+        why = ("is not here: collect it first (python -m torchrl_uap.collect_demos) and restore again" if here is None
+               else f"has the digest {here} here, not {recorded_data} (collected on another kind of CPU?): the run "
+                    "trains afresh on these demonstrations")
+        print(f"{record}: not restored, the demonstrations it was trained on, {data}, {why}")
+        return False
     for file in sorted(p for p in record.rglob("*") if p.is_file() and p.name != "digest"):
         if file_digest(file) != recorded.get(str(file.relative_to(record))):
-            raise ConfigError(f"{file} does not have the digest {digest} records: restore the archive from git "
-                              "(git checkout -- <archive>) or export it again.")
+            raise ConfigError(f"{file} does not have the digest {record / 'digest'} records: restore the archive "
+                              "from git (git checkout -- <archive>) or export it again.")
     tmp = run.with_name(run.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     shutil.copytree(record, tmp, ignore=shutil.ignore_patterns("digest"))
