@@ -89,6 +89,13 @@ def test_an_archive_renders_the_same_tables_and_restores_the_cells_losslessly(tm
     # the report renders from the archive alone, with the same tables
     from_archive = write_report("report/archive", ["lift"], "report2")
     assert _tables(from_archive) == _tables(readme)
+    # its cells have no episode images: a video an earlier render made there is still linked, not dropped
+    assert "## Videos and perturbations" not in from_archive.read_text()
+    (tmp_path / "report2" / "videos" / "lift_bc_seed0_eps16.webp").parent.mkdir(parents=True)
+    (tmp_path / "report2" / "videos" / "lift_bc_seed0_eps16.webp").write_bytes(b"an earlier render")
+    relinked = write_report("report/archive", ["lift"], "report2").read_text()
+    assert "- Vanilla BC seed 0: clean (left) vs white-box UAP ε = 16/255 (right), both cameras" in relinked
+    assert "![clean vs attacked](videos/lift_bc_seed0_eps16.webp)" in relinked
     assert "| Vanilla BC | 0.67 | 0.33 | 0.33 |" in _tables(readme)  # one seed: no std
     assert "supported — Vanilla BC 0.67→0.33 (LSTM-GMM, DP, VQ-BeT not measured yet)" in readme.read_text()
     assert "Computed on: CPU A (2 cells); CPU B (1 cells)." in readme.read_text()
@@ -155,6 +162,11 @@ def test_a_new_machine_gets_the_checkpoints_back_and_with_them_every_cell(tmp_pa
     train = compose("run", ["experiment=train", "algorithms=[bc]", "train_seeds=[0]", "profile.train.bc=['epochs=60']"])
     job = TrainJob(train, "bc", 0).config()
     assert job.run_dir == "runs/policies/lift_bc_small_cnn_seed0" and TrainJob.finished(job)
+    # demonstrations collected again with other bytes: the archive still names those it was trained on
+    trained_on = (record / "digest").read_text()
+    (tmp_path / "demos.hdf5").write_bytes(b"other demonstrations")
+    export_archive("study", "lift", "archive")
+    assert (record / "digest").read_text() == trained_on
     # a checkpoint on disk is never replaced, and damaged archived weights are refused with the fix
     (run / "best" / "model.safetensors").write_bytes(b"retrained")
     assert restore_archive("archive", "lift", "study")["policies"] == 0

@@ -229,7 +229,11 @@ def export_archive(root: str | Path, task: str, archive: str | Path, *, policies
         lines = [f"{file_digest(best)}  {best}"]
         config = run / "best" / "config.json"
         data = json.loads(config.read_text()).get("meta", {}).get("data") if config.exists() else None
-        lines += _data_line(data, data_digests)  # the demonstrations it was trained on
+        old = _recorded(dst / "policies" / run.name)
+        if data in old and old.get(str(best)) == file_digest(best):
+            lines.append(f"{old[data]}  {data}")  # archived before (restored here): the demonstrations it was
+        else:  # trained on, not those on this machine now
+            lines += _data_line(data, data_digests)  # trained here: the demonstrations it was trained on
         (out / "digest").write_text("\n".join(lines) + "\n")
     for run in sorted(Path(policies).glob(f"{task}_*")):
         if (run / "last" / "state.json").exists() and training_in_progress(run):

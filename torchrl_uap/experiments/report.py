@@ -663,11 +663,21 @@ def _media(root: Path, task: str, cells: dict, out: Path) -> list[str]:
     for c in sorted(own, key=lambda c: (-c["episodes"], abs(c["eps255"] - 16))):  # Table I's cell first
         policy = (c["target"], c["target_seed"])
         ref = clean.get((*policy, c["horizon"]))
-        if ref is None or policy in made or ref["path"] is None or c["path"] is None:
-            continue  # not yet run, done, or an archived cell (no episode images)
-        a, b = load_frames(ref["path"]), load_frames(c["path"])
+        if ref is None or policy in made:
+            continue  # not yet run, or done
+        a = load_frames(ref["path"]) if ref["path"] is not None else {}
+        b = load_frames(c["path"]) if c["path"] is not None else {}
         common = sorted(set(a) & set(b))
-        if not common:
+        if not common:  # cells without episode images (archived ones): what an earlier render made, if it is here
+            name = f"{task}_{c['target']}_seed{c['target_seed']}_eps{c['eps255']:g}"
+            if (out / "videos" / f"{name}.webp").exists():
+                made.add(policy)
+                lines.append(f"- {_display(c['target'])} seed {c['target_seed']}: clean (left) vs white-box UAP "
+                             f"ε = {c['eps255']:g}/255 (right), both cameras (rendered before, from its episodes)")
+                lines.append(f"  ![clean vs attacked](videos/{name}.webp)")
+                lines += [f"  ![{alt}](uaps/{png})" for alt, png in (("perturbation", f"{name}.png"), (
+                    "UAPs across eps", f"{task}_{c['target']}_seed{c['target_seed']}_sweep.png"))
+                          if (out / "uaps" / png).exists()]
             continue
         seed, name = common[0], f"{task}_{c['target']}_seed{c['target_seed']}_eps{c['eps255']:g}"
         made.add(policy)
