@@ -226,13 +226,14 @@ def export_archive(root: str | Path, task: str, archive: str | Path, *, policies
                            (best, "model.safetensors")):
             if file.exists():
                 shutil.copy2(file, out / name)
-        lines = [f"{file_digest(best)}  {best}"]
+        weights = file_digest(best)
+        lines = [f"{weights}  {best}"]
         config = run / "best" / "config.json"
         data = json.loads(config.read_text()).get("meta", {}).get("data") if config.exists() else None
         old = _recorded(dst / "policies" / run.name)
-        if data in old and old.get(str(best)) == file_digest(best):
-            lines.append(f"{old[data]}  {data}")  # archived before (restored here): the demonstrations it was
-        else:  # trained on, not those on this machine now
+        if data in old and old.get(str(best)) == weights:  # archived before, restored here: keep the demos it
+            lines.append(f"{old[data]}  {data}")            # was trained on, not those on this machine now
+        else:
             lines += _data_line(data, data_digests)  # trained here: the demonstrations it was trained on
         (out / "digest").write_text("\n".join(lines) + "\n")
     for run in sorted(Path(policies).glob(f"{task}_*")):

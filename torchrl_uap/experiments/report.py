@@ -668,8 +668,8 @@ def _media(root: Path, task: str, cells: dict, out: Path) -> list[str]:
         a = load_frames(ref["path"]) if ref["path"] is not None else {}
         b = load_frames(c["path"]) if c["path"] is not None else {}
         common = sorted(set(a) & set(b))
+        name = f"{task}_{c['target']}_seed{c['target_seed']}_eps{c['eps255']:g}"
         if not common:  # cells without episode images (archived ones): what an earlier render made, if it is here
-            name = f"{task}_{c['target']}_seed{c['target_seed']}_eps{c['eps255']:g}"
             if (out / "videos" / f"{name}.webp").exists():
                 made.add(policy)
                 lines.append(f"- {_display(c['target'])} seed {c['target_seed']}: clean (left) vs white-box UAP "
@@ -679,7 +679,7 @@ def _media(root: Path, task: str, cells: dict, out: Path) -> list[str]:
                     "UAPs across eps", f"{task}_{c['target']}_seed{c['target_seed']}_sweep.png"))
                           if (out / "uaps" / png).exists()]
             continue
-        seed, name = common[0], f"{task}_{c['target']}_seed{c['target_seed']}_eps{c['eps255']:g}"
+        seed = common[0]
         made.add(policy)
         video = _video(a[seed], b[seed], out / "videos" / f"{name}.webp")
         lines.append(f"- {_display(c['target'])} seed {c['target_seed']}, test seed {seed}: clean (left) vs "
