@@ -100,13 +100,15 @@ def test_an_archive_renders_the_same_tables_and_restores_the_cells_losslessly(tm
     assert "supported — Vanilla BC 0.67→0.33 (LSTM-GMM, DP, VQ-BeT not measured yet)" in readme.read_text()
     assert "Computed on: CPU A (2 cells); CPU B (1 cells)." in readme.read_text()
     assert "- trained on: CPU A (1 checkpoints)" in _tables(readme)
-    assert "## Checkpoints — lift" in _tables(readme) and ("| Vanilla BC | 0 | 60 | 55 | 1.00 | 0.75 h "
-                                                            "| ≥ 0.10 h (1 of 2 timed) |") in _tables(readme)
+    assert "## Checkpoints — lift" in _tables(readme) and ("| Vanilla BC | 0 | 60 | 55 | 1.00 | 0.75 h "  # its demos too
+                                                            f"| ≥ 0.10 h (1 of 2 timed) | {file_digest('demos.hdf5')[:8]} |"
+                                                            ) in _tables(readme)
     # the study's directory is lost: restore brings back every cell, byte-equal, and the runner counts them done
     originals = {c.name: TensorDict.load_memmap(study.path(c)).to_dict() for c in cells}
     shutil.rmtree(tmp_path / "study")
     assert restore_archive(tmp_path / "report" / "archive", "lift", "study") == {"policies": 0, "training": 0,
-                                                                                         "cells": 3, "uaps": 1, "stale": 0}
+                                                                                         "crafts": 0, "cells": 3,
+                                                                                         "uaps": 1, "stale": 0}
     for c in cells:
         restored = TensorDict.load_memmap(study.path(c))
         for key, value in originals[c.name].items():
@@ -117,7 +119,8 @@ def test_an_archive_renders_the_same_tables_and_restores_the_cells_losslessly(tm
         assert study.done(c), c.name
     # restoring again overwrites nothing
     assert restore_archive(tmp_path / "report" / "archive", "lift", "study") == {"policies": 0, "training": 0,
-                                                                                         "cells": 0, "uaps": 0, "stale": 0}
+                                                                                         "crafts": 0, "cells": 0,
+                                                                                         "uaps": 0, "stale": 0}
 
 
 def test_restore_leaves_out_what_another_checkpoint_computed(tmp_path, monkeypatch, capsys):
@@ -128,7 +131,7 @@ def test_restore_leaves_out_what_another_checkpoint_computed(tmp_path, monkeypat
     shutil.rmtree(tmp_path / "study")
     # retrained: other weights under the same name — none of its cells or UAPs is evidence about it
     (tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0" / "best" / "model.safetensors").write_bytes(b"new")
-    assert restore_archive("archive", "lift", "study") == {"policies": 0, "training": 0, "cells": 0, "uaps": 0,
+    assert restore_archive("archive", "lift", "study") == {"policies": 0, "training": 0, "crafts": 0, "cells": 0, "uaps": 0,
                                                             "stale": 4}
     assert not any(study.done(c) for c in cells)
     assert (tmp_path / "study" / "lift" / "manifests" / "whitebox.json").exists()  # the plan itself comes back
@@ -155,8 +158,8 @@ def test_a_new_machine_gets_the_checkpoints_back_and_with_them_every_cell(tmp_pa
     # a new machine: only git is left
     shutil.rmtree(tmp_path / "runs")
     shutil.rmtree(tmp_path / "study")
-    assert restore_archive("archive", "lift", "study") == {"policies": 1, "training": 0, "cells": 3, "uaps": 1,
-                                                            "stale": 0}
+    assert restore_archive("archive", "lift", "study") == {"policies": 1, "training": 0, "crafts": 0, "cells": 3,
+                                                            "uaps": 1, "stale": 0}
     assert {p.relative_to(run): p.read_bytes() for p in run.rglob("*") if p.is_file()} == files
     assert all(study.done(c) for c in cells)
     train = compose("run", ["experiment=train", "algorithms=[bc]", "train_seeds=[0]", "profile.train.bc=['epochs=60']"])
@@ -278,6 +281,65 @@ def test_a_carried_run_resumes_only_on_the_demonstrations_it_was_trained_on(tmp_
     assert json.loads((run / "last" / "state.json").read_text())["info"]["epoch"] == 3
 
 
+def _crafting(out, *, epoch, data="demos.hdf5"):
+    """The UAP directory ``out`` as Algorithm 1 leaves it after attack epoch ``epoch`` of 10 (snapshots every 2)."""
+    from torchrl_uap.experiments.runs import file_digest
+    from torchrl_uap.transforms import UAPTransform
+
+    (out / "uap.safetensors").unlink(missing_ok=True)
+    delta = UAPTransform([("pixels", "agentview")], eps=16 / 255, image_shape=(3, 8, 8))
+    for e in range(2, epoch + 1, 2):
+        delta.save(out / "snapshots" / f"uap_epoch{e}.safetensors", epoch=e)
+    delta.save(out / "craft_state.safetensors", epoch=epoch, history=[{"epoch": e} for e in range(1, epoch + 1)],
+               random_state={}, craft_seconds=60.0 * epoch, data=data, data_digest=file_digest(data))
+
+
+def test_a_uap_being_crafted_is_carried_and_resumes_only_on_its_weights_and_attack_data(tmp_path, monkeypatch,
+                                                                                       capsys):
+    from torchrl_uap.experiments.archive import export_archive, restore_archive
+    from torchrl_uap.transforms import UAPTransform
+
+    cfg, study, cells = _fake_study(tmp_path, monkeypatch)
+    out = study.uap_file([c for c in cells if c.uses_uap][0]).parent
+    _crafting(out, epoch=5)
+    files = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    export_archive("study", "lift", "archive")
+    record = tmp_path / "archive" / "lift" / "uaps" / out.name
+    assert sorted(str(p.relative_to(record)) for p in record.rglob("*") if p.is_file()) == [
+        "config.json", "craft_state.safetensors", "snapshots/uap_epoch2.safetensors", "snapshots/uap_epoch4.safetensors"]
+    # a new machine with the same checkpoint and demonstrations: the craft comes back whole, to be resumed
+    shutil.rmtree(tmp_path / "study")
+    assert restore_archive("archive", "lift", "study")["crafts"] == 1
+    assert {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()} == files
+    assert restore_archive("archive", "lift", "study")["crafts"] == 0  # a craft on disk is never replaced
+    assert "being crafted here already" in capsys.readouterr().out
+    # a craft here behind the archived one on the same inputs keeps the archived record
+    shutil.rmtree(out)
+    out.mkdir()
+    shutil.copy2(record / "config.json", out / "config.json")
+    _crafting(out, epoch=1)
+    export_archive("study", "lift", "archive")
+    assert "at attack epoch 1, behind the archived record of epoch 5, which is kept" in capsys.readouterr().out
+    assert UAPTransform.load(record / "craft_state.safetensors").metadata["epoch"] == 5
+    # other demonstrations here, or other weights: not resumed (δ would be crafted on two datasets, or on two policies)
+    shutil.rmtree(tmp_path / "study")
+    (tmp_path / "demos.hdf5").write_bytes(b"other demonstrations")
+    assert restore_archive("archive", "lift", "study")["crafts"] == 0
+    assert "its attack data demos.hdf5 has the digest" in capsys.readouterr().out
+    (tmp_path / "demos.hdf5").write_bytes(b"the demonstrations")
+    weights = tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0" / "best" / "model.safetensors"
+    weights.write_bytes(b"retrained")
+    assert restore_archive("archive", "lift", "study")["crafts"] == 0
+    assert "is not the checkpoint it attacks" in capsys.readouterr().out
+    assert not out.exists()
+    # crafted to the end: the perturbation is archived, the carried craft dropped
+    weights.write_bytes(b"weights of seed 0")
+    assert restore_archive("archive", "lift", "study")["crafts"] == 1
+    UAPTransform([("pixels", "agentview")], eps=16 / 255, image_shape=(3, 8, 8)).save(out / "uap.safetensors", epoch=4)
+    export_archive("study", "lift", "archive")
+    assert sorted(p.name for p in record.iterdir()) == ["config.json", "uap.safetensors"]
+
+
 def test_bad_archives_and_empty_studies_get_one_line_errors(tmp_path, monkeypatch):
     from torchrl_uap.errors import ConfigError
     from torchrl_uap.experiments.archive import export_archive, read_archive, restore_archive
@@ -313,5 +375,5 @@ def test_the_archive_command_exports_and_restores(tmp_path, monkeypatch):
     archive()
     assert len((tmp_path / "saved" / "lift" / "cells.jsonl").read_text().splitlines()) == 3
     shutil.rmtree(tmp_path / "study" / "lift" / "cells")
-    assert '"policies": 0, "training": 0, "cells": 3, "uaps": 0, "stale": 0' in archive("action=restore")  # the UAP was still there
+    assert '"policies": 0, "training": 0, "crafts": 0, "cells": 3, "uaps": 0, "stale": 0' in archive("action=restore")  # the UAP was still there
     assert all(study.done(c) for c in cells)

@@ -12,6 +12,7 @@ from tensordict import TensorDict
 
 from tests.conftest import SIZE
 from tests.experiments.conftest import REPO, compose, tiny_policy_overrides
+from torchrl_uap.experiments.runs import file_digest
 from torchrl_uap.experiments.train_policy import train_policy
 from torchrl_uap.transforms import UAPTransform
 
@@ -130,13 +131,14 @@ def test_a_killed_crafting_resumes_after_its_last_epoch_and_ends_where_a_whole_r
     with pytest.raises(_Killed):
         craft(tmp_path / "resumed")
     out = tmp_path / "resumed"
-    assert UAPTransform.load(out / "craft_state.safetensors").metadata["epoch"] == 2
+    state = UAPTransform.load(out / "craft_state.safetensors").metadata
+    assert state["epoch"] == 2 and state["data_digest"] == file_digest(tiny_demos)  # what δ was crafted on
     assert not (out / "uap.safetensors").exists()
     monkeypatch.setattr(algorithm1, "accumulate_gradient", counted)
     resumed = craft(out)
     assert calls[0] == batches  # only epoch 3 was run again
     assert all(torch.equal(d, resumed.delta[k]) for k, d in whole.delta.items())  # bit for bit
-    for key in ("history", "val_success", "epoch"):
+    for key in ("history", "val_success", "epoch", "data_digest"):
         assert resumed.metadata[key] == whole.metadata[key], key
     assert not (out / "craft_state.safetensors").exists() and (out / "uap.png").exists()
     env.close()
@@ -144,7 +146,7 @@ def test_a_killed_crafting_resumes_after_its_last_epoch_and_ends_where_a_whole_r
 
 def test_a_state_that_is_not_this_attacks_is_ignored_with_a_note(tmp_path, capsys):
     from tests.conftest import tiny_policy
-    from torchrl_uap.experiments.train_uap import _resume_crafting
+    from torchrl_uap.experiments.train_uap import _random_state, _resume_crafting
 
     key = ("pixels", "agentview")
     uap = UAPTransform([key], eps=8 / 255, image_shape=(3, SIZE, SIZE))
@@ -152,4 +154,13 @@ def test_a_state_that_is_not_this_attacks_is_ignored_with_a_note(tmp_path, capsy
     assert _resume_crafting(tmp_path, uap, tiny_policy(), epochs=3) == (0, [], 0.0)
     UAPTransform([key], eps=16 / 255, image_shape=(3, SIZE, SIZE)).save(tmp_path / "craft_state.safetensors", epoch=2)
     assert _resume_crafting(tmp_path, uap, tiny_policy(), epochs=3) == (0, [], 0.0)  # another ε
-    assert capsys.readouterr().out.count("crafting from δ = 0") == 2 and uap.linf() == 0
+    # crafted on other attack data (demonstrations collected again, on another CPU): resuming would mix two datasets
+    data = {"data": "demos.hdf5", "data_digest": "0123456789abcdef"}
+    UAPTransform([key], eps=8 / 255, image_shape=(3, SIZE, SIZE)).save(
+        tmp_path / "craft_state.safetensors", epoch=2, history=[], random_state=_random_state(tiny_policy()),
+        craft_seconds=1.0, data="demos.hdf5", data_digest="fedcba9876543210")
+    assert _resume_crafting(tmp_path, uap, tiny_policy(), epochs=3, data=data) == (0, [], 0.0)
+    out = capsys.readouterr().out
+    assert out.count("crafting from δ = 0") == 3 and "the digest fedcba9876543210, demos.hdf5 has 0123456789abcdef" in out
+    assert _resume_crafting(tmp_path, uap, tiny_policy(), epochs=3, data={**data, "data_digest": "fedcba9876543210"})[0] == 2
+    assert uap.linf() == 0

@@ -13,7 +13,10 @@ per task, a copy that is small enough for git and has the study root's own layou
   reasons of failed episodes; lossless for everything the report reads (no images);
 * ``<archive>/<task>/manifests/*.json`` — what each experiment consists of;
 * ``<archive>/<task>/uaps/<name>/{uap.safetensors,config.json}`` — the perturbations (δ, ε, selection
-  metadata, the weights digest they were crafted on);
+  metadata, the weights digest they were crafted on); a perturbation still being crafted is carried as
+  ``{craft_state.safetensors,snapshots/,config.json}`` instead (δ, records and random state after its last
+  Algorithm 1 epoch, the snapshots that compete in its selection), so that the next machine resumes it
+  rather than crafting it from δ = 0;
 * ``<archive>/<task>/policies/<name>/{model.safetensors,config.json,summary.json,digest}`` — each finished
   checkpoint (the weights a study evaluates and attacks, :func:`~torchrl_uap.policies.save_policy`), its
   training record (per-epoch seconds and validation success) and the digests of its weights and of the
@@ -30,12 +33,12 @@ per task, a copy that is small enough for git and has the study root's own layou
 puts archived checkpoints back where none is trained (so the study's ``train`` experiment counts them
 done), then cells and UAPs, but only those whose recorded inputs match the checkpoints (and
 perturbations) on disk now, byte for byte: a cell of another checkpoint is not evidence about this one,
-so the runner computes it afresh. Carried training runs come back where no run of that name is and the
-demonstrations they train on are here with the digest they record (a run resumed on other demonstrations would
-be trained on two datasets; it trains afresh instead, and its record replaces the archived one), and the
-``train`` experiment resumes them. Training is byte-reproducible on one machine, not across CPUs (their
-simulations and renderings differ in the last bits): a study carried over several machines goes on from
-the archived checkpoints rather than from retrained ones.
+so the runner computes it afresh. Carried training runs and crafts come back where no run of that name
+is and the demonstrations they train (or attack) on are here with the digest they record (a run resumed on
+other demonstrations would be made of two datasets; it starts afresh instead, and its record replaces the
+archived one), and the ``train`` experiment (a study's UAP cell) resumes them. Training is byte-reproducible
+on one machine, not across CPUs (their simulations and renderings differ in the last bits): a study carried
+over several machines goes on from the archived checkpoints rather than from retrained ones.
 """
 
 from __future__ import annotations
@@ -53,7 +56,7 @@ from torchrl_uap.cli import one_line_errors
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.experiments.runs import file_digest, training_in_progress
 
-__all__ = ["EPISODE_KEYS", "export_archive", "read_archive", "restore_archive", "main"]
+__all__ = ["EPISODE_KEYS", "export_archive", "read_archive", "recorded_digests", "restore_archive", "main"]
 
 #: the per-episode entries of a cell (see :func:`~torchrl_uap.collectors.evaluate_policy`) and their dtypes
 EPISODE_KEYS = {"seed": "int64", "success": "bool", "length": "int64", "return": "float32", "seconds": "float64",
@@ -142,7 +145,7 @@ def _carry_training(run: Path, out: Path, old: Path, carry_mb: float, data_diges
         return
     old_epoch = _epoch(old / "last") if (old / "last" / "state.json").exists() else -1
     data = _training_data(out)
-    if old_epoch > epoch and _recorded(old).get(data) not in (None, _data_digest(data, data_digests)):
+    if old_epoch > epoch and recorded_digests(old).get(data) not in (None, _data_digest(data, data_digests)):
         print(f"{run}: the archived record of epoch {old_epoch} was trained on other demonstrations than {data}: "
               f"replaced by this run (epoch {epoch}), which is trained on the demonstrations here")
     elif old_epoch > epoch:
@@ -159,6 +162,78 @@ def _carry_training(run: Path, out: Path, old: Path, carry_mb: float, data_diges
     _write_digests(out, data, data_digests)
 
 
+_CRAFT = "craft_state.safetensors"
+
+
+def _craft_meta(craft: Path) -> dict:
+    """``{"epoch", "weights", "data", "data_digest"}`` of the craft in progress in ``craft`` (a UAP directory):
+    the epoch its state is at, the weights digest its ``config.json`` records and the attack data its state
+    records (``None`` where not recorded); ``{}`` where its files cannot be read."""
+    from safetensors import safe_open
+
+    try:
+        with safe_open(str(craft / _CRAFT), framework="pt") as f:
+            meta = {k: json.loads(v) for k, v in (f.metadata() or {}).items() if k in ("epoch", "data", "data_digest")}
+        config = json.loads((craft / "config.json").read_text())
+    except Exception:  # noqa: BLE001 - safetensors raises several types for a bad header; a damaged craft is not carried
+        return {}
+    return {"epoch": int(meta.get("epoch", 0)), "weights": config.get("weights"), "data": meta.get("data"),
+            "data_digest": meta.get("data_digest")}
+
+
+def _carry_craft(craft: Path, out: Path, old: Path) -> None:
+    """Archive the UAP ``craft`` still being crafted as ``out`` (see :func:`export_archive`), unless the previous
+    archive's record ``old`` is further along on the same weights and attack data (said in a printed line).
+    Its state is copied before its snapshots: a state saved meanwhile finds every snapshot it names."""
+    mine = _craft_meta(craft)
+    if not mine:
+        print(f"{craft}: its crafting state or config.json cannot be read: not carried")
+        return
+    theirs = _craft_meta(old) if (old / _CRAFT).exists() else {}
+    if theirs and theirs["epoch"] > mine["epoch"] and all(theirs[k] == mine[k] for k in ("weights", "data_digest")):
+        print(f"{craft}: at attack epoch {mine['epoch']}, behind the archived record of epoch {theirs['epoch']}, which "
+              "is kept (restore it where that UAP is not being crafted: python -m torchrl_uap.experiments.archive "
+              "action=restore)")
+        return
+    out.mkdir(parents=True)
+    shutil.copy2(craft / _CRAFT, out / _CRAFT)
+    shutil.copy2(craft / "config.json", out / "config.json")
+    for snap in sorted((craft / "snapshots").glob("*.safetensors")):
+        (out / "snapshots").mkdir(exist_ok=True)
+        shutil.copy2(snap, out / "snapshots" / snap.name)
+
+
+def _restore_craft(record: Path, out: Path) -> str | None:
+    """Put the carried craft ``record`` back as the UAP directory ``out`` where that UAP is neither crafted nor
+    being crafted, the checkpoint it attacks has the weights digest its ``config.json`` records, and its attack
+    data are here with the digest its state records. Returns why not (``None``: restored)."""
+    from torchrl_uap.experiments.runs import changed_settings
+
+    meta = _craft_meta(record)
+    if not meta:
+        return f"{record}: its crafting state or config.json cannot be read: restore the archive from git"
+    if any((out / name).exists() for name in ("uap.safetensors", _CRAFT, "snapshots")):
+        return f"{out}: crafted or being crafted here already, the archived craft is not restored"
+    config = json.loads((record / "config.json").read_text())
+    ckpt = Path(config.get("checkpoint", "-")) / "model.safetensors"
+    if not (ckpt.exists() and file_digest(ckpt) == meta["weights"]):
+        return f"{record}: not restored, {ckpt} is missing or is not the checkpoint it attacks (other weights)"
+    here = _data_digest(meta["data"], {}) if meta["data_digest"] else None
+    if meta["data_digest"] and here != meta["data_digest"]:
+        return (f"{record}: not restored, its attack data {meta['data']} "
+                + ("is not here: collect it first (python -m torchrl_uap.collect_demos) and restore again"
+                   if here is None else f"has the digest {here} here, not {meta['data_digest']}: it is crafted afresh"))
+    if (out / "config.json").exists() and changed_settings(json.loads((out / "config.json").read_text()), config):
+        return f"{record}: not restored, {out} was started with other settings"
+    out.mkdir(parents=True, exist_ok=True)
+    shutil.copy2(record / "config.json", out / "config.json")
+    if (record / "snapshots").is_dir():
+        shutil.copytree(record / "snapshots", out / "snapshots")
+    shutil.copy2(record / _CRAFT, out / f".{_CRAFT}.tmp")  # the state last, whole: what makes it resumable
+    (out / f".{_CRAFT}.tmp").rename(out / _CRAFT)
+    return None
+
+
 def _training_data(record: Path) -> str:
     """The demonstrations file the training run (or its carried record) ``record`` trains on."""
     from torchrl_uap.data import default_demo_path
@@ -167,7 +242,7 @@ def _training_data(record: Path) -> str:
     return config.get("data") or str(default_demo_path(config["task"], config["image_size"]))
 
 
-def _recorded(record: Path) -> dict[str, str]:
+def recorded_digests(record: Path) -> dict[str, str]:
     """``{file: digest}`` as ``record/digest`` records them (the record's own files and its demonstrations)."""
     digest = record / "digest"
     lines = [line.split("  ", 1) for line in digest.read_text().splitlines()] if digest.exists() else []
@@ -215,6 +290,9 @@ def export_archive(root: str | Path, task: str, archive: str | Path, *, policies
         for name in ("uap.safetensors", "config.json"):
             if (uap.parent / name).exists():
                 shutil.copy2(uap.parent / name, out / name)
+    for craft in sorted((src / "uaps").glob(f"*/{_CRAFT}")):
+        if not (craft.parent / "uap.safetensors").exists():  # finished meanwhile: the next export archives it
+            _carry_craft(craft.parent, tmp / "uaps" / craft.parent.name, dst / "uaps" / craft.parent.name)
     data_digests: dict[str, str] = {}
     for run in sorted(Path(policies).glob(f"{task}_*")):
         best = run / "best" / "model.safetensors"
@@ -230,7 +308,7 @@ def export_archive(root: str | Path, task: str, archive: str | Path, *, policies
         lines = [f"{weights}  {best}"]
         config = run / "best" / "config.json"
         data = json.loads(config.read_text()).get("meta", {}).get("data") if config.exists() else None
-        old = _recorded(dst / "policies" / run.name)
+        old = recorded_digests(dst / "policies" / run.name)
         if data in old and old.get(str(best)) == weights:  # archived before, restored here: keep the demos it
             lines.append(f"{old[data]}  {data}")            # was trained on, not those on this machine now
         else:
@@ -304,7 +382,7 @@ def _restore_training(record: Path, policies: Path) -> bool:
     run = policies / record.name
     if run.exists():
         return False
-    data, recorded = _training_data(record), _recorded(record)
+    data, recorded = _training_data(record), recorded_digests(record)
     recorded_data, here = recorded.get(data), _data_digest(data, {})
     if recorded_data is not None and here != recorded_data:
         why = ("is not here: collect it first (python -m torchrl_uap.collect_demos) and restore again" if here is None
@@ -331,7 +409,9 @@ def restore_archive(archive: str | Path, task: str, root: str | Path, *,
 
     A UAP comes back when the checkpoint it was crafted on has the weights digest its ``config.json``
     records; a cell when every input file it names (checkpoint weights, UAP) has its recorded digest.
-    Stored checkpoints, runs, cells and UAPs are never overwritten. Returns ``{"policies": n, "training": n,
+    A carried craft (a UAP still being crafted) comes back where that UAP is not crafted nor being crafted, on
+    the same weights and attack data, each left-out one said in a printed line. Stored checkpoints, runs,
+    crafts, cells and UAPs are never overwritten. Returns ``{"policies": n, "training": n, "crafts": n,
     "cells": n, "uaps": n, "stale": n}`` (stale: left out because their inputs differ or are missing).
     """
     import torch
@@ -341,7 +421,7 @@ def restore_archive(archive: str | Path, task: str, root: str | Path, *,
     if not src.is_dir():
         raise ConfigError(f"no archive for {task} under {Path(archive)}: export one first "
                           f"(python -m torchrl_uap.experiments.archive tasks=[{task}]).")
-    counts = {"policies": 0, "training": 0, "cells": 0, "uaps": 0, "stale": 0}
+    counts = {"policies": 0, "training": 0, "crafts": 0, "cells": 0, "uaps": 0, "stale": 0}
     for record in sorted((src / "policies").glob("*")) if (src / "policies").is_dir() else []:
         counts["policies"] += _restore_policy(record, Path(policies))
     for record in sorted((src / "training").glob("*")) if (src / "training").is_dir() else []:
@@ -364,6 +444,11 @@ def restore_archive(archive: str | Path, task: str, root: str | Path, *,
         shutil.copy2(uap.parent / "config.json", out / "config.json")
         shutil.copy2(uap, out / "uap.safetensors")
         counts["uaps"] += 1
+    for craft in sorted((src / "uaps").glob(f"*/{_CRAFT}")):
+        why = _restore_craft(craft.parent, dst / "uaps" / craft.parent.name)
+        if why:
+            print(why)
+        counts["crafts"] += why is None
     for record in read_archive(archive, task):
         path = dst / "cells" / record["name"]
         if (path / "COMPLETE").exists():

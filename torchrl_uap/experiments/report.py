@@ -702,10 +702,12 @@ def _media(root: Path, task: str, cells: dict, out: Path) -> list[str]:
     return (["## Videos and perturbations", "", *lines, ""]) if lines else []
 
 
-def _checkpoints(root: Path, tasks: list[str], policies: Path) -> list[str]:
+def _checkpoints(root: Path, tasks: list[str], policies: Path, archive: Path | None = None) -> list[str]:
     """Per task, the study's checkpoints as trained: epochs, the kept (best-validation) epoch and its success,
-    and the seconds of the training epochs — from an archive's training records (``<root>/<task>/policies``)
-    or, for a study root, from the ``train_policy`` runs under ``policies``."""
+    the seconds of the training epochs and the demonstrations they were trained on — from an archive's training
+    records (``<root>/<task>/policies``) or, for a study root, from the ``train_policy`` runs under ``policies``
+    (their demonstrations' digests from the ``archive`` exported beside it)."""
+    from torchrl_uap.experiments.archive import recorded_digests
     from torchrl_uap.experiments.runs import training_in_progress
 
     lines = []
@@ -716,6 +718,7 @@ def _checkpoints(root: Path, tasks: list[str], policies: Path) -> list[str]:
         algos = list(dict.fromkeys(a for m in manifests for a in m["algorithms"]))
         encoders = {m["profile"]["encoder"] for m in manifests}
         where = root / t / "policies" if (root / t / "policies").is_dir() else policies
+        records = root / t / "policies" if where != policies else (archive / t / "policies" if archive else None)
         rows, machines = [], []
         for algo in algos:
             for prefix in (f"{t}_{algo}_{e}_seed" for e in encoders):  # the study's run directories
@@ -728,18 +731,21 @@ def _checkpoints(root: Path, tasks: list[str], policies: Path) -> list[str]:
                     kept = json.loads(config.read_text()).get("meta", {}) if config.exists() else {}
                     seconds = sum(float(h.get("seconds", 0.0)) for h in done["history"])
                     machines.append(done.get("machine"))
+                    demos = recorded_digests(records / run.name).get(kept.get("data")) if records else None
                     rows.append((algos.index(algo), int(seed),
                                  f"| {_display(algo)} | {seed} | {done['epochs']} | {kept.get('epoch', '–')} "
                                  f"| {float(done['best_val_success']):.2f} | {seconds / 3600:.2f} h "
-                                 f"| {_validation_time(done['history'])} |"))
+                                 f"| {_validation_time(done['history'])} | {demos[:8] if demos else '–'} |"))
         if rows:
             lines += [f"## Checkpoints — {t}", "", "| BC policy | seed | epochs | kept epoch | its validation success "
-                      "| training epochs' time | validation time |", "|---|---|---|---|---|---|---|",
+                      "| training epochs' time | validation time | demos |", "|---|---|---|---|---|---|---|---|",
                       *[r for *_, r in sorted(rows)], "",
                       "- finished training runs (`experiment=train`, the profile's recipe); the kept epoch is the one "
                       "with the best closed-loop success on the validation seeds (later epochs win ties); the "
                       "training time sums the epochs' seconds, the validation time the closed-loop validations' "
-                      "(≥ where some validations were run before their time was recorded)",
+                      "(≥ where some validations were run before their time was recorded); demos: the SHA-256 "
+                      "(first 8 digits) of the demonstrations it was trained on, as the archive records it "
+                      "(`collect_demos` writes other bytes for the same seeds on another kind of CPU)",
                       f"- trained on: {_machines(machines, 'checkpoints')}", ""]
     return lines
 
@@ -803,7 +809,7 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
                        f"`python -m torchrl_uap.experiments.report root={archive} out_dir=<dir>` (the videos need "
                        "the episode images, which are not archived).", ""]
     text = "\n".join(header + wb_lines + _uap_rows(root, tasks, cells) + sw_lines + tr_lines + _claims(tasks, wb, tr, sw, _episodes(root, tasks))[:-1]
-                     + _first_seed_claims(root, tasks, cells, wb, tr) + [""] + _checkpoints(root, tasks, Path(policies)) + media)
+                     + _first_seed_claims(root, tasks, cells, wb, tr) + [""] + _checkpoints(root, tasks, Path(policies), None if archive is None else Path(archive)) + media)
     readme = out / "README.md"
     readme.write_text(text)
     return readme

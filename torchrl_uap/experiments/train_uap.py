@@ -15,8 +15,8 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments.runs import (cached_results, claim_run_dir, cpu_math, find_checkpoint, policy_overrides,
-                                         resolve_device)
+from torchrl_uap.experiments.runs import (cached_results, claim_run_dir, cpu_math, file_digest, find_checkpoint,
+                                         policy_overrides, resolve_device)
 from torchrl_uap.provenance import machine_description
 
 __all__ = ["train_uap", "craft_selected_uap", "check_attack_cfg", "resolve_checkpoint", "format_table"]
@@ -78,9 +78,11 @@ def _restore_random_state(policy, state: dict) -> None:
     policy.rollout_generator(TensorDict({}, [])).set_state(tensor(state["policy"]))
 
 
-def _resume_crafting(out_dir: Path, uap, policy, epochs: int) -> tuple[int, list, float]:
+def _resume_crafting(out_dir: Path, uap, policy, epochs: int, data: dict | None = None) -> tuple[int, list, float]:
     """``(epochs done, their records, seconds spent)`` of an interrupted Algorithm 1 run in ``out_dir``,
-    with δ and the random state restored; ``(0, [], 0.0)`` when there is none to resume."""
+    with δ and the random state restored; ``(0, [], 0.0)`` when there is none to resume. ``data``: the attack
+    data's ``{"data": file, "data_digest": digest}`` (dataset source); a state that records another digest was
+    crafted on other frames and is not resumed (a UAP crafted on two datasets would be neither's)."""
     from torchrl_uap.transforms import UAPTransform
 
     file = out_dir / _CRAFT_STATE
@@ -91,6 +93,10 @@ def _resume_crafting(out_dir: Path, uap, policy, epochs: int) -> tuple[int, list
         meta = state.metadata
         done = int(meta["epoch"])
         ok = 0 < done <= epochs and abs(state.eps - uap.eps) < 1e-9 and set(state.delta) == set(uap.delta)
+        recorded = meta.get("data_digest")
+        if ok and data and recorded not in (None, data["data_digest"]):
+            ok, meta = False, {"why": f"crafted on attack data with the digest {recorded}, {data['data']} has "
+                                      f"{data['data_digest']} here"}
     except (ConfigError, KeyError, ValueError) as err:
         ok, meta = False, {"why": str(err)}
     if not ok:  # not this run's (the run dir's config.json guards the settings): start over, say so
@@ -144,7 +150,9 @@ def craft_selected_uap(policy, env, a: DictConfig, out_dir: Path, *, task: str, 
                                  max_frames=a.max_frames, window=policy.window, stride=policy.observed_steps,
                                  pad=policy.window_padding)
         example = dataset.data[0]
+        attack_data = {"data": str(path), "data_digest": file_digest(path)}  # recorded: what δ was crafted on
     else:
+        attack_data = {}  # closed loop: the frames come from the simulator
         data = ClosedLoopAttackData(env, policy, uap, make_expert(task, randomize=False, noise_std=0.0),
                                     validation_seeds(1000, offset=500_000),
                                     episodes_per_epoch=int(a.closed_loop_episodes), batch_size=int(a.batch_size),
@@ -159,7 +167,7 @@ def craft_selected_uap(policy, env, a: DictConfig, out_dir: Path, *, task: str, 
 
     loss = make_loss(policy)  # built before the random state is restored: a resumed run draws what a whole one would
     # a killed run resumes after its last finished epoch (δ, records, random state), not from δ = 0
-    start, history, spent = _resume_crafting(Path(out_dir), uap, policy, epochs)
+    start, history, spent = _resume_crafting(Path(out_dir), uap, policy, epochs, attack_data)
     snapshots = {e: snapshot_file(e) for e in range(1, start + 1) if competes(e)}
 
     def snapshot(epoch, current, record):
@@ -169,7 +177,7 @@ def craft_selected_uap(policy, env, a: DictConfig, out_dir: Path, *, task: str, 
             snapshots[epoch] = current.save(snapshot_file(epoch), epoch=epoch)
         history.append(record)
         current.save(Path(out_dir) / _CRAFT_STATE, epoch=epoch, history=history, random_state=_random_state(policy),
-                     craft_seconds=spent + time.perf_counter() - t0)
+                     craft_seconds=spent + time.perf_counter() - t0, **attack_data)
 
     craft_uap(loss, uap, data, epochs=epochs, alpha=alpha, start_epoch=start,
               label_policy=policy if a.labels == "policy" else None, on_epoch=snapshot, progress=progress)
@@ -190,7 +198,7 @@ def craft_selected_uap(policy, env, a: DictConfig, out_dir: Path, *, task: str, 
     timings["select_seconds"] = time.perf_counter() - t0
     selected.save(uap_file, epoch=best_epoch, val_success=scores, history=history, alpha=alpha, source=a.source,
                   labels=a.labels, checkpoint=str(checkpoint), craft_seconds=timings["craft_seconds"],
-                  select_seconds=timings["select_seconds"], machine=machine_description())
+                  select_seconds=timings["select_seconds"], machine=machine_description(), **attack_data)
     save_uap_figure(selected, example, Path(out_dir) / "uap.png",
                     title=f"{task} {pcfg.name}: UAP eps={eps * 255:.0f}/255, epoch {best_epoch}")
     (Path(out_dir) / _CRAFT_STATE).unlink(missing_ok=True)
