@@ -144,6 +144,27 @@ def test_restore_leaves_out_what_another_checkpoint_computed(tmp_path, monkeypat
             in capsys.readouterr().out)
 
 
+def test_the_report_leaves_out_cells_of_a_retrained_checkpoint_from_a_study_root_and_from_its_archive(
+        tmp_path, monkeypatch):
+    from torchrl_uap.experiments.report import write_report
+    from torchrl_uap.transforms import UAPTransform
+
+    _fake_study(tmp_path, monkeypatch)
+    assert "| Vanilla BC | 0.67 | 0.33 | 0.33 |" in _tables(write_report("study", ["lift"], "report"))
+    (tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0" / "best" / "model.safetensors").write_bytes(b"new")
+    for root in ("study", "report/archive"):  # the archive exported beside the report records the new weights
+        text = write_report(root, ["lift"], "report", archive=None if root != "study" else "report/archive").read_text()
+        assert "Left out: 3 cells of lift computed on other checkpoints or UAPs than those stored now" in text, root
+        assert "| Vanilla BC | – | – | – |" in text, root
+    # crafted again: only the cell of the UAP is out
+    (tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0" / "best" / "model.safetensors").write_bytes(
+        b"weights of seed 0")
+    uap = tmp_path / "study" / "lift" / "uaps" / "bc_small_cnn_seed0_eps16" / "uap.safetensors"
+    UAPTransform([("pixels", "agentview")], eps=16 / 255, image_shape=(3, 8, 8)).save(uap, craft_seconds=9.0, epoch=5)
+    text = write_report("study", ["lift"], "report").read_text()
+    assert "Left out: 1 cells of lift" in text and "| Vanilla BC | 0.67 | 0.33 | – |" in text
+
+
 def test_a_new_machine_gets_the_checkpoints_back_and_with_them_every_cell(tmp_path, monkeypatch):
     from torchrl_uap.experiments.archive import export_archive, restore_archive
     from torchrl_uap.experiments.train_jobs import TrainJob

@@ -30,7 +30,7 @@ from torchrl_uap import _bootstrap  # noqa: F401
 from torchrl_uap.cli import one_line_errors
 from torchrl_uap.errors import ConfigError
 
-__all__ = ["load_cells", "write_report", "mean_std", "DISPLAY", "main"]
+__all__ = ["load_cells", "drop_stale", "write_report", "mean_std", "DISPLAY", "main"]
 
 #: table names of the algorithms (others appear under their registry name)
 DISPLAY = {"bc": "Vanilla BC", "lstm_gmm": "LSTM-GMM", "ibc": "IBC", "dp": "DP", "vqbet": "VQ-BeT",
@@ -81,7 +81,42 @@ def _entry(ident: dict, episodes: dict, path: Path | None, machine: str | None) 
     success = [float(s) for s in episodes["success"]]
     return {**ident["cell"], "success": statistics.fmean(success), "failed": int(sum(episodes["failed"])),
             "path": path, "seconds": float(sum(episodes["seconds"])), "encoder": ident.get("encoder"),
-            "by_seed": dict(zip(episodes["seed"], success)), "machine": machine}
+            "by_seed": dict(zip(episodes["seed"], success)), "machine": machine, "inputs": ident.get("inputs", {})}
+
+
+def drop_stale(cells: dict[tuple, dict], root: str | Path, task: str, policies: str | Path = "runs/policies") -> int:
+    """Remove from ``cells`` (of :func:`load_cells`) those computed on other inputs than the study holds now — a
+    checkpoint retrained, a UAP crafted again — as the runner does (it computes them afresh); returns how many.
+
+    A cell's inputs are named by their last three path parts (``<run>/best/model.safetensors``,
+    ``uaps/<name>/uap.safetensors``) and compared with the digests of the checkpoints under ``policies`` (an
+    archive: those its ``policies/<run>/digest`` records) and of the UAPs under ``<root>/<task>/uaps``. An input
+    that is in neither place cannot be judged, and the cell is kept.
+    """
+    from torchrl_uap.experiments.archive import recorded_digests
+    from torchrl_uap.experiments.runs import file_digest
+
+    root, known = Path(root), {}
+
+    def current(path: str) -> str | None:
+        key = Path(path).parts[-3:]
+        if key not in known:
+            records = root / task / "policies"
+            if key[0] == "uaps":
+                file = root / task / "uaps" / key[1] / key[2]
+                known[key] = file_digest(file) if file.exists() else None
+            elif records.is_dir():  # an archive: the weights digest its record holds
+                known[key] = next((d for f, d in recorded_digests(records / key[0]).items()
+                                   if f.endswith("model.safetensors")), None)
+            else:
+                file = Path(policies) / Path(*key)
+                known[key] = file_digest(file) if file.exists() else None
+        return known[key]
+
+    stale = [k for k, c in cells.items() if any(current(p) not in (None, d) for p, d in c["inputs"].items())]
+    for k in stale:
+        del cells[k]
+    return len(stale)
 
 
 def _machines(machines: Sequence[str | None], what: str) -> str:
@@ -783,6 +818,7 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
             if t not in not_run:
                 export_archive(root, t, archive, policies=policies, carry_mb=carry_mb)
     cells = {t: load_cells(root, t) for t in tasks}
+    stale = {t: drop_stale(cells[t], root, t, policies) for t in tasks}
     wb_lines, wb = _whitebox(root, tasks, cells)
     sw_lines, sw = _sweep(root, tasks, cells, out)
     tr_lines, tr = _transfer(root, tasks, cells, out)
@@ -795,6 +831,10 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
               "crafting and selecting them); rerun `python -m torchrl_uap.experiments.report` to refresh.", ""]
     if any(cells.values()):
         header += [f"Computed on: {_machines([c['machine'] for t in tasks for c in cells[t].values()], 'cells')}.", ""]
+    if any(stale.values()):
+        header += [f"Left out: {', '.join(f'{n} cells of {t}' for t, n in stale.items() if n)} computed on other "
+                   "checkpoints or UAPs than those stored now (retrained or crafted again; the runner computes them "
+                   "afresh).", ""]
     if not_run:
         one = len(not_run) == 1
         header += [f"Not run: {', '.join(not_run)} — nothing is stored for {'it' if one else 'them'} under `{root}` "
