@@ -16,6 +16,7 @@ from torchrl_uap.errors import ConfigError
 from torchrl_uap.experiments import train_jobs
 from torchrl_uap.experiments.runs import CellLock
 from torchrl_uap.experiments.study import plan, run_study
+from torchrl_uap.transforms import UAPTransform
 
 
 def study_overrides(root, demos, *extra):
@@ -265,6 +266,55 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     assert sorted(n for n in after3 if after3[n] != after[n]) == ["clean__bc_seed0__eps0_n2_h4",
                                                                     "random__bc_seed0__eps16_n2_h4"]
     assert "crafted on other weights" in summary["skipped"]["bc_seed0__bc_seed0__eps16_n2_h4"]
+
+
+class _MachineLost(Exception):
+    pass
+
+
+def test_a_uap_whose_crafting_dies_with_its_machine_resumes_on_the_next_from_the_archive(tiny_demos, tmp_path,
+                                                                                       monkeypatch, capsys):
+    import shutil
+
+    from omegaconf import OmegaConf
+
+    import torchrl_uap.attacks as attacks  # craft_selected_uap imports craft_uap from here when it crafts
+    from torchrl_uap.experiments.archive import export_archive, restore_archive
+
+    monkeypatch.chdir(tmp_path)
+    root = tmp_path / "study"
+    train = compose("run", [o for o in study_overrides(root, tiny_demos, "experiment=train", "train_seeds=[0]")
+                            if not o.startswith("experiment.")])
+    OmegaConf.update(train, "profile.train.bc", [o for o in tiny_policy_overrides(tiny_demos, "-", epochs=1)
+                                                 if not o.startswith(("policy=", "run_dir=", "image_size=", "progress="))])
+    run_study(train)
+    wb = compose("run", study_overrides(root, tiny_demos, "experiment=whitebox", "train_seeds=[0]", "attack.epochs=3",
+                                        "report=false"))
+    real = attacks.craft_uap
+
+    def lost_after_epoch_2(*args, on_epoch, **kwargs):
+        def saved(epoch, *rest):
+            on_epoch(epoch, *rest)
+            if epoch == 2:
+                raise _MachineLost
+        return real(*args, on_epoch=saved, **kwargs)
+
+    monkeypatch.setattr(attacks, "craft_uap", lost_after_epoch_2)
+    with pytest.raises(_MachineLost):
+        run_study(wb)
+    export_archive(root, "lift", tmp_path / "archive")  # the end-of-session export
+    # the next machine: runs/ and the study root are gone, the archive and the demonstrations are there
+    shutil.rmtree(root)
+    shutil.rmtree(tmp_path / "runs")
+    assert restore_archive(tmp_path / "archive", "lift", root)["crafts"] == 1
+    monkeypatch.setattr(attacks, "craft_uap", real)
+    capsys.readouterr()
+    summary = run_study(wb)
+    out = capsys.readouterr().out
+    assert "resuming Algorithm 1 after epoch 2 of 3" in out and summary["new"] == 1  # the UAP cell; the others restored
+    uap = root / "lift" / "uaps" / "bc_small_cnn_seed0_eps16"
+    assert [h["epoch"] for h in UAPTransform.load(uap / "uap.safetensors").metadata["history"]] == [1, 2, 3]
+    assert not (uap / "craft_state.safetensors").exists()
 
 
 def test_training_jobs_take_the_profiles_recipe_and_name_a_missing_one():
