@@ -196,9 +196,12 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
            "column): not measured" in text
     # how each of Table I's UAPs was crafted (its loss over the attack epochs, the kept snapshot) beside its effect
     crafted = re.findall(r"^\| Vanilla BC \| (\d) \| (\S+) → (\S+) \| ([+-]\d+)% \| \d+ \(\d\.\d\d\) \| \d+ min "
-                         r"\| (\d\.\d\d) → (\d\.\d\d) \|$", text, re.M)
+                         r"\| (\d\.\d\d) → (\d\.\d\d) \| (\w+) \|$", text, re.M)
     assert [row[0] for row in crafted] == ["0", "1"]  # seed 2's UAP not crafted: no row
     assert all(abs(100 * (float(b) - float(a)) / abs(float(a)) - int(rise)) <= 1 for _, a, b, rise, *_ in crafted)
+    from torchrl_uap.experiments.runs import file_digest
+
+    assert {row[-1] for row in crafted} == {file_digest(tiny_demos)[:8]}  # the demonstrations they were crafted on
     assert (tmp_path / "report" / "transfer_lift.png").stat().st_size > 1000
     videos = list((tmp_path / "report" / "videos").iterdir())
     assert [v.name for v in videos] == ["lift_bc_seed0_eps16.webp"]  # Table I's ε, not one per sweep point

@@ -291,15 +291,18 @@ def _uap_rows(root: Path, tasks: list[str], cells: dict) -> list[str]:
                 minutes = (float(meta.get("craft_seconds", 0.0)) + float(meta.get("select_seconds", 0.0))) / 60
                 clean, uap = (cells[t].get(k) for k in (("clean", None, a, s, 0.0, n, h), (a, s, a, s, e, n, h)))
                 effect = " → ".join("–" if c is None else f"{c['success']:.2f}" for c in (clean, uap))
+                data = str(meta.get("data_digest") or "–")[:8]
                 rows.append(f"| {_display(a)} | {s} | {trend} | {rise} | {kept}"
-                            f"{'' if val is None else f' ({float(val):.2f})'} | {minutes:.0f} min | {effect} |")
+                            f"{'' if val is None else f' ({float(val):.2f})'} | {minutes:.0f} min | {effect} | {data} |")
         if rows:
             lines += [f"### How Table I's UAPs were crafted — {t}", "",
                       "| BC policy | seed | attack loss, first → last epoch | its rise | kept epoch (validation success) "
-                      "| crafting + selection | clean → UAP |", "|---|---|---|---|---|---|---|", *rows, "",
+                      "| crafting + selection | clean → UAP | attack data |", "|---|---|---|---|---|---|---|---|", *rows, "",
                       f"- {t}: ε = {e:g}/255; the loss is the algorithm's attack loss over Algorithm 1's epochs (each "
                       "UAP's `history`), its rise (last − first) / |first|; the kept epoch is the snapshot with the "
-                      "lowest success on the validation seeds; clean → UAP: that policy seed's Table I cells", ""]
+                      "lowest success on the validation seeds; clean → UAP: that policy seed's Table I cells; attack "
+                      "data: the SHA-256 (first 8 digits) of the demonstrations it was crafted on (recorded since "
+                      "session 28; – before)", ""]
     return lines
 
 
