@@ -292,3 +292,18 @@ def test_the_claims_state_the_sampling_noise_of_each_tables_cells(tmp_path):
     assert ("binomial standard error of at most 0.5/√n: 0.07 for Table I's 50-episode cells, 0.16 for Table II's "
             "10-episode cells, before the mean over seeds or pairs") in text
     assert "binomial standard error" not in "\n".join(_claims(["lift"], {}, {}))
+
+
+def test_table_one_is_set_beside_the_papers_own_numbers():
+    from torchrl_uap.experiments.paper import PAPER_TABLE_I
+    from torchrl_uap.experiments.report import _beside_paper
+
+    wb = _wb(bc_clean=(0.98, True), bc_uap=(0.0, True), ibc_clean=(0.5, False), ibc_uap=(0.2, False))
+    wb[("lift", "dp", "clean")], wb[("lift", "dp", "uap")] = _Stat([0.12], 1), _Stat([], 0)  # below the floor
+    text = "\n".join(_beside_paper(["lift", "square"], wb))  # square: nothing measured, no columns
+    assert "| BC policy | lift: paper | lift: here |" in text
+    assert "| Vanilla BC | 0.97(0.02) → 0.07(0.08) | 0.98(0.00) → 0.00(0.00) |" in text
+    assert "| IBC | 0.76(0.10) → 0.69(0.10) | 0.50 [1/3] → 0.20 [1/3] |" in text
+    assert "| DP | 1.00(0.00) → 0.47(0.34) | 0.12 → not attacked (clean below the floor) |" in text
+    assert len(PAPER_TABLE_I) == 3 and all(len(v) == 5 for v in PAPER_TABLE_I.values())
+    assert _beside_paper(["lift"], {}) == []  # no Table I yet: no section

@@ -263,6 +263,36 @@ def _whitebox(root: Path, tasks: list[str], cells: dict, only: dict | None = Non
     return lines, stats
 
 
+def _beside_paper(tasks: list[str], wb: dict) -> list[str]:
+    """Table I's clean → UAP entries beside the paper's own (:data:`~torchrl_uap.experiments.paper.PAPER_TABLE_I`),
+    for the tasks and algorithms both have."""
+    from torchrl_uap.experiments.paper import PAPER_TABLE_I
+
+    tasks = [t for t in tasks if t in PAPER_TABLE_I and any(k[0] == t for k in wb)]
+    algos = list(dict.fromkeys(a for t, a, _ in wb if t in tasks and a in PAPER_TABLE_I[t]))
+    if not algos:
+        return []
+
+    def paper(t, a):
+        (c, cs), (u, us) = PAPER_TABLE_I[t][a]
+        return f"{c:.2f}({cs:.2f}) → {u:.2f}({us:.2f})"
+
+    def ours(t, a):
+        clean, uap = wb.get((t, a, "clean")), wb.get((t, a, "uap"))
+        if clean is None or not clean.values:
+            return "–"
+        return f"{clean} → " + ("not attacked (clean below the floor)" if uap is None or not uap.expected else str(uap))
+
+    lines = ["### Table I beside the paper's", "",
+             "| BC policy | " + " | ".join(f"{t}: paper | {t}: here" for t in tasks) + " |",
+             "|---|" + "---|---|" * len(tasks)]
+    lines += [f"| {_display(a)} | " + " | ".join(f"{paper(t, a)} | {ours(t, a)}" for t in tasks) + " |" for a in algos]
+    return lines + ["", "- clean → white-box UAP (ε = 16/255), mean(std) over training seeds. The paper: its Table I, "
+                    "3 seeds × 50 episodes on robomimic's proficient-human demonstrations with its encoders and "
+                    "horizons; here: this study's scripted demonstrations and CPU profile (settings above). The two "
+                    "share the protocol, not the setting: compare what collapses, not the digits.", ""]
+
+
 def _uap_rows(root: Path, tasks: list[str], cells: dict) -> list[str]:
     """Per task, how each of Table I's UAPs was crafted — its attack loss over Algorithm 1's epochs, the kept
     snapshot and its validation success, the time — beside what it did (clean → UAP on the test seeds): a UAP
@@ -851,7 +881,7 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
                        f"are archived in [`{where}`]({where}): render the tables and plots from them alone with "
                        f"`python -m torchrl_uap.experiments.report root={archive} out_dir=<dir>` (the videos need "
                        "the episode images, which are not archived).", ""]
-    text = "\n".join(header + wb_lines + _uap_rows(root, tasks, cells) + sw_lines + tr_lines + _claims(tasks, wb, tr, sw, _episodes(root, tasks))[:-1]
+    text = "\n".join(header + wb_lines + _beside_paper(tasks, wb) + _uap_rows(root, tasks, cells) + sw_lines + tr_lines + _claims(tasks, wb, tr, sw, _episodes(root, tasks))[:-1]
                      + _first_seed_claims(root, tasks, cells, wb, tr) + [""] + _checkpoints(root, tasks, Path(policies), None if archive is None else Path(archive)) + media)
     readme = out / "README.md"
     readme.write_text(text)
