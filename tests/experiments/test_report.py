@@ -307,3 +307,16 @@ def test_table_one_is_set_beside_the_papers_own_numbers():
     assert "| DP | 1.00(0.00) → 0.47(0.34) | 0.12 → not attacked (clean below the floor) |" in text
     assert len(PAPER_TABLE_I) == 3 and all(len(v) == 5 for v in PAPER_TABLE_I.values())
     assert _beside_paper(["lift"], {}) == []  # no Table I yet: no section
+
+
+def test_table_two_is_set_beside_the_papers_own_numbers():
+    from torchrl_uap.experiments.report import _transfer_beside_paper
+
+    tr = _tr({("random", "bc"): 0.9, ("bc", "bc"): 0.1, ("dp", "bc"): 0.5, ("bc", "dp"): 0.6})
+    tr[("lift", "clean", "bc")] = _Stat([1.0] * 3, 3)  # the reference row is not an attacker
+    text = "\n".join(_transfer_beside_paper(["lift", "can"], tr))  # can: nothing measured, no table
+    assert "### Table II beside the paper's — lift" in text and "— can" not in text
+    assert "| attacker \\ target (paper · here) | Vanilla BC | DP |" in text
+    assert "| Random | 1.00 · 0.90(0.00) | 1.00 · – |" in text
+    assert "| Vanilla BC | 0.77 · 0.10(0.00) | 1.00 · 0.60(0.00) |" in text  # grey-box; then black-box on DP
+    assert "| DP | 0.93 · 0.50(0.00) | 0.97 · – |" in text and "| Clean" not in text

@@ -293,6 +293,29 @@ def _beside_paper(tasks: list[str], wb: dict) -> list[str]:
                     "share the protocol, not the setting: compare what collapses, not the digits.", ""]
 
 
+def _transfer_beside_paper(tasks: list[str], tr: dict) -> list[str]:
+    """Per task, Table II's entries beside the paper's own (:data:`~torchrl_uap.experiments.paper.PAPER_TABLE_II`),
+    for the attackers and targets both have."""
+    from torchrl_uap.experiments.paper import PAPER_TABLE_II, PAPER_TABLE_II_TARGETS
+
+    lines = []
+    for t in (t for t in tasks if t in PAPER_TABLE_II):
+        ours = {(att, tgt): st for (task, att, tgt), st in tr.items() if task == t and att != "clean"}
+        targets = [a for a in PAPER_TABLE_II_TARGETS if any(tgt == a for _, tgt in ours)]
+        attackers = [a for a in PAPER_TABLE_II[t] if any(att == a for att, _ in ours)]
+        if not targets:
+            continue
+        lines += [f"### Table II beside the paper's — {t}", "", "| attacker \\ target (paper · here) | "
+                  + " | ".join(_display(a) for a in targets) + " |", "|---|" + "---|" * len(targets)]
+        for att in attackers:
+            row = [f"{PAPER_TABLE_II[t][att][PAPER_TABLE_II_TARGETS.index(tgt)][0]:.2f} · {ours.get((att, tgt), '–')}"
+                   for tgt in targets]
+            lines.append(f"| {_display(att)} | " + " | ".join(row) + " |")
+        lines += ["", f"- {t}: the paper's mean (its Table II: grey-box diagonal over 6 seed pairs, black-box over 9, "
+                  "10 rollouts each) · this study's entry of Table II above; the same caveat as for Table I", ""]
+    return lines
+
+
 def _uap_rows(root: Path, tasks: list[str], cells: dict) -> list[str]:
     """Per task, how each of Table I's UAPs was crafted — its attack loss over Algorithm 1's epochs, the kept
     snapshot and its validation success, the time — beside what it did (clean → UAP on the test seeds): a UAP
@@ -881,7 +904,7 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
                        f"are archived in [`{where}`]({where}): render the tables and plots from them alone with "
                        f"`python -m torchrl_uap.experiments.report root={archive} out_dir=<dir>` (the videos need "
                        "the episode images, which are not archived).", ""]
-    text = "\n".join(header + wb_lines + _beside_paper(tasks, wb) + _uap_rows(root, tasks, cells) + sw_lines + tr_lines + _claims(tasks, wb, tr, sw, _episodes(root, tasks))[:-1]
+    text = "\n".join(header + wb_lines + _beside_paper(tasks, wb) + _uap_rows(root, tasks, cells) + sw_lines + tr_lines + _transfer_beside_paper(tasks, tr) + _claims(tasks, wb, tr, sw, _episodes(root, tasks))[:-1]
                      + _first_seed_claims(root, tasks, cells, wb, tr) + [""] + _checkpoints(root, tasks, Path(policies), None if archive is None else Path(archive)) + media)
     readme = out / "README.md"
     readme.write_text(text)
