@@ -1,6 +1,8 @@
 # python -m torchrl_uap.experiments.archive tasks=[lift] [action=restore]
-# export: the study's cells (one JSON line each), manifests, UAPs, finished checkpoints and their training records;
-# restore: archived checkpoints back where none is trained, then cells and UAPs where their inputs are byte-identical.
+# export: the study's cells (one JSON line each), manifests, UAPs, finished checkpoints and their training records,
+#         unfinished training runs (up to carry_mb) and UAPs still being crafted;
+# restore: archived checkpoints back where none is trained, carried runs and crafts where their demonstrations have
+#          the digest they record, then cells and UAPs where their inputs are byte-identical.
 defaults:
   - profile: cpu
   - _self_
