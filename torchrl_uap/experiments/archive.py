@@ -129,6 +129,17 @@ def _data_digest(data: str | None, data_digests: dict[str, str]) -> str | None:
     return data_digests.setdefault(data, file_digest(data))
 
 
+def _data_moved(data: str | None, recorded: str | None) -> str | None:
+    """Why the demonstrations ``data`` are not here with the digest ``recorded`` (the fix included); ``None``
+    when they are, or when none is recorded. A carried run resumed on other ones would be made of two datasets."""
+    here = _data_digest(data, {}) if recorded else None
+    if here == recorded:
+        return None
+    if here is None:
+        return "is not here: collect it first (python -m torchrl_uap.collect_demos) and restore again"
+    return f"has the digest {here} here, not {recorded} (collected on another kind of CPU?): it starts afresh on these"
+
+
 def _data_line(data: str | None, data_digests: dict[str, str]) -> list[str]:
     """The digest line of the demonstrations ``data``, if they are here."""
     digest = _data_digest(data, data_digests)
@@ -169,13 +180,12 @@ def _craft_meta(craft: Path) -> dict:
     """``{"epoch", "weights", "data", "data_digest"}`` of the craft in progress in ``craft`` (a UAP directory):
     the epoch its state is at, the weights digest its ``config.json`` records and the attack data its state
     records (``None`` where not recorded); ``{}`` where its files cannot be read."""
-    from safetensors import safe_open
+    from torchrl_uap.transforms import UAPTransform
 
     try:
-        with safe_open(str(craft / _CRAFT), framework="pt") as f:
-            meta = {k: json.loads(v) for k, v in (f.metadata() or {}).items() if k in ("epoch", "data", "data_digest")}
+        meta = UAPTransform.load(craft / _CRAFT).metadata
         config = json.loads((craft / "config.json").read_text())
-    except Exception:  # noqa: BLE001 - safetensors raises several types for a bad header; a damaged craft is not carried
+    except (ConfigError, OSError, ValueError):  # a damaged craft is not carried
         return {}
     return {"epoch": int(meta.get("epoch", 0)), "weights": config.get("weights"), "data": meta.get("data"),
             "data_digest": meta.get("data_digest")}
@@ -218,11 +228,9 @@ def _restore_craft(record: Path, out: Path) -> str | None:
     ckpt = Path(config.get("checkpoint", "-")) / "model.safetensors"
     if not (ckpt.exists() and file_digest(ckpt) == meta["weights"]):
         return f"{record}: not restored, {ckpt} is missing or is not the checkpoint it attacks (other weights)"
-    here = _data_digest(meta["data"], {}) if meta["data_digest"] else None
-    if meta["data_digest"] and here != meta["data_digest"]:
-        return (f"{record}: not restored, its attack data {meta['data']} "
-                + ("is not here: collect it first (python -m torchrl_uap.collect_demos) and restore again"
-                   if here is None else f"has the digest {here} here, not {meta['data_digest']}: it is crafted afresh"))
+    why = _data_moved(meta["data"], meta["data_digest"])
+    if why:
+        return f"{record}: not restored, its attack data {meta['data']} {why}"
     if (out / "config.json").exists() and changed_settings(json.loads((out / "config.json").read_text()), config):
         return f"{record}: not restored, {out} was started with other settings"
     out.mkdir(parents=True, exist_ok=True)
@@ -383,11 +391,8 @@ def _restore_training(record: Path, policies: Path) -> bool:
     if run.exists():
         return False
     data, recorded = _training_data(record), recorded_digests(record)
-    recorded_data, here = recorded.get(data), _data_digest(data, {})
-    if recorded_data is not None and here != recorded_data:
-        why = ("is not here: collect it first (python -m torchrl_uap.collect_demos) and restore again" if here is None
-               else f"has the digest {here} here, not {recorded_data} (collected on another kind of CPU?): the run "
-                    "trains afresh on these demonstrations")
+    why = _data_moved(data, recorded.get(data))
+    if why:
         print(f"{record}: not restored, the demonstrations it was trained on, {data}, {why}")
         return False
     for file in sorted(p for p in record.rglob("*") if p.is_file() and p.name != "digest"):
