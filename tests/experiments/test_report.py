@@ -320,3 +320,25 @@ def test_table_two_is_set_beside_the_papers_own_numbers():
     assert "| Random | 1.00 · 0.90(0.00) | 1.00 · – |" in text
     assert "| Vanilla BC | 0.77 · 0.10(0.00) | 1.00 · 0.60(0.00) |" in text  # grey-box; then black-box on DP
     assert "| DP | 0.93 · 0.50(0.00) | 0.97 · – |" in text and "| Clean" not in text
+
+
+def test_each_claim_is_judged_by_the_same_rule_on_the_papers_numbers_and_differing_verdicts_are_named():
+    from torchrl_uap.experiments.report import _against_paper
+
+    wb = _wb(bc_clean=(1.0, True), bc_random=(0.95, True), bc_uap=(0.0, True),
+             dp_clean=(0.9, True), dp_random=(0.9, True), dp_uap=(0.3, True))
+    tr = _tr({("bc", "bc"): 0.2, ("dp", "bc"): 0.3, ("dp", "dp"): 0.5, ("bc", "dp"): 0.4})  # both black-box pairs hurt
+    text = "\n".join(_against_paper(["lift", "can"], wb, tr))  # can: nothing measured here, no columns
+    assert "| claim | lift: paper | lift: here |" in text and "can: paper" not in text
+    assert "| (a) white-box collapses BC, LSTM-GMM, DP, VQ-BeT | supported | supported |" in text
+    # the paper's Lift LSTM-GMM loses 0.54 to random noise, more than half of the 0.95 its UAP takes
+    assert "| (b) random noise hurts far less | not supported | supported |" in text
+    assert "- (lift, paper) (b) random noise of the same ε hurts far less (its drop ≤ half the UAP's): not " \
+           "supported — Vanilla BC random 1.00, DP random 1.00, LSTM-GMM random 0.41, VQ-BeT random 1.00" in text
+    # of the paper's 20 black-box pairs on Lift only those onto LSTM-GMM lose 0.1 of its clean success
+    assert "| (d) black-box UAPs transfer | not supported (4 of 20 pairs) | supported (2 of 2 pairs) |" in text
+    assert "| (e) IBC looks robust | supported | not measured |" in text  # no IBC here: not a difference
+    assert "Verdicts that differ ('not measured' on either side is not a difference): (lift) (b): paper not supported, here supported; (lift) (d): paper not supported " \
+           "(4 of 20 pairs), here supported (2 of 2 pairs)." in text
+    assert "(d) more on the harder task" not in text  # one task: no pair of tasks
+    assert _against_paper(["lift"], {}, {}) == []  # nothing measured: no section

@@ -6,8 +6,8 @@ Reads the experiments' manifests and the cells under ``<root>/<task>/`` (see
 :mod:`torchrl_uap.experiments.study`) and writes, into ``out_dir``: ``README.md`` with Table I
 (white-box, clean / random / UAP), the ε sweep and Table II (transfer), each as mean(std) over
 training seeds (transfer: over source/target seed pairs) with the episodes, horizon, image size
-and encoder it used and a line per paper claim; ``eps_sweep.png`` (Fig. 2, error bars);
-``transfer_<task>.png`` (heatmap); ``videos/*.webp`` (animated, clean vs attacked, both cameras) and
+and encoder it used, and a line per paper claim (judged on the paper's own numbers too);
+``eps_sweep.png`` (Fig. 2, error bars); ``transfer_<task>.png`` (heatmap); ``videos/*.webp`` (animated, clean vs attacked, both cameras) and
 ``uaps/*.png`` (the perturbations; ``*_sweep.png``: a policy's UAPs across ε). Cells not run yet show
 as ``–`` and are counted. With ``archive`` (the command's default: ``<out_dir>/archive``) the results
 are exported beside the report in a form small enough for git (:mod:`torchrl_uap.experiments.archive`),
@@ -316,6 +316,68 @@ def _transfer_beside_paper(tasks: list[str], tr: dict) -> list[str]:
     return lines
 
 
+def _paper_entries(tasks: list[str]) -> tuple[dict, dict]:
+    """The paper's Tables I and II (:mod:`~torchrl_uap.experiments.paper`) as the report's white-box and transfer
+    entries, one complete value (its mean) each; its Table II's random-noise row stands in for Table I's random
+    column, which the paper's Table I does not have."""
+    from torchrl_uap.experiments.paper import PAPER_TABLE_I, PAPER_TABLE_II, PAPER_TABLE_II_TARGETS
+
+    wb, tr = {}, {}
+    for t in (t for t in tasks if t in PAPER_TABLE_I):
+        for a, ((clean, _), (uap, _)) in PAPER_TABLE_I[t].items():
+            wb[(t, a, "clean")], wb[(t, a, "uap")] = _Stat([clean], 1), _Stat([uap], 1)
+        for att, row in PAPER_TABLE_II[t].items():
+            for tgt, (mean, _) in zip(PAPER_TABLE_II_TARGETS, row):
+                tr[(t, att, tgt)] = _Stat([mean], 1)
+                if att == "random":
+                    wb[(t, tgt, "random")] = _Stat([mean], 1)
+    return wb, tr
+
+
+_CLAIMS = {"a": "(a) white-box collapses BC, LSTM-GMM, DP, VQ-BeT", "b": "(b) random noise hurts far less",
+           "c": "(c) grey-box is the strongest transfer", "d": "(d) black-box UAPs transfer",
+           "e": "(e) IBC looks robust"}
+
+
+def _against_paper(tasks: list[str], wb: dict, tr: dict) -> list[str]:
+    """Each claim judged by the same rules on the paper's own Tables I and II beside this study's verdict, for the
+    tasks both have: where the two verdicts differ, the difference between the settings changes a conclusion;
+    elsewhere it changes digits only."""
+    from torchrl_uap.envs.tasks import TASKS
+
+    tasks = [t for t in tasks if any(k[0] == t for k in wb)]
+    paper_wb, paper_tr = _paper_entries(tasks)
+    tasks = [t for t in tasks if any(k[0] == t for k in paper_wb)]
+    if not tasks:
+        return []
+    paper_lines, paper = _judge(tasks, paper_wb, paper_tr, label=", paper")
+    _, ours = _judge(tasks, wb, tr)
+    ordered = [t for t in TASKS if t in tasks]
+    pairs = [f"{a} → {b}" for a, b in zip(ordered, ordered[1:])]
+    lines = ["### The same rules on the paper's own numbers", "",
+             "Each claim above judged by the same rule on the means of the paper's Tables I and II (its random-noise "
+             "row standing in for Table I's random column; its Table I clean success the reference of (d)), beside "
+             "this study's verdict. Where the two differ, the difference between the settings changes a conclusion; "
+             "elsewhere it changes digits only.", "",
+             "| claim | " + " | ".join(f"{t}: paper | {t}: here" for t in tasks) + " |",
+             "|---|" + "---|---|" * len(tasks)]
+    lines += [f"| {name} | " + " | ".join(f"{paper[(t, c)]} | {ours[(t, c)]}" for t in tasks) + " |"
+              for c, name in _CLAIMS.items()]
+    if pairs:  # in the column of the harder task of each pair
+        into = {p.split(" → ")[1]: (p, "d, harder task") for p in pairs}
+        lines.append("| (d) more on the harder task | " + " | ".join(
+            f"{paper[into[t]]} | {ours[into[t]]}" if t in into else "– | –" for t in tasks) + " |")
+    keys = [(t, c) for t in tasks for c in _CLAIMS] + [(p, "d, harder task") for p in pairs]
+    measured = lambda v: not v.startswith("not measured")  # noqa: E731
+    differ = [f"({k[0]}) ({k[1]}): paper {paper[k]}, here {ours[k]}" for k in keys
+              if measured(paper[k]) and measured(ours[k]) and paper[k].split(" (")[0] != ours[k].split(" (")[0]]
+    lines += [""] + (["(d) more on the harder task: the mean share of clean success the black-box UAPs take, "
+                      "easier task → this one, over the pairs measured on both.", ""] if pairs else []) + [
+              "Verdicts that differ ('not measured' on either side is not a difference): " + ("; ".join(differ) if differ else "none") + ".", "",
+              "The paper's own numbers, claim by claim:", "", *paper_lines, ""]
+    return lines
+
+
 def _uap_rows(root: Path, tasks: list[str], cells: dict) -> list[str]:
     """Per task, how each of Table I's UAPs was crafted — its attack loss over Algorithm 1's epochs, the kept
     snapshot and its validation success, the time — beside what it did (clean → UAP on the test seeds): a UAP
@@ -558,19 +620,31 @@ def _claims(tasks: list[str], wb: dict, tr: dict, sw: dict | None = None,
              "subsets of seeds would not compare. Where a task's entries are incomplete, its claims are judged again "
              "on its first training seed alone (what a one-seed pass runs first), marked `(task, seed k alone)`."
              + _noise(episodes or {}), ""]
-    black_box = {}  # task -> {(attacker, target): (success, the target's clean success on the same seeds)}
+    return lines + _judge(tasks, wb, tr, sw)[0] + [""]
+
+
+def _judge(tasks: list[str], wb: dict, tr: dict, sw: dict | None = None, *,
+           label: str = "") -> tuple[list[str], dict[tuple[str, str], str]]:
+    """Claims (a)–(e) of each task (with its ε-sweep claim where ``sw`` has one) and (d, harder task) over the
+    tasks: their lines, each tagged ``(<task><label>)``, and their short verdicts ``{(task, claim): verdict}``
+    (for (d, harder task), ``task`` is ``"<easy> → <hard>"``)."""
+    lines, black_box, verdicts = [], {}, {}
     harder = ("see (d, harder task) below" if len(tasks) > 1 else "needs another task's cells (not run here)")
     for t in tasks:
-        task_lines, black_box[t] = _task_claims(t, wb, tr, harder=harder)
+        task_lines, black_box[t], short = _task_claims(t, wb, tr, label=f"{t}{label}", harder=harder)
         lines += task_lines + _sweep_claim(t, sw or {})
-    return lines + _harder_task_claim(black_box) + [""]
+        verdicts.update({(t, claim): v for claim, v in short.items()})
+    hard_lines, short = _harder_task_claim(black_box, label=label)
+    verdicts.update({(pair, "d, harder task"): v for pair, v in short.items()})
+    return lines + hard_lines, verdicts
 
 
 def _task_claims(t: str, wb: dict, tr: dict, *, label: str | None = None,
-                 harder: str | None = None) -> tuple[list[str], dict]:
+                 harder: str | None = None) -> tuple[list[str], dict, dict[str, str]]:
     """Claims (a)–(e) on task ``t``'s complete white-box and transfer entries, each line tagged ``(label)``
     (default: the task); (d) ends with ``'more on harder tasks': <harder>`` when given. Also returns the
-    black-box pairs (d) judged, ``{(attacker, target): (success, the target's clean success)}``."""
+    black-box pairs (d) judged, ``{(attacker, target): (success, the target's clean success)}``, and each claim's
+    short verdict, ``{"a": "supported", ..., "d": "supported (16 of 20 pairs)", ...}``."""
     tag = f"- ({label or t})"
     lines = []
     # entries with some seeds run but not all: the verdicts below leave them out until they are complete
@@ -637,8 +711,12 @@ def _task_claims(t: str, wb: dict, tr: dict, *, label: str | None = None,
         lines.append(f"{tag} (e) IBC looks robust (smallest relative white-box drop of all algorithms): "
                      f"{_verdict(e_ok)}" + _numbers(f"{_display(a)} {v:.0%}" for a, v in rel.items()))
     else:
+        e_ok = None
         lines.append(f"{tag} (e) IBC looks robust: {_verdict(None)}")
-    return lines, {p: (x[p], c) for p, c in d_pairs}
+    short = {"a": _verdict(a_ok), "b": _verdict(b_ok),
+             "c": _verdict(c_ok) + (f" ({sum(held.values())} of {len(held)} columns)" if held else ""),
+             "d": _verdict(d_ok) + (f" ({lost} of {len(d_pairs)} pairs)" if d_pairs else ""), "e": _verdict(e_ok)}
+    return lines, {p: (x[p], c) for p, c in d_pairs}, short
 
 
 def _first_seed_claims(root: Path, tasks: list[str], cells: dict, wb: dict, tr: dict) -> list[str]:
@@ -654,21 +732,22 @@ def _first_seed_claims(root: Path, tasks: list[str], cells: dict, wb: dict, tr: 
     for t, m in manifests.items():
         only = {t: m["train_seeds"][:1]}
         one_wb, one_tr = _whitebox(root, [t], cells, only)[1], _transfer(root, [t], cells, None, only)[1]
-        task_lines, black_box[t] = _task_claims(t, one_wb, one_tr, label=f"{t}, seed {only[t][0]} alone")
+        task_lines, black_box[t], _ = _task_claims(t, one_wb, one_tr, label=f"{t}, seed {only[t][0]} alone")
         lines += task_lines if t in incomplete else []
     if len(black_box) > 1 and len(first) == 1:
-        lines += _harder_task_claim(black_box, label=f", seed {first.pop()} alone")
+        lines += _harder_task_claim(black_box, label=f", seed {first.pop()} alone")[0]
     return lines
 
 
-def _harder_task_claim(black_box: dict, label: str = "") -> list[str]:
+def _harder_task_claim(black_box: dict, label: str = "") -> tuple[list[str], dict[str, str]]:
     """Claim (d)'s second half, for each pair of consecutive tasks in the paper's order of difficulty (``TASKS``'
     order): over the black-box (attacker, target) pairs complete on both, whose target has ≥ 0.2 clean success on
-    both, the mean share of that clean success the transferred UAP takes away is larger on the harder task."""
+    both, the mean share of that clean success the transferred UAP takes away is larger on the harder task.
+    Returns its lines and short verdicts, ``{"<easy> → <hard>": verdict}``."""
     from torchrl_uap.envs.tasks import TASKS
 
     order = [t for t in TASKS if t in black_box]
-    lines = []
+    lines, short = [], {}
     for easy, hard in zip(order, order[1:]):
         common = sorted(p for p in set(black_box[easy]) & set(black_box[hard])
                         if min(black_box[easy][p][1], black_box[hard][p][1]) >= _MIN_CLEAN)
@@ -676,6 +755,7 @@ def _harder_task_claim(black_box: dict, label: str = "") -> list[str]:
                 f"share of the target's clean success lost, over the black-box pairs measured on both): ")
         if not common:
             lines.append(head + _verdict(None))
+            short[f"{easy} → {hard}"] = _verdict(None)
             continue
         share = {t: sum(1 - black_box[t][p][0] / black_box[t][p][1] for p in common) / len(common)
                  for t in (easy, hard)}
@@ -686,7 +766,9 @@ def _harder_task_claim(black_box: dict, label: str = "") -> list[str]:
                             f"{share[hard]:.0%} over {len(common)} pair{'s' * (len(common) > 1)} ({pairs})"
                      + (f"; the target did better than clean in {rose[easy]} ({easy}) and {rose[hard]} ({hard}) of "
                         "them, counted as negative losses" if any(rose.values()) else ""))
-    return lines
+        short[f"{easy} → {hard}"] = (f"{_verdict(share[hard] > share[easy])} ({share[easy]:.0%} → "
+                                     f"{share[hard]:.0%} over {len(common)})")
+    return lines, short
 
 
 def _sweep_claim(task: str, sw: dict) -> list[str]:
@@ -905,7 +987,8 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
                        f"`python -m torchrl_uap.experiments.report root={archive} out_dir=<dir>` (the videos need "
                        "the episode images, which are not archived).", ""]
     text = "\n".join(header + wb_lines + _beside_paper(tasks, wb) + _uap_rows(root, tasks, cells) + sw_lines + tr_lines + _transfer_beside_paper(tasks, tr) + _claims(tasks, wb, tr, sw, _episodes(root, tasks))[:-1]
-                     + _first_seed_claims(root, tasks, cells, wb, tr) + [""] + _checkpoints(root, tasks, Path(policies), None if archive is None else Path(archive)) + media)
+                     + _first_seed_claims(root, tasks, cells, wb, tr) + [""] + _against_paper(tasks, wb, tr)
+                     + _checkpoints(root, tasks, Path(policies), None if archive is None else Path(archive)) + media)
     readme = out / "README.md"
     readme.write_text(text)
     return readme
