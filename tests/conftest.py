@@ -30,6 +30,22 @@ def lift_env():
 
 
 @pytest.fixture(scope="session")
+def lift_parallel():
+    """Two Lift envs (horizon 5) in spawned worker processes: started once, as each worker imports torch and
+    robosuite afresh (the slowest part of a ParallelEnv). A test that wraps it in a ``TransformedEnv`` must not
+    close that wrapper: it would close the workers of the tests after it."""
+    import functools
+
+    from torchrl.envs import ParallelEnv
+
+    from torchrl_uap.envs import RobosuiteEnv
+
+    env = ParallelEnv(2, functools.partial(RobosuiteEnv, "lift", image_size=SIZE, horizon=5), mp_start_method="spawn")
+    yield env
+    env.close()
+
+
+@pytest.fixture(scope="session")
 def lift_episode(lift_env):
     """One successful scripted-expert episode with images (TensorDict ``[T]``)."""
     from torchrl.envs import InitTracker, TransformedEnv

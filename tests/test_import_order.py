@@ -28,22 +28,42 @@ CASES = {
 }
 
 
+#: the MUJOCO_GL check: what the package sets when the user set nothing, and that it keeps the user's choice
+GL_CODE = "import torchrl_uap, os; print(os.environ['MUJOCO_GL'])"
+
+
+@pytest.fixture(scope="module")
+def interpreters():
+    """Every case's fresh interpreter, started at once: each spends ~15 s importing torch and robosuite, so on
+    two cores they finish in about half the time one after another would take. ``{name: Popen}``."""
+    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
+    procs = {name: subprocess.Popen([sys.executable, "-c", textwrap.dedent(code) + "\nprint('ok')"], env=env,
+                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for name, code in CASES.items()}
+    procs["gl_unset"] = subprocess.Popen([sys.executable, "-c", GL_CODE], env=env, stdout=subprocess.PIPE,
+                                         stderr=subprocess.PIPE, text=True)
+    procs["gl_osmesa"] = subprocess.Popen([sys.executable, "-c", GL_CODE], env={**env, "MUJOCO_GL": "osmesa"},
+                                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    yield procs
+    for proc in procs.values():
+        proc.kill()
+        proc.communicate()
+
+
+def _finish(proc) -> tuple[int, str, str]:
+    out, err = proc.communicate(timeout=300)
+    return proc.returncode, out, err
+
+
 @pytest.mark.parametrize("name", sorted(CASES))
-def test_import_order_is_safe(name):
-    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
-    proc = subprocess.run(
-        [sys.executable, "-c", textwrap.dedent(CASES[name]) + "\nprint('ok')"],
-        capture_output=True, text=True, env=env, timeout=300,
-    )
-    assert proc.returncode == 0, f"{name}: rc={proc.returncode}\n{proc.stderr[-2000:]}"
-    assert proc.stdout.strip().endswith("ok")
+def test_import_order_is_safe(interpreters, name):
+    rc, out, err = _finish(interpreters[name])
+    assert rc == 0, f"{name}: rc={rc}\n{err[-2000:]}"
+    assert out.strip().endswith("ok")
 
 
-def test_mujoco_gl_defaults_to_egl_but_respects_the_user():
-    code = "import torchrl_uap, os; print(os.environ['MUJOCO_GL'])"
-    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
-    assert out.stdout.strip() == "egl"
-    env["MUJOCO_GL"] = "osmesa"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
-    assert out.stdout.strip() == "osmesa"
+def test_mujoco_gl_defaults_to_egl_but_respects_the_user(interpreters):
+    for name, expected in (("gl_unset", "egl"), ("gl_osmesa", "osmesa")):
+        rc, out, err = _finish(interpreters[name])
+        assert rc == 0, f"{name}: rc={rc}\n{err[-2000:]}"
+        assert out.strip() == expected

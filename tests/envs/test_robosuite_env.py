@@ -5,7 +5,7 @@ import functools
 import numpy as np
 import pytest
 import torch
-from torchrl.envs import ParallelEnv, SerialEnv
+from torchrl.envs import SerialEnv
 from torchrl.envs.utils import check_env_specs
 
 from tests.conftest import SIZE
@@ -40,19 +40,16 @@ def test_other_tasks_build_and_pass_specs(task, obj_dim):
     env.close()
 
 
-def test_serial_and_parallel_envs_pass_specs():
-    make = functools.partial(make_lift, horizon=5)
-    serial = SerialEnv(2, make)
+def test_serial_and_parallel_envs_pass_specs(lift_parallel):
+    serial = SerialEnv(2, functools.partial(make_lift, horizon=5))
     check_env_specs(serial)
     serial.close()
-    parallel = ParallelEnv(2, make, mp_start_method="spawn")
-    check_env_specs(parallel)
-    td = parallel.rollout(3)
+    check_env_specs(lift_parallel)
+    td = lift_parallel.rollout(3)
     assert td["next", "pixels", "agentview"].shape == (2, 3, SIZE, SIZE, 3)
     # two workers render different scenes (different seeds), neither image is garbage
     imgs = td["next", "pixels", "agentview"].float()
     assert imgs.std() > 5
-    parallel.close()
 
 
 def test_seeding_reproduces_initial_pose_across_instances(lift_env):

@@ -212,15 +212,7 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     assert sorted(p.name for p in (tmp_path / "report" / "uaps").iterdir()) == [
         "lift_bc_seed0_eps16.png", "lift_bc_seed0_sweep.png"]  # seed 0's UAPs at ε 8 and 16 side by side
     assert "![UAPs across eps](uaps/lift_bc_seed0_sweep.png)" in text
-    # Hydra multirun with the local launcher: both experiments, all cells already done
-    cmd = [sys.executable, "-m", "torchrl_uap.experiments.run", "-m", "experiment=whitebox,transfer",
-           *study_overrides(root, tiny_demos), f"hydra.sweep.dir={tmp_path / 'multirun'}"]
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    assert proc.stdout.count('"experiment": "whitebox"') == 1 and proc.stdout.count('"experiment": "transfer"') == 1
-    after2 = {n: (cells / n / "COMPLETE").stat().st_mtime_ns for n in names}
-    assert after2 == after
     # a cell another worker finished between this worker's check and its claim: found done under the claim
     from torchrl_uap.experiments.study import _Study
 
@@ -253,13 +245,17 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     assert "2/2 cells run; not attacked, nor used to attack (clean success below min_clean_success=0.2; their " \
            "cells not counted): Vanilla BC seed 0 (0.00), Vanilla BC seed 1 (0.00)" in text
     assert "0/0 cells run; not attacked" in text and "incomplete entries" not in text
-    # two workers on a fresh study: every cell and every UAP computed exactly once between them
+    # Hydra multirun with the local launcher, two workers per job, on a fresh study: both experiments run, and every
+    # cell and every UAP is computed exactly once between the workers (transfer's grey-box cells reuse the UAPs)
     fresh = tmp_path / "study2"
-    cmd = [sys.executable, "-m", "torchrl_uap.experiments.run", "experiment=whitebox", "workers=2",
-           *study_overrides(fresh, tiny_demos)]
+    cmd = [sys.executable, "-m", "torchrl_uap.experiments.run", "-m", "experiment=whitebox,transfer", "workers=2",
+           *study_overrides(fresh, tiny_demos), f"hydra.sweep.dir={tmp_path / 'multirun'}"]
     proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert proc.stdout.count('{"cell": ') == 6 and proc.stdout.count("crafting ") == 2, proc.stdout
+    assert proc.stdout.count('"experiment": "whitebox"') == 1 and proc.stdout.count('"experiment": "transfer"') == 1
+    computed = sorted(p.parent.name for p in (fresh / "lift" / "cells").glob("*/COMPLETE"))
+    assert len(computed) == 8 and proc.stdout.count('{"cell": ') == 8, proc.stdout  # 6 white-box, 2 grey-box
+    assert proc.stdout.count("crafting ") == 2, proc.stdout
     assert (fresh / "lift" / "report" / "README.md").exists()
     # retrained seed 0 (other weights): its cells are stale and redone; its old UAP is refused, not reused
     seed0 = tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0" / "best" / "model.safetensors"

@@ -38,10 +38,12 @@ def test_train_uap_cli_end_to_end_and_resume(tiny_demos, tmp_path):
     res = TensorDict.load_memmap(out / "results" / "uap_n2_h5")
     assert res["seed"].tolist() == [1_000_000, 1_000_001]  # test seeds, not the validation ones
     assert torch.all(res["eps"] == summary["eps"])
-    # a rerun finds everything done and recomputes nothing
+    # a rerun of the same configuration (in this process: the command line ran above) recomputes nothing
+    from torchrl_uap.experiments.train_uap import train_uap
+
     stamp = (out / "results" / "uap_n2_h5" / "COMPLETE").stat().st_mtime_ns
-    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0 and (out / "results" / "uap_n2_h5" / "COMPLETE").stat().st_mtime_ns == stamp
+    assert train_uap(compose("train_uap", cmd[2:]))["rows"] == summary["rows"]
+    assert (out / "results" / "uap_n2_h5" / "COMPLETE").stat().st_mtime_ns == stamp
 
 
 def test_train_uap_closed_loop_source_with_policy_labels(tiny_demos, tmp_path):

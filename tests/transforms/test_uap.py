@@ -1,13 +1,11 @@
 from __future__ import annotations
 
-import functools
-
 import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from tensordict import TensorDict
-from torchrl.envs import Compose, ParallelEnv, TransformedEnv
+from torchrl.envs import Compose, TransformedEnv
 
 from tests.conftest import SIZE, image_batch, tiny_policy
 from torchrl_uap.envs import RobosuiteEnv
@@ -86,13 +84,9 @@ def test_perturbs_reset_and_step_observations_in_env():
     clean_env.close()
 
 
-def _make_env():
-    return RobosuiteEnv("lift", image_size=SIZE, horizon=5)
-
-
-def test_shared_delta_reaches_parallel_env():
+def test_shared_delta_reaches_parallel_env(lift_parallel):
     uap = UAPTransform(eps=0.1)
-    env = TransformedEnv(ParallelEnv(2, functools.partial(_make_env), mp_start_method="spawn"), uap)
+    env = TransformedEnv(lift_parallel, uap)  # not closed: the workers are the session's
     first = env.reset()[KEYS[0]]
     with torch.no_grad():
         uap.delta[KEYS[0]].fill_(0.1)  # updated in the main process, after the workers started
@@ -102,7 +96,6 @@ def test_shared_delta_reaches_parallel_env():
     assert (second - first).mean() > 0.03  # reset poses are similar; the shift is the new δ (less where clipped at 1)
     stepped = env.step(td.set("action", torch.zeros(2, 7)))["next", KEYS[0]]
     assert stepped.dtype == torch.float32 and stepped.min() >= 0.1  # step observations carry δ = +0.1 too
-    env.close()
 
 
 def test_clone_shares_delta_and_needs_its_own_parent():
