@@ -357,7 +357,7 @@ def _against_paper(tasks: list[str], wb: dict, tr: dict) -> list[str]:
     lines = ["### The same rules on the paper's own numbers", "",
              "Each claim above judged by the same rule on the means of the paper's Tables I and II (its random-noise "
              "row standing in for Table I's random column; its Table I clean success the reference of (d)), beside "
-             "this study's verdict. Where the two differ, the difference between the settings changes a conclusion; "
+             "this study's verdict above (on its complete entries). Where the two differ, the difference between the settings changes a conclusion; "
              "elsewhere it changes digits only.", "",
              "| claim | " + " | ".join(f"{t}: paper | {t}: here" for t in tasks) + " |",
              "|---|" + "---|---|" * len(tasks)]
