@@ -7,9 +7,9 @@ Reads the experiments' manifests and the cells under ``<root>/<task>/`` (see
 (white-box, clean / random / UAP), the ε sweep and Table II (transfer), each as mean(std) over
 training seeds (transfer: over source/target seed pairs) with the episodes, horizon, image size
 and encoder it used, and a line per paper claim (judged on the paper's own numbers too);
-``eps_sweep.png`` (Fig. 2, error bars); ``transfer_<task>.png`` (heatmap); ``videos/*.webp`` (animated, clean vs attacked, both cameras) and
-``uaps/*.png`` (the perturbations; ``*_sweep.png``: a policy's UAPs across ε). Cells not run yet show
-as ``–`` and are counted. With ``archive`` (the command's default: ``<out_dir>/archive``) the results
+``eps_sweep.png`` (Fig. 2, error bars); ``transfer_<task>.png`` (heatmap); ``videos/*.webp``
+(animated, clean vs attacked, both cameras) and ``uaps/*.png`` (the perturbations; ``*_sweep.png``:
+a policy's UAPs across ε). Cells not run yet show as ``–`` and are counted. With ``archive`` (the command's default: ``<out_dir>/archive``) the results
 are exported beside the report in a form small enough for git (:mod:`torchrl_uap.experiments.archive`),
 and ``root`` may be such an archive.
 """
@@ -357,8 +357,8 @@ def _against_paper(tasks: list[str], wb: dict, tr: dict) -> list[str]:
     lines = ["### The same rules on the paper's own numbers", "",
              "Each claim above judged by the same rule on the means of the paper's Tables I and II (its random-noise "
              "row standing in for Table I's random column; its Table I clean success the reference of (d)), beside "
-             "this study's verdict above (on its complete entries). Where the two differ, the difference between the settings changes a conclusion; "
-             "elsewhere it changes digits only.", "",
+             "this study's verdict above (on its complete entries). Where the two differ, the difference between "
+             "the settings changes a conclusion; elsewhere it changes digits only.", "",
              "| claim | " + " | ".join(f"{t}: paper | {t}: here" for t in tasks) + " |",
              "|---|" + "---|---|" * len(tasks)]
     lines += [f"| {name} | " + " | ".join(f"{paper[(t, c)]} | {ours[(t, c)]}" for t in tasks) + " |"
@@ -368,14 +368,15 @@ def _against_paper(tasks: list[str], wb: dict, tr: dict) -> list[str]:
         lines.append("| (d) more on the harder task | " + " | ".join(
             f"{paper[into[t]]} | {ours[into[t]]}" if t in into else "– | –" for t in tasks) + " |")
     keys = [(t, c) for t in tasks for c in _CLAIMS] + [(p, "d, harder task") for p in pairs]
-    measured = lambda v: not v.startswith("not measured")  # noqa: E731
+    # a verdict without its counts: "supported (16 of 20 pairs)" -> "supported"
     differ = [f"({k[0]}) ({k[1]}): paper {paper[k]}, here {ours[k]}" for k in keys
-              if measured(paper[k]) and measured(ours[k]) and paper[k].split(" (")[0] != ours[k].split(" (")[0]]
-    lines += [""] + (["(d) more on the harder task: the mean share of clean success the black-box UAPs take, "
-                      "easier task → this one, over the pairs measured on both.", ""] if pairs else []) + [
-              "Verdicts that differ ('not measured' on either side is not a difference): " + ("; ".join(differ) if differ else "none") + ".", "",
-              "The paper's own numbers, claim by claim:", "", *paper_lines, ""]
-    return lines
+              if _verdict(None) not in (paper[k], ours[k]) and paper[k].split(" (")[0] != ours[k].split(" (")[0]]
+    if pairs:
+        lines += ["", "(d) more on the harder task: the mean share of clean success the black-box UAPs take, easier "
+                  "task → this one, over the pairs measured on both."]
+    return lines + ["", "Verdicts that differ ('not measured' on either side is not a difference): "
+                    + ("; ".join(differ) if differ else "none") + ".", "",
+                    "The paper's own numbers, claim by claim:", "", *paper_lines, ""]
 
 
 def _uap_rows(root: Path, tasks: list[str], cells: dict) -> list[str]:
