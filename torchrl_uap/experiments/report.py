@@ -9,9 +9,9 @@ training seeds (transfer: over source/target seed pairs) with the episodes, hori
 and encoder it used, and a line per paper claim (judged on the paper's own numbers too);
 ``eps_sweep.png`` (Fig. 2, error bars); ``transfer_<task>.png`` (heatmap); ``videos/*.webp``
 (animated, clean vs attacked, both cameras) and ``uaps/*.png`` (the perturbations; ``*_sweep.png``:
-a policy's UAPs across ε). Cells not run yet show as ``–`` and are counted. With ``archive`` (the command's default: ``<out_dir>/archive``) the results
-are exported beside the report in a form small enough for git (:mod:`torchrl_uap.experiments.archive`),
-and ``root`` may be such an archive.
+a policy's UAPs across ε). Cells not run yet show as ``–`` and are counted. With ``archive`` (the
+command's default: ``<out_dir>/archive``) the results are exported beside the report in a form small
+enough for git (:mod:`torchrl_uap.experiments.archive`), and ``root`` may be such an archive.
 """
 
 from __future__ import annotations
