@@ -343,8 +343,6 @@ def _against_paper(tasks: list[str], wb: dict, tr: dict) -> list[str]:
     """Each claim judged by the same rules on the paper's own Tables I and II beside this study's verdict, for the
     tasks both have: where the two verdicts differ, the difference between the settings changes a conclusion;
     elsewhere it changes digits only."""
-    from torchrl_uap.envs.tasks import TASKS
-
     tasks = [t for t in tasks if any(k[0] == t for k in wb)]
     paper_wb, paper_tr = _paper_entries(tasks)
     tasks = [t for t in tasks if any(k[0] == t for k in paper_wb)]
@@ -352,8 +350,7 @@ def _against_paper(tasks: list[str], wb: dict, tr: dict) -> list[str]:
         return []
     paper_lines, paper = _judge(tasks, paper_wb, paper_tr, label=", paper")
     _, ours = _judge(tasks, wb, tr)
-    ordered = [t for t in TASKS if t in tasks]
-    pairs = [f"{a} → {b}" for a, b in zip(ordered, ordered[1:])]
+    pairs = [p for p, claim in paper if claim == "d, harder task"]  # consecutive tasks, "<easy> → <hard>"
     lines = ["### The same rules on the paper's own numbers", "",
              "Each claim above judged by the same rule on the means of the paper's Tables I and II (its random-noise "
              "row standing in for Table I's random column; its Table I clean success the reference of (d)), beside "
