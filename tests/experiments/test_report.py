@@ -323,22 +323,47 @@ def test_table_two_is_set_beside_the_papers_own_numbers():
 
 
 def test_each_claim_is_judged_by_the_same_rule_on_the_papers_numbers_and_differing_verdicts_are_named():
+    import re
+
     from torchrl_uap.experiments.report import _against_paper
 
     wb = _wb(bc_clean=(1.0, True), bc_random=(0.95, True), bc_uap=(0.0, True),
              dp_clean=(0.9, True), dp_random=(0.9, True), dp_uap=(0.3, True))
     tr = _tr({("bc", "bc"): 0.2, ("dp", "bc"): 0.3, ("dp", "dp"): 0.5, ("bc", "dp"): 0.4})  # both black-box pairs hurt
     text = "\n".join(_against_paper(["lift", "can"], wb, tr))  # can: nothing measured here, no columns
+    # the paper's verdicts carry the share of redraws that keep them; these entries know no episodes: none here
+    text = re.sub(r" · (\d+)%", lambda m: " · N%" if m[1] != "100" else " · 100%", text)
     assert "| claim | lift: paper | lift: here |" in text and "can: paper" not in text
-    assert "| (a) white-box collapses BC, LSTM-GMM, DP, VQ-BeT | supported | supported |" in text
+    # the paper's Lift DP, 1.00 → 0.47, is just inside "UAP ≤ half of clean": redraws of its 150 episodes turn it
+    assert "| (a) white-box collapses BC, LSTM-GMM, DP, VQ-BeT | supported · N% | supported |" in text
     # the paper's Lift LSTM-GMM loses 0.54 to random noise, more than half of the 0.95 its UAP takes
-    assert "| (b) random noise hurts far less | not supported | supported |" in text
+    assert "| (b) random noise hurts far less | not supported · N% | supported |" in text
     assert "- (lift, paper) (b) random noise of the same ε hurts far less (its drop ≤ half the UAP's): not " \
            "supported — Vanilla BC random 1.00, DP random 1.00, LSTM-GMM random 0.41, VQ-BeT random 1.00" in text
-    # of the paper's 20 black-box pairs on Lift only those onto LSTM-GMM lose 0.1 of its clean success
-    assert "| (d) black-box UAPs transfer | not supported (4 of 20 pairs) | supported (2 of 2 pairs) |" in text
-    assert "| (e) IBC looks robust | supported | not measured |" in text  # no IBC here: not a difference
-    assert "Verdicts that differ ('not measured' on either side is not a difference): (lift) (b): paper not supported, here supported; (lift) (d): paper not supported " \
-           "(4 of 20 pairs), here supported (2 of 2 pairs)." in text
+    # of the paper's 20 black-box pairs on Lift only those onto LSTM-GMM lose 0.1 of its clean success, by far
+    assert "| (d) black-box UAPs transfer | not supported (4 of 20 pairs) · 100% | supported (2 of 2 pairs) |" in text
+    assert "| (e) IBC looks robust | supported · 100% | not measured |" in text  # no IBC here: not a difference
+    assert "Verdicts that differ ('not measured' on either side is not a difference): (lift) (b): paper not " \
+           "supported · N%, here supported; (lift) (d): paper not supported (4 of 20 pairs) · 100%, here supported " \
+           "(2 of 2 pairs)." in text
+    # (d) keeps its verdict in every redraw of the paper's and has no episodes to redraw here; (b) turns in some
+    assert "Of these, firm on both sides (≥ 90% of redraws): (lift) (d); within episode noise on at least one side: " \
+           "(lift) (b)." in text
     assert "(d) more on the harder task" not in text  # one task: no pair of tasks
     assert _against_paper(["lift"], {}, {}) == []  # nothing measured: no section
+
+
+def test_stability_is_the_share_of_episode_redraws_that_keep_a_verdict():
+    from torchrl_uap.experiments.report import _judge, _stability
+
+    def judged(uap):  # Vanilla BC alone, 50 episodes per seed: (a) asks UAP ≤ half of clean
+        wb = {("lift", "bc", k): _Stat([v] * 3, 3, [50] * 3) for k, v in (("clean", 0.8), ("random", 0.8), ("uap", uap))}
+        return _stability(["lift"], wb, {}, _judge(["lift"], wb, {})[1])
+
+    assert judged(0.0)[("lift", "a")] == 1.0  # far inside the rule: no redraw turns it
+    assert 0.3 < judged(0.4)[("lift", "a")] < 0.8  # on its edge: redraws fall on either side
+    assert ("lift", "c") not in judged(0.0)  # not measured: nothing to keep
+    assert judged(0.4) == judged(0.4)  # seeded: the same report each time
+    # entries without their episodes (stored before they were recorded, or built by hand): nothing to redraw
+    bare = _wb(bc_clean=(0.8, True), bc_random=(0.8, True), bc_uap=(0.4, True))
+    assert _stability(["lift"], bare, {}, _judge(["lift"], bare, {})[1]) == {}

@@ -137,10 +137,11 @@ def mean_std(values: Sequence[float]) -> tuple[float, float]:
 
 
 class _Stat:
-    """The values a table entry averages, and how many it should have had."""
+    """The values a table entry averages, and how many it should have had; ``episodes``: the episodes behind each
+    value (its success rate's denominator), where known."""
 
-    def __init__(self, values: list[float], expected: int):
-        self.values, self.expected = values, expected
+    def __init__(self, values: list[float], expected: int, episodes: list[int] | None = None):
+        self.values, self.expected, self.episodes = values, expected, episodes
 
     @property
     def mean(self) -> float | None:
@@ -161,7 +162,7 @@ class _Stat:
 
 
 def _stat(cells: dict, keys: list[tuple]) -> _Stat:
-    return _Stat([cells[k]["success"] for k in keys if k in cells], len(keys))
+    return _Stat([cells[k]["success"] for k in keys if k in cells], len(keys), [k[5] for k in keys if k in cells])
 
 
 def _not_attacked(m: dict, cells: dict) -> dict[tuple[str, int], float]:
@@ -316,22 +317,67 @@ def _transfer_beside_paper(tasks: list[str], tr: dict) -> list[str]:
     return lines
 
 
+#: the episodes behind each mean of the paper's tables: Table I 3 seeds × 50; Table II's grey-box diagonal 6 seed
+#: pairs × 10 rollouts, black-box 9 × 10; its random-noise row's count is not stated, taken as 3 seeds × 10
+_PAPER_EPISODES = {"table_i": 150, "grey": 60, "black": 90, "random": 30}
+
+
 def _paper_entries(tasks: list[str]) -> tuple[dict, dict]:
     """The paper's Tables I and II (:mod:`~torchrl_uap.experiments.paper`) as the report's white-box and transfer
-    entries, one complete value (its mean) each; its Table II's random-noise row stands in for Table I's random
-    column, which the paper's Table I does not have."""
+    entries, one complete value (its mean) each, with the episodes behind it (:data:`_PAPER_EPISODES`); its Table
+    II's random-noise row stands in for Table I's random column, which the paper's Table I does not have."""
     from torchrl_uap.experiments.paper import PAPER_TABLE_I, PAPER_TABLE_II, PAPER_TABLE_II_TARGETS
 
+    n = _PAPER_EPISODES
     wb, tr = {}, {}
     for t in (t for t in tasks if t in PAPER_TABLE_I):
         for a, ((clean, _), (uap, _)) in PAPER_TABLE_I[t].items():
-            wb[(t, a, "clean")], wb[(t, a, "uap")] = _Stat([clean], 1), _Stat([uap], 1)
+            wb[(t, a, "clean")], wb[(t, a, "uap")] = (_Stat([v], 1, [n["table_i"]]) for v in (clean, uap))
         for att, row in PAPER_TABLE_II[t].items():
             for tgt, (mean, _) in zip(PAPER_TABLE_II_TARGETS, row):
-                tr[(t, att, tgt)] = _Stat([mean], 1)
+                kind = "random" if att == "random" else "grey" if att == tgt else "black"
+                tr[(t, att, tgt)] = _Stat([mean], 1, [n[kind]])
                 if att == "random":
-                    wb[(t, tgt, "random")] = _Stat([mean], 1)
+                    wb[(t, tgt, "random")] = tr[(t, att, tgt)]
     return wb, tr
+
+
+#: how many times :func:`_stability` draws every cell's episodes again, and the share of those draws a verdict
+#: must keep to count as beyond episode noise
+_REDRAWS, _FIRM = 200, 0.9
+
+
+def _redrawn(stats: dict, rng) -> dict:
+    """``stats`` with each value drawn again as the success rate of its episodes, binomial at its measured rate
+    (values whose episodes are unknown kept as they are)."""
+    return {k: s if not s.episodes else
+            _Stat([rng.binomial(n, v) / n for v, n in zip(s.values, s.episodes)], s.expected, s.episodes)
+            for k, s in stats.items()}
+
+
+def _bare(verdict: str) -> str:
+    """A short verdict without its counts: ``"supported (16 of 20 pairs)"`` → ``"supported"``."""
+    return verdict.split(" (")[0]
+
+
+def _stability(tasks: list[str], wb: dict, tr: dict, verdicts: dict[tuple[str, str], str], *,
+               draws: int = _REDRAWS, seed: int = 0) -> dict[tuple[str, str], float]:
+    """For each measured verdict of ``verdicts`` (:func:`_judge`'s on ``wb``, ``tr``), the share of ``draws``
+    redraws of every cell's episodes (:func:`_redrawn`, seeded: the same report each time) in which the same rule
+    reaches the same verdict: how firmly episode noise alone leaves it (the spread over training seeds is not
+    redrawn, and a cell is redrawn apart from the clean cell it is paired with, so this errs towards less firm).
+    Empty where no entry knows its episodes."""
+    import numpy as np
+
+    if not any(s.episodes for s in [*wb.values(), *tr.values()]):
+        return {}
+    rng = np.random.default_rng(seed)
+    keys = [k for k, v in verdicts.items() if v != _verdict(None)]
+    same = collections.Counter()
+    for _ in range(draws):
+        again = _judge(tasks, _redrawn(wb, rng), _redrawn(tr, rng))[1]
+        same.update(k for k in keys if _bare(again[k]) == _bare(verdicts[k]))
+    return {k: same[k] / draws for k in keys}
 
 
 _CLAIMS = {"a": "(a) white-box collapses BC, LSTM-GMM, DP, VQ-BeT", "b": "(b) random noise hurts far less",
@@ -341,8 +387,9 @@ _CLAIMS = {"a": "(a) white-box collapses BC, LSTM-GMM, DP, VQ-BeT", "b": "(b) ra
 
 def _against_paper(tasks: list[str], wb: dict, tr: dict) -> list[str]:
     """Each claim judged by the same rules on the paper's own Tables I and II beside this study's verdict, for the
-    tasks both have: where the two verdicts differ, the difference between the settings changes a conclusion;
-    elsewhere it changes digits only."""
+    tasks both have, each with how firmly episode noise leaves it (:func:`_stability`): where the two verdicts
+    differ, and both are firm, the difference between the settings changes a conclusion; elsewhere it changes
+    digits only, or the episodes are too few to tell."""
     tasks = [t for t in tasks if any(k[0] == t for k in wb)]
     paper_wb, paper_tr = _paper_entries(tasks)
     tasks = [t for t in tasks if any(k[0] == t for k in paper_wb)]
@@ -350,30 +397,50 @@ def _against_paper(tasks: list[str], wb: dict, tr: dict) -> list[str]:
         return []
     paper_lines, paper = _judge(tasks, paper_wb, paper_tr, label=", paper")
     _, ours = _judge(tasks, wb, tr)
+    firm = {"paper": _stability(tasks, paper_wb, paper_tr, paper), "here": _stability(tasks, wb, tr, ours)}
+
+    def cell(side: str, k: tuple[str, str]) -> str:
+        v, share = (paper if side == "paper" else ours)[k], firm[side].get(k)
+        return v if share is None else f"{v} · {share:.0%}"
+
     pairs = [p for p, claim in paper if claim == "d, harder task"]  # consecutive tasks, "<easy> → <hard>"
     lines = ["### The same rules on the paper's own numbers", "",
              "Each claim above judged by the same rule on the means of the paper's Tables I and II (its random-noise "
              "row standing in for Table I's random column; its Table I clean success the reference of (d)), beside "
-             "this study's verdict above (on its complete entries). Where the two differ, the difference between "
-             "the settings changes a conclusion; elsewhere it changes digits only.", "",
+             "this study's verdict above (on its complete entries). After each verdict, the share of "
+             f"{_REDRAWS} redraws of every cell's episodes (binomial at the cell's success rate; the paper's means "
+             f"as {_PAPER_EPISODES['table_i']} episodes in Table I, {_PAPER_EPISODES['grey']} grey-box and "
+             f"{_PAPER_EPISODES['black']} black-box in Table II, {_PAPER_EPISODES['random']} for its random row, "
+             "whose count it does not state) in which the same rule gives the same verdict: episode noise alone, "
+             "not the spread over training seeds. Where the two verdicts differ and both keep theirs in at least "
+             f"{_FIRM:.0%} of redraws, the difference between the settings changes a conclusion; where they agree, "
+             "it changes digits only.", "",
              "| claim | " + " | ".join(f"{t}: paper | {t}: here" for t in tasks) + " |",
              "|---|" + "---|---|" * len(tasks)]
-    lines += [f"| {name} | " + " | ".join(f"{paper[(t, c)]} | {ours[(t, c)]}" for t in tasks) + " |"
+    lines += [f"| {name} | " + " | ".join(f"{cell('paper', (t, c))} | {cell('here', (t, c))}" for t in tasks) + " |"
               for c, name in _CLAIMS.items()]
     if pairs:  # in the column of the harder task of each pair
         into = {p.split(" → ")[1]: (p, "d, harder task") for p in pairs}
         lines.append("| (d) more on the harder task | " + " | ".join(
-            f"{paper[into[t]]} | {ours[into[t]]}" if t in into else "– | –" for t in tasks) + " |")
+            f"{cell('paper', into[t])} | {cell('here', into[t])}" if t in into else "– | –" for t in tasks) + " |")
     keys = [(t, c) for t in tasks for c in _CLAIMS] + [(p, "d, harder task") for p in pairs]
-    # a verdict without its counts: "supported (16 of 20 pairs)" -> "supported"
-    differ = [f"({k[0]}) ({k[1]}): paper {paper[k]}, here {ours[k]}" for k in keys
-              if _verdict(None) not in (paper[k], ours[k]) and paper[k].split(" (")[0] != ours[k].split(" (")[0]]
+    differ = [k for k in keys if _verdict(None) not in (paper[k], ours[k]) and _bare(paper[k]) != _bare(ours[k])]
+    # firm: each side keeps its verdict in enough redraws (a side without episodes to redraw is taken as it is)
+    firmly = [k for k in differ if all(firm[side].get(k, 1.0) >= _FIRM for side in firm)]
     if pairs:
         lines += ["", "(d) more on the harder task: the mean share of clean success the black-box UAPs take, easier "
                   "task → this one, over the pairs measured on both."]
-    return lines + ["", "Verdicts that differ ('not measured' on either side is not a difference): "
-                    + ("; ".join(differ) if differ else "none") + ".", "",
-                    "The paper's own numbers, claim by claim:", "", *paper_lines, ""]
+    name = "{0[0]}) ({0[1]}".format
+    lines += ["", "Verdicts that differ ('not measured' on either side is not a difference): "
+              + ("; ".join(f"({name(k)}): paper {cell('paper', k)}, here {cell('here', k)}" for k in differ)
+                 if differ else "none") + "."]
+    if differ:
+        loose = [k for k in differ if k not in firmly]
+        lines.append(f"Of these, firm on both sides (≥ {_FIRM:.0%} of redraws): "
+                     + (", ".join(f"({name(k)})" for k in firmly) or "none")
+                     + ("; within episode noise on at least one side: " + ", ".join(f"({name(k)})" for k in loose)
+                        if loose else "") + ".")
+    return lines + ["", "The paper's own numbers, claim by claim:", "", *paper_lines, ""]
 
 
 def _uap_rows(root: Path, tasks: list[str], cells: dict) -> list[str]:
@@ -522,7 +589,8 @@ def _transfer(root: Path, tasks: list[str], cells: dict, out: Path | None,
         keys, weak = [], _not_attacked(m, cells[t])
         for tgt in m["algorithms"]:  # the reference row: clean success on the same test seeds as the cells
             ref = [_clean_on(cells[t], tgt, j, n, h) for j in seeds]
-            stats[(t, "clean", tgt)] = _Stat([v for v in ref if v is not None], len(seeds))
+            ref = [v for v in ref if v is not None]
+            stats[(t, "clean", tgt)] = _Stat(ref, len(seeds), [n] * len(ref))
         for att in attackers:
             for tgt in m["algorithms"]:
                 if att == "random":
@@ -605,7 +673,9 @@ def _noise(episodes: dict[str, int]) -> str:
         return ""
     bounds = ", ".join(f"{0.5 / math.sqrt(n):.2f} for {table}'s {n}-episode cells" for table, n in episodes.items())
     return (f" A success rate over n episodes has a binomial standard error of at most 0.5/√n: {bounds}, before the "
-            "mean over seeds or pairs; a verdict decided by a smaller margin than that could turn with more episodes.")
+            "mean over seeds or pairs; a verdict decided by a smaller margin than that could turn with more episodes. "
+            "How often it does when the episodes are drawn again: after each verdict in the table of the paper's own "
+            "numbers below.")
 
 
 def _claims(tasks: list[str], wb: dict, tr: dict, sw: dict | None = None,
