@@ -130,7 +130,8 @@ def test_transfer_is_judged_against_clean_success_on_the_same_test_seeds():
 
     seeds = test_seeds(50)
     cells = {("clean", None, "bc", 0, 0.0, 50, 200): {"by_seed": {s: i >= 4 for i, s in enumerate(seeds)}}}
-    assert _clean_on(cells, "bc", 0, 10, 200) == 0.6  # the first 10 test seeds of the 50-episode cell
+    # the first 10 test seeds of the 50-episode cell, each with its outcome (to redraw them with the cells they pair)
+    assert _clean_on(cells, "bc", 0, 10, 200) == {s: float(i >= 4) for i, s in enumerate(seeds[:10])}
     assert _clean_on(cells, "bc", 0, 60, 200) is None and _clean_on(cells, "bc", 1, 10, 200) is None
     assert _clean_on(cells, "bc", 0, 10, 400) is None  # another horizon is another experiment
     wb = _wb(bc_clean=(1.0, True), bc_random=(1.0, True), bc_uap=(0.0, True),
@@ -364,6 +365,18 @@ def test_stability_is_the_share_of_episode_redraws_that_keep_a_verdict():
     assert 0.3 < judged(0.4)[("lift", "a")] < 0.8  # on its edge: redraws fall on either side
     assert ("lift", "c") not in judged(0.0)  # not measured: nothing to keep
     assert judged(0.4) == judged(0.4)  # seeded: the same report each time
+
+    def transferred(same, other):  # one black-box pair onto Vanilla BC, and BC's clean reference on 10 test seeds
+        tr = {("lift", "clean", "bc"): _Stat([0.5], 1, [same]), ("lift", "dp", "bc"): _Stat([0.5], 1, [other])}
+        verdicts = _judge(["lift"], {}, tr)[1]
+        assert verdicts[("lift", "d")] == "not supported (0 of 1 pairs)"
+        return _stability(["lift"], {}, tr, verdicts)[("lift", "d")]
+
+    # the UAP changed no episode: redrawn on the same initial conditions the pair never loses 0.1
+    outcomes = {seed: float(seed % 2) for seed in range(10)}
+    assert transferred(outcomes, dict(outcomes)) == 1.0
+    # drawn apart (only the episodes' number known), the same two rates often differ by 0.1
+    assert transferred(10, 10) < 0.9
     # entries without their episodes (stored before they were recorded, or built by hand): nothing to redraw
     bare = _wb(bc_clean=(0.8, True), bc_random=(0.8, True), bc_uap=(0.4, True))
     assert _stability(["lift"], bare, {}, _judge(["lift"], bare, {})[1]) == {}

@@ -138,9 +138,10 @@ def mean_std(values: Sequence[float]) -> tuple[float, float]:
 
 class _Stat:
     """The values a table entry averages, and how many it should have had; ``episodes``: the episodes behind each
-    value (its success rate's denominator), where known."""
+    value, where known — ``{test seed: success}`` where the cell's episodes are stored, else their number (the
+    paper's means)."""
 
-    def __init__(self, values: list[float], expected: int, episodes: list[int] | None = None):
+    def __init__(self, values: list[float], expected: int, episodes: list[dict[int, float] | int] | None = None):
         self.values, self.expected, self.episodes = values, expected, episodes
 
     @property
@@ -162,7 +163,8 @@ class _Stat:
 
 
 def _stat(cells: dict, keys: list[tuple]) -> _Stat:
-    return _Stat([cells[k]["success"] for k in keys if k in cells], len(keys), [k[5] for k in keys if k in cells])
+    run = [k for k in keys if k in cells]  # with their episodes by test seed where stored, else their number
+    return _Stat([cells[k]["success"] for k in run], len(keys), [cells[k].get("by_seed") or k[5] for k in run])
 
 
 def _not_attacked(m: dict, cells: dict) -> dict[tuple[str, int], float]:
@@ -186,17 +188,17 @@ def _planned(cells: dict, keys: list[tuple], weak: dict) -> list[tuple]:
             or ((k[2], k[3]) not in weak and (k[1] is None or (k[0], k[1]) not in weak))]
 
 
-def _clean_on(cells: dict, target: str, seed: int, episodes: int, horizon: int) -> float | None:
-    """Clean success of ``target`` seed ``seed`` on the first ``episodes`` test seeds, read from any stored
-    clean cell that ran them all (e.g. the white-box 50-episode cell): the paired reference of a cell
-    with fewer episodes."""
+def _clean_on(cells: dict, target: str, seed: int, episodes: int, horizon: int) -> dict[int, float] | None:
+    """Clean success of ``target`` seed ``seed`` on each of the first ``episodes`` test seeds, ``{test seed:
+    success}``, read from any stored clean cell that ran them all (e.g. the white-box 50-episode cell): the paired
+    reference of a cell with fewer episodes."""
     from torchrl_uap.collectors import test_seeds
 
     wanted = test_seeds(episodes)
     for k, c in cells.items():
         if k[0] == "clean" and k[2] == target and k[3] == seed and k[6] == horizon \
                 and all(s in c["by_seed"] for s in wanted):
-            return statistics.fmean(float(c["by_seed"][s]) for s in wanted)
+            return {s: float(c["by_seed"][s]) for s in wanted}
     return None
 
 
@@ -342,17 +344,32 @@ def _paper_entries(tasks: list[str]) -> tuple[dict, dict]:
     return wb, tr
 
 
-#: how many times :func:`_stability` draws every cell's episodes again, and the share of those draws a verdict
-#: must keep to count as beyond episode noise
+#: how many times :func:`_stability` draws the episodes again, and the share of those draws a verdict must keep to
+#: count as beyond episode noise
 _REDRAWS, _FIRM = 200, 0.9
 
 
-def _redrawn(stats: dict, rng) -> dict:
-    """``stats`` with each value drawn again as the success rate of its episodes, binomial at its measured rate
-    (values whose episodes are unknown kept as they are)."""
-    return {k: s if not s.episodes else
-            _Stat([rng.binomial(n, v) / n for v, n in zip(s.values, s.episodes)], s.expected, s.episodes)
-            for k, s in stats.items()}
+def _redrawn(rng, *tables: dict) -> list[dict]:
+    """``tables`` (entries keyed by task first) with each value drawn again from its episodes: where they are
+    stored, a bootstrap over the task's test seeds — one Poisson(1) weight per (task, test seed), the same in every
+    cell of every table that ran that seed, so that an attacked cell and its clean reference on the same initial
+    conditions move together; where only their number is known, binomial at the value's rate; values without
+    episodes kept."""
+    weights: dict[tuple[str, int], int] = {}
+
+    def again(task: str, value: float, episodes: dict[int, float] | int) -> float:
+        if not isinstance(episodes, dict):
+            return rng.binomial(episodes, value) / episodes
+        for seed in episodes:
+            if (task, seed) not in weights:
+                weights[(task, seed)] = int(rng.poisson(1.0))
+        total = sum(weights[(task, seed)] for seed in episodes)
+        return (sum(weights[(task, seed)] * success for seed, success in episodes.items()) / total
+                if total else value)
+
+    return [{k: s if not s.episodes else
+             _Stat([again(k[0], v, e) for v, e in zip(s.values, s.episodes)], s.expected, s.episodes)
+             for k, s in stats.items()} for stats in tables]
 
 
 def _bare(verdict: str) -> str:
@@ -363,10 +380,9 @@ def _bare(verdict: str) -> str:
 def _stability(tasks: list[str], wb: dict, tr: dict, verdicts: dict[tuple[str, str], str], *,
                draws: int = _REDRAWS, seed: int = 0) -> dict[tuple[str, str], float]:
     """For each measured verdict of ``verdicts`` (:func:`_judge`'s on ``wb``, ``tr``), the share of ``draws``
-    redraws of every cell's episodes (:func:`_redrawn`, seeded: the same report each time) in which the same rule
-    reaches the same verdict: how firmly episode noise alone leaves it (the spread over training seeds is not
-    redrawn, and a cell is redrawn apart from the clean cell it is paired with, so this errs towards less firm).
-    Empty where no entry knows its episodes."""
+    redraws of the episodes (:func:`_redrawn`; seeded: the same report each time) in which the same rule reaches
+    the same verdict: how firmly episode noise alone leaves it (the training seeds are not redrawn). Empty where no
+    entry knows its episodes."""
     import numpy as np
 
     if not any(s.episodes for s in [*wb.values(), *tr.values()]):
@@ -375,7 +391,7 @@ def _stability(tasks: list[str], wb: dict, tr: dict, verdicts: dict[tuple[str, s
     keys = [k for k, v in verdicts.items() if v != _verdict(None)]
     same = collections.Counter()
     for _ in range(draws):
-        again = _judge(tasks, _redrawn(wb, rng), _redrawn(tr, rng))[1]
+        again = _judge(tasks, *_redrawn(rng, wb, tr))[1]
         same.update(k for k in keys if _bare(again[k]) == _bare(verdicts[k]))
     return {k: same[k] / draws for k in keys}
 
@@ -408,11 +424,13 @@ def _against_paper(tasks: list[str], wb: dict, tr: dict) -> list[str]:
              "Each claim above judged by the same rule on the means of the paper's Tables I and II (its random-noise "
              "row standing in for Table I's random column; its Table I clean success the reference of (d)), beside "
              "this study's verdict above (on its complete entries). After each verdict, the share of "
-             f"{_REDRAWS} redraws of every cell's episodes (binomial at the cell's success rate; the paper's means "
-             f"as {_PAPER_EPISODES['table_i']} episodes in Table I, {_PAPER_EPISODES['grey']} grey-box and "
+             f"{_REDRAWS} redraws of the episodes in which the same rule gives the same verdict: here a bootstrap "
+             "over the test initial conditions (one weight per test seed, shared by every cell that ran it, so "
+             "that an attacked cell moves with its clean reference), for the paper binomial draws at its means "
+             f"(as {_PAPER_EPISODES['table_i']} episodes in Table I, {_PAPER_EPISODES['grey']} grey-box and "
              f"{_PAPER_EPISODES['black']} black-box in Table II, {_PAPER_EPISODES['random']} for its random row, "
-             "whose count it does not state) in which the same rule gives the same verdict: episode noise alone, "
-             "not the spread over training seeds. Where the two verdicts differ and both keep theirs in at least "
+             "whose count it does not state); episode noise alone, the training seeds not redrawn. Where the two "
+             "verdicts differ and both keep theirs in at least "
              f"{_FIRM:.0%} of redraws, the difference between the settings changes a conclusion; where they agree, "
              "it changes digits only.", "",
              "| claim | " + " | ".join(f"{t}: paper | {t}: here" for t in tasks) + " |",
@@ -588,9 +606,8 @@ def _transfer(root: Path, tasks: list[str], cells: dict, out: Path | None,
         attackers = x.get("attackers") or ["random", *m["algorithms"]]
         keys, weak = [], _not_attacked(m, cells[t])
         for tgt in m["algorithms"]:  # the reference row: clean success on the same test seeds as the cells
-            ref = [_clean_on(cells[t], tgt, j, n, h) for j in seeds]
-            ref = [v for v in ref if v is not None]
-            stats[(t, "clean", tgt)] = _Stat(ref, len(seeds), [n] * len(ref))
+            ref = [o for j in seeds if (o := _clean_on(cells[t], tgt, j, n, h)) is not None]
+            stats[(t, "clean", tgt)] = _Stat([statistics.fmean(o.values()) for o in ref], len(seeds), ref)
         for att in attackers:
             for tgt in m["algorithms"]:
                 if att == "random":
