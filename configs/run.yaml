@@ -19,6 +19,9 @@ policy_overrides:          # inference-time options per algorithm, part of every
 min_clean_success: 0.2     # a policy seed whose clean success (its stored clean cell with the most episodes) is below
                            #   this is not attacked, nor used to attack: its random / UAP cells are skipped, with why,
                            #   and the report leaves them out of its counts (the claims' own 0.2 rule); null: run all
+widen_below_floor: true    # false: an algorithm whose first training seed's clean success is below min_clean_success
+                           #   keeps that one seed: its other seeds are neither trained nor run (skipped, with why), and
+                           #   the report counts it at one seed (a CPU budget's rule; the paper trains every seed)
 video_episodes: 1          # clean and white-box cells keep the images of their first N episodes (report videos)
 dry_run: false             # true: write the manifest, list every cell as done / to run / skipped, render the report
                            #   (experiment=train: list every checkpoint as done / to run; nothing trained)

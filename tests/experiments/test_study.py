@@ -245,6 +245,22 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     assert "2/2 cells run; not attacked, nor used to attack (clean success below min_clean_success=0.2; their " \
            "cells not counted): Vanilla BC seed 0 (0.00), Vanilla BC seed 1 (0.00)" in text
     assert "0/0 cells run; not attacked" in text and "incomplete entries" not in text
+    # widen_below_floor=false: an algorithm whose first training seed is below the floor keeps that seed alone —
+    # its other seeds are neither trained nor run (with why), and the report counts it at one seed
+    why = "bc's first training seed (0) has clean success 0.00, below min_clean_success=0.2: its other seeds are not " \
+          "trained nor run (widen_below_floor=true runs them)"
+    narrow = compose("run", [o for o in floor if not o.startswith("experiment.")]
+                     + ["experiment=train", "widen_below_floor=false"])
+    OmegaConf.update(narrow, "profile.train.bc", recipe)
+    assert run_study(narrow)["skipped"] == {"lift_bc_seed1": why}  # judged on study3's stored clean cell of seed 0
+    fresh = [o for o in study_overrides(tmp_path / "study4", tiny_demos) if o != "min_clean_success=null"]
+    narrow = run_study(compose("run", [*fresh, "experiment=whitebox", "report=false", "widen_below_floor=false"]))
+    assert narrow["new"] == 1 and len(narrow["skipped"]) == 5  # seed 0's clean cell; the rest left out
+    assert narrow["skipped"]["clean__bc_seed1__eps0_n2_h4"] == why
+    text = write_report(tmp_path / "study4", ["lift"], tmp_path / "report4").read_text()
+    assert "1/1 cells run; not attacked, nor used to attack" in text and "incomplete entries" not in text
+    assert "kept at their first seed, the others neither trained nor run (widen_below_floor=false): Vanilla BC " \
+           "(seed 0)" in text
     # Hydra multirun with the local launcher, two workers per job, on a fresh study: both experiments run, and every
     # cell and every UAP is computed exactly once between the workers (transfer's grey-box cells reuse the UAPs)
     fresh = tmp_path / "study2"
@@ -341,7 +357,7 @@ def test_a_training_job_another_process_holds_is_retried_not_doubled(tiny_demos,
     other = CellLock(tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0" / "training")
     assert other.acquire()  # "another process" is training this run directory
     dry = OmegaConf.merge(cfg, {"dry_run": True})
-    assert train_jobs.run_training(dry)["dry_run"] == {"done": 0, "to run": 1}  # lists, trains nothing
+    assert train_jobs.run_training(dry)["dry_run"] == {"done": 0, "to run": 1, "skipped": 0}  # lists, trains nothing
     assert train_jobs.TrainJob.status(train_jobs.training_jobs(cfg)[0].config()) == (
         "to run", "new, 1 epochs, being trained by another process")
     # wait=false: left to the other process, named, nothing trained and no waiting
@@ -352,7 +368,7 @@ def test_a_training_job_another_process_holds_is_retried_not_doubled(tiny_demos,
     monkeypatch.setattr(train_jobs.time, "sleep", lambda s: (waits.append(s), other.release()))
     summary = train_jobs.run_training(cfg, poll_seconds=0.5)
     assert waits == [0.5] and summary["trained"] == ["lift_bc_seed0"]
-    assert train_jobs.run_training(dry)["dry_run"] == {"done": 1, "to run": 0}
+    assert train_jobs.run_training(dry)["dry_run"] == {"done": 1, "to run": 0, "skipped": 0}
 
 
 def test_a_deadline_defers_the_training_jobs_its_algorithms_finished_runs_say_would_end_after_it(tmp_path,

@@ -181,11 +181,24 @@ def _not_attacked(m: dict, cells: dict) -> dict[tuple[str, int], float]:
             if (a, s) in clean and clean[(a, s)][1] < floor}
 
 
-def _planned(cells: dict, keys: list[tuple], weak: dict) -> list[tuple]:
-    """``keys`` less the cells not run because they perturb, or attack with, a ``weak`` policy seed (kept if
-    stored anyway)."""
-    return [k for k in keys if k in cells or k[0] == "clean"
-            or ((k[2], k[3]) not in weak and (k[1] is None or (k[0], k[1]) not in weak))]
+def _narrowed(m: dict, weak: dict) -> dict[str, int]:
+    """``{algorithm: its first training seed}`` of the algorithms the runner keeps at that seed: the manifest's
+    ``widen_below_floor`` is false and that seed is ``weak`` (:func:`_not_attacked`)."""
+    first = m["train_seeds"][0]
+    return {} if m.get("widen_below_floor", True) else {a: first for a in m["algorithms"] if (a, first) in weak}
+
+
+def _planned(cells: dict, keys: list[tuple], weak: dict, narrow: dict | None = None) -> list[tuple]:
+    """``keys`` less the cells not run because they perturb, or attack with, a ``weak`` policy seed, or any seed
+    but the first of a ``narrow`` algorithm (:func:`_narrowed`) — each kept if stored anyway."""
+    narrow = narrow or {}
+
+    def other_seed(algo: str, seed: int | None) -> bool:
+        return seed is not None and algo in narrow and seed != narrow[algo]
+
+    return [k for k in keys if k in cells or (
+        not other_seed(k[2], k[3]) and not other_seed(k[0], k[1])
+        and (k[0] == "clean" or ((k[2], k[3]) not in weak and (k[1] is None or (k[0], k[1]) not in weak))))]
 
 
 def _clean_on(cells: dict, target: str, seed: int, episodes: int, horizon: int) -> dict[int, float] | None:
@@ -217,7 +230,7 @@ def _episodes(root: Path, tasks: list[str]) -> dict[str, int]:
     return out
 
 
-def _setting(m: dict, cells: dict, keys: list[tuple], weak: dict | None = None) -> str:
+def _setting(m: dict, cells: dict, keys: list[tuple], weak: dict | None = None, narrow: dict | None = None) -> str:
     p = m["profile"]
     present = sum(k in cells for k in keys)
     failed = sum(cells[k]["failed"] for k in keys if k in cells)
@@ -229,7 +242,9 @@ def _setting(m: dict, cells: dict, keys: list[tuple], weak: dict | None = None) 
             + (f", {failed} episode(s) failed with an exception (counted as failures)" if failed else "")
             + (f"; not attacked, nor used to attack (clean success below min_clean_success="
                f"{m['min_clean_success']:g}; their cells not counted): "
-               + ", ".join(f"{_display(a)} seed {s} ({v:.2f})" for (a, s), v in weak.items()) if weak else ""))
+               + ", ".join(f"{_display(a)} seed {s} ({v:.2f})" for (a, s), v in weak.items()) if weak else "")
+            + ("; kept at their first seed, the others neither trained nor run (widen_below_floor=false): "
+               + ", ".join(f"{_display(a)} (seed {s})" for a, s in narrow.items()) if narrow else ""))
 
 
 # ---------------------------------------------------------------------------- Table I
@@ -248,16 +263,17 @@ def _whitebox(root: Path, tasks: list[str], cells: dict, only: dict | None = Non
     for t, m in manifests.items():
         e, n, h = float(m["experiment"]["eps255"]), int(m["experiment"]["episodes"]), int(m["profile"]["horizon"])
         keys, weak = [], _not_attacked(m, cells[t])
+        narrow = _narrowed(m, weak)
         seeds = (only or {}).get(t, m["train_seeds"])
         for a in m["algorithms"]:
             groups = {"clean": [("clean", None, a, s, 0.0, n, h) for s in seeds],
                       "random": [("random", None, a, s, e, n, h) for s in seeds],
                       "uap": [(a, s, a, s, e, n, h) for s in seeds]}
             for g, ks in groups.items():
-                ks = _planned(cells[t], ks, weak)
+                ks = _planned(cells[t], ks, weak, narrow)
                 stats[(t, a, g)] = _stat(cells[t], ks)
                 keys += ks
-        settings.append(f"- {t}: ε = {e:g}/255; " + _setting(m, cells[t], keys, weak))
+        settings.append(f"- {t}: ε = {e:g}/255; " + _setting(m, cells[t], keys, weak, narrow))
     for a in algos:
         row = [str(stats.get((t, a, g), "–")) for t in manifests for g in ("clean", "random", "uap")]
         lines.append(f"| {_display(a)} | " + " | ".join(row) + " |")
@@ -526,10 +542,11 @@ def _sweep(root: Path, tasks: list[str], cells: dict, out: Path) -> tuple[list[s
         seeds = x.get("train_seeds") or m["train_seeds"]
         eps = [float(e) for e in x["eps255"]]
         keys, weak = [], _not_attacked(m, cells[t])
+        narrow = _narrowed(m, weak)
         for a in m["algorithms"]:
             for e in eps:
                 ks = _planned(cells[t], [("clean", None, a, s, 0.0, n, h) if e == 0 else (a, s, a, s, e, n, h)
-                                         for s in seeds], weak)
+                                         for s in seeds], weak, narrow)
                 stats[(t, a, e)] = _stat(cells[t], ks)
                 keys += ks
         lines += [f"## ε sweep — {t} (Fig. 2)", "", "| BC policy | " + " | ".join(f"{e:g}/255" for e in eps) + " |",
@@ -546,7 +563,7 @@ def _sweep(root: Path, tasks: list[str], cells: dict, out: Path) -> tuple[list[s
                 "far, drawn as open markers")
         lines += ["", figure, "",
                   f"- {t}: UAP crafted per ε; " + ("" if seeds == m["train_seeds"] else f"sweep seeds {seeds}; ")
-                  + f"{bars}; " + _setting(m, cells[t], keys, weak), ""]
+                  + f"{bars}; " + _setting(m, cells[t], keys, weak, narrow), ""]
     return lines, stats
 
 
@@ -605,16 +622,19 @@ def _transfer(root: Path, tasks: list[str], cells: dict, out: Path | None,
         sources = [i for i in (x.get("source_seeds") or m["train_seeds"]) if i in seeds]
         attackers = x.get("attackers") or ["random", *m["algorithms"]]
         keys, weak = [], _not_attacked(m, cells[t])
+        narrow = _narrowed(m, weak)
         for tgt in m["algorithms"]:  # the reference row: clean success on the same test seeds as the cells
-            ref = [o for j in seeds if (o := _clean_on(cells[t], tgt, j, n, h)) is not None]
-            stats[(t, "clean", tgt)] = _Stat([statistics.fmean(o.values()) for o in ref], len(seeds), ref)
+            ref = {j: o for j in seeds if (o := _clean_on(cells[t], tgt, j, n, h)) is not None}
+            expected = sum(j in ref or narrow.get(tgt, j) == j for j in seeds)  # a narrow target: its first seed
+            stats[(t, "clean", tgt)] = _Stat([statistics.fmean(o.values()) for o in ref.values()], expected,
+                                             list(ref.values()))
         for att in attackers:
             for tgt in m["algorithms"]:
                 if att == "random":
                     ks = [("random", None, tgt, j, e, n, h) for j in seeds]
                 else:
                     ks = [(att, i, tgt, j, e, n, h) for i in sources for j in seeds if not (att == tgt and i == j)]
-                ks = _planned(cells[t], ks, weak)
+                ks = _planned(cells[t], ks, weak, narrow)
                 stats[(t, att, tgt)] = _stat(cells[t], ks)
                 keys += ks
         lines += [f"## Table II — transfer, {t}", "", "| attacker \\ target | "
@@ -634,7 +654,7 @@ def _transfer(root: Path, tasks: list[str], cells: dict, out: Path | None,
                   f"black-box (every source seed {sources} on every target seed); mean(std) over pairs; the clean row is "
                   f"each target seed's clean success on the same {n} test seeds (from its stored clean cell), "
                   "mean(std) over target seeds; "
-                  + _setting(m, cells[t], keys, weak), ""]
+                  + _setting(m, cells[t], keys, weak, narrow), ""]
     return lines, stats
 
 

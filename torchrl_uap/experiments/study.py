@@ -174,6 +174,7 @@ def _experiment_params(cfg: DictConfig) -> dict:
     overrides = {str(a): policy_overrides(extra.get(a)) for a in cfg.algorithms if extra.get(a)}
     return {"experiment": OmegaConf.to_container(cfg.experiment, resolve=True), "algorithms": list(cfg.algorithms),
             "train_seeds": list(cfg.train_seeds), "min_clean_success": min_clean_success(cfg),
+            "widen_below_floor": bool(cfg.get("widen_below_floor", True)),
             "profile": _results_profile(OmegaConf.to_container(cfg.profile, resolve=True)), "policy_overrides": overrides}
 
 
@@ -298,13 +299,32 @@ class _Study:
             self.clean_rates[key] = float(TensorDict.load_memmap(max(found)[1])["success"].float().mean())
         return self.clean_rates[key]
 
+    def not_widened(self, algo: str, seed: int) -> str | None:
+        """Why seed ``seed`` of ``algo`` is neither trained nor run: with ``widen_below_floor=false``, ``algo``'s
+        first training seed has a stored clean success below ``min_clean_success`` (an algorithm that does not do
+        the task on one seed gets no more seeds' training time). ``None``: train and run it."""
+        first = int(self.cfg.train_seeds[0])
+        if self.floor is None or self.cfg.get("widen_below_floor", True) or int(seed) == first:
+            return None
+        rate = self.clean_success(str(self.cfg.task), algo, first, int(self.cfg.profile.horizon))
+        if rate is None or rate >= self.floor:
+            return None
+        return (f"{algo}'s first training seed ({first}) has clean success {rate:.2f}, below min_clean_success="
+                f"{self.floor:g}: its other seeds are not trained nor run (widen_below_floor=true runs them)")
+
     def too_weak(self, cell: Cell) -> str | None:
         """Why ``cell`` is not run: the policy it perturbs, or the one its UAP comes from, has a clean success
         below ``min_clean_success`` (a policy that seldom does the task has too little to lose to measure, and
-        its UAP tests no transfer between working policies). ``None``: run it (also while that clean cell is not done)."""
-        if self.floor is None or cell.attacker == "clean":
+        its UAP tests no transfer between working policies), or is a seed :meth:`not_widened`. ``None``: run it
+        (also while that clean cell is not done)."""
+        if self.floor is None:
             return None
         policies = [(cell.target, cell.target_seed)] + ([(cell.attacker, cell.source_seed)] if cell.uses_uap else [])
+        for algo, seed in dict.fromkeys(policies):
+            if (why := self.not_widened(algo, seed)) is not None:
+                return why
+        if cell.attacker == "clean":
+            return None
         for algo, seed in dict.fromkeys(policies):
             rate = self.clean_success(cell.task, algo, seed, cell.horizon)
             if rate is not None and rate < self.floor:
@@ -412,14 +432,16 @@ class _Study:
 
     def status(self, cell: Cell) -> tuple[str, str]:
         """``("done" | "to run" | "skipped", why)``; ``why`` names a missing or still-training checkpoint."""
+        if self.done(cell):
+            return "done", ""
+        why = self.too_weak(cell)
+        if why is not None:
+            return "skipped", why
         try:
             self.inputs(cell)
         except ConfigError as err:
             return "skipped", str(err)
-        if self.done(cell):
-            return "done", ""
-        why = self.too_weak(cell)
-        return ("to run", "") if why is None else ("skipped", why)
+        return "to run", ""
 
     def run(self, cell: Cell) -> str:
         """``"new"`` (computed now), ``"done"`` (found done), ``"busy"`` (claimed by another worker, or its UAP is
@@ -431,11 +453,11 @@ class _Study:
         try:
             if self.done(cell):
                 return "done"
-            self.inputs(cell)  # a checkpoint not trained yet: skipped (below), not deferred
             why = self.too_weak(cell)
             if why is not None:
                 self.skipped[cell.name] = why
                 return "skipped"
+            self.inputs(cell)  # a checkpoint not trained yet: skipped (below), not deferred
             why = self.deferral(cell)
             if why is not None:
                 self.deferred[cell.name] = why

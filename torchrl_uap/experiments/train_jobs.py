@@ -102,6 +102,18 @@ def training_jobs(cfg: DictConfig) -> list[TrainJob]:
     return [TrainJob(cfg, str(algo), s) for algo in cfg.algorithms for s in seeds]
 
 
+def _not_widened(cfg: DictConfig, jobs: list[TrainJob]) -> dict[str, str]:
+    """``{job name: why}`` of the jobs not trained because their algorithm's first seed is below the study's
+    floor (``widen_below_floor=false``; :meth:`~torchrl_uap.experiments.study._Study.not_widened`): judged on
+    the clean cells stored when the run starts."""
+    if cfg.get("widen_below_floor", True):
+        return {}
+    from torchrl_uap.experiments.study import _Study
+
+    study = _Study(cfg)
+    return {job.name: why for job in jobs if (why := study.not_widened(job.algo, job.seed)) is not None}
+
+
 def _run_seconds(summary: dict) -> float:
     """Seconds of a run's epochs, validations included (runs recorded before ``val_seconds``: epochs only)."""
     return sum(float(h.get("seconds", 0.0)) + float(h.get("val_seconds", 0.0)) for h in summary["history"])
@@ -140,11 +152,15 @@ def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
     jobs, trained, deferred = training_jobs(cfg), [], []
     seconds_left(cfg.get("deadline"))  # a bad deadline (max_new) fails before anything is trained
     limit = max_new(cfg)
+    left_out = _not_widened(cfg, jobs)
     if cfg.get("dry_run"):  # where every job stands, nothing trained
-        counts = print_dry_run({job.name: TrainJob.status(job.config()) for job in jobs}, ("done", "to run"))
+        counts = print_dry_run({job.name: ("skipped", left_out[job.name]) if job.name in left_out
+                                else TrainJob.status(job.config()) for job in jobs}, ("done", "to run", "skipped"))
         return {"experiment": "train", "task": str(cfg.task), "jobs": len(jobs), "dry_run": counts, "trained": [],
-                "skipped": {}, "seconds": time.perf_counter() - t0}
-    pending = list(jobs)
+                "skipped": left_out, "seconds": time.perf_counter() - t0}
+    for name, why in left_out.items():
+        print(f"skipped {name}: {why}")
+    pending = [job for job in jobs if job.name not in left_out]
     while pending and not limit_reached(limit, trained):
         busy = []
         for job in pending:
@@ -179,5 +195,5 @@ def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
     for job in pending:
         print(f"left to another worker: {job.name}")
     return {"experiment": "train", "task": str(cfg.task), "jobs": len(jobs), "new": len(trained), "trained": trained,
-            "skipped": {}, "busy": [job.name for job in pending], "deferred": deferred,
+            "skipped": left_out, "busy": [job.name for job in pending], "deferred": deferred,
             "seconds": time.perf_counter() - t0}
