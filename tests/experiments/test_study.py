@@ -250,9 +250,10 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     why = "bc's first training seed (0) has clean success 0.00, below min_clean_success=0.2: its other seeds are not " \
           "trained nor run (widen_below_floor=true runs them)"
     narrow = compose("run", [o for o in floor if not o.startswith("experiment.")]
-                     + ["experiment=train", "widen_below_floor=false"])
+                     + ["experiment=train", "widen_below_floor=false", "train_seeds=[0,1,2]"])
     OmegaConf.update(narrow, "profile.train.bc", recipe)
-    assert run_study(narrow)["skipped"] == {"lift_bc_seed1": why}  # judged on study3's stored clean cell of seed 0
+    # judged on study3's stored clean cell of seed 0; seed 1, trained before, is not listed
+    assert run_study(narrow)["skipped"] == {"lift_bc_seed2": why}
     fresh = [o for o in study_overrides(tmp_path / "study4", tiny_demos) if o != "min_clean_success=null"]
     narrow = run_study(compose("run", [*fresh, "experiment=whitebox", "report=false", "widen_below_floor=false"]))
     assert narrow["new"] == 1 and len(narrow["skipped"]) == 5  # seed 0's clean cell; the rest left out

@@ -103,15 +103,16 @@ def training_jobs(cfg: DictConfig) -> list[TrainJob]:
 
 
 def _not_widened(cfg: DictConfig, jobs: list[TrainJob]) -> dict[str, str]:
-    """``{job name: why}`` of the jobs not trained because their algorithm's first seed is below the study's
-    floor (``widen_below_floor=false``; :meth:`~torchrl_uap.experiments.study._Study.not_widened`): judged on
-    the clean cells stored when the run starts."""
+    """``{job name: why}`` of the unfinished jobs not trained because their algorithm's first seed is below the
+    study's floor (``widen_below_floor=false``; :meth:`~torchrl_uap.experiments.study._Study.not_widened`):
+    judged on the clean cells stored when the run starts."""
     if cfg.get("widen_below_floor", True):
         return {}
     from torchrl_uap.experiments.study import _Study
 
     study = _Study(cfg)
-    return {job.name: why for job in jobs if (why := study.not_widened(job.algo, job.seed)) is not None}
+    return {job.name: why for job in jobs
+            if not TrainJob.finished(job.config()) and (why := study.not_widened(job.algo, job.seed)) is not None}
 
 
 def _run_seconds(summary: dict) -> float:
