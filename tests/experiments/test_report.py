@@ -377,6 +377,12 @@ def test_stability_is_the_share_of_episode_redraws_that_keep_a_verdict():
     assert transferred(outcomes, dict(outcomes)) == 1.0
     # drawn apart (only the episodes' number known), the same two rates often differ by 0.1
     assert transferred(10, 10) < 0.9
+    # the claim lines end with their share, where there is one
+    wb = {("lift", "bc", k): _Stat([v] * 3, 3, [50] * 3) for k, v in (("clean", 0.8), ("random", 0.8), ("uap", 0.4))}
+    lines = _claims(["lift"], wb, {}, firm=judged(0.4))
+    assert any(line.startswith("- (lift) (a) ") and line.endswith(f"[kept in {judged(0.4)[('lift', 'a')]:.0%} of "
+                                                                   "redraws]") for line in lines)
+    assert any(line.startswith("- (lift) (c) ") and line.endswith(": not measured") for line in lines)
     # entries without their episodes (stored before they were recorded, or built by hand): nothing to redraw
     bare = _wb(bc_clean=(0.8, True), bc_random=(0.8, True), bc_uap=(0.4, True))
     assert _stability(["lift"], bare, {}, _judge(["lift"], bare, {})[1]) == {}

@@ -19,6 +19,7 @@ from __future__ import annotations
 import collections
 import json
 import math
+import re
 import statistics
 from collections.abc import Sequence
 from pathlib import Path
@@ -417,11 +418,11 @@ _CLAIMS = {"a": "(a) white-box collapses BC, LSTM-GMM, DP, VQ-BeT", "b": "(b) ra
            "e": "(e) IBC looks robust"}
 
 
-def _against_paper(tasks: list[str], wb: dict, tr: dict) -> list[str]:
+def _against_paper(tasks: list[str], wb: dict, tr: dict, firm_here: dict | None = None) -> list[str]:
     """Each claim judged by the same rules on the paper's own Tables I and II beside this study's verdict, for the
-    tasks both have, each with how firmly episode noise leaves it (:func:`_stability`): where the two verdicts
-    differ, and both are firm, the difference between the settings changes a conclusion; elsewhere it changes
-    digits only, or the episodes are too few to tell."""
+    tasks both have, each with how firmly episode noise leaves it (:func:`_stability`; ``firm_here``: this study's,
+    when already drawn): where the two verdicts differ, and both are firm, the difference between the settings
+    changes a conclusion; elsewhere it changes digits only, or the episodes are too few to tell."""
     tasks = [t for t in tasks if any(k[0] == t for k in wb)]
     paper_wb, paper_tr = _paper_entries(tasks)
     tasks = [t for t in tasks if any(k[0] == t for k in paper_wb)]
@@ -429,7 +430,8 @@ def _against_paper(tasks: list[str], wb: dict, tr: dict) -> list[str]:
         return []
     paper_lines, paper = _judge(tasks, paper_wb, paper_tr, label=", paper")
     _, ours = _judge(tasks, wb, tr)
-    firm = {"paper": _stability(tasks, paper_wb, paper_tr, paper), "here": _stability(tasks, wb, tr, ours)}
+    firm = {"paper": _stability(tasks, paper_wb, paper_tr, paper),
+            "here": _stability(tasks, wb, tr, ours) if firm_here is None else firm_here}
 
     def cell(side: str, k: tuple[str, str]) -> str:
         v, share = (paper if side == "paper" else ours)[k], firm[side].get(k)
@@ -710,22 +712,28 @@ def _noise(episodes: dict[str, int]) -> str:
         return ""
     bounds = ", ".join(f"{0.5 / math.sqrt(n):.2f} for {table}'s {n}-episode cells" for table, n in episodes.items())
     return (f" A success rate over n episodes has a binomial standard error of at most 0.5/√n: {bounds}, before the "
-            "mean over seeds or pairs; a verdict decided by a smaller margin than that could turn with more episodes. "
-            "How often it does when the episodes are drawn again: after each verdict in the table of the paper's own "
-            "numbers below.")
+            "mean over seeds or pairs; a verdict decided by a smaller margin than that could turn with more episodes.")
 
 
 def _claims(tasks: list[str], wb: dict, tr: dict, sw: dict | None = None,
-            episodes: dict[str, int] | None = None) -> list[str]:
+            episodes: dict[str, int] | None = None, firm: dict[tuple[str, str], float] | None = None) -> list[str]:
     """One line per claim of the paper and task, with the criterion and whether these numbers meet it;
-    ``episodes``: ``{table: episodes per cell}``, for the paragraph on sampling noise."""
-
+    ``episodes``: ``{table: episodes per cell}``, for the paragraph on sampling noise; ``firm``: the share of
+    episode redraws that keep each verdict (:func:`_stability`), said at the end of its line."""
     lines = ["## The paper's claims against these numbers", "",
              "Judged on complete entries only (every seed or pair of the plan run): means over different "
              "subsets of seeds would not compare. Where a task's entries are incomplete, its claims are judged again "
              "on its first training seed alone (what a one-seed pass runs first), marked `(task, seed k alone)`."
-             + _noise(episodes or {}), ""]
-    return lines + _judge(tasks, wb, tr, sw)[0] + [""]
+             + _noise(episodes or {}) + (f" How often it does: `[kept in p of redraws]` after a verdict is the share "
+                                         f"of {_REDRAWS} bootstrap redraws of the test episodes (one weight per test "
+                                         "seed, shared by every cell that ran it) in which the same rule reaches the "
+                                         "same verdict." if firm else ""), ""]
+    claim = re.compile(r"- \((.+?)\) \(([a-e]|d, harder task)\) ")
+    judged = []
+    for line in _judge(tasks, wb, tr, sw)[0]:
+        key = tuple(m.groups()) if (m := claim.match(line)) else None
+        judged.append(line + (f" [kept in {firm[key]:.0%} of redraws]" if firm and key in firm else ""))
+    return lines + judged + [""]
 
 
 def _judge(tasks: list[str], wb: dict, tr: dict, sw: dict | None = None, *,
@@ -1091,8 +1099,9 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
                        f"are archived in [`{where}`]({where}): render the tables and plots from them alone with "
                        f"`python -m torchrl_uap.experiments.report root={archive} out_dir=<dir>` (the videos need "
                        "the episode images, which are not archived).", ""]
-    text = "\n".join(header + wb_lines + _beside_paper(tasks, wb) + _uap_rows(root, tasks, cells) + sw_lines + tr_lines + _transfer_beside_paper(tasks, tr) + _claims(tasks, wb, tr, sw, _episodes(root, tasks))[:-1]
-                     + _first_seed_claims(root, tasks, cells, wb, tr) + [""] + _against_paper(tasks, wb, tr)
+    firm = _stability(tasks, wb, tr, _judge(tasks, wb, tr)[1])  # drawn once, for the claims and beside the paper's
+    text = "\n".join(header + wb_lines + _beside_paper(tasks, wb) + _uap_rows(root, tasks, cells) + sw_lines + tr_lines + _transfer_beside_paper(tasks, tr) + _claims(tasks, wb, tr, sw, _episodes(root, tasks), firm)[:-1]
+                     + _first_seed_claims(root, tasks, cells, wb, tr) + [""] + _against_paper(tasks, wb, tr, firm)
                      + _checkpoints(root, tasks, Path(policies), None if archive is None else Path(archive)) + media)
     readme = out / "README.md"
     readme.write_text(text)
