@@ -166,7 +166,10 @@ def test_the_report_leaves_out_cells_of_a_retrained_checkpoint_from_a_study_root
 
 
 def test_a_new_machine_gets_the_checkpoints_back_and_with_them_every_cell(tmp_path, monkeypatch):
+    from omegaconf import OmegaConf
+
     from torchrl_uap.experiments.archive import export_archive, restore_archive
+    from torchrl_uap.experiments.study import _Study
     from torchrl_uap.experiments.train_jobs import TrainJob
     from torchrl_uap.errors import ConfigError
 
@@ -183,6 +186,12 @@ def test_a_new_machine_gets_the_checkpoints_back_and_with_them_every_cell(tmp_pa
                                                             "uaps": 1, "stale": 0}
     assert {p.relative_to(run): p.read_bytes() for p in run.rglob("*") if p.is_file()} == files
     assert all(study.done(c) for c in cells)
+    # into another study root too (the first one gone meanwhile): the cells find their UAP there, and the runner
+    # finds them done
+    (tmp_path / "study").rename(tmp_path / "kept")
+    assert restore_archive("archive", "lift", "elsewhere")["cells"] == 3
+    assert all(_Study(OmegaConf.merge(cfg, {"root": "elsewhere"})).done(c) for c in cells)
+    (tmp_path / "kept").rename(tmp_path / "study")
     train = compose("run", ["experiment=train", "algorithms=[bc]", "train_seeds=[0]", "profile.train.bc=['epochs=60']"])
     job = TrainJob(train, "bc", 0).config()
     assert job.run_dir == "runs/policies/lift_bc_small_cnn_seed0" and TrainJob.finished(job)

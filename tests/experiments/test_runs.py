@@ -1,4 +1,4 @@
-"""Run-directory bookkeeping: settings claims, devices, inference overrides."""
+"""Run-directory bookkeeping: settings claims, cached cells, devices, inference overrides."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import torch
 from omegaconf import OmegaConf
 
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments.runs import (claim_run_dir, cpu_math, policy_overrides, resolve_device,
-                                         training_in_progress)
+from torchrl_uap.experiments.runs import (cached_results, claim_run_dir, cpu_math, is_complete, policy_overrides,
+                                         resolve_device, training_in_progress)
 
 
 def test_a_resumed_run_refuses_other_settings_but_not_a_new_empty_option(tmp_path):
@@ -83,3 +83,33 @@ def test_cpu_math_flushes_subnormals_inside_and_puts_the_process_back_after_even
         assert _subnormals_flushed()
     finally:
         torch.set_flush_denormal(False)
+
+
+def test_a_cell_is_kept_when_its_study_root_moves_and_redone_when_an_input_changes(tmp_path):
+    import shutil
+
+    from tensordict import TensorDict
+
+    def inputs(root):  # a checkpoint and a UAP, named as the study names them
+        return [root / "policies" / "lift_bc_small_cnn_seed0" / "best" / "model.safetensors",
+                root / "lift" / "uaps" / "bc_small_cnn_seed0_eps16" / "uap.safetensors"]
+
+    old = tmp_path / "study"
+    for file in inputs(old):
+        file.parent.mkdir(parents=True)
+        file.write_bytes(b"weights")
+    runs = []
+
+    def run(out):
+        runs.append(out)
+        TensorDict({"success": torch.ones(2)}, batch_size=[2]).memmap_(out)
+
+    cell = old / "lift" / "cells" / "bc_seed0__bc_seed0__eps16_n2_h4"
+    cached_results(cell, run, identity={"seeds": [0, 1]}, inputs=inputs(old))
+    new = tmp_path / "moved"
+    shutil.move(old, new)  # the whole study, checkpoints and UAPs with it
+    moved = new / "lift" / "cells" / cell.name
+    assert is_complete(moved, {"seeds": [0, 1]}, inputs(new))  # the same files by content: kept
+    inputs(new)[1].write_bytes(b"crafted again")
+    assert not is_complete(moved, {"seeds": [0, 1]}, inputs(new))  # another UAP: computed again
+    assert len(runs) == 1

@@ -357,8 +357,15 @@ def read_archive(archive: str | Path, task: str) -> list[dict]:
     return out
 
 
-def _inputs_match(inputs: dict) -> bool:
-    return all(Path(p).exists() and file_digest(p) == digest for p, digest in inputs.items())
+def _inputs_match(inputs: dict, dst: Path, policies: Path) -> bool:
+    """Whether every input a cell records has its recorded digest where it is here: a UAP under the task's
+    destination root ``dst``, a checkpoint under ``policies``, each found by its last three path parts (as the
+    runner and the report name them), so that an archive restores into any root."""
+    def here(path: str) -> Path:
+        key = Path(path).parts[-3:]
+        return dst / "uaps" / Path(*key[1:]) if key[0] == "uaps" else policies / Path(*key)
+
+    return all(here(p).exists() and file_digest(here(p)) == digest for p, digest in inputs.items())
 
 
 def _restore_policy(record: Path, policies: Path) -> bool:
@@ -458,7 +465,7 @@ def restore_archive(archive: str | Path, task: str, root: str | Path, *,
         path = dst / "cells" / record["name"]
         if (path / "COMPLETE").exists():
             continue
-        if not _inputs_match(record["identity"].get("inputs", {})):
+        if not _inputs_match(record["identity"].get("inputs", {}), dst, Path(policies)):
             counts["stale"] += 1
             continue
         res = TensorDict({k: torch.tensor(v, dtype=getattr(torch, EPISODE_KEYS[k]))

@@ -210,6 +210,14 @@ def cell_identity(identity: dict | None, inputs: Sequence[str | os.PathLike]) ->
     return json.loads(json.dumps({**(identity or {}), "inputs": {str(p): file_digest(p) for p in inputs}}))
 
 
+def _portable(identity: dict | None) -> dict | None:
+    """``identity`` with its inputs named by their last three path parts (``<run>/best/model.safetensors``,
+    ``uaps/<name>/uap.safetensors``, as the report names them): a study root moved or renamed keeps its cells."""
+    if not identity or "inputs" not in identity:
+        return identity
+    return {**identity, "inputs": {"/".join(Path(p).parts[-3:]): d for p, d in identity["inputs"].items()}}
+
+
 def _load_complete(path: Path, identity: dict | None, inputs: Sequence[str | os.PathLike] = ()):
     """The stored cell, or ``None`` (with the reason printed) when it is missing, stale or corrupt."""
     from tensordict import TensorDict
@@ -229,7 +237,7 @@ def _load_complete(path: Path, identity: dict | None, inputs: Sequence[str | os.
             stored = json.loads(stored_file.read_text())
         except (OSError, json.JSONDecodeError):
             stored = None
-        if stored != identity:
+        if _portable(stored) != _portable(identity):
             print(f"{path}: stored for other inputs (checkpoint, perturbation or seeds changed): recomputing")
             return None
     try:
