@@ -54,7 +54,7 @@ from omegaconf import DictConfig
 from torchrl_uap import _bootstrap  # noqa: F401
 from torchrl_uap.cli import one_line_errors
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments.runs import file_digest, training_in_progress
+from torchrl_uap.experiments.runs import file_digest, input_parts, training_in_progress
 
 __all__ = ["EPISODE_KEYS", "export_archive", "read_archive", "recorded_digests", "restore_archive", "main"]
 
@@ -359,10 +359,10 @@ def read_archive(archive: str | Path, task: str) -> list[dict]:
 
 def _inputs_match(inputs: dict, dst: Path, policies: Path) -> bool:
     """Whether every input a cell records has its recorded digest where it is here: a UAP under the task's
-    destination root ``dst``, a checkpoint under ``policies``, each found by its last three path parts (as the
-    runner and the report name them), so that an archive restores into any root."""
+    destination root ``dst``, a checkpoint under ``policies``, each found by its
+    :func:`~torchrl_uap.experiments.runs.input_parts`, so that an archive restores into any root."""
     def here(path: str) -> Path:
-        key = Path(path).parts[-3:]
+        key = input_parts(path)
         return dst / "uaps" / Path(*key[1:]) if key[0] == "uaps" else policies / Path(*key)
 
     return all(here(p).exists() and file_digest(here(p)) == digest for p, digest in inputs.items())

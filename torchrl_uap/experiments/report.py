@@ -89,18 +89,18 @@ def drop_stale(cells: dict[tuple, dict], root: str | Path, task: str, policies: 
     """Remove from ``cells`` (of :func:`load_cells`) those computed on other inputs than the study holds now — a
     checkpoint retrained, a UAP crafted again — as the runner does (it computes them afresh); returns how many.
 
-    A cell's inputs are named by their last three path parts (``<run>/best/model.safetensors``,
-    ``uaps/<name>/uap.safetensors``) and compared with the digests of the checkpoints under ``policies`` (an
+    A cell's inputs are named by their :func:`~torchrl_uap.experiments.runs.input_parts`
+    (``<run>/best/model.safetensors``, ``uaps/<name>/uap.safetensors``) and compared with the digests of the checkpoints under ``policies`` (an
     archive: those its ``policies/<run>/digest`` records) and of the UAPs under ``<root>/<task>/uaps``. An input
     that is in neither place cannot be judged, and the cell is kept.
     """
     from torchrl_uap.experiments.archive import recorded_digests
-    from torchrl_uap.experiments.runs import file_digest
+    from torchrl_uap.experiments.runs import file_digest, input_parts
 
     root, known = Path(root), {}
 
     def current(path: str) -> str | None:
-        key = Path(path).parts[-3:]
+        key = input_parts(path)
         if key not in known:
             records = root / task / "policies"
             if key[0] == "uaps":

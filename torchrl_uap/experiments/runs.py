@@ -15,7 +15,7 @@ from pathlib import Path
 
 from torchrl_uap.errors import ConfigError
 
-__all__ = ["claim_run_dir", "changed_settings", "cached_results", "is_complete", "find_checkpoint", "file_digest",
+__all__ = ["claim_run_dir", "changed_settings", "cached_results", "is_complete", "find_checkpoint", "file_digest", "input_parts",
            "CellLock", "cpu_math", "estimate_minutes", "policy_overrides", "print_dry_run", "resolve_device",
            "seconds_left", "training_in_progress"]
 
@@ -210,12 +210,17 @@ def cell_identity(identity: dict | None, inputs: Sequence[str | os.PathLike]) ->
     return json.loads(json.dumps({**(identity or {}), "inputs": {str(p): file_digest(p) for p in inputs}}))
 
 
+def input_parts(path: str | os.PathLike) -> tuple[str, ...]:
+    """How a cell's input file is named wherever its study lives: its last three path parts,
+    ``(<run>, "best", "model.safetensors")`` for a checkpoint, ``("uaps", <name>, "uap.safetensors")`` for a UAP."""
+    return Path(path).parts[-3:]
+
+
 def _portable(identity: dict | None) -> dict | None:
-    """``identity`` with its inputs named by their last three path parts (``<run>/best/model.safetensors``,
-    ``uaps/<name>/uap.safetensors``, as the report names them): a study root moved or renamed keeps its cells."""
+    """``identity`` with its inputs named by :func:`input_parts`: a study root moved or renamed keeps its cells."""
     if not identity or "inputs" not in identity:
         return identity
-    return {**identity, "inputs": {"/".join(Path(p).parts[-3:]): d for p, d in identity["inputs"].items()}}
+    return {**identity, "inputs": {"/".join(input_parts(p)): d for p, d in identity["inputs"].items()}}
 
 
 def _load_complete(path: Path, identity: dict | None, inputs: Sequence[str | os.PathLike] = ()):
