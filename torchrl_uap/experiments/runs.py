@@ -15,9 +15,9 @@ from pathlib import Path
 
 from torchrl_uap.errors import ConfigError
 
-__all__ = ["claim_run_dir", "changed_settings", "cached_results", "is_complete", "find_checkpoint", "file_digest", "input_parts",
-           "CellLock", "cpu_math", "estimate_minutes", "policy_overrides", "print_dry_run", "resolve_device",
-           "seconds_left", "training_in_progress"]
+__all__ = ["claim_run_dir", "changed_settings", "cached_results", "is_complete", "find_checkpoint", "file_digest",
+           "input_parts", "CellLock", "cpu_math", "estimate_minutes", "policy_overrides", "print_dry_run",
+           "resolve_device", "seconds_left", "training_in_progress"]
 
 
 def claim_run_dir(cfg_file: Path, settings: dict, *, resuming: bool, ignore: tuple[str, ...], what: str) -> None:
