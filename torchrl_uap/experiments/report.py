@@ -90,9 +90,9 @@ def drop_stale(cells: dict[tuple, dict], root: str | Path, task: str, policies: 
     checkpoint retrained, a UAP crafted again — as the runner does (it computes them afresh); returns how many.
 
     A cell's inputs are named by their :func:`~torchrl_uap.experiments.runs.input_parts`
-    (``<run>/best/model.safetensors``, ``uaps/<name>/uap.safetensors``) and compared with the digests of the checkpoints under ``policies`` (an
-    archive: those its ``policies/<run>/digest`` records) and of the UAPs under ``<root>/<task>/uaps``. An input
-    that is in neither place cannot be judged, and the cell is kept.
+    (``<run>/best/model.safetensors``, ``uaps/<name>/uap.safetensors``) and compared with the digests of the
+    checkpoints under ``policies`` (an archive: those its ``policies/<run>/digest`` records) and of the UAPs under
+    ``<root>/<task>/uaps``. An input that is in neither place cannot be judged, and the cell is kept.
     """
     from torchrl_uap.experiments.archive import recorded_digests
     from torchrl_uap.experiments.runs import file_digest, input_parts
@@ -1100,7 +1100,9 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
                        f"`python -m torchrl_uap.experiments.report root={archive} out_dir=<dir>` (the videos need "
                        "the episode images, which are not archived).", ""]
     firm = _stability(tasks, wb, tr, _judge(tasks, wb, tr)[1])  # drawn once, for the claims and beside the paper's
-    text = "\n".join(header + wb_lines + _beside_paper(tasks, wb) + _uap_rows(root, tasks, cells) + sw_lines + tr_lines + _transfer_beside_paper(tasks, tr) + _claims(tasks, wb, tr, sw, _episodes(root, tasks), firm)[:-1]
+    text = "\n".join(header + wb_lines + _beside_paper(tasks, wb) + _uap_rows(root, tasks, cells) + sw_lines
+                     + tr_lines + _transfer_beside_paper(tasks, tr)
+                     + _claims(tasks, wb, tr, sw, _episodes(root, tasks), firm)[:-1]
                      + _first_seed_claims(root, tasks, cells, wb, tr) + [""] + _against_paper(tasks, wb, tr, firm)
                      + _checkpoints(root, tasks, Path(policies), None if archive is None else Path(archive)) + media)
     readme = out / "README.md"
