@@ -383,6 +383,8 @@ def test_stability_is_the_share_of_episode_redraws_that_keep_a_verdict():
     assert any(line.startswith("- (lift) (a) ") and line.endswith(f"[kept in {judged(0.4)[('lift', 'a')]:.0%} of "
                                                                    "redraws]") for line in lines)
     assert any(line.startswith("- (lift) (c) ") and line.endswith(": not measured") for line in lines)
+    assert f"Verdicts within episode noise (kept in fewer than 90% of redraws): (lift) (a) " \
+           f"{judged(0.4)[('lift', 'a')]:.0%}." in lines
     # entries without their episodes (stored before they were recorded, or built by hand): nothing to redraw
     bare = _wb(bc_clean=(0.8, True), bc_random=(0.8, True), bc_uap=(0.4, True))
     assert _stability(["lift"], bare, {}, _judge(["lift"], bare, {})[1]) == {}

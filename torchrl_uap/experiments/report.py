@@ -717,10 +717,12 @@ def _noise(episodes: dict[str, int]) -> str:
 
 
 def _claims(tasks: list[str], wb: dict, tr: dict, sw: dict | None = None,
-            episodes: dict[str, int] | None = None, firm: dict[tuple[str, str], float] | None = None) -> list[str]:
+            episodes: dict[str, int] | None = None, firm: dict[tuple[str, str], float] | None = None,
+            more: Sequence[str] = ()) -> list[str]:
     """One line per claim of the paper and task, with the criterion and whether these numbers meet it;
     ``episodes``: ``{table: episodes per cell}``, for the paragraph on sampling noise; ``firm``: the share of
-    episode redraws that keep each verdict (:func:`_stability`), said at the end of its line."""
+    episode redraws that keep each verdict (:func:`_stability`), said at the end of its line and, where it is
+    low, in a closing line; ``more``: claim lines to list after these (:func:`_first_seed_claims`)."""
     lines = ["## The paper's claims against these numbers", "",
              "Judged on complete entries only (every seed or pair of the plan run): means over different "
              "subsets of seeds would not compare. Where a task's entries are incomplete, its claims are judged again "
@@ -734,6 +736,11 @@ def _claims(tasks: list[str], wb: dict, tr: dict, sw: dict | None = None,
     for line in _judge(tasks, wb, tr, sw)[0]:
         key = tuple(m.groups()) if (m := claim.match(line)) else None
         judged.append(line + (f" [kept in {firm[key]:.0%} of redraws]" if firm and key in firm else ""))
+    judged += list(more)
+    loose = [f"({t}) ({c}) {share:.0%}" for (t, c), share in (firm or {}).items() if share < _FIRM]
+    if firm:
+        judged += ["", f"Verdicts within episode noise (kept in fewer than {_FIRM:.0%} of redraws): "
+                   + (", ".join(loose) if loose else "none") + "."]
     return lines + judged + [""]
 
 
@@ -1103,8 +1110,9 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
     firm = _stability(tasks, wb, tr, _judge(tasks, wb, tr)[1])  # drawn once, for the claims and beside the paper's
     text = "\n".join(header + wb_lines + _beside_paper(tasks, wb) + _uap_rows(root, tasks, cells) + sw_lines
                      + tr_lines + _transfer_beside_paper(tasks, tr)
-                     + _claims(tasks, wb, tr, sw, _episodes(root, tasks), firm)[:-1]
-                     + _first_seed_claims(root, tasks, cells, wb, tr) + [""] + _against_paper(tasks, wb, tr, firm)
+                     + _claims(tasks, wb, tr, sw, _episodes(root, tasks), firm,
+                               more=_first_seed_claims(root, tasks, cells, wb, tr))
+                     + _against_paper(tasks, wb, tr, firm)
                      + _checkpoints(root, tasks, Path(policies), None if archive is None else Path(archive)) + media)
     readme = out / "README.md"
     readme.write_text(text)
