@@ -98,8 +98,8 @@ def test_an_archive_renders_the_same_tables_and_restores_the_cells_losslessly(tm
     assert "![clean vs attacked](videos/lift_bc_seed0_eps16.webp)" in relinked
     assert "| Vanilla BC | 0.67 | 0.33 | 0.33 |" in _tables(readme)  # one seed: no std
     assert "supported — Vanilla BC 0.67→0.33 (LSTM-GMM, DP, VQ-BeT not measured yet)" in readme.read_text()
-    assert "Computed on: CPU A (2 cells); CPU B (1 cells)." in readme.read_text()
-    assert "- trained on: CPU A (1 checkpoints)" in _tables(readme)
+    assert "Computed on: CPU A (2 cells); CPU B (1 cell)." in readme.read_text()
+    assert "- trained on: CPU A (1 checkpoint)" in _tables(readme)
     assert "## Checkpoints — lift" in _tables(readme) and ("| Vanilla BC | 0 | 60 | 55 | 1.00 | 0.75 h "  # its demos too
                                                             f"| ≥ 0.10 h (1 of 2 timed) | {file_digest('demos.hdf5')[:8]} |"
                                                             ) in _tables(readme)

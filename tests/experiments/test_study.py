@@ -212,6 +212,7 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     assert sorted(p.name for p in (tmp_path / "report" / "uaps").iterdir()) == [
         "lift_bc_seed0_eps16.png", "lift_bc_seed0_sweep.png"]  # seed 0's UAPs at ε 8 and 16 side by side
     assert "![UAPs across eps](uaps/lift_bc_seed0_sweep.png)" in text
+    assert "## Videos and perturbations — lift\n" in text  # one section per task, named
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     # a cell another worker finished between this worker's check and its claim: found done under the claim
     from torchrl_uap.experiments.study import _Study

@@ -122,9 +122,9 @@ def drop_stale(cells: dict[tuple, dict], root: str | Path, task: str, policies: 
 
 
 def _machines(machines: Sequence[str | None], what: str) -> str:
-    """``"<machine> (n <what>); …; not recorded (k)"``, most frequent first."""
+    """``"<machine> (n <what>s); …; not recorded (k)"``, most frequent first (``what`` singular: one cell)."""
     counts = collections.Counter(m or "not recorded" for m in machines)
-    return "; ".join(f"{m} ({n} {what})" for m, n in counts.most_common())
+    return "; ".join(f"{m} ({n} {what}{'s' * (n != 1)})" for m, n in counts.most_common())
 
 
 def _key(c: dict) -> tuple:
@@ -993,7 +993,7 @@ def _media(root: Path, task: str, cells: dict, out: Path) -> list[str]:
                                         title=f"{task} {_display(c['target'])} seed {c['target_seed']}: "
                                               "its UAP at each ε")
             lines.append(f"  ![UAPs across eps](uaps/{png.name})")
-    return (["## Videos and perturbations", "", *lines, ""]) if lines else []
+    return [f"## Videos and perturbations — {task}", "", *lines, ""] if lines else []
 
 
 def _checkpoints(root: Path, tasks: list[str], policies: Path, archive: Path | None = None) -> list[str]:
@@ -1040,7 +1040,7 @@ def _checkpoints(root: Path, tasks: list[str], policies: Path, archive: Path | N
                       "(≥ where some validations were run before their time was recorded); demos: the SHA-256 "
                       "(first 8 digits) of the demonstrations it was trained on, as the archive records it "
                       "(`collect_demos` writes other bytes for the same seeds on another kind of CPU)",
-                      f"- trained on: {_machines(machines, 'checkpoints')}", ""]
+                      f"- trained on: {_machines(machines, 'checkpoint')}", ""]
     return lines
 
 
@@ -1089,7 +1089,7 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
               f"{seconds / 3600:.1f} h of evaluation episodes; {len(uaps)} UAPs, {sum(uaps) / 3600:.1f} h "
               "crafting and selecting them); rerun `python -m torchrl_uap.experiments.report` to refresh.", ""]
     if any(cells.values()):
-        header += [f"Computed on: {_machines([c['machine'] for t in tasks for c in cells[t].values()], 'cells')}.", ""]
+        header += [f"Computed on: {_machines([c['machine'] for t in tasks for c in cells[t].values()], 'cell')}.", ""]
     if any(stale.values()):
         header += [f"Left out: {', '.join(f'{n} cells of {t}' for t, n in stale.items() if n)} computed on other "
                    "checkpoints or UAPs than those stored now (retrained or crafted again; the runner computes them "
