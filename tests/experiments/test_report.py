@@ -189,6 +189,7 @@ def test_black_box_transfer_is_compared_across_tasks_on_the_pairs_both_measured(
 
 def test_a_task_with_a_second_seed_under_way_is_judged_again_on_its_first_seed(tmp_path):
     import json
+    import re
 
     from torchrl_uap.collectors import test_seeds
     from torchrl_uap.experiments.report import _first_seed_claims, _transfer, _whitebox
@@ -227,6 +228,23 @@ def test_a_task_with_a_second_seed_under_way_is_judged_again_on_its_first_seed(t
     assert ("- (lift → can, seed 0 alone) (d, harder task) black-box UAPs transfer more on the harder task (mean "
             "share of the target's clean success lost, over the black-box pairs measured on both): supported — "
             "lift 38%, can 80% over 2 pairs") in text
+    # beside the paper's numbers, the incomplete can is judged on its first seed alone, and says so
+    from torchrl_uap.experiments.report import _against_paper, _first_seed_entries
+
+    incomplete, first = _first_seed_entries(root, tasks, cells, wb, tr)
+    assert incomplete == ["can"] and sorted(first) == ["can", "lift"] and first["can"][0] == 0
+
+    def beside(**alone):  # the table's rows, the paper's shares of redraws left out
+        return re.sub(r" · \d+%", "", "\n".join(_against_paper(tasks, wb, tr, alone=alone)))
+
+    assert "| can: paper | can: here |\n" in beside()  # on its complete entries: none yet
+    assert "| (a) white-box collapses BC, LSTM-GMM, DP, VQ-BeT | supported | supported | supported | not measured |" \
+           in beside()
+    assert "| can: paper | can: here (seed 0 alone) |\n" in beside(can=first["can"])
+    assert "| (a) white-box collapses BC, LSTM-GMM, DP, VQ-BeT | supported | supported | supported | supported |" \
+           in beside(can=first["can"])
+    assert "| (d) more on the harder task | – | – | supported (20% → 44% over 16) | supported (38% → 80% over 2) |" \
+           in beside(can=first["can"])
     seeds["can"] = [0]  # a one-seed can: nothing to judge again
     (tmp_path / "can" / "manifests" / "whitebox.json").write_text(json.dumps(
         {"experiment": {"name": "whitebox", "eps255": e, "episodes": n}, "profile": profile, "train_seeds": [0],

@@ -419,16 +419,26 @@ _CLAIMS = {"a": "(a) white-box collapses BC, LSTM-GMM, DP, VQ-BeT", "b": "(b) ra
            "e": "(e) IBC looks robust"}
 
 
-def _against_paper(tasks: list[str], wb: dict, tr: dict, firm_here: dict | None = None) -> list[str]:
+def _against_paper(tasks: list[str], wb: dict, tr: dict, firm_here: dict | None = None,
+                   alone: dict[str, tuple[int, dict, dict]] | None = None) -> list[str]:
     """Each claim judged by the same rules on the paper's own Tables I and II beside this study's verdict, for the
     tasks both have, each with how firmly episode noise leaves it (:func:`_stability`; ``firm_here``: this study's,
     when already drawn): where the two verdicts differ, and both are firm, the difference between the settings
-    changes a conclusion; elsewhere it changes digits only, or the episodes are too few to tell."""
+    changes a conclusion; elsewhere it changes digits only, or the episodes are too few to tell. ``alone``:
+    ``{task: (seed, wb, tr)}`` for tasks whose entries are incomplete, judged here on that seed's entries alone
+    (:func:`_first_seed_entries`), marked so in the table, rather than read 'not measured' until every seed is in."""
     tasks = [t for t in tasks if any(k[0] == t for k in wb)]
     paper_wb, paper_tr = _paper_entries(tasks)
     tasks = [t for t in tasks if any(k[0] == t for k in paper_wb)]
     if not tasks:
         return []
+    alone = {t: v for t, v in (alone or {}).items() if t in tasks}
+    if alone:  # this study's side: the incomplete tasks' first-seed entries in place of theirs
+        wb = {k: v for k, v in wb.items() if k[0] not in alone} | {k: v for _, one, _ in alone.values()
+                                                                   for k, v in one.items()}
+        tr = {k: v for k, v in tr.items() if k[0] not in alone} | {k: v for _, _, one in alone.values()
+                                                                   for k, v in one.items()}
+        firm_here = None
     paper_lines, paper = _judge(tasks, paper_wb, paper_tr, label=", paper")
     _, ours = _judge(tasks, wb, tr)
     firm = {"paper": _stability(tasks, paper_wb, paper_tr, paper),
@@ -442,7 +452,8 @@ def _against_paper(tasks: list[str], wb: dict, tr: dict, firm_here: dict | None 
     lines = ["### The same rules on the paper's own numbers", "",
              "Each claim above judged by the same rule on the means of the paper's Tables I and II (its random-noise "
              "row standing in for Table I's random column; its Table I clean success the reference of (d)), beside "
-             "this study's verdict above (on its complete entries). After each verdict, the share of "
+             "this study's verdict above (on its complete entries; a task whose entries are incomplete on its first "
+             "training seed alone, as its column says). After each verdict, the share of "
              f"{_REDRAWS} redraws of the episodes in which the same rule gives the same verdict: here a bootstrap "
              "over the test initial conditions (one weight per test seed, shared by every cell that ran it, so "
              "that an attacked cell moves with its clean reference), for the paper binomial draws at its means "
@@ -452,7 +463,8 @@ def _against_paper(tasks: list[str], wb: dict, tr: dict, firm_here: dict | None 
              "verdicts differ and both keep theirs in at least "
              f"{_FIRM:.0%} of redraws, the difference between the settings changes a conclusion; where they agree, "
              "it changes digits only.", "",
-             "| claim | " + " | ".join(f"{t}: paper | {t}: here" for t in tasks) + " |",
+             "| claim | " + " | ".join(f"{t}: paper | {t}: here"
+                                       + (f" (seed {alone[t][0]} alone)" if t in alone else "") for t in tasks) + " |",
              "|---|" + "---|---|" * len(tasks)]
     lines += [f"| {name} | " + " | ".join(f"{cell('paper', (t, c))} | {cell('here', (t, c))}" for t in tasks) + " |"
               for c, name in _CLAIMS.items()]
@@ -467,7 +479,10 @@ def _against_paper(tasks: list[str], wb: dict, tr: dict, firm_here: dict | None 
     if pairs:
         lines += ["", "(d) more on the harder task: the mean share of clean success the black-box UAPs take, easier "
                   "task → this one, over the pairs measured on both."]
-    name = "{0[0]}) ({0[1]}".format
+    def name(k: tuple[str, str]) -> str:  # "(<task>) (<claim>)" without the outer brackets, marked where alone
+        hard = k[0].split(" → ")[-1]
+        return f"{k[0]}{f', seed {alone[hard][0]} alone' if hard in alone else ''}) ({k[1]}"
+
     lines += ["", "Verdicts that differ ('not measured' on either side is not a difference): "
               + ("; ".join(f"({name(k)}): paper {cell('paper', k)}, here {cell('here', k)}" for k in differ)
                  if differ else "none") + "."]
@@ -840,23 +855,35 @@ def _task_claims(t: str, wb: dict, tr: dict, *, label: str | None = None,
     return lines, {p: (x[p], c) for p, c in d_pairs}, short
 
 
-def _first_seed_claims(root: Path, tasks: list[str], cells: dict, wb: dict, tr: dict) -> list[str]:
-    """The claims of each task whose entries are incomplete (e.g. a second training seed under way), judged again
-    on its first training seed alone; none for a task whose entries are all complete. Where there is such a task,
-    (d, harder task) is judged again on every task's first seed alone too (when all tasks share that seed)."""
+def _first_seed_entries(root: Path, tasks: list[str], cells: dict, wb: dict,
+                        tr: dict) -> tuple[list[str], dict[str, tuple[int, dict, dict]]]:
+    """The tasks whose entries are incomplete (more than one training seed planned, some entry not run on all of
+    them: e.g. a second seed under way), and for every task with a white-box manifest its first training seed
+    with its white-box and transfer entries on that seed alone, ``{task: (seed, wb, tr)}``."""
     manifests = {t: m for t in tasks if (m := _manifest(root, t, "whitebox"))}
     incomplete = [t for t, m in manifests.items() if len(m["train_seeds"]) > 1 and not all(
         s.complete or not s.values for (tt, *_), s in [*wb.items(), *tr.items()] if tt == t)]
-    if not incomplete:
-        return []
-    lines, black_box, first = [], {}, {m["train_seeds"][0] for m in manifests.values()}
+    first = {}
     for t, m in manifests.items():
         only = {t: m["train_seeds"][:1]}
-        one_wb, one_tr = _whitebox(root, [t], cells, only)[1], _transfer(root, [t], cells, None, only)[1]
-        task_lines, black_box[t], _ = _task_claims(t, one_wb, one_tr, label=f"{t}, seed {only[t][0]} alone")
+        first[t] = (only[t][0], _whitebox(root, [t], cells, only)[1], _transfer(root, [t], cells, None, only)[1])
+    return incomplete, first
+
+
+def _first_seed_claims(root: Path, tasks: list[str], cells: dict, wb: dict, tr: dict) -> list[str]:
+    """The claims of each task whose entries are incomplete (:func:`_first_seed_entries`), judged again on its
+    first training seed alone; none for a task whose entries are all complete. Where there is such a task,
+    (d, harder task) is judged again on every task's first seed alone too (when all tasks share that seed)."""
+    incomplete, first = _first_seed_entries(root, tasks, cells, wb, tr)
+    if not incomplete:
+        return []
+    lines, black_box = [], {}
+    for t, (seed, one_wb, one_tr) in first.items():
+        task_lines, black_box[t], _ = _task_claims(t, one_wb, one_tr, label=f"{t}, seed {seed} alone")
         lines += task_lines if t in incomplete else []
-    if len(black_box) > 1 and len(first) == 1:
-        lines += _harder_task_claim(black_box, label=f", seed {first.pop()} alone")[0]
+    seeds = {seed for seed, _, _ in first.values()}
+    if len(black_box) > 1 and len(seeds) == 1:
+        lines += _harder_task_claim(black_box, label=f", seed {seeds.pop()} alone")[0]
     return lines
 
 
@@ -1108,11 +1135,12 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
                        f"`python -m torchrl_uap.experiments.report root={archive} out_dir=<dir>` (the videos need "
                        "the episode images, which are not archived).", ""]
     firm = _stability(tasks, wb, tr, _judge(tasks, wb, tr)[1])  # drawn once, for the claims and beside the paper's
+    incomplete, first = _first_seed_entries(root, tasks, cells, wb, tr)
     text = "\n".join(header + wb_lines + _beside_paper(tasks, wb) + _uap_rows(root, tasks, cells) + sw_lines
                      + tr_lines + _transfer_beside_paper(tasks, tr)
                      + _claims(tasks, wb, tr, sw, _episodes(root, tasks), firm,
                                more=_first_seed_claims(root, tasks, cells, wb, tr))
-                     + _against_paper(tasks, wb, tr, firm)
+                     + _against_paper(tasks, wb, tr, firm, {t: first[t] for t in incomplete})
                      + _checkpoints(root, tasks, Path(policies), None if archive is None else Path(archive)) + media)
     readme = out / "README.md"
     readme.write_text(text)
