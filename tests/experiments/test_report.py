@@ -245,6 +245,8 @@ def test_a_task_with_a_second_seed_under_way_is_judged_again_on_its_first_seed(t
            in beside(can=first["can"])
     assert "| (d) more on the harder task | – | – | supported (20% → 44% over 16) | supported (38% → 80% over 2) |" \
            in beside(can=first["can"])
+    first["can"][1][("can", "vqbet", "uap")].values[:] = [0.9]  # can's VQ-BeT, seed 0, now holds: (a) differs
+    assert "; (can, seed 0 alone) (a): paper supported, here not supported." in beside(can=first["can"])
     seeds["can"] = [0]  # a one-seed can: nothing to judge again
     (tmp_path / "can" / "manifests" / "whitebox.json").write_text(json.dumps(
         {"experiment": {"name": "whitebox", "eps255": e, "episodes": n}, "profile": profile, "train_seeds": [0],

@@ -480,8 +480,9 @@ def _against_paper(tasks: list[str], wb: dict, tr: dict, firm_here: dict | None 
         lines += ["", "(d) more on the harder task: the mean share of clean success the black-box UAPs take, easier "
                   "task → this one, over the pairs measured on both."]
     def name(k: tuple[str, str]) -> str:  # "(<task>) (<claim>)" without the outer brackets, marked where alone
-        hard = k[0].split(" → ")[-1]
-        return f"{k[0]}{f', seed {alone[hard][0]} alone' if hard in alone else ''}) ({k[1]}"
+        hard = k[0].split(" → ")[-1]  # of a pair of tasks, the harder one's column holds the verdict
+        mark = f"{hard if hard != k[0] else ''} seed {alone[hard][0]} alone".strip() if hard in alone else ""
+        return f"{k[0]}{f', {mark}' if mark else ''}) ({k[1]}"
 
     lines += ["", "Verdicts that differ ('not measured' on either side is not a difference): "
               + ("; ".join(f"({name(k)}): paper {cell('paper', k)}, here {cell('here', k)}" for k in differ)
