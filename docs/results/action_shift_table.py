@@ -26,19 +26,6 @@ def who(name: str) -> tuple[str, int | None]:
     return (m.group(1), int(m.group(2))) if m else ("random", None)
 
 
-def ranks(values: list[float]) -> list[float]:
-    order = sorted(range(len(values)), key=values.__getitem__)
-    out, i = [0.0] * len(values), 0
-    while i < len(order):
-        j = i
-        while j + 1 < len(order) and values[order[j + 1]] == values[order[i]]:
-            j += 1
-        for k in range(i, j + 1):
-            out[order[k]] = (i + j) / 2  # ties share their mean rank
-        i = j + 1
-    return out
-
-
 def main(task: str, jsonl: str, root: str = "runs/study/cpu") -> None:
     shift = {}
     for row in map(json.loads, open(jsonl)):
@@ -61,12 +48,10 @@ def main(task: str, jsonl: str, root: str = "runs/study/cpu") -> None:
               + (f"{1 - success / clean:.0%} |" if clean else "– |"))
     points = [(rel, clean - success) for p in pairs.values() for rel, clean, success in p]
     if len(points) > 2:
-        x, y = ranks([p[0] for p in points]), ranks([p[1] for p in points])
-        mx, my = statistics.fmean(x), statistics.fmean(y)
-        num = sum((a - mx) * (b - my) for a, b in zip(x, y))
-        rho = num / (sum((a - mx) ** 2 for a in x) * sum((b - my) ** 2 for b in y)) ** 0.5
-        print(f"\nSpearman rank correlation of shift and clean − success over {len(points)} black-box pairs: {rho:.2f}")
+        from scipy.stats import spearmanr  # scipy comes with robosuite
 
+        rho = spearmanr([p[0] for p in points], [p[1] for p in points]).statistic
+        print(f"\nSpearman rank correlation of shift and clean − success over {len(points)} black-box pairs: {rho:.2f}")
 
 if __name__ == "__main__":
     main(*sys.argv[1:])

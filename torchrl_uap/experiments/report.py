@@ -871,11 +871,13 @@ def _first_seed_entries(root: Path, tasks: list[str], cells: dict, wb: dict,
     return incomplete, first
 
 
-def _first_seed_claims(root: Path, tasks: list[str], cells: dict, wb: dict, tr: dict) -> list[str]:
-    """The claims of each task whose entries are incomplete (:func:`_first_seed_entries`), judged again on its
-    first training seed alone; none for a task whose entries are all complete. Where there is such a task,
-    (d, harder task) is judged again on every task's first seed alone too (when all tasks share that seed)."""
-    incomplete, first = _first_seed_entries(root, tasks, cells, wb, tr)
+def _first_seed_claims(root: Path, tasks: list[str], cells: dict, wb: dict, tr: dict,
+                       entries: tuple[list[str], dict] | None = None) -> list[str]:
+    """The claims of each task whose entries are incomplete (:func:`_first_seed_entries`; ``entries``: its result,
+    when already made), judged again on its first training seed alone; none for a task whose entries are all
+    complete. Where there is such a task, (d, harder task) is judged again on every task's first seed alone too
+    (when all tasks share that seed)."""
+    incomplete, first = entries or _first_seed_entries(root, tasks, cells, wb, tr)
     if not incomplete:
         return []
     lines, black_box = [], {}
@@ -1140,7 +1142,7 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
     text = "\n".join(header + wb_lines + _beside_paper(tasks, wb) + _uap_rows(root, tasks, cells) + sw_lines
                      + tr_lines + _transfer_beside_paper(tasks, tr)
                      + _claims(tasks, wb, tr, sw, _episodes(root, tasks), firm,
-                               more=_first_seed_claims(root, tasks, cells, wb, tr))
+                               more=_first_seed_claims(root, tasks, cells, wb, tr, (incomplete, first)))
                      + _against_paper(tasks, wb, tr, firm, {t: first[t] for t in incomplete})
                      + _checkpoints(root, tasks, Path(policies), None if archive is None else Path(archive)) + media)
     readme = out / "README.md"
