@@ -9,6 +9,8 @@ data: null                 # default: data/demos/<task>_<image_size>px.hdf5 (col
 seed: 0                    # training seed (weights init, batches)
 run_dir: runs/policies/${task}_${policy.name}_${policy.encoder}_seed${seed}
 epochs: 60
+steps: null                # a budget in gradient steps instead of epochs (the same meaning on every task: an epoch
+                           #   of Lift's short demos has ~3.4x fewer steps than one of Can's); the last epoch may be partial
 batch_size: 64
 lr: 3.0e-4
 weight_decay: 1.0e-6
@@ -16,6 +18,7 @@ num_threads: 2
 device: auto               # networks and batches: cpu, cuda[:K] or auto (a GPU if torch sees one); sim stays on CPU
 eval:
   every: 10                # epochs between closed-loop validation
+  every_steps: null        # or: gradient steps between validations (at the end of the epoch that crosses each multiple)
   episodes: 10             # validation seeds (never the test seeds)
   horizon: 200
 progress: true

@@ -90,6 +90,7 @@ def collect_demos(
         raise
     finally:
         bar.close()
+        env.close()  # its simulator and GL context now, not at some later garbage collection
     if done < n:
         writer.abort()
         raise RuntimeError(

@@ -66,8 +66,12 @@ def load_training_state(path: str | os.PathLike, *, model: torch.nn.Module,
     from safetensors.torch import load_file
 
     path = Path(path)
-    tensors = load_file(str(path / "state.safetensors"))
-    meta = json.loads((path / "state.json").read_text())
+    try:
+        tensors = load_file(str(path / "state.safetensors"))
+        meta = json.loads((path / "state.json").read_text())
+    except Exception as err:  # noqa: BLE001 - a truncated or foreign file: say which, run nothing
+        raise ConfigError(f"the training state in {path} is unreadable ({type(err).__name__}: {err}): move {path} "
+                          "aside to train from scratch (the best checkpoint beside it is kept).") from None
     model.load_state_dict({k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}, strict=True)
     state: dict = {}
     for key, value in meta["optimizer"]["scalars"].items():

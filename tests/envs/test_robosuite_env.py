@@ -65,6 +65,15 @@ def test_seeding_reproduces_initial_pose_across_instances(lift_env):
     other.close()
 
 
+def test_a_seed_given_at_construction_seeds_the_first_reset():
+    """``RobosuiteEnv(seed=s).reset()`` is ``set_seed(s); reset()``: building the specs must not draw from it."""
+    built = make_lift(cameras=(), seed=5)
+    first = built.reset()["object"][:7]
+    built.set_seed(5)
+    assert torch.equal(built.reset()["object"][:7], first)
+    built.close()
+
+
 def test_truncation_at_horizon_and_done_flags():
     env = make_lift(cameras=(), horizon=3)
     td = env.rollout(10, break_when_any_done=True)

@@ -28,6 +28,20 @@ def test_trains_checkpoints_and_resumes_after_a_kill(tiny_demos, tmp_path, capsy
     assert json.loads((run / "summary.json").read_text())["epochs"] == 2
 
 
+def test_a_budget_in_gradient_steps_cuts_the_last_epoch_and_validates_by_steps(tiny_demos, tmp_path):
+    run = tmp_path / "run"
+    per_epoch = train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, tmp_path / "probe", epochs=1)))
+    n = per_epoch["steps_per_epoch"]
+    overrides = tiny_policy_overrides(tiny_demos, run, epochs=1) + [f"steps={2 * n + 1}", f"eval.every_steps={n + 1}"]
+    summary = train_policy(compose("train_policy", overrides))
+    history = summary["history"]
+    assert summary["steps"] == 2 * n + 1 and summary["epochs"] == 3  # epochs=1 is overridden by the budget
+    assert [h["step"] for h in history] == [n, 2 * n, 2 * n + 1]
+    # validation after the epoch that crosses step n + 1 (the second) and after the last, not after the first
+    assert ["val_success" in h for h in history] == [False, True, True]
+    assert load_policy(run / "best").checkpoint_meta["step"] in (2 * n, 2 * n + 1)
+
+
 def test_resume_refuses_a_different_configuration(tiny_demos, tmp_path):
     run = tmp_path / "run"
     train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, run, epochs=1)))

@@ -56,11 +56,48 @@ def continuous_quats(quats: np.ndarray) -> np.ndarray:
     return out.astype(np.asarray(quats).dtype, copy=False)
 
 
+#: robosuite's import-time warnings that do not apply to this package, silenced: every setting it
+#: reads from a private macro file is passed to ``robosuite.make`` or handled here (image orientation
+#: is fixed when rendering); ``robosuite_models`` holds robots other than the Panda; the mink IK is the
+#: GR1 humanoid's controller; the BASIC composite controller names a part for every kind of robot
+#: (left arm, torso, head, base, legs) and the one-armed Panda has none of them.
+_INAPPLICABLE_WARNINGS = (
+    "No private macro file found",
+    "It is recommended to use a private macro file",
+    "To setup, run:",
+    "Could not import robosuite_models",
+    "Could not load the mink-based whole-body IK",
+    "The config has defined for the controller",
+)
+
+
+class _DropInapplicable(logging.Filter):
+    def filter(self, record: logging.LogRecord) -> bool:
+        message = record.getMessage()
+        return not any(message.startswith(text) for text in _INAPPLICABLE_WARNINGS)
+
+
+def _quiet_robosuite_logging() -> logging.Logger:
+    """robosuite's logger before robosuite is imported: its inapplicable warnings dropped."""
+    logger = logging.getLogger("robosuite_logs")
+    if not any(isinstance(f, _DropInapplicable) for f in logger.filters):
+        logger.addFilter(_DropInapplicable())
+    return logger
+
+
 def _import_robosuite():
+    logger = _quiet_robosuite_logging()
     import robosuite
     from robosuite.controllers import load_composite_controller_config
 
-    logging.getLogger("robosuite_logs").setLevel(logging.ERROR)
+    from torchrl_uap.envs import gl
+
+    # robosuite adds a console handler of its own and also propagates to the root logger, so under
+    # Hydra (which configures the root) every message printed twice: keep one path, the root's
+    for handler in [h for h in logger.handlers if type(h) is logging.StreamHandler]:
+        logger.removeHandler(handler)
+    logger.setLevel(logging.WARNING)
+    gl.install()  # each render context draws, reads and frees in its own GL context
     return robosuite, load_composite_controller_config
 
 
@@ -136,9 +173,9 @@ class RobosuiteEnv(EnvBase):
         self._env = self._build_env(dict(env_kwargs or {}), model_seed)
         self._elapsed = 0
         self._prev_quat: np.ndarray | None = None
+        self._make_specs()  # resets once to read the specs: before seeding, so the first reset is seed's own
         if seed is not None:
             self.set_seed(seed)
-        self._make_specs()
 
     # ------------------------------------------------------------------ construction
     def _build_env(self, env_kwargs: dict, model_seed: int):
@@ -218,11 +255,7 @@ class RobosuiteEnv(EnvBase):
     # ------------------------------------------------------------------ observation reading
     def render_cameras(self) -> dict[str, np.ndarray]:
         """Render every camera of the current state as upright uint8 ``[H, W, 3]`` arrays."""
-        sim = self._env.sim
-        ctx = sim._render_context_offscreen
-        if ctx is not None:
-            # several robosuite envs in one process each own a GL context: make ours current first
-            ctx.gl_ctx.make_current()
+        sim = self._env.sim  # its render context draws in its own GL context (torchrl_uap.envs.gl)
         h, w = self.image_size
         return {
             cam: np.ascontiguousarray(sim.render(camera_name=cam, width=w, height=h)[::-1])

@@ -5,7 +5,8 @@ or — for a policy whose :attr:`~torchrl_uap.policies.ImagePolicy.window` is ``
 random ``T``-step windows (``SliceSampler``, or :class:`~torchrl_uap.data.windows.PaddedWindowSampler` for
 policies whose windows reach past the demo edges; ``batch_size`` windows per step) as there are frames; every
 ``eval.every`` epochs the policy is rolled out closed-loop on validation seeds and the best one is
-kept in ``<run_dir>/best``. ``<run_dir>/last`` holds everything needed to resume (weights,
+kept in ``<run_dir>/best``. ``steps=N`` gives the budget in gradient steps instead (``eval.every_steps``
+the validation interval): epochs of one pass each, the last one cut at ``N``. ``<run_dir>/last`` holds everything needed to resume (weights,
 optimizer, RNG, epoch, best score) and is rewritten after every epoch, so a killed run resumes
 from its last finished epoch. Metrics go to a TorchRL CSV logger under ``<run_dir>/logs``.
 """
@@ -69,7 +70,13 @@ def image_reliance(loss_module, batch) -> float:
 
 
 def train_policy(cfg: DictConfig) -> dict:
-    """Train (or resume) the run of ``cfg`` in ``cfg.run_dir``; one process at a time per directory."""
+    """Train (or resume) the run of ``cfg`` in ``cfg.run_dir``; one process at a time per directory.
+
+    Every option is checked first (:func:`~torchrl_uap.experiments.options.check_train_policy_options`).
+    """
+    from torchrl_uap.experiments.options import check_train_policy_options
+
+    check_train_policy_options(cfg)
     run_dir = Path(cfg.run_dir)
     lock = CellLock(run_dir / "training")
     if not lock.acquire():
@@ -101,8 +108,8 @@ def _train_policy(cfg: DictConfig) -> dict:
     run_dir = Path(cfg.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     claim_run_dir(run_dir / "train_config.json", OmegaConf.to_container(cfg, resolve=True),
-                  resuming=(run_dir / "last").exists(), ignore=("progress", "eval", "epochs", "num_threads", "device"),
-                  what="a run")
+                  resuming=(run_dir / "last").exists(),
+                  ignore=("progress", "eval", "epochs", "steps", "num_threads", "device"), what="a run")
 
     policy = make_policy(pcfg)
     data_path = Path(cfg.data) if cfg.data else default_demo_path(task.name, cfg.image_size)
@@ -136,12 +143,27 @@ def _train_policy(cfg: DictConfig) -> dict:
     env = RobosuiteEnv(task.name, image_size=pcfg.image_size, cameras=pcfg.cameras, horizon=int(cfg.eval.horizon))
     val_seeds = validation_seeds(int(cfg.eval.episodes))
     steps_per_epoch = max(1, len(dataset) // (int(cfg.batch_size) * window))  # one pass over the frames
-    epochs = int(cfg.epochs)
+    budget = cfg.get("steps")  # gradient steps: the same meaning on every task (an epoch of Lift is short)
+    epochs = -(-int(budget) // steps_per_epoch) if budget else int(cfg.epochs)
+    total_steps = int(budget) if budget else epochs * steps_per_epoch
+    every_steps = cfg.eval.get("every_steps")
+
+    def steps_done(n_epochs):
+        return min(n_epochs * steps_per_epoch, total_steps)
+
+    def validates(epoch):  # after epoch ``epoch`` (1-based): every eval.every epochs, or eval.every_steps steps
+        if epoch == epochs:
+            return True
+        if every_steps:
+            return steps_done(epoch) // int(every_steps) > steps_done(epoch - 1) // int(every_steps)
+        return epoch % int(cfg.eval.every) == 0
+
     policy.train()
     for epoch in range(start_epoch, epochs):
         t0 = time.perf_counter()
         total, count, metrics = 0.0, 0, {}
-        bar = tqdm(range(steps_per_epoch), desc=f"epoch {epoch + 1}/{epochs}", disable=not cfg.progress, leave=False)
+        n_steps = steps_done(epoch + 1) - steps_done(epoch)  # the last epoch of a step budget may be partial
+        bar = tqdm(range(n_steps), desc=f"epoch {epoch + 1}/{epochs}", disable=not cfg.progress, leave=False)
         for _ in bar:
             batch = sample()
             out = loss_module(batch)
@@ -156,9 +178,9 @@ def _train_policy(cfg: DictConfig) -> dict:
                 if not key.startswith("loss_"):
                     metrics[key] = metrics.get(key, 0.0) + float(value)
             bar.set_postfix(loss=f"{total / count:.4f}")
-        record = {"epoch": epoch + 1, "train_loss": total / count, "seconds": time.perf_counter() - t0,
-                  **{key: value / count for key, value in metrics.items()}}
-        if (epoch + 1) % int(cfg.eval.every) == 0 or epoch + 1 == epochs:
+        record = {"epoch": epoch + 1, "step": steps_done(epoch + 1), "train_loss": total / count,
+                  "seconds": time.perf_counter() - t0, **{key: value / count for key, value in metrics.items()}}
+        if validates(epoch + 1):
             record["image_reliance"] = image_reliance(loss_module, sample())
             t_val = time.perf_counter()
             results = evaluate_policy(env, policy, val_seeds, attack="validation")  # restores train mode
@@ -166,7 +188,8 @@ def _train_policy(cfg: DictConfig) -> dict:
             record["val_seconds"] = time.perf_counter() - t_val
             if record["val_success"] >= best:
                 best = record["val_success"]
-                save_policy(policy, run_dir / "best", meta={"epoch": epoch + 1, "val_success": best,
+                save_policy(policy, run_dir / "best", meta={"epoch": epoch + 1, "step": record["step"],
+                                                             "val_success": best,
                                                              "val_seeds": [val_seeds[0], val_seeds[-1]],
                                                              "task": task.name, "data": str(data_path)})
         for key, value in record.items():
@@ -179,7 +202,8 @@ def _train_policy(cfg: DictConfig) -> dict:
                             info={"epoch": epoch + 1, "best_success": best, "history": history,
                                   "policy_config": dataclasses.asdict(pcfg)})
     env.close()
-    summary = {"run_dir": str(run_dir), "epochs": epochs, "best_val_success": best, "history": history,
+    summary = {"run_dir": str(run_dir), "epochs": epochs, "steps": total_steps, "steps_per_epoch": steps_per_epoch,
+               "best_val_success": best, "history": history,
                "machine": machine_description()}
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary

@@ -206,7 +206,14 @@ def craft_selected_uap(policy, env, a: DictConfig, out_dir: Path, *, task: str, 
 
 
 def train_uap(cfg: DictConfig) -> dict:
-    """Craft (or resume) the UAP of ``cfg`` in ``cfg.out_dir``, then test clean / random / UAP on the test seeds."""
+    """Craft (or resume) the UAP of ``cfg`` in ``cfg.out_dir``, then test clean / random / UAP on the test seeds.
+
+    Every option is checked first (:func:`~torchrl_uap.experiments.options.check_train_uap_options`), then the
+    checkpoint is loaded: bad input ends in a one-line error before anything is crafted.
+    """
+    from torchrl_uap.experiments.options import check_train_uap_options
+
+    check_train_uap_options(cfg)
     with cpu_math(cfg.get("num_threads", 2)):
         return _train_uap(cfg)
 

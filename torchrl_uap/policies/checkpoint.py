@@ -74,7 +74,12 @@ def load_policy(path: str | os.PathLike, *, eval_mode: bool = True, overrides: d
     weights = path / "model.safetensors"
     if not weights.exists():
         raise ConfigError(f"{path} has a config but no model.safetensors.")
-    state = load_file(str(weights))
+    try:
+        state = load_file(str(weights))
+    except Exception as err:  # noqa: BLE001 - safetensors raises several types for a bad file; nothing was run
+        raise ConfigError(f"{weights} is not a readable safetensors file ({type(err).__name__}: {err}); it is truncated "
+                          "or in another format (a checkpoint is never a pickle): write it again with train_policy.py, "
+                          f"or restore a committed one with `git checkout -- {weights}`.") from None
     # a checkpoint holds the inference weights (save_policy) or, written before those existed, all of them
     own = min((policy.inference_state_dict(), policy.state_dict()), key=lambda o: len(set(o) ^ set(state)))
     missing = sorted(set(own) - set(state))

@@ -1,0 +1,89 @@
+"""Collect the recipe search's validation curves (runs/recipes/*) into docs/results/recipes/ and plot them.
+
+    python docs/results/recipe_curves.py [--runs runs/recipes] [--out docs/results/recipes]
+
+For every run directory it writes ``<out>/<name>.json`` — the run's settings and its per-epoch records (gradient
+step, training loss, validation success on validation seeds, image reliance, seconds) as far as it has got, from the
+training state that ``train_policy`` rewrites after each epoch — and then ``<out>/curves.png`` (validation success
+against gradient steps, one panel per task) and ``<out>/curves.md`` (one table per run, validations only). Curves of
+runs whose directory is gone (another machine) are kept from their JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def read_run(run: Path) -> dict | None:
+    state = run / "last" / "state.json"
+    config = run / "train_config.json"
+    if not state.exists() or not config.exists():
+        return None
+    info = json.loads(state.read_text())["info"]
+    cfg = json.loads(config.read_text())
+    summary = run / "summary.json"
+    done = json.loads(summary.read_text()) if summary.exists() else None
+    return {
+        "name": run.name,
+        "task": cfg["task"],
+        "algorithm": cfg["policy"]["name"],
+        "seed": cfg["seed"],
+        "batch_size": cfg["batch_size"],
+        "lr": cfg["lr"],
+        "steps": cfg.get("steps"),
+        "eval": cfg["eval"],
+        "finished": done is not None,
+        "machine": done["machine"] if done else None,
+        "history": info["history"],
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", default="runs/recipes")
+    parser.add_argument("--out", default="docs/results/recipes")
+    args = parser.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for run in sorted(Path(args.runs).glob("*")) if Path(args.runs).is_dir() else []:
+        record = read_run(run)
+        if record is not None:
+            (out / f"{record['name']}.json").write_text(json.dumps(record, indent=1) + "\n")
+    records = [json.loads(p.read_text()) for p in sorted(out.glob("*.json"))]
+    lines = []
+    for r in records:
+        vals = [h for h in r["history"] if "val_success" in h]
+        state = "finished" if r["finished"] else f"running: {r['history'][-1]['step'] if r['history'] else 0} steps"
+        lines += [f"### {r['name']} ({r['algorithm']}, batch {r['batch_size']}, lr {r['lr']:g}, budget {r['steps']} "
+                  f"steps, {r['eval']['episodes']} validation seeds, horizon {r['eval']['horizon']}; {state})", "",
+                  "| step | validation success | train loss | image reliance |", "|---|---|---|---|"]
+        lines += [f"| {h['step']} | {h['val_success']:.2f} | {h['train_loss']:.4f} | {h.get('image_reliance', 0):.3f} |"
+                  for h in vals]
+        lines.append("")
+    (out / "curves.md").write_text("\n".join(lines))
+    if records:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        tasks = sorted({r["task"] for r in records})
+        fig, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 3.6), squeeze=False)
+        for ax, task in zip(axes[0], tasks):
+            for r in records:
+                if r["task"] != task:
+                    continue
+                vals = [h for h in r["history"] if "val_success" in h]
+                ax.plot([h["step"] for h in vals], [h["val_success"] for h in vals], marker="o", label=r["name"])
+            ax.set(title=task, xlabel="gradient steps", ylabel="validation success", ylim=(-0.05, 1.05))
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(out / "curves.png", dpi=110)
+    print(f"{len(records)} runs -> {out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,132 @@
+"""Checks of an entry point's options, run before its first expensive step.
+
+Every check raises :class:`~torchrl_uap.errors.ConfigError` with one line that names the option, the
+value it got and a value that works, so ``python train_uap.py eval.episodes=-1`` stops at once instead
+of after minutes of crafting.
+
+Examples:
+    >>> from omegaconf import OmegaConf
+    >>> cfg = OmegaConf.create({"eval": {"episodes": 50}})
+    >>> integer(cfg, "eval.episodes")
+    50
+    >>> integer(OmegaConf.create({"eval": {"episodes": -1}}), "eval.episodes")
+    Traceback (most recent call last):
+    ...
+    torchrl_uap.errors.ConfigError: eval.episodes must be an integer >= 1, got -1: e.g. eval.episodes=1.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from omegaconf import DictConfig, OmegaConf
+
+from torchrl_uap.errors import ConfigError
+
+__all__ = ["integer", "number", "choice", "flag", "check_train_uap_options", "check_train_policy_options"]
+
+_MISSING = object()
+
+
+def _get(cfg: DictConfig, key: str):
+    value = OmegaConf.select(cfg, key, default=_MISSING)
+    if value is _MISSING:
+        raise ConfigError(f"the config has no option {key}: add it with +{key}=VALUE or check its spelling.")
+    return value
+
+
+def integer(cfg: DictConfig, key: str, *, minimum: int = 1, optional: bool = False) -> int | None:
+    """``cfg.<key>`` as an int ``>= minimum`` (``None`` allowed when ``optional``)."""
+    value = _get(cfg, key)
+    if value is None and optional:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        hint = f"e.g. {key}={minimum}" + (f" or {key}=null" if optional else "")
+        raise ConfigError(f"{key} must be an integer >= {minimum}{' or null' if optional else ''}, got {value!r}: "
+                          f"{hint}.")
+    return int(value)
+
+
+def number(cfg: DictConfig, key: str, *, minimum: float = 0.0, strict: bool = True, optional: bool = False,
+           example: str = "0.001") -> float | None:
+    """``cfg.<key>`` as a float ``> minimum`` (``>=`` when not ``strict``; ``None`` allowed when ``optional``)."""
+    value = _get(cfg, key)
+    if value is None and optional:
+        return None
+    ok = (not isinstance(value, bool) and isinstance(value, (int, float))
+          and (value > minimum if strict else value >= minimum) and value == value)
+    if not ok:
+        bound = f"{'>' if strict else '>='} {minimum:g}"
+        raise ConfigError(f"{key} must be a number {bound}{' or null' if optional else ''}, got {value!r}: "
+                          f"e.g. {key}={example}.")
+    return float(value)
+
+
+def choice(cfg: DictConfig, key: str, choices: Sequence[str]) -> str:
+    """``cfg.<key>``, one of ``choices``."""
+    value = _get(cfg, key)
+    if value not in choices:
+        raise ConfigError(f"{key} must be one of {', '.join(choices)}, got {value!r}: e.g. {key}={choices[0]}.")
+    return value
+
+
+def flag(cfg: DictConfig, key: str) -> bool:
+    """``cfg.<key>`` as a bool (true or false, nothing else)."""
+    value = _get(cfg, key)
+    if not isinstance(value, bool):
+        raise ConfigError(f"{key} must be true or false, got {value!r}: e.g. {key}=true.")
+    return value
+
+
+def _common(cfg: DictConfig) -> None:
+    from torchrl_uap.envs import get_task
+    from torchrl_uap.experiments.runs import resolve_device
+
+    get_task(cfg.task)
+    integer(cfg, "seed", minimum=0)
+    integer(cfg, "image_size", minimum=8)
+    integer(cfg, "num_threads")
+    flag(cfg, "progress")
+    resolve_device(cfg.get("device"))
+
+
+def check_train_uap_options(cfg: DictConfig) -> None:
+    """Every option of ``train_uap.py`` (configs/train_uap.yaml), before a checkpoint is loaded."""
+    from pathlib import Path
+
+    from torchrl_uap.transforms.uap import _check_eps
+
+    _common(cfg)
+    _check_eps(number(cfg, "attack.eps", example="0.0627"))
+    number(cfg, "attack.alpha", optional=True, example="0.0078")
+    integer(cfg, "attack.epochs")
+    choice(cfg, "attack.source", ("dataset", "closed_loop"))
+    choice(cfg, "attack.labels", ("dataset", "policy"))
+    integer(cfg, "attack.batch_size")
+    integer(cfg, "attack.max_frames", optional=True)
+    integer(cfg, "attack.collect_if_missing", minimum=0)
+    integer(cfg, "attack.closed_loop_episodes")
+    integer(cfg, "attack.select_every")
+    integer(cfg, "attack.select_episodes")
+    dataset = _get(cfg, "attack.dataset")
+    if dataset and not Path(dataset).exists():
+        raise ConfigError(f"attack.dataset={dataset} does not exist: collect it with "
+                          f"`python -m torchrl_uap.collect_demos task={cfg.task} out={dataset}` or leave it null.")
+    integer(cfg, "eval.episodes")
+    integer(cfg, "eval.horizon")
+    flag(cfg, "eval.clean")
+    flag(cfg, "eval.random")
+
+
+def check_train_policy_options(cfg: DictConfig) -> None:
+    """Every option of ``train_policy.py`` (configs/train_policy.yaml), before the demos are read."""
+    _common(cfg)
+    integer(cfg, "epochs")
+    integer(cfg, "steps", optional=True)
+    integer(cfg, "batch_size")
+    number(cfg, "lr", example="0.0003")
+    number(cfg, "weight_decay", strict=False, example="0")
+    integer(cfg, "eval.every")
+    integer(cfg, "eval.every_steps", optional=True)
+    integer(cfg, "eval.episodes")
+    integer(cfg, "eval.horizon")
