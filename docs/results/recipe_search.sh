@@ -27,4 +27,5 @@ grep -v '^\s*\(#\|$\)' "$plan" | while read -r name overrides; do
   "${pin[@]}" python "$snap/train_policy.py" $overrides run_dir="$dir" num_threads=1 progress=false >> "$log" 2>&1 \
     && rc=0 || rc=$?
   echo "$(date -Is) END rc=$rc secs=$(( $(date +%s) - s )) $name" >> "$log"
+  [ "$rc" -eq 0 ] || { echo "$(date -Is) STOP: $name failed (rc=$rc), see above" >> "$log"; exit "$rc"; }
 done
