@@ -196,3 +196,26 @@ def test_quaternion_sign_is_continuous():
 def test_state_quaternion_never_flips_along_an_episode(lift_episode):
     quats = lift_episode["state"][:, 3:7]
     assert (torch.sum(quats[1:] * quats[:-1], dim=-1) > 0).all()
+
+
+WARNINGS = """
+import logging, sys
+logging.basicConfig(level=logging.INFO)          # a root handler, as Hydra configures one
+import torchrl_uap
+from torchrl_uap.envs import RobosuiteEnv
+RobosuiteEnv("lift", cameras=(), horizon=3)
+from robosuite.utils.log_utils import ROBOSUITE_DEFAULT_LOGGER
+ROBOSUITE_DEFAULT_LOGGER.warning("a warning that applies")
+"""
+
+
+def test_robosuite_prints_each_warning_once_and_none_that_do_not_apply():
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-c", WARNINGS], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    out = proc.stdout + proc.stderr
+    assert out.count("a warning that applies") == 1, out
+    for silenced in ("private macro file", "robosuite_models", "mink-based", "The config has defined"):
+        assert silenced not in out, out

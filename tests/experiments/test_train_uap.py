@@ -61,11 +61,53 @@ def test_train_uap_closed_loop_source_with_policy_labels(tiny_demos, tmp_path):
     assert summary["source"] == "closed_loop" and summary["labels"] == "policy"
 
 
-def test_bad_attack_options_are_one_line(tmp_path):
-    proc = subprocess.run([sys.executable, "train_uap.py", "attack.eps=2.0", f"out_dir={tmp_path}"],
+def _broken_checkpoints(root):
+    """The committed checkpoint's config beside a truncated ``model.safetensors``, and beside a pickle of that name."""
+    import pickle
+    import shutil
+
+    committed = REPO / "checkpoints" / "lift_bc_small_cnn_seed0"
+    truncated, pickled = root / "truncated", root / "pickled"
+    for path in (truncated, pickled):
+        shutil.copytree(committed, path)
+    data = (committed / "model.safetensors").read_bytes()
+    (truncated / "model.safetensors").write_bytes(data[: len(data) // 2])
+    (pickled / "model.safetensors").write_bytes(pickle.dumps({"weights": [1.0, 2.0]}))
+    return truncated, pickled
+
+
+def test_bad_input_ends_in_one_line_before_any_work(tmp_path):
+    """Each bad option or file gives one ``error:`` line naming the fix, and nothing is crafted or written."""
+    truncated, pickled = _broken_checkpoints(tmp_path)
+    cases = {
+        "attack.eps=2.0": "error: eps must be in (0, 1]",
+        "eval.episodes=-1": "error: eval.episodes must be an integer >= 1, got -1",
+        "attack.epochs=0": "error: attack.epochs must be an integer >= 1",
+        "attack.source=somewhere": "error: attack.source must be one of dataset, closed_loop",
+        "eval.random=maybe": "error: eval.random must be true or false",
+        f"checkpoint={truncated}": f"error: {truncated / 'model.safetensors'} is not a readable safetensors file",
+        f"checkpoint={pickled}": f"error: {pickled / 'model.safetensors'} is not a readable safetensors file",
+    }
+    procs = {}
+    for i, arg in enumerate(cases):  # two at a time: each spends most of its few seconds importing torch
+        procs[arg] = subprocess.Popen([sys.executable, "train_uap.py", arg, f"out_dir={tmp_path / f'out{i}'}"],
+                                      cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        if len(procs) % 2 == 0 or i == len(cases) - 1:
+            for proc in procs.values():
+                proc.wait(timeout=300)
+    for i, (arg, start) in enumerate(cases.items()):
+        out, err = procs[arg].communicate()
+        assert procs[arg].returncode == 2, (arg, err[-2000:])
+        assert err.strip().splitlines() == [err.strip()] and err.startswith(start), (arg, err)
+        assert not (tmp_path / f"out{i}" / "snapshots").exists() and not (tmp_path / f"out{i}" / "results").exists()
+
+
+def test_train_policy_checks_its_options_first(tmp_path):
+    proc = subprocess.run([sys.executable, "train_policy.py", "steps=0", f"run_dir={tmp_path / 'run'}"],
                           cwd=REPO, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2
-    assert proc.stderr.strip().splitlines()[-1].startswith("error: eps must be in (0, 1]")
+    assert proc.stderr.strip() == "error: steps must be an integer >= 1 or null, got 0: e.g. steps=1 or steps=null."
+    assert not (tmp_path / "run" / "last").exists() and not (tmp_path / "run" / "train_config.json").exists()
 
 
 @pytest.mark.parametrize("name", ["lstm_gmm", "ibc", "dp", "vqbet"])
