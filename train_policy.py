@@ -16,7 +16,7 @@ from torchrl_uap.cli import one_line_errors
 @hydra.main(config_path="configs", config_name="train_policy", version_base="1.3")
 @one_line_errors
 def main(cfg: DictConfig) -> None:
-    from torchrl_uap.experiments.train_policy import train_policy
+    from torchrl_uap.training import train_policy
 
     summary = train_policy(cfg)
     print(f"best validation success {summary['best_val_success']:.2f} -> {summary['run_dir']}/best")

@@ -3,7 +3,7 @@
     python benchmarks/bench_denormals.py [--run runs/policies/can_ibc_small_cnn_seed0] [--steps 12]
 
 Denormal (subnormal) floats make CPU arithmetic many times slower. A run whose epochs slow down as it trains
-(Can IBC seed 0, session 19: 205 s → 500–750 s per epoch) is timed here on the same batches four ways: freshly
+(Can IBC seed 0: 205 s → 500–750 s per epoch) is timed here on the same batches four ways: freshly
 initialised or from its ``last/`` state, each with ``torch.set_flush_denormal`` off and on. The ratios printed
 are the slowdown the trained state causes and what flushing takes back.
 """
@@ -21,7 +21,7 @@ from omegaconf import OmegaConf
 from torchrl.data.replay_buffers import SamplerWithoutReplacement
 
 from torchrl_uap.data import RobomimicDataset, default_demo_path
-from torchrl_uap.experiments.train_policy import policy_config_from_cfg
+from torchrl_uap.training import policy_config_from_cfg
 from torchrl_uap.policies import make_loss, make_policy
 from torchrl_uap.training_state import load_training_state
 

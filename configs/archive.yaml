@@ -1,4 +1,4 @@
-# python -m torchrl_uap.experiments.archive tasks=[lift] [action=restore]
+# python -m torchrl_uap.study.archive tasks=[lift] [action=restore]
 # export: the study's cells (one JSON line each), manifests, UAPs, finished checkpoints and their training records,
 #         unfinished training runs (up to carry_mb) and UAPs still being crafted;
 # restore: archived checkpoints back where none is trained, carried runs and crafts where their demonstrations have
@@ -12,7 +12,8 @@ tasks: [lift]
 root: runs/study/${profile.name}
 archive: docs/results/study/archive
 policies: runs/policies    # where the study's checkpoints live (archived with their training records)
-carry_mb: 16               # unfinished training runs up to this size (MB) are carried in the archive (training/)
+carry_mb: 0                # unfinished training runs up to this size (MB) are carried in the archive (training/); 0:
+                           #   none, so re-rendering adds no training state to git (raise it before a machine stops)
 
 hydra:
   run:

@@ -1,4 +1,4 @@
-# python -m torchrl_uap.experiments.report tasks=[lift,can,square] out_dir=docs/results/study
+# python -m torchrl_uap.study.report tasks=[lift,can,square] out_dir=docs/results/study
 # Renders tables, plots, videos and perturbation images from stored study cells (nothing is re-run).
 defaults:
   - profile: cpu
@@ -8,7 +8,8 @@ tasks: [lift]
 root: runs/study/${profile.name}
 out_dir: ${root}/report
 policies: runs/policies    # the study's checkpoints (their training records: the report's checkpoint table)
-carry_mb: 16               # unfinished training runs up to this size (MB) are carried in the archive (training/)
+carry_mb: 0                # unfinished training runs up to this size (MB) are carried in the archive (training/); 0:
+                           #   none, so re-rendering adds no training state to git (raise it before a machine stops)
 archive: ${out_dir}/archive   # the rendered results, exported for git (null: none); render from it with root=<archive>
 
 hydra:

@@ -1,8 +1,8 @@
 # The study runner (Tables I–II, Fig. 2), resumable cell by cell:
-#   python -m torchrl_uap.experiments.run experiment=whitebox task=lift
-#   python -m torchrl_uap.experiments.run experiment=eps_sweep task=lift workers=2
-#   python -m torchrl_uap.experiments.run -m experiment=whitebox,eps_sweep,transfer task=lift   (Hydra multirun)
-#   python -m torchrl_uap.experiments.report task=lift                                           (tables, plots, video)
+#   python -m torchrl_uap.study.run experiment=whitebox task=lift
+#   python -m torchrl_uap.study.run experiment=eps_sweep task=lift workers=2
+#   python -m torchrl_uap.study.run -m experiment=whitebox,eps_sweep,transfer task=lift   (Hydra multirun)
+#   python -m torchrl_uap.study.report task=lift                                           (tables, plots, video)
 defaults:
   - experiment: whitebox   # configs/experiment/{whitebox,eps_sweep,transfer}.yaml
   - profile: cpu           # configs/profile/{cpu,paper}.yaml: encoder, image size, horizon
@@ -27,14 +27,14 @@ dry_run: false             # true: write the manifest, list every cell as done /
                            #   (experiment=train: list every checkpoint as done / to run; nothing trained)
 workers: 1                 # processes sharing the study (cell claims); the same command run twice also works
 wait: true                 # false: return when only cells / training jobs another worker holds are left
-                           #   (listed as busy), instead of waiting for them: lanes that go on to the next experiment
-max_new: null              # N: return after N new cells (experiment=train: N new checkpoints); a lane that reruns
-                           #   its experiments after each (docs/results/study_lane.sh) takes new checkpoints' cells first
+                           #   (listed as busy), instead of waiting for them: workers that go on to the next experiment
+max_new: null              # N: return after N new cells (experiment=train: N new checkpoints); a worker that reruns
+                           #   its experiments after each (docs/results/study_worker.sh) takes new checkpoints' cells first
 deadline: null             # ISO 8601 time (e.g. 2026-12-15T06:20:00+00:00): start no training job (no UAP) that the
                            #   finished runs (UAPs) of its algorithm say would end after it, and no cell after it
-                           #   (the end of a session whose machine is not kept: work in flight then is lost)
+                           #   (when the machine will stop: work in flight then is lost)
 num_threads: 1             # torch threads per worker
-report: true               # render the report of this task after the run (experiments/report.py)
+report: true               # render the report of this task after the run (torchrl_uap/study/report.py)
 report_dir: ${root}/${task}/report
 progress: false
 

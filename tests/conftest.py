@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 import torch
 
@@ -17,7 +19,7 @@ def _one_thread():
     # flush-to-zero is process-wide: a leak breaks later tests (hypothesis refuses to draw floats)
     leaked = torch.tensor([1e-39]).mul(1.0).item() == 0.0
     torch.set_flush_denormal(False)  # only the leaking test fails, not every test after it
-    assert not leaked, "this test left subnormal floats flushed to zero (use experiments.runs.cpu_math)"
+    assert not leaked, "this test left subnormal floats flushed to zero (use torchrl_uap.runtime.cpu_math)"
 
 
 @pytest.fixture(scope="session")
@@ -103,3 +105,33 @@ def closed_loop(policy, obs, steps, *, init_at=(0,), seed=None):
             td["episode_seed"] = torch.tensor(seed)
         out.append(policy(td)["action"])
     return torch.stack(out)
+
+
+# ---------------------------------------------------------------- entry points and the study
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="session")
+def tiny_demos(tmp_path_factory):
+    from torchrl_uap.collect_demos import collect_demos
+
+    out = tmp_path_factory.mktemp("demos") / f"lift_{SIZE}px.hdf5"
+    collect_demos("lift", 4, out, image_size=SIZE, horizon=120, seed=5, valid_fraction=0.25, progress=False)
+    return out
+
+
+def compose(config_name: str, overrides: list[str]):
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
+        return hydra_compose(config_name=config_name, overrides=overrides)
+
+
+def tiny_policy_overrides(data, run_dir, epochs, policy="bc"):
+    sizes = [f"policy.{k}={list(v) if isinstance(v, tuple) else v}".replace(" ", "") for k, v in TINY[policy].items()]
+    return [
+        f"policy={policy}", f"data={data}", f"image_size={SIZE}", "policy.crop=28", "policy.feature_dim=16",
+        "policy.num_keypoints=8", *sizes, f"epochs={epochs}", "eval.every=1", "eval.episodes=1", "eval.horizon=5",
+        "batch_size=16", f"run_dir={run_dir}", "progress=false",
+    ]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 
-from tests.experiments.conftest import REPO
+from tests.conftest import REPO
 
 CHILD = """
 from torchrl_uap.cli import one_line_errors

@@ -44,6 +44,10 @@ def interpreters():
                                          stderr=subprocess.PIPE, text=True)
     procs["gl_osmesa"] = subprocess.Popen([sys.executable, "-c", GL_CODE], env={**env, "MUJOCO_GL": "osmesa"},
                                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # a job launcher hiding the GPUs (submitit, SLURM): robosuite alone fails on the empty variable
+    procs["gpus_hidden"] = subprocess.Popen([sys.executable, "-c", "import torchrl_uap\n" + RENDER + "print('ok')"],
+                                            env={**env, "CUDA_VISIBLE_DEVICES": ""}, stdout=subprocess.PIPE,
+                                            stderr=subprocess.PIPE, text=True)
     yield procs
     for proc in procs.values():
         proc.kill()
@@ -67,3 +71,9 @@ def test_mujoco_gl_defaults_to_egl_but_respects_the_user(interpreters):
         rc, out, err = _finish(interpreters[name])
         assert rc == 0, f"{name}: rc={rc}\n{err[-2000:]}"
         assert out.strip() == expected
+
+
+def test_an_env_renders_where_a_job_launcher_hid_the_gpus(interpreters):
+    rc, out, err = _finish(interpreters["gpus_hidden"])
+    assert rc == 0, f"rc={rc}\n{err[-2000:]}"
+    assert out.strip().endswith("ok")

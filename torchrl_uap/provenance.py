@@ -4,10 +4,11 @@ versions, so a study carried over several machines records which one made each c
 from __future__ import annotations
 
 import functools
+import hashlib
 import os
 import platform
 
-__all__ = ["machine_description"]
+__all__ = ["machine_description", "file_digest"]
 
 
 @functools.cache
@@ -29,3 +30,12 @@ def machine_description() -> str:
         pass
     cpu = cpu or platform.processor() or platform.machine()
     return f"{cpu}, {os.cpu_count()} cores, torch {torch.__version__}, mujoco {mujoco.__version__}"
+
+
+def file_digest(path: str | os.PathLike) -> str:
+    """Short SHA-256 of a file: what identifies a checkpoint or a perturbation inside a cell's identity."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()[:16]

@@ -65,6 +65,8 @@ def load_training_state(path: str | os.PathLike, *, model: torch.nn.Module,
     sampler's leaves ``sampler`` as it is (its pass starts afresh)."""
     from safetensors.torch import load_file
 
+    from torchrl_uap.errors import ConfigError
+
     path = Path(path)
     try:
         tensors = load_file(str(path / "state.safetensors"))

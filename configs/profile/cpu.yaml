@@ -15,14 +15,14 @@ train:                     # experiment=train: train_policy overrides per algori
   ibc: [epochs=30, batch_size=64, eval.every=5, eval.episodes=10]
   dp: [epochs=240, batch_size=16, eval.every=20, eval.episodes=10]
   vqbet: [epochs=75, batch_size=16, eval.every=15, eval.episodes=10]
-train_minutes:             # wall minutes per checkpoint (validation included, another lane beside it; the study's
+train_minutes:             # wall minutes per checkpoint (validation included, another worker beside it; the study's
                            #   first runs): what deadline=… goes by until a run of the algorithm has finished here
   bc: 60
   lstm_gmm: 80
   ibc: 50
   dp: 60
   vqbet: 25
-craft_minutes:             # wall minutes per new UAP (crafting + selection, another lane beside it; sessions 5–9):
+craft_minutes:             # wall minutes per new UAP (crafting + selection, another worker beside it; first runs):
                            #   what deadline=… goes by until a UAP of the algorithm has been crafted here
   bc: 8
   lstm_gmm: 13

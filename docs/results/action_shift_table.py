@@ -14,7 +14,7 @@ import re
 import statistics
 import sys
 
-from torchrl_uap.experiments.report import _clean_on, load_cells
+from torchrl_uap.study.report import _clean_on, load_cells
 
 ALGOS = ["bc", "lstm_gmm", "ibc", "dp", "vqbet"]
 HORIZON = {"lift": 200, "can": 300, "square": 400}

@@ -9,7 +9,6 @@ evaluation on yet another env. Outcomes and the very images the policy saw must 
 from __future__ import annotations
 
 import gc
-import hashlib
 import json
 import os
 import subprocess
@@ -17,7 +16,6 @@ import sys
 import textwrap
 from pathlib import Path
 
-import torch
 
 from tests.conftest import SIZE, tiny_policy
 
@@ -27,7 +25,7 @@ REPO = Path(__file__).resolve().parents[2]
 _EVALUATE = """
 import hashlib, tempfile, torch
 from torchrl_uap.collectors import evaluate_policy, load_frames, test_seeds
-from torchrl_uap.experiments.runs import cpu_math
+from torchrl_uap.runtime import cpu_math
 from torchrl_uap.policies import load_policy
 from torchrl_uap.transforms import UAPTransform
 
@@ -53,7 +51,9 @@ def outcome(env, policy, uap):
     return {"success": res["success"].tolist(), "length": res["length"].tolist(),
             "return": res["return"].tolist(), "frames": frames}
 """
-exec(_EVALUATE)
+_shared: dict = {}
+exec(_EVALUATE, _shared)  # the same functions here as in the fresh interpreter
+setting, outcome = _shared["setting"], _shared["outcome"]
 
 CHILD = """
 import json, torchrl_uap

@@ -35,7 +35,9 @@ def frames(env, seed):
         out += [td["pixels", c].numpy() for c in env.cameras]
     return np.stack(out)
 """
-exec(_FRAMES)  # the same function here and in the reference interpreters
+_shared: dict = {}
+exec(_FRAMES, _shared)  # the same function here and in the reference interpreters
+frames = _shared["frames"]
 
 CHILD = _FRAMES + """
 import sys, json

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import pytest
 
-from tests.experiments.conftest import compose, tiny_policy_overrides
+from tests.conftest import compose, tiny_policy_overrides
 from torchrl_uap.errors import ConfigError, DatasetFormatError
 from torchrl_uap.experiments.codebook_usage import codebook_usage, main
-from torchrl_uap.experiments.train_policy import train_policy
+from torchrl_uap.training import train_policy
 
 
 def test_codebook_usage_counts_codes_over_every_padded_window(tiny_demos, tmp_path, capsys):

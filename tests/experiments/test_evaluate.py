@@ -1,12 +1,13 @@
 from __future__ import annotations
 
+import re
+
 import pytest
 
-from tests.conftest import SIZE
-from tests.experiments.conftest import compose, tiny_policy_overrides
+from tests.conftest import SIZE, compose, tiny_policy_overrides
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.experiments.evaluate import evaluate_seeds
-from torchrl_uap.experiments.train_policy import train_policy
+from torchrl_uap.training import train_policy
 
 
 def test_clean_success_over_training_seeds_is_cached_per_seed(tiny_demos, tmp_path, monkeypatch):
@@ -28,3 +29,14 @@ def test_clean_success_over_training_seeds_is_cached_per_seed(tiny_demos, tmp_pa
         evaluate_seeds(compose("evaluate", overrides[:1] + ["train_seeds=[7]"]))
     with pytest.raises(ConfigError, match="has no option"):  # inference-time overrides are checked by name
         evaluate_seeds(compose("evaluate", overrides + ["+policy_overrides.samples=3"]))
+
+
+@pytest.mark.parametrize("override, message", [
+    ("episodes=0", "episodes must be an integer >= 1, got 0"),
+    ("train_seeds=[]", "train_seeds must list training seeds"),
+    ("horizon=-5", "horizon must be an integer >= 1, got -5"),
+])
+def test_bad_options_fail_before_any_checkpoint_is_read(tmp_path, monkeypatch, override, message):
+    monkeypatch.chdir(tmp_path)  # no checkpoint here: a check after loading would fail on that instead
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        evaluate_seeds(compose("evaluate", [override]))

@@ -10,10 +10,9 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from tests.conftest import SIZE
-from tests.experiments.conftest import REPO, compose, tiny_policy_overrides
-from torchrl_uap.experiments.runs import file_digest
-from torchrl_uap.experiments.train_policy import train_policy
+from tests.conftest import REPO, SIZE, compose, tiny_policy_overrides
+from torchrl_uap.rundirs import file_digest
+from torchrl_uap.training import train_policy
 from torchrl_uap.transforms import UAPTransform
 
 
@@ -134,14 +133,14 @@ def test_every_algorithm_trains_and_is_attacked_by_the_shared_loops(tiny_demos, 
 
 
 class _Killed(Exception):
-    """Stands for the session ending (SIGKILL) in the middle of an attack epoch."""
+    """Stands for the machine stopping (SIGKILL) in the middle of an attack epoch."""
 
 
 def test_a_killed_crafting_resumes_after_its_last_epoch_and_ends_where_a_whole_run_does(tiny_demos, tmp_path,
                                                                                          monkeypatch):
     import torchrl_uap.attacks.algorithm1 as algorithm1
     from torchrl_uap.envs import RobosuiteEnv
-    from torchrl_uap.experiments.train_uap import craft_selected_uap
+    from torchrl_uap.attacks.pipeline import craft_selected_uap
     from torchrl_uap.policies import load_policy
 
     run = tmp_path / "policy"  # DP: a stochastic loss (global generator) and stochastic labels (the policy's)
@@ -190,7 +189,7 @@ def test_a_killed_crafting_resumes_after_its_last_epoch_and_ends_where_a_whole_r
 
 def test_a_state_that_is_not_this_attacks_is_ignored_with_a_note(tmp_path, capsys):
     from tests.conftest import tiny_policy
-    from torchrl_uap.experiments.train_uap import _random_state, _resume_crafting
+    from torchrl_uap.attacks.pipeline import _random_state, _resume_crafting
 
     key = ("pixels", "agentview")
     uap = UAPTransform([key], eps=8 / 255, image_shape=(3, SIZE, SIZE))

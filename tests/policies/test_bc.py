@@ -5,7 +5,7 @@ import json
 import pytest
 import torch
 
-from tests.conftest import SIZE, image_batch, tiny_policy
+from tests.conftest import image_batch, tiny_policy
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.policies import available_policies, load_policy, make_loss, make_policy, save_policy
 from torchrl_uap.policies.encoders import CropAugment, ObservationEncoder

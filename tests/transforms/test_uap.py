@@ -86,7 +86,7 @@ def test_perturbs_reset_and_step_observations_in_env():
 
 def test_shared_delta_reaches_parallel_env(lift_parallel):
     uap = UAPTransform(eps=0.1)
-    env = TransformedEnv(lift_parallel, uap)  # not closed: the workers are the session's
+    env = TransformedEnv(lift_parallel, uap)  # not closed: the workers are shared by the test run
     first = env.reset()[KEYS[0]]
     with torch.no_grad():
         uap.delta[KEYS[0]].fill_(0.1)  # updated in the main process, after the workers started

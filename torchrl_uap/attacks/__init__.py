@@ -1,13 +1,17 @@
-"""Attacks: Algorithm 1 (universal perturbation against any LossModule), its data sources, figures."""
+"""Attacks: Algorithm 1 (universal perturbation against any LossModule), its data sources, figures, and the
+managed pipeline (craft with snapshots, resume, select on validation seeds)."""
 
 from torchrl_uap.attacks.algorithm1 import accumulate_gradient, craft_uap, policy_labels, total_loss
 from torchrl_uap.attacks.data import ClosedLoopAttackData, DatasetAttackData
 from torchrl_uap.attacks.figures import save_uap_figure, save_uap_sweep_figure
+from torchrl_uap.attacks.pipeline import check_attack_cfg, craft_selected_uap
 
 __all__ = [
     "ClosedLoopAttackData",
     "DatasetAttackData",
     "accumulate_gradient",
+    "check_attack_cfg",
+    "craft_selected_uap",
     "craft_uap",
     "policy_labels",
     "save_uap_figure",

@@ -19,7 +19,7 @@ from torchrl.envs import EnvBase
 
 from torchrl_uap import _bootstrap  # noqa: F401  (GL/triton import order)
 from torchrl_uap.envs.fast_render import FastRenderXML
-from torchrl_uap.envs.tasks import DEFAULT_CAMERAS, PROPRIO_KEYS, get_task
+from torchrl_uap.envs.tasks import DEFAULT_CAMERAS, get_task
 from torchrl_uap.errors import ConfigError
 
 __all__ = ["RobosuiteEnv", "RENDER_MODES", "canonical_quat", "continuous_quats"]

@@ -18,12 +18,18 @@ from omegaconf import DictConfig
 
 from torchrl_uap import _bootstrap  # noqa: F401
 from torchrl_uap.cli import one_line_errors
-from torchrl_uap.experiments.runs import cached_results, cpu_math, find_checkpoint, policy_overrides, resolve_device
+from torchrl_uap.rundirs import cached_results, policy_overrides
+from torchrl_uap.policies.checkpoint import find_checkpoint
+from torchrl_uap.runtime import cpu_math, resolve_device
 
 __all__ = ["evaluate_seeds", "main"]
 
 
 def evaluate_seeds(cfg: DictConfig) -> dict:
+    """Clean success of each training seed's checkpoint on the test seeds; every option checked first."""
+    from torchrl_uap.experiments.options import check_evaluate_options
+
+    check_evaluate_options(cfg)
     with cpu_math(cfg.num_threads):
         return _evaluate_seeds(cfg)
 

@@ -23,7 +23,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
 
-__all__ = ["integer", "number", "choice", "flag", "check_train_uap_options", "check_train_policy_options"]
+__all__ = ["integer", "number", "choice", "flag", "check_train_uap_options", "check_train_policy_options",
+           "check_evaluate_options"]
 
 _MISSING = object()
 
@@ -80,7 +81,7 @@ def flag(cfg: DictConfig, key: str) -> bool:
 
 def _common(cfg: DictConfig) -> None:
     from torchrl_uap.envs import get_task
-    from torchrl_uap.experiments.runs import resolve_device
+    from torchrl_uap.runtime import resolve_device
 
     get_task(cfg.task)
     integer(cfg, "seed", minimum=0)
@@ -116,6 +117,24 @@ def check_train_uap_options(cfg: DictConfig) -> None:
     integer(cfg, "eval.horizon")
     flag(cfg, "eval.clean")
     flag(cfg, "eval.random")
+
+
+def check_evaluate_options(cfg: DictConfig) -> None:
+    """Every option of ``python -m torchrl_uap.experiments.evaluate`` (configs/evaluate.yaml), before loading."""
+    from torchrl_uap.envs import get_task
+    from torchrl_uap.runtime import resolve_device
+
+    get_task(cfg.task)
+    integer(cfg, "image_size", minimum=8)
+    integer(cfg, "episodes")
+    integer(cfg, "horizon")
+    integer(cfg, "num_threads")
+    flag(cfg, "progress")
+    resolve_device(cfg.get("device"))
+    seeds = _get(cfg, "train_seeds")
+    if not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds):
+        raise ConfigError(f"train_seeds must list training seeds (integers >= 0), got {seeds!r}: e.g. "
+                          "train_seeds=[0,1,2].")
 
 
 def check_train_policy_options(cfg: DictConfig) -> None:

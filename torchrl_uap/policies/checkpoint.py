@@ -12,12 +12,11 @@ import json
 import os
 from pathlib import Path
 
-import torch
 
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.policies.registry import config_from_dict, make_policy
 
-__all__ = ["save_policy", "load_policy", "CHECKPOINT_FORMAT"]
+__all__ = ["save_policy", "load_policy", "find_checkpoint", "CHECKPOINT_FORMAT"]
 
 CHECKPOINT_FORMAT = 1
 
@@ -100,3 +99,20 @@ def load_policy(path: str | os.PathLike, *, eval_mode: bool = True, overrides: d
         policy.to(device)
     return policy.eval() if eval_mode else policy
 
+
+def find_checkpoint(task: str, policy: str, encoder: str, seed: int, checkpoint: str | None = None) -> Path:
+    """``checkpoint`` if given, else ``runs/policies/<task>_<policy>_<encoder>_seed<seed>/best``, else
+    the committed ``checkpoints/<same>``."""
+    if checkpoint:
+        path = Path(checkpoint)
+        if not (path / "config.json").exists():
+            raise ConfigError(f"checkpoint {path} not found (no config.json): train it with train_policy.py.")
+        return path
+    name = f"{task}_{policy}_{encoder}_seed{seed}"
+    for path in (Path("runs/policies") / name / "best", Path("checkpoints") / name):
+        if (path / "config.json").exists():
+            return path
+    raise ConfigError(
+        f"no checkpoint for {name}: run `python train_policy.py task={task} policy={policy} seed={seed}` "
+        "or pass checkpoint=PATH."
+    )

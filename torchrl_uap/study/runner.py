@@ -11,9 +11,9 @@ stale or corrupt ones; a kill loses at most the cell in flight. Perturbations li
 ``<root>/<task>/uaps/`` (Algorithm 1, selected on validation seeds) and are crafted on first need.
 
 Several workers (``workers=N``, or the same command started twice) share a study through
-per-cell claims (:class:`~torchrl_uap.experiments.runs.CellLock`). Each experiment writes a
+per-cell claims (:class:`~torchrl_uap.rundirs.CellLock`). Each experiment writes a
 manifest (``<root>/<task>/manifests/<experiment>.json``) of the cells it consists of: reports are
-rendered from the manifests and the stored cells alone (:mod:`torchrl_uap.experiments.report`).
+rendered from the manifests and the stored cells alone (:mod:`torchrl_uap.study.report`).
 """
 
 from __future__ import annotations
@@ -29,10 +29,11 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments.runs import (CellLock, cached_results, changed_settings, claim_run_dir, cpu_math,
-                                         estimate_minutes, file_digest, find_checkpoint, is_complete, limit_reached,
-                                         max_new, policy_overrides, print_dry_run, resolve_device, seconds_left,
-                                         training_in_progress)
+from torchrl_uap.rundirs import (CellLock, cached_results, changed_settings, claim_run_dir, file_digest, is_complete,
+                                 policy_overrides)
+from torchrl_uap.study.queue import (estimate_minutes, limit_reached, max_new, print_dry_run, seconds_left,
+                                     training_in_progress)
+from torchrl_uap.runtime import cpu_math, resolve_device
 
 __all__ = ["Cell", "plan", "run_study", "uap_dir", "uap_seconds", "EXPERIMENTS"]
 
@@ -100,7 +101,7 @@ def plan(cfg: DictConfig) -> list[Cell]:
     * ``transfer`` (Table II): rows ``random`` and every attacker algorithm, columns every target;
       same algorithm = grey-box (UAP of seed i on every seed j ≠ i), other algorithms = black-box
       (UAP of every source seed on every target seed).
-    * ``train`` has no cells: it trains the checkpoints (:mod:`~torchrl_uap.experiments.train_jobs`).
+    * ``train`` has no cells: it trains the checkpoints (:mod:`~torchrl_uap.study.training`).
     """
     exp = cfg.experiment
     if exp.name == "train":
@@ -223,7 +224,7 @@ def expected_uap_seconds(root: str | Path, task: str, algo: str, encoder: str,
                          fallback_minutes: float | None = None) -> float:
     """Seconds a new UAP of ``algo`` is expected to take (crafting + selection): the mean of its UAPs finished
     so far (any seed and ε), else ``fallback_minutes`` (the profile's ``craft_minutes`` for the task:
-    :func:`~torchrl_uap.experiments.runs.estimate_minutes`), else 0 (start it)."""
+    :func:`~torchrl_uap.rundirs.estimate_minutes`), else 0 (start it)."""
     spent = uap_seconds(root, task, f"{algo}_{encoder}_seed*")
     if spent:
         return sum(spent) / len(spent)
@@ -246,6 +247,8 @@ class _Study:
 
     # ------------------------------------------------------------------ inputs
     def checkpoint(self, algo: str, seed: int) -> Path:
+        from torchrl_uap.policies.checkpoint import find_checkpoint
+
         ckpt = find_checkpoint(str(self.cfg.task), algo, self.encoder, seed)
         if training_in_progress(ckpt.parent):  # its best may still change: evaluating it now would be wasted
             raise ConfigError(f"{ckpt.parent} is still training (or stopped before its last epoch): finish it "
@@ -338,7 +341,7 @@ class _Study:
 
     def craft(self, cell: Cell) -> bool:
         """Make sure the cell's UAP exists; ``False`` if another worker is crafting it right now."""
-        from torchrl_uap.experiments.train_uap import craft_selected_uap
+        from torchrl_uap.attacks.pipeline import craft_selected_uap
 
         out = self.uap_file(cell).parent
         ckpt = self.checkpoint(cell.attacker, cell.source_seed)
@@ -506,7 +509,7 @@ def run_study(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
     policy, then rerun the same command); with ``max_new=N`` it returns after N new cells (``new`` counts them).
     """
     if cfg.experiment.name == "train":
-        from torchrl_uap.experiments.train_jobs import run_training
+        from torchrl_uap.study.training import run_training
 
         return run_training(cfg, poll_seconds=poll_seconds)
     with cpu_math(cfg.num_threads):

@@ -4,9 +4,9 @@ import json
 
 import pytest
 
-from tests.experiments.conftest import compose, tiny_policy_overrides
+from tests.conftest import compose, tiny_policy_overrides
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments.train_policy import train_policy
+from torchrl_uap.training import train_policy
 from torchrl_uap.policies import load_policy
 
 
@@ -51,7 +51,7 @@ def test_resume_refuses_a_different_configuration(tiny_demos, tmp_path):
 
 
 def test_one_process_at_a_time_trains_a_run_directory(tiny_demos, tmp_path):
-    from torchrl_uap.experiments.runs import CellLock
+    from torchrl_uap.rundirs import CellLock
 
     run = tmp_path / "run"
     with CellLock(run / "training") as mine:  # a live process (this one) is training it
@@ -65,7 +65,7 @@ def test_one_process_at_a_time_trains_a_run_directory(tiny_demos, tmp_path):
 
 def test_image_reliance_is_not_drowned_by_a_stochastic_loss():
     from tests.conftest import image_batch, tiny_policy
-    from torchrl_uap.experiments.train_policy import image_reliance
+    from torchrl_uap.training import image_reliance
     from torchrl_uap.policies import make_loss
 
     policy = tiny_policy("dp")
@@ -82,8 +82,8 @@ def test_image_reliance_is_not_drowned_by_a_stochastic_loss():
 @pytest.mark.parametrize("policy", ["bc", "lstm_gmm", "dp"])  # the three kinds of sampler
 def test_the_same_command_trains_the_same_bytes_even_across_a_kill(tiny_demos, tmp_path, policy):
     """One thread on one machine type: a checkpoint is a function of its command (what lets an archived
-    study's cells be restored after retraining, see ``experiments/archive.py``), resumed or not."""
-    from torchrl_uap.experiments.runs import file_digest
+    study's cells be restored after retraining, see ``torchrl_uap/study/archive.py``), resumed or not."""
+    from torchrl_uap.rundirs import file_digest
 
     def train(run, epochs):
         overrides = tiny_policy_overrides(tiny_demos, run, epochs=epochs, policy=policy) + ["num_threads=1"]
@@ -94,3 +94,14 @@ def test_the_same_command_trains_the_same_bytes_even_across_a_kill(tiny_demos, t
     train(tmp_path / "c", 1)  # "killed" after epoch 1, then the same command resumed
     resumed = train(tmp_path / "c", 2)
     assert (straight, again) == (resumed, resumed)
+
+
+def test_an_unreadable_training_state_is_one_line_naming_the_fix(tiny_demos, tmp_path):
+    run = tmp_path / "run"
+    train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, run, epochs=1)))
+    state = run / "last" / "state.safetensors"
+    state.write_bytes(state.read_bytes()[:100])  # truncated, as by a full disk
+    with pytest.raises(ConfigError, match=r"the training state in .* is unreadable .*: move .* aside to train from "
+                                          r"scratch"):
+        train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, run, epochs=2)))
+    assert (run / "best" / "model.safetensors").exists()  # nothing lost

@@ -5,11 +5,10 @@ from __future__ import annotations
 import pytest
 import torch
 
-from tests.conftest import SIZE
-from tests.experiments.conftest import compose, tiny_policy_overrides
+from tests.conftest import SIZE, compose, tiny_policy_overrides
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments.action_shift import action_shift, main
-from torchrl_uap.experiments.train_policy import train_policy
+from torchrl_uap.study.action_shift import action_shift, main
+from torchrl_uap.training import train_policy
 from torchrl_uap.transforms import UAPTransform
 
 KEYS = [("pixels", "agentview"), ("pixels", "robot0_eye_in_hand")]

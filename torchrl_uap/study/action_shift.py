@@ -1,6 +1,6 @@
 """How far UAPs move policies' actions on held-out demonstration frames: an offline transfer matrix.
 
-    python -m torchrl_uap.experiments.action_shift \\
+    python -m torchrl_uap.study.action_shift \\
         --uaps runs/study/cpu/lift/uaps/bc_small_cnn_seed{0,1,2}_eps16 \\
         --targets runs/policies/lift_bc_small_cnn_seed{0,1,2}/best
 

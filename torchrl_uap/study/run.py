@@ -1,4 +1,4 @@
-"""Entry point of the study: ``python -m torchrl_uap.experiments.run experiment=whitebox task=lift``
+"""Entry point of the study: ``python -m torchrl_uap.study.run experiment=whitebox task=lift``
 (``experiment=train`` first trains the checkpoints it needs, with the profile's recipes).
 
 Resumable (rerun the same command: finished cells are skipped), shareable between workers
@@ -22,16 +22,16 @@ __all__ = ["main", "run"]
 
 
 def _worker(container: dict) -> None:
-    from torchrl_uap.experiments.study import run_study
+    from torchrl_uap.study.runner import run_study
 
     run_study(OmegaConf.create(container))
 
 
 def run(cfg: DictConfig) -> dict:
     """Run the configured experiment with ``cfg.workers`` processes, then render the task's report."""
-    from torchrl_uap.experiments.report import write_report
-    from torchrl_uap.experiments.study import plan, run_study
-    from torchrl_uap.experiments.train_jobs import training_jobs
+    from torchrl_uap.study.report import write_report
+    from torchrl_uap.study.runner import plan, run_study
+    from torchrl_uap.study.training import training_jobs
 
     training = cfg.experiment.name == "train"
     if training:  # bad configuration: fail here, once, not in every worker

@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
-# One lane of the study (Lift by default) on this 2-core machine: start it twice (lanes 1 and 2, ~20 s apart, from anywhere).
-# Each command makes at most one new checkpoint or cell (max_new=1), and the lane starts its pass (PASS_ORDER, from
+# One worker of the study (Lift by default) on a 2-core machine: start it twice (workers 1 and 2, ~20 s apart, from
+# anywhere). Each command makes at most one new checkpoint or cell (max_new=1), and the worker starts its pass (PASS_ORDER, from
 # training by default) again after it. It runs the frozen code of a commit (a `git archive` in /tmp/snap-<commit>, so
-# that edits to the checkout do not reach running lanes) from the repository root; logs in runs/logs/. Resumable:
+# that edits to the checkout do not reach running workers) from the repository root; logs in runs/logs/. Resumable:
 # rerun it after a kill.
 # Usage: [TASK=lift|can|square] [DEADLINE=<ISO time>] [TRAIN_ORDER=bc,ibc,...] [STUDY_ARGS='train_seeds=[0]']
-#        [PASS_ORDER=whitebox,train,transfer,eps_sweep] docs/results/study_lane.sh <lane> [commit, default HEAD]
-#   DEADLINE: start no training job expected to end after it (a session's end on a machine that is not kept:
+#        [PASS_ORDER=whitebox,train,transfer,eps_sweep] docs/results/study_worker.sh <worker> [commit, default HEAD]
+#   DEADLINE: start no training job expected to end after it (when a machine that is not kept stops:
 #             e.g. DEADLINE=$(date -Iseconds -d '+150 min')); TRAIN_ORDER: the order training jobs are taken in
 #             (the `train` experiment's algorithms; the other experiments keep the study's); STUDY_ARGS: more
 #             overrides for every experiment (e.g. train_seeds=[0]: a one-seed pass first); PASS_ORDER: the
@@ -18,21 +18,21 @@ passes=${PASS_ORDER:-train,whitebox,transfer,eps_sweep}
 for exp in ${passes//,/ }; do
   case $exp in train|whitebox|transfer|eps_sweep) ;; *) echo "PASS_ORDER: unknown experiment '$exp' (use train, whitebox, transfer, eps_sweep)" >&2; exit 2;; esac
 done
-lane=${1:?lane number}; commit=$(git rev-parse --short "${2:-HEAD}")
+worker=${1:?worker number}; commit=$(git rev-parse --short "${2:-HEAD}")
 snap=/tmp/snap-$commit
-if [ ! -d "$snap" ]; then  # the other lane may be making it too: the first rename wins
+if [ ! -d "$snap" ]; then  # the other worker may be making it too: the first rename wins
   tmp=$snap.tmp.$$; mkdir -p "$tmp"; git archive "$commit" | tar -x -C "$tmp"; mv -T "$tmp" "$snap" 2>/dev/null || rm -rf "$tmp"
 fi
 export PYTHONPATH=$snap MUJOCO_GL=egl
 task=${TASK:-lift}; mkdir -p runs/logs
-log=runs/logs/study_lane_$lane.log; [ "$task" = lift ] || log=runs/logs/study_${task}_lane_$lane.log
+log=runs/logs/study_worker_$worker.log; [ "$task" = lift ] || log=runs/logs/study_${task}_worker_$worker.log
 common="task=$task num_threads=1 ${STUDY_ARGS:-} report=false ${DEADLINE:+deadline=$DEADLINE}"
 order=${TRAIN_ORDER:+algorithms=[$TRAIN_ORDER]}
-out=$(mktemp "/tmp/study-lane-$lane.XXXXXX"); trap 'rm -f "$out"' EXIT
+out=$(mktemp "/tmp/study-worker-$worker.XXXXXX"); trap 'rm -f "$out"' EXIT
 new=0
 run() {  # run.py on <experiments> <extra> [<selection>], output to the log; sets new (1 if it made a cell/checkpoint)
   echo "$(date -Is) START $commit $1 $2 $common ${3:-}" >> "$log"; local s rc; s=$(date +%s)
-  python -m torchrl_uap.experiments.run -m $1 $common $2 ${3:-} 2>&1 | tee "$out" >> "$log" && rc=0 || rc=$?
+  python -m torchrl_uap.study.run -m $1 $common $2 ${3:-} 2>&1 | tee "$out" >> "$log" && rc=0 || rc=$?
   new=$(grep -c '^  "new": [1-9]' "$out" || true)
   echo "$(date -Is) END rc=$rc new=$new secs=$(( $(date +%s) - s )) $2" >> "$log"
 }
@@ -46,6 +46,6 @@ while :; do
   done
   [ "$new" -gt 0 ] || break
 done
-# then what the other lane still holds: wait for it, and finish
+# then what the other worker still holds: wait for it, and finish
 run experiment=train wait=true "$order"
 run experiment=whitebox,transfer,eps_sweep wait=true

@@ -9,8 +9,9 @@ import torch
 from omegaconf import OmegaConf
 
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments.runs import (cached_results, claim_run_dir, cpu_math, is_complete, policy_overrides,
-                                         resolve_device, training_in_progress)
+from torchrl_uap.rundirs import cached_results, claim_run_dir, is_complete, policy_overrides
+from torchrl_uap.study.queue import training_in_progress
+from torchrl_uap.runtime import cpu_math, resolve_device
 
 
 def test_a_resumed_run_refuses_other_settings_but_not_a_new_empty_option(tmp_path):

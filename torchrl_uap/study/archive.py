@@ -1,7 +1,7 @@
 """The study's results in git: what survives the machine they were computed on.
 
-    python -m torchrl_uap.experiments.archive tasks=[lift] archive=docs/results/study/archive
-    python -m torchrl_uap.experiments.archive action=restore tasks=[lift] archive=docs/results/study/archive
+    python -m torchrl_uap.study.archive tasks=[lift] archive=docs/results/study/archive
+    python -m torchrl_uap.study.archive action=restore tasks=[lift] archive=docs/results/study/archive
 
 A study root (``runs/study/<profile>``) holds memory-mapped cells, their episode images and the
 UAPs — too many files and too many bytes to commit, and lost with the machine. ``export`` writes,
@@ -23,12 +23,12 @@ per task, a copy that is small enough for git and has the study root's own layou
   demonstrations it was trained on (not the demonstrations themselves: they are made again by
   ``collect_demos``, and only on the same kind of CPU byte for byte);
 * ``<archive>/<task>/training/<name>/{last/,best/,train_config.json,digest}`` — each unfinished training run
-  small enough to carry (``carry_mb``): what :func:`~torchrl_uap.experiments.train_policy.train_policy` resumes
+  small enough to carry (``carry_mb``): what :func:`~torchrl_uap.training.train_policy` resumes
   from (weights, optimizer, sampler and RNG state after its last epoch, and its best checkpoint so far), so
   that a run longer than a machine's life goes on, epoch by epoch, on the next one. It is dropped once the
   run has finished and its checkpoint is archived under ``policies/``.
 
-:func:`~torchrl_uap.experiments.report.write_report` renders from an archive as from a study root
+:func:`~torchrl_uap.study.report.write_report` renders from an archive as from a study root
 (``root=docs/results/study/archive``), and exports one beside every report it writes. ``restore``
 puts archived checkpoints back where none is trained (so the study's ``train`` experiment counts them
 done), then cells and UAPs, but only those whose recorded inputs match the checkpoints (and
@@ -54,7 +54,8 @@ from omegaconf import DictConfig
 from torchrl_uap import _bootstrap  # noqa: F401
 from torchrl_uap.cli import one_line_errors
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments.runs import file_digest, input_parts, training_in_progress
+from torchrl_uap.rundirs import file_digest, input_parts
+from torchrl_uap.study.queue import training_in_progress
 
 __all__ = ["EPISODE_KEYS", "export_archive", "read_archive", "recorded_digests", "restore_archive", "main"]
 
@@ -162,7 +163,7 @@ def _carry_training(run: Path, out: Path, old: Path, carry_mb: float, data_diges
     elif old_epoch > epoch:
         shutil.rmtree(out)
         print(f"{run}: at epoch {epoch}, behind the archived record of epoch {old_epoch}, which is kept (restore it "
-              "where no run of that name is: python -m torchrl_uap.experiments.archive action=restore)")
+              "where no run of that name is: python -m torchrl_uap.study.archive action=restore)")
         return
     size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file()) / 2**20
     if size > carry_mb:
@@ -202,7 +203,7 @@ def _carry_craft(craft: Path, out: Path, old: Path) -> None:
     theirs = _craft_meta(old) if (old / _CRAFT).exists() else {}
     if theirs and theirs["epoch"] > mine["epoch"] and all(theirs[k] == mine[k] for k in ("weights", "data_digest")):
         print(f"{craft}: at attack epoch {mine['epoch']}, behind the archived record of epoch {theirs['epoch']}, which "
-              "is kept (restore it where that UAP is not being crafted: python -m torchrl_uap.experiments.archive "
+              "is kept (restore it where that UAP is not being crafted: python -m torchrl_uap.study.archive "
               "action=restore)")
         return
     out.mkdir(parents=True)
@@ -217,7 +218,7 @@ def _restore_craft(record: Path, out: Path) -> str | None:
     """Put the carried craft ``record`` back as the UAP directory ``out`` where that UAP is neither crafted nor
     being crafted, the checkpoint it attacks has the weights digest its ``config.json`` records, and its attack
     data are here with the digest its state records. Returns why not (``None``: restored)."""
-    from torchrl_uap.experiments.runs import changed_settings
+    from torchrl_uap.rundirs import changed_settings
 
     meta = _craft_meta(record)
     if not meta:
@@ -271,12 +272,12 @@ def export_archive(root: str | Path, task: str, archive: str | Path, *, policies
         >>> export_archive(pathlib.Path(tempfile.mkdtemp()), "lift", "archive")
         Traceback (most recent call last):
         ...
-        torchrl_uap.errors.ConfigError: no study results for lift under ... to archive: run the study first (python -m torchrl_uap.experiments.run task=lift).
+        torchrl_uap.errors.ConfigError: no study results for lift under ... to archive: run the study first (python -m torchrl_uap.study.run task=lift).
     """
     src, dst = Path(root) / task, Path(archive) / task
     if not (src / "manifests").is_dir():
         raise ConfigError(f"no study results for {task} under {Path(root)} to archive: run the study first "
-                          f"(python -m torchrl_uap.experiments.run task={task}).")
+                          f"(python -m torchrl_uap.study.run task={task}).")
     if src.resolve() == dst.resolve():
         return dst  # rendering from the archive itself
     tmp = dst.with_name(dst.name + ".tmp")
@@ -360,7 +361,7 @@ def read_archive(archive: str | Path, task: str) -> list[dict]:
 def _inputs_match(inputs: dict, dst: Path, policies: Path) -> bool:
     """Whether every input a cell records has its recorded digest where it is here: a UAP under the task's
     destination root ``dst``, a checkpoint under ``policies``, each found by its
-    :func:`~torchrl_uap.experiments.runs.input_parts`, so that an archive restores into any root."""
+    :func:`~torchrl_uap.rundirs.input_parts`, so that an archive restores into any root."""
     def here(path: str) -> Path:
         key = input_parts(path)
         return dst / "uaps" / Path(*key[1:]) if key[0] == "uaps" else policies / Path(*key)
@@ -432,7 +433,7 @@ def restore_archive(archive: str | Path, task: str, root: str | Path, *,
     src, dst = Path(archive) / task, Path(root) / task
     if not src.is_dir():
         raise ConfigError(f"no archive for {task} under {Path(archive)}: export one first "
-                          f"(python -m torchrl_uap.experiments.archive tasks=[{task}]).")
+                          f"(python -m torchrl_uap.study.archive tasks=[{task}]).")
     counts = {"policies": 0, "training": 0, "crafts": 0, "cells": 0, "uaps": 0, "stale": 0}
     for record in sorted((src / "policies").glob("*")) if (src / "policies").is_dir() else []:
         counts["policies"] += _restore_policy(record, Path(policies))

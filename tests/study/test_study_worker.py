@@ -1,4 +1,4 @@
-"""docs/results/study_lane.sh: the order in which one lane takes the study's experiments."""
+"""docs/results/study_worker.sh: the order in which one worker takes the study's experiments."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ import subprocess
 
 import pytest
 
-from tests.experiments.conftest import REPO
+from tests.conftest import REPO
 
 FAKE_PYTHON = """#!/usr/bin/env bash
-# stands in for `python -m torchrl_uap.experiments.run`: records its arguments, answers the next "new" of the queue
+# stands in for `python -m torchrl_uap.study.run`: records its arguments, answers the next "new" of the queue
 echo "$*" >> "$CALLS"
 n=$(head -n 1 "$QUEUE"); sed -i 1d "$QUEUE"
 printf '{\\n  "experiment": "x",\\n  "new": %s,\\n  "seconds": 1.0\\n}\\n' "${n:-0}"
@@ -22,15 +22,15 @@ needs_git_bash = pytest.mark.skipif(shutil.which("git") is None or shutil.which(
                                     reason="needs git and bash")
 
 
-def _run_lane(tmp_path, queue, check=True, **env_vars):
-    """Run lane 7 of a committed copy of study_lane.sh with a fake python answering ``queue``; its calls and log."""
+def _run_worker(tmp_path, queue, check=True, **env_vars):
+    """Run worker 7 of a committed copy of study_worker.sh with a fake python answering ``queue``; its calls and log."""
     repo = tmp_path / "repo"
     (repo / "docs" / "results").mkdir(parents=True)
-    shutil.copy(REPO / "docs" / "results" / "study_lane.sh", repo / "docs" / "results")
+    shutil.copy(REPO / "docs" / "results" / "study_worker.sh", repo / "docs" / "results")
     git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t"]
     subprocess.run(["git", "init", "-q", str(repo)], check=True)
     subprocess.run(git + ["add", "-A"], check=True)
-    subprocess.run(git + ["commit", "-qm", "lane"], check=True)
+    subprocess.run(git + ["commit", "-qm", "worker"], check=True)
     commit = subprocess.run(git + ["rev-parse", "--short", "HEAD"], check=True, capture_output=True,
                             text=True).stdout.strip()
     bin_dir = tmp_path / "bin"
@@ -43,22 +43,22 @@ def _run_lane(tmp_path, queue, check=True, **env_vars):
            "QUEUE": str(tmp_path / "queue"), "TASK": "can", "TRAIN_ORDER": "vqbet,dp", "STUDY_ARGS": "train_seeds=[0]",
            **env_vars}
     try:
-        proc = subprocess.run(["bash", str(repo / "docs" / "results" / "study_lane.sh"), "7"], check=check, env=env,
+        proc = subprocess.run(["bash", str(repo / "docs" / "results" / "study_worker.sh"), "7"], check=check, env=env,
                               timeout=120, capture_output=True, text=True)
     finally:
         shutil.rmtree(f"/tmp/snap-{commit}", ignore_errors=True)
     calls = (tmp_path / "calls").read_text().splitlines()
     order = [next(a for a in c.split() if a.startswith("experiment=")).split("=")[1] for c in calls]
-    log = repo / "runs" / "logs" / "study_can_lane_7.log"
+    log = repo / "runs" / "logs" / "study_can_worker_7.log"
     return proc, commit, calls, order, log.read_text() if log.exists() else ""
 
 
 @needs_git_bash
-def test_a_lane_takes_one_new_result_at_a_time_and_starts_again_from_training(tmp_path):
+def test_a_worker_takes_one_new_result_at_a_time_and_starts_again_from_training(tmp_path):
     # what each command makes: a checkpoint; a white-box cell; nothing until the sweep's cell; a checkpoint the
-    # other lane left (so training again first); then a pass with nothing new: on to the waiting pass
+    # other worker left (so training again first); then a pass with nothing new: on to the waiting pass
     queue = [1, 0, 1, 0, 0, 0, 1, 1, 0, 0, 0, 0, 0, 0]
-    _, commit, calls, order, log = _run_lane(tmp_path, queue)
+    _, commit, calls, order, log = _run_worker(tmp_path, queue)
     assert len(calls) == len(queue)
     assert order == ["train", "train", "whitebox", "train", "whitebox", "transfer", "eps_sweep", "train",
                      "train", "whitebox", "transfer", "eps_sweep", "train", "whitebox,transfer,eps_sweep"]
@@ -72,14 +72,14 @@ def test_a_lane_takes_one_new_result_at_a_time_and_starts_again_from_training(tm
 def test_pass_order_puts_the_cells_of_a_trained_checkpoint_before_the_next_training(tmp_path):
     # white-box first: nothing to evaluate, a checkpoint; its white-box cell; nothing in any; the waiting pass
     queue = [0, 1, 1, 0, 0, 0, 0, 0, 0]
-    _, _, calls, order, _ = _run_lane(tmp_path, queue, PASS_ORDER="whitebox,train,transfer,eps_sweep")
+    _, _, calls, order, _ = _run_worker(tmp_path, queue, PASS_ORDER="whitebox,train,transfer,eps_sweep")
     assert order == ["whitebox", "train", "whitebox", "whitebox", "train", "transfer", "eps_sweep", "train",
                      "whitebox,transfer,eps_sweep"]
     assert [("algorithms=[vqbet,dp]" in c) for c in calls] == [o == "train" for o in order]
 
 
 @needs_git_bash
-def test_an_unknown_pass_order_entry_stops_the_lane_before_any_command(tmp_path):
-    proc, _, calls, _, _ = _run_lane(tmp_path, [], check=False, PASS_ORDER="whitebox,sweep")
+def test_an_unknown_pass_order_entry_stops_the_worker_before_any_command(tmp_path):
+    proc, _, calls, _, _ = _run_worker(tmp_path, [], check=False, PASS_ORDER="whitebox,sweep")
     assert proc.returncode == 2 and calls == []
     assert "PASS_ORDER: unknown experiment 'sweep'" in proc.stderr

@@ -22,10 +22,11 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments.runs import CellLock, claim_run_dir, cpu_math, resolve_device
+from torchrl_uap.rundirs import CellLock, claim_run_dir
+from torchrl_uap.runtime import cpu_math, resolve_device
 from torchrl_uap.provenance import machine_description
 
-__all__ = ["train_policy", "policy_config_from_cfg", "image_reliance", "RunBusyError"]
+__all__ = ["train_policy", "training_batches", "optimizer_step", "policy_config_from_cfg", "image_reliance", "RunBusyError"]
 
 
 class RunBusyError(ConfigError):
@@ -69,6 +70,62 @@ def image_reliance(loss_module, batch) -> float:
     return float(loss(shuffled) - loss(batch))
 
 
+def training_batches(policy, data_path, batch_size: int, device=None):
+    """The training loop's data: ``(dataset, sample)`` with ``sample()`` one batch on ``device``.
+
+    ``policy.window == 1``: ``batch_size`` single frames, without replacement within a pass; ``T > 1``: ``batch_size``
+    windows ``[batch_size, T]`` of ``T`` consecutive steps of one demo (``SliceSampler``, or
+    :class:`~torchrl_uap.data.windows.PaddedWindowSampler` for windows that reach past the demo edges, as
+    Diffusion Policy's). Reads the ``train`` filter key of a robomimic-layout file.
+    """
+    from torchrl.data.replay_buffers import SamplerWithoutReplacement, SliceSampler
+
+    from torchrl_uap.data import RobomimicDataset
+    from torchrl_uap.data.windows import PaddedWindowSampler
+
+    window = policy.window  # 1: frames; T: windows of T consecutive steps of one demo
+    if window == 1:
+        sampler = SamplerWithoutReplacement(drop_last=True)
+    elif policy.window_padding == (0, 0):
+        sampler = SliceSampler(slice_len=window, traj_key="episode", strict_length=True)
+    else:  # windows reaching past the demo edges (edge frames repeated), as Diffusion Policy's sampler
+        sampler = PaddedWindowSampler(window, policy.window_padding)
+    dataset = RobomimicDataset(data_path, batch_size=batch_size * window, cameras=policy.config.cameras,
+                               image_size=policy.config.image_size, filter_key="train", sampler=sampler)
+
+    def sample():
+        batch = dataset.sample()
+        batch = batch.to(device) if device is not None else batch
+        return batch if window == 1 else batch.reshape(-1, window)
+
+    return dataset, sample
+
+
+def optimizer_step(loss_module, optimizer, policy, batch):
+    """One gradient step of the training loop on ``batch``: ``(summed loss, the loss module's output)``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_uap.policies import make_loss, make_policy
+        >>> policy = make_policy("bc", cameras=("agentview",), image_size=32, crop=28, feature_dim=8, num_keypoints=4)
+        >>> loss_module = make_loss(policy)
+        >>> optimizer = torch.optim.AdamW(loss_module.parameters(), lr=1e-3)
+        >>> batch = TensorDict({("pixels", "agentview"): torch.rand(4, 3, 32, 32), "state": torch.zeros(4, 9),
+        ...                     "action": torch.zeros(4, 7)}, [4])
+        >>> loss, out = optimizer_step(loss_module, optimizer, policy, batch)
+        >>> loss.shape, sorted(k for k in out.keys() if k.startswith("loss_"))
+        (torch.Size([]), ['loss_bc'])
+    """
+    out = loss_module(batch)
+    loss = sum(v for k, v in out.items() if k.startswith("loss_"))
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    optimizer.step()
+    policy.on_train_step()
+    return loss.detach(), out
+
+
 def train_policy(cfg: DictConfig) -> dict:
     """Train (or resume) the run of ``cfg`` in ``cfg.run_dir``; one process at a time per directory.
 
@@ -90,13 +147,11 @@ def train_policy(cfg: DictConfig) -> dict:
 
 
 def _train_policy(cfg: DictConfig) -> dict:
-    from torchrl.data.replay_buffers import SamplerWithoutReplacement, SliceSampler
     from torchrl.record.loggers import CSVLogger
     from tqdm import tqdm
 
     from torchrl_uap.collectors import evaluate_policy, validation_seeds
-    from torchrl_uap.data import RobomimicDataset, default_demo_path
-    from torchrl_uap.data.windows import PaddedWindowSampler
+    from torchrl_uap.data import default_demo_path
     from torchrl_uap.envs import RobosuiteEnv, get_task
     from torchrl_uap.policies import make_loss, make_policy, save_policy
     from torchrl_uap.training_state import load_training_state, save_training_state
@@ -113,23 +168,10 @@ def _train_policy(cfg: DictConfig) -> dict:
 
     policy = make_policy(pcfg)
     data_path = Path(cfg.data) if cfg.data else default_demo_path(task.name, cfg.image_size)
-    window = policy.window  # 1: frames; T: windows of T consecutive steps of one demo
-    if window == 1:
-        sampler = SamplerWithoutReplacement(drop_last=True)
-    elif policy.window_padding == (0, 0):
-        sampler = SliceSampler(slice_len=window, traj_key="episode", strict_length=True)
-    else:  # windows reaching past the demo edges (edge frames repeated), as Diffusion Policy's sampler
-        sampler = PaddedWindowSampler(window, policy.window_padding)
-    dataset = RobomimicDataset(
-        data_path, batch_size=int(cfg.batch_size) * window, cameras=pcfg.cameras, image_size=pcfg.image_size,
-        filter_key="train", sampler=sampler,
-    )
+    window = policy.window
+    dataset, sample = training_batches(policy, data_path, int(cfg.batch_size), device)
     policy.fit_stats(dataset.data)
     policy.to(device)  # the data stays on the CPU; each batch goes to the policy's device
-
-    def sample():
-        batch = dataset.sample().to(device)
-        return batch if window == 1 else batch.reshape(-1, window)
     loss_module = make_loss(policy)
     optimizer = torch.optim.AdamW(loss_module.parameters(), lr=float(cfg.lr), weight_decay=float(cfg.weight_decay))
     logger = CSVLogger(exp_name="logs", log_dir=str(run_dir))
@@ -165,14 +207,8 @@ def _train_policy(cfg: DictConfig) -> dict:
         n_steps = steps_done(epoch + 1) - steps_done(epoch)  # the last epoch of a step budget may be partial
         bar = tqdm(range(n_steps), desc=f"epoch {epoch + 1}/{epochs}", disable=not cfg.progress, leave=False)
         for _ in bar:
-            batch = sample()
-            out = loss_module(batch)
-            loss = sum(v for k, v in out.items() if k.startswith("loss_"))
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            policy.on_train_step()
-            total += float(loss.detach())
+            loss, out = optimizer_step(loss_module, optimizer, policy, sample())
+            total += float(loss)
             count += 1
             for key, value in out.items():  # the loss's detached metrics, averaged over the epoch
                 if not key.startswith("loss_"):

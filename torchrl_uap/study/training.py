@@ -1,16 +1,16 @@
 """The study's ``train`` experiment: every (algorithm, training seed) checkpoint it evaluates, trained
 with the profile's recipe for that algorithm.
 
-    python -m torchrl_uap.experiments.run experiment=train task=lift workers=2
+    python -m torchrl_uap.study.run experiment=train task=lift workers=2
 
-Each job is one :func:`~torchrl_uap.experiments.train_policy.train_policy` run into the directory the
+Each job is one :func:`~torchrl_uap.training.train_policy` run into the directory the
 study reads checkpoints from (``runs/policies/<task>_<algo>_<encoder>_seed<k>``). A recipe is a list
 of ``train_policy`` overrides under ``profile.train.<algo>`` (epochs, batch size, validation
 cadence); the profile adds its encoder, image size, horizon and device. A job is done when its
 ``summary.json`` reports the recipe's epochs; an unfinished one resumes from its last epoch, and
 raising a recipe's epochs extends the runs (the learning rate is constant). Workers share the jobs
 through ``train_policy``'s own claim on its run directory: a job another process is training is
-retried later. With a ``deadline`` (the end of a session whose machine is not kept), a job is started
+retried later. With a ``deadline`` (when the machine will stop, taking work in flight with it), a job is started
 only if the finished runs of its algorithm say it ends before then (:func:`expected_seconds`).
 """
 
@@ -23,8 +23,8 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments.runs import (CellLock, estimate_minutes, limit_reached, max_new, print_dry_run,
-                                         seconds_left)
+from torchrl_uap.rundirs import CellLock
+from torchrl_uap.study.queue import estimate_minutes, limit_reached, max_new, print_dry_run, seconds_left
 
 __all__ = ["TrainJob", "training_jobs", "run_training", "expected_seconds"]
 
@@ -104,11 +104,11 @@ def training_jobs(cfg: DictConfig) -> list[TrainJob]:
 
 def _not_widened(cfg: DictConfig, jobs: list[TrainJob]) -> dict[str, str]:
     """``{job name: why}`` of the unfinished jobs not trained because their algorithm's first seed is below the
-    study's floor (``widen_below_floor=false``; :meth:`~torchrl_uap.experiments.study._Study.not_widened`):
+    study's floor (``widen_below_floor=false``; :meth:`~torchrl_uap.study.runner._Study.not_widened`):
     judged on the clean cells stored when the run starts."""
     if cfg.get("widen_below_floor", True):
         return {}
-    from torchrl_uap.experiments.study import _Study
+    from torchrl_uap.study.runner import _Study
 
     study = _Study(cfg)
     return {job.name: why for job in jobs
@@ -147,7 +147,7 @@ def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
     is training is retried until it is done (``wait=false``: left to it, listed under ``busy``); one that would
     not end before ``cfg.deadline`` is not started (listed under ``deferred``); with ``cfg.max_new`` it returns
     after that many new checkpoints (``new``)."""
-    from torchrl_uap.experiments.train_policy import RunBusyError, train_policy
+    from torchrl_uap.training import RunBusyError, train_policy
 
     t0 = time.perf_counter()
     jobs, trained, deferred = training_jobs(cfg), [], []

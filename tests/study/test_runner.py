@@ -10,12 +10,11 @@ import sys
 
 import pytest
 
-from tests.conftest import SIZE
-from tests.experiments.conftest import REPO, compose, tiny_policy_overrides
+from tests.conftest import REPO, SIZE, compose, tiny_policy_overrides
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.experiments import train_jobs
-from torchrl_uap.experiments.runs import CellLock
-from torchrl_uap.experiments.study import plan, run_study
+import torchrl_uap.study.training as train_jobs
+from torchrl_uap.rundirs import CellLock
+from torchrl_uap.study.runner import plan, run_study
 from torchrl_uap.transforms import UAPTransform
 
 
@@ -60,7 +59,7 @@ def test_the_cpu_profiles_horizon_is_the_tasks_unless_overridden():
 
 
 def test_a_run_on_a_subset_adds_to_the_manifest_other_settings_replace_it(tmp_path):
-    from torchrl_uap.experiments.study import write_manifest
+    from torchrl_uap.study.runner import write_manifest
 
     def manifest(*overrides):
         cfg = compose("run", ["experiment=whitebox", f"root={tmp_path}", *overrides])
@@ -91,7 +90,7 @@ def test_a_dead_workers_claim_is_taken_over(tmp_path):
 def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_demos, tmp_path, monkeypatch, capsys):
     from omegaconf import OmegaConf
 
-    from torchrl_uap.experiments.report import write_report
+    from torchrl_uap.study.report import write_report
 
     monkeypatch.chdir(tmp_path)  # checkpoints are found under ./runs/policies
     root = tmp_path / "study"
@@ -153,8 +152,8 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     import time
     from datetime import datetime, timezone
 
-    from torchrl_uap.experiments.runs import estimate_minutes
-    from torchrl_uap.experiments.study import expected_uap_seconds, uap_seconds
+    from torchrl_uap.study.queue import estimate_minutes
+    from torchrl_uap.study.runner import expected_uap_seconds, uap_seconds
 
     four_profile = {"craft_minutes": {"dp": 20}, "task_cost": {"lift": 1.0, "can": 3.4}}  # none for lift2: 1
 
@@ -199,7 +198,7 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
                          r"\| (\d\.\d\d) → (\d\.\d\d) \| (\w+) \|$", text, re.M)
     assert [row[0] for row in crafted] == ["0", "1"]  # seed 2's UAP not crafted: no row
     assert all(abs(100 * (float(b) - float(a)) / abs(float(a)) - int(rise)) <= 1 for _, a, b, rise, *_ in crafted)
-    from torchrl_uap.experiments.runs import file_digest
+    from torchrl_uap.rundirs import file_digest
 
     assert {row[-1] for row in crafted} == {file_digest(tiny_demos)[:8]}  # the demonstrations they were crafted on
     assert (tmp_path / "report" / "transfer_lift.png").stat().st_size > 1000
@@ -215,7 +214,7 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     assert "## Videos and perturbations — lift\n" in text  # one section per task, named
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     # a cell another worker finished between this worker's check and its claim: found done under the claim
-    from torchrl_uap.experiments.study import _Study
+    from torchrl_uap.study.runner import _Study
 
     late = _Study(wb)
     real_done, checks = late.done, []
@@ -266,7 +265,7 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     # Hydra multirun with the local launcher, two workers per job, on a fresh study: both experiments run, and every
     # cell and every UAP is computed exactly once between the workers (transfer's grey-box cells reuse the UAPs)
     fresh = tmp_path / "study2"
-    cmd = [sys.executable, "-m", "torchrl_uap.experiments.run", "-m", "experiment=whitebox,transfer", "workers=2",
+    cmd = [sys.executable, "-m", "torchrl_uap.study.run", "-m", "experiment=whitebox,transfer", "workers=2",
            *study_overrides(fresh, tiny_demos), f"hydra.sweep.dir={tmp_path / 'multirun'}"]
     proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -285,6 +284,37 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     assert "crafted on other weights" in summary["skipped"]["bc_seed0__bc_seed0__eps16_n2_h4"]
 
 
+def test_a_study_runs_through_submitits_local_launcher_two_jobs_at_once(tiny_demos, tmp_path, monkeypatch):
+    """``hydra/launcher=submitit_local``: the launcher's code path of a SLURM cluster, each job its own process.
+    The white-box and transfer experiments run as two jobs at once on one fresh study: every cell and every UAP
+    is computed exactly once between them, and the report renders."""
+    from omegaconf import OmegaConf
+
+    monkeypatch.chdir(tmp_path)
+    root = tmp_path / "study"
+    train = compose("run", [o for o in study_overrides(root, tiny_demos, "experiment=train")
+                            if not o.startswith("experiment.")])
+    OmegaConf.update(train, "profile.train.bc", [o for o in tiny_policy_overrides(tiny_demos, "-", epochs=1)
+                                                 if not o.startswith(("policy=", "run_dir=", "image_size=", "progress="))])
+    assert run_study(train)["trained"] == ["lift_bc_seed0", "lift_bc_seed1"]
+    sweep = tmp_path / "multirun"
+    cmd = [sys.executable, "-m", "torchrl_uap.study.run", "-m", "hydra/launcher=submitit_local",
+           "hydra.launcher.timeout_min=30", "experiment=whitebox,transfer", *study_overrides(root, tiny_demos),
+           f"hydra.sweep.dir={sweep}"]
+    proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=900,
+                          env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    logs = sorted(sweep.glob(".submitit/*/*_log.out"))
+    assert len(logs) == 2, logs  # one process per job
+    out = "".join(log.read_text() for log in logs)
+    assert out.count('"experiment": "whitebox"') == 1 and out.count('"experiment": "transfer"') == 1, out[-3000:]
+    cells = re.findall(r'\{"cell": "([^"]+)"', out)
+    computed = sorted(p.parent.name for p in (root / "lift" / "cells").glob("*/COMPLETE"))
+    assert len(computed) == 8 and sorted(cells) == computed, out[-3000:]  # 6 white-box, 2 grey-box: once each
+    assert out.count("crafting ") == 2, out[-3000:]  # each UAP crafted by one job, reused by the other
+    assert (root / "lift" / "report" / "README.md").exists()
+
+
 class _MachineLost(Exception):
     pass
 
@@ -296,7 +326,7 @@ def test_a_uap_whose_crafting_dies_with_its_machine_resumes_on_the_next_from_the
     from omegaconf import OmegaConf
 
     import torchrl_uap.attacks as attacks  # craft_selected_uap imports craft_uap from here when it crafts
-    from torchrl_uap.experiments.archive import export_archive, restore_archive
+    from torchrl_uap.study.archive import export_archive, restore_archive
 
     monkeypatch.chdir(tmp_path)
     root = tmp_path / "study"
@@ -319,7 +349,7 @@ def test_a_uap_whose_crafting_dies_with_its_machine_resumes_on_the_next_from_the
     monkeypatch.setattr(attacks, "craft_uap", lost_after_epoch_2)
     with pytest.raises(_MachineLost):
         run_study(wb)
-    export_archive(root, "lift", tmp_path / "archive")  # the end-of-session export
+    export_archive(root, "lift", tmp_path / "archive")  # the export before the machine stops
     # the next machine: runs/ and the study root are gone, the archive and the demonstrations are there
     shutil.rmtree(root)
     shutil.rmtree(tmp_path / "runs")
@@ -335,7 +365,7 @@ def test_a_uap_whose_crafting_dies_with_its_machine_resumes_on_the_next_from_the
 
 
 def test_training_jobs_take_the_profiles_recipe_and_name_a_missing_one():
-    from torchrl_uap.experiments.train_jobs import training_jobs
+    from torchrl_uap.study.training import training_jobs
 
     cfg = compose("run", ["experiment=train", "algorithms=[bc,dp]", "train_seeds=[0,2]"])
     jobs = training_jobs(cfg)
@@ -397,7 +427,7 @@ def test_a_deadline_defers_the_training_jobs_its_algorithms_finished_runs_say_wo
     state.write_text(json.dumps({"info": {"epoch": bc.epochs // 2}}))
     assert train_jobs.expected_seconds(bc) == 60.0 * (bc.epochs - bc.epochs // 2)
     trained = []
-    monkeypatch.setattr("torchrl_uap.experiments.train_policy.train_policy",
+    monkeypatch.setattr("torchrl_uap.training.train_policy",
                         lambda job_cfg: trained.append(job_cfg.run_dir) or {"best_val_success": 1.0})
     soon = datetime.fromtimestamp(time.time() + 60 * bc.epochs // 4, timezone.utc).isoformat()
     summary = train_jobs.run_training(OmegaConf.merge(cfg, {"deadline": soon}))
@@ -425,7 +455,7 @@ def test_a_deadline_defers_the_training_jobs_its_algorithms_finished_runs_say_wo
 
 
 def test_inference_overrides_are_part_of_a_cells_identity():
-    from torchrl_uap.experiments.study import Cell, _Study
+    from torchrl_uap.study.runner import Cell, _Study
 
     plain = _Study(compose("run", []))
     ddpm = _Study(compose("run", ["+policy_overrides.dp.inference=ddpm"]))
@@ -434,8 +464,8 @@ def test_inference_overrides_are_part_of_a_cells_identity():
     assert plain.identity(dp)["policy_overrides"] == {"ddim_eta": 1.0}  # the runner's default for DP
     assert ddpm.identity(bc) == plain.identity(bc)  # other algorithms' cells stay valid
     # the manifest records them and every table's settings line says them
-    from torchrl_uap.experiments.report import _setting
-    from torchrl_uap.experiments.study import _experiment_params
+    from torchrl_uap.study.report import _setting
+    from torchrl_uap.study.runner import _experiment_params
 
     params = _experiment_params(compose("run", ["+policy_overrides.dp.inference=ddpm"]))
     assert params["policy_overrides"] == {"dp": {"ddim_eta": 1.0, "inference": "ddpm"}}

@@ -8,7 +8,7 @@ import shutil
 import pytest
 import torch
 
-from tests.experiments.conftest import compose
+from tests.conftest import compose
 
 
 def _fake_study(tmp_path, monkeypatch):
@@ -16,8 +16,8 @@ def _fake_study(tmp_path, monkeypatch):
     a checkpoint file, its UAP and three cells (clean, random, UAP) of 3 episodes each."""
     from tensordict import TensorDict
 
-    from torchrl_uap.experiments.runs import cached_results, file_digest
-    from torchrl_uap.experiments.study import _Study, plan, write_manifest
+    from torchrl_uap.rundirs import cached_results, file_digest
+    from torchrl_uap.study.runner import _Study, plan, write_manifest
     from torchrl_uap.transforms import UAPTransform
 
     monkeypatch.chdir(tmp_path)  # checkpoints are found under ./runs/policies
@@ -68,8 +68,8 @@ def _tables(readme):
 def test_an_archive_renders_the_same_tables_and_restores_the_cells_losslessly(tmp_path, monkeypatch):
     from tensordict import TensorDict
 
-    from torchrl_uap.experiments.archive import read_archive, restore_archive
-    from torchrl_uap.experiments.report import write_report
+    from torchrl_uap.study.archive import read_archive, restore_archive
+    from torchrl_uap.study.report import write_report
 
     cfg, study, cells = _fake_study(tmp_path, monkeypatch)
     readme = write_report("study", ["lift"], "report", archive="report/archive")
@@ -79,7 +79,7 @@ def test_an_archive_renders_the_same_tables_and_restores_the_cells_losslessly(tm
     assert [r["name"] for r in records] == sorted(c.name for c in cells)
     assert (archive / "uaps" / "bc_small_cnn_seed0_eps16" / "uap.safetensors").exists()
     assert json.loads((archive / "policies" / "lift_bc_small_cnn_seed0" / "summary.json").read_text())["epochs"] == 60
-    from torchrl_uap.experiments.runs import file_digest
+    from torchrl_uap.rundirs import file_digest
 
     digests = (archive / "policies" / "lift_bc_small_cnn_seed0" / "digest").read_text().splitlines()
     assert digests == [f"{file_digest(study.checkpoint('bc', 0) / 'model.safetensors')}  "
@@ -124,7 +124,7 @@ def test_an_archive_renders_the_same_tables_and_restores_the_cells_losslessly(tm
 
 
 def test_restore_leaves_out_what_another_checkpoint_computed(tmp_path, monkeypatch, capsys):
-    from torchrl_uap.experiments.archive import export_archive, restore_archive
+    from torchrl_uap.study.archive import export_archive, restore_archive
 
     cfg, study, cells = _fake_study(tmp_path, monkeypatch)
     export_archive("study", "lift", "archive")
@@ -146,7 +146,7 @@ def test_restore_leaves_out_what_another_checkpoint_computed(tmp_path, monkeypat
 
 def test_the_report_leaves_out_cells_of_a_retrained_checkpoint_from_a_study_root_and_from_its_archive(
         tmp_path, monkeypatch):
-    from torchrl_uap.experiments.report import write_report
+    from torchrl_uap.study.report import write_report
     from torchrl_uap.transforms import UAPTransform
 
     _fake_study(tmp_path, monkeypatch)
@@ -168,9 +168,9 @@ def test_the_report_leaves_out_cells_of_a_retrained_checkpoint_from_a_study_root
 def test_a_new_machine_gets_the_checkpoints_back_and_with_them_every_cell(tmp_path, monkeypatch):
     from omegaconf import OmegaConf
 
-    from torchrl_uap.experiments.archive import export_archive, restore_archive
-    from torchrl_uap.experiments.study import _Study
-    from torchrl_uap.experiments.train_jobs import TrainJob
+    from torchrl_uap.study.archive import export_archive, restore_archive
+    from torchrl_uap.study.runner import _Study
+    from torchrl_uap.study.training import TrainJob
     from torchrl_uap.errors import ConfigError
 
     cfg, study, cells = _fake_study(tmp_path, monkeypatch)
@@ -230,8 +230,9 @@ def _unfinished_run(run, *, epoch, best_epoch=None):
 
 
 def test_an_unfinished_run_is_carried_to_the_next_machine_until_it_finishes(tmp_path, monkeypatch, capsys):
-    from torchrl_uap.experiments.archive import export_archive, restore_archive
-    from torchrl_uap.experiments.runs import file_digest, training_in_progress
+    from torchrl_uap.study.archive import export_archive, restore_archive
+    from torchrl_uap.rundirs import file_digest
+    from torchrl_uap.study.queue import training_in_progress
     from torchrl_uap.errors import ConfigError
 
     cfg, study, cells = _fake_study(tmp_path, monkeypatch)
@@ -278,8 +279,8 @@ def test_an_unfinished_run_is_carried_to_the_next_machine_until_it_finishes(tmp_
 
 
 def test_a_carried_run_resumes_only_on_the_demonstrations_it_was_trained_on(tmp_path, monkeypatch, capsys):
-    from torchrl_uap.experiments.archive import export_archive, restore_archive
-    from torchrl_uap.experiments.runs import file_digest
+    from torchrl_uap.study.archive import export_archive, restore_archive
+    from torchrl_uap.rundirs import file_digest
 
     _fake_study(tmp_path, monkeypatch)
     run = tmp_path / "runs" / "policies" / "lift_dp_small_cnn_seed0"
@@ -313,7 +314,7 @@ def test_a_carried_run_resumes_only_on_the_demonstrations_it_was_trained_on(tmp_
 
 def _crafting(out, *, epoch, data="demos.hdf5"):
     """The UAP directory ``out`` as Algorithm 1 leaves it after attack epoch ``epoch`` of 10 (snapshots every 2)."""
-    from torchrl_uap.experiments.runs import file_digest
+    from torchrl_uap.rundirs import file_digest
     from torchrl_uap.transforms import UAPTransform
 
     (out / "uap.safetensors").unlink(missing_ok=True)
@@ -326,7 +327,7 @@ def _crafting(out, *, epoch, data="demos.hdf5"):
 
 def test_a_uap_being_crafted_is_carried_and_resumes_only_on_its_weights_and_attack_data(tmp_path, monkeypatch,
                                                                                        capsys):
-    from torchrl_uap.experiments.archive import export_archive, restore_archive
+    from torchrl_uap.study.archive import export_archive, restore_archive
     from torchrl_uap.transforms import UAPTransform
 
     cfg, study, cells = _fake_study(tmp_path, monkeypatch)
@@ -372,7 +373,7 @@ def test_a_uap_being_crafted_is_carried_and_resumes_only_on_its_weights_and_atta
 
 def test_bad_archives_and_empty_studies_get_one_line_errors(tmp_path, monkeypatch):
     from torchrl_uap.errors import ConfigError
-    from torchrl_uap.experiments.archive import export_archive, read_archive, restore_archive
+    from torchrl_uap.study.archive import export_archive, read_archive, restore_archive
 
     with pytest.raises(ConfigError, match="no study results for lift under .* run the study first"):
         export_archive(tmp_path / "nothing", "lift", tmp_path / "archive")
@@ -391,13 +392,13 @@ def test_the_archive_command_exports_and_restores(tmp_path, monkeypatch):
     import subprocess
     import sys
 
-    from tests.experiments.conftest import REPO
+    from tests.conftest import REPO
 
     cfg, study, cells = _fake_study(tmp_path, monkeypatch)
     env = {**os.environ, "PYTHONPATH": str(REPO)}
 
     def archive(*args):
-        proc = subprocess.run([sys.executable, "-m", "torchrl_uap.experiments.archive", "root=study", "archive=saved",
+        proc = subprocess.run([sys.executable, "-m", "torchrl_uap.study.archive", "root=study", "archive=saved",
                                *args], cwd=tmp_path, capture_output=True, text=True, timeout=300, env=env)
         assert proc.returncode == 0, proc.stderr[-2000:]
         return proc.stdout

@@ -1,9 +1,9 @@
 """Reports of the study from stored results alone (nothing is re-run).
 
-    python -m torchrl_uap.experiments.report tasks=[lift]
+    python -m torchrl_uap.study.report tasks=[lift]
 
 Reads the experiments' manifests and the cells under ``<root>/<task>/`` (see
-:mod:`torchrl_uap.experiments.study`) and writes, into ``out_dir``: ``README.md`` with Table I
+:mod:`torchrl_uap.study.runner`) and writes, into ``out_dir``: ``README.md`` with Table I
 (white-box, clean / random / UAP), the ε sweep and Table II (transfer), each as mean(std) over
 training seeds (transfer: over source/target seed pairs) with the episodes, horizon, image size
 and encoder it used, and a line per paper claim (judged on the paper's own numbers too, each verdict with
@@ -12,7 +12,7 @@ the share of bootstrap redraws of the episodes that keep it);
 (animated, clean vs attacked, both cameras) and ``uaps/*.png`` (the perturbations; ``*_sweep.png``:
 a policy's UAPs across ε). Cells not run yet show as ``–`` and are counted. With ``archive`` (the
 command's default: ``<out_dir>/archive``) the results are exported beside the report in a form small
-enough for git (:mod:`torchrl_uap.experiments.archive`), and ``root`` may be such an archive.
+enough for git (:mod:`torchrl_uap.study.archive`), and ``root`` may be such an archive.
 """
 
 from __future__ import annotations
@@ -52,12 +52,12 @@ def load_cells(root: str | Path, task: str) -> dict[tuple, dict]:
     """Every complete cell of ``task``: ``{cell fields as a tuple: {"success", "failed", "path", …}}``.
 
     Reads the memory-mapped cells under ``<root>/<task>/cells/`` and, for cells not stored there, the
-    archived ones of ``<root>/<task>/cells.jsonl`` (:mod:`~torchrl_uap.experiments.archive`; their
+    archived ones of ``<root>/<task>/cells.jsonl`` (:mod:`~torchrl_uap.study.archive`; their
     ``path`` is ``None``: no episode images).
     """
     from tensordict import TensorDict
 
-    from torchrl_uap.experiments.archive import read_archive
+    from torchrl_uap.study.archive import read_archive
 
     out = {}
     cells = Path(root) / task / "cells"
@@ -90,13 +90,13 @@ def drop_stale(cells: dict[tuple, dict], root: str | Path, task: str, policies: 
     """Remove from ``cells`` (of :func:`load_cells`) those computed on other inputs than the study holds now — a
     checkpoint retrained, a UAP crafted again — as the runner does (it computes them afresh); returns how many.
 
-    A cell's inputs are named by their :func:`~torchrl_uap.experiments.runs.input_parts`
+    A cell's inputs are named by their :func:`~torchrl_uap.rundirs.input_parts`
     (``<run>/best/model.safetensors``, ``uaps/<name>/uap.safetensors``) and compared with the digests of the
     checkpoints under ``policies`` (an archive: those its ``policies/<run>/digest`` records) and of the UAPs under
     ``<root>/<task>/uaps``. An input that is in neither place cannot be judged, and the cell is kept.
     """
-    from torchrl_uap.experiments.archive import recorded_digests
-    from torchrl_uap.experiments.runs import file_digest, input_parts
+    from torchrl_uap.study.archive import recorded_digests
+    from torchrl_uap.rundirs import file_digest, input_parts
 
     root, known = Path(root), {}
 
@@ -285,9 +285,9 @@ def _whitebox(root: Path, tasks: list[str], cells: dict, only: dict | None = Non
 
 
 def _beside_paper(tasks: list[str], wb: dict) -> list[str]:
-    """Table I's clean → UAP entries beside the paper's own (:data:`~torchrl_uap.experiments.paper.PAPER_TABLE_I`),
+    """Table I's clean → UAP entries beside the paper's own (:data:`~torchrl_uap.study.paper.PAPER_TABLE_I`),
     for the tasks and algorithms both have."""
-    from torchrl_uap.experiments.paper import PAPER_TABLE_I
+    from torchrl_uap.study.paper import PAPER_TABLE_I
 
     tasks = [t for t in tasks if t in PAPER_TABLE_I and any(k[0] == t for k in wb)]
     algos = list(dict.fromkeys(a for t, a, _ in wb if t in tasks and a in PAPER_TABLE_I[t]))
@@ -315,9 +315,9 @@ def _beside_paper(tasks: list[str], wb: dict) -> list[str]:
 
 
 def _transfer_beside_paper(tasks: list[str], tr: dict) -> list[str]:
-    """Per task, Table II's entries beside the paper's own (:data:`~torchrl_uap.experiments.paper.PAPER_TABLE_II`),
+    """Per task, Table II's entries beside the paper's own (:data:`~torchrl_uap.study.paper.PAPER_TABLE_II`),
     for the attackers and targets both have."""
-    from torchrl_uap.experiments.paper import PAPER_TABLE_II, PAPER_TABLE_II_TARGETS
+    from torchrl_uap.study.paper import PAPER_TABLE_II, PAPER_TABLE_II_TARGETS
 
     lines = []
     for t in (t for t in tasks if t in PAPER_TABLE_II):
@@ -343,10 +343,10 @@ _PAPER_EPISODES = {"table_i": 150, "grey": 60, "black": 90, "random": 30}
 
 
 def _paper_entries(tasks: list[str]) -> tuple[dict, dict]:
-    """The paper's Tables I and II (:mod:`~torchrl_uap.experiments.paper`) as the report's white-box and transfer
+    """The paper's Tables I and II (:mod:`~torchrl_uap.study.paper`) as the report's white-box and transfer
     entries, one complete value (its mean) each, with the episodes behind it (:data:`_PAPER_EPISODES`); its Table
     II's random-noise row stands in for Table I's random column, which the paper's Table I does not have."""
-    from torchrl_uap.experiments.paper import PAPER_TABLE_I, PAPER_TABLE_II, PAPER_TABLE_II_TARGETS
+    from torchrl_uap.study.paper import PAPER_TABLE_I, PAPER_TABLE_II, PAPER_TABLE_II_TARGETS
 
     n = _PAPER_EPISODES
     wb, tr = {}, {}
@@ -500,7 +500,7 @@ def _uap_rows(root: Path, tasks: list[str], cells: dict) -> list[str]:
     """Per task, how each of Table I's UAPs was crafted — its attack loss over Algorithm 1's epochs, the kept
     snapshot and its validation success, the time — beside what it did (clean → UAP on the test seeds): a UAP
     whose loss barely rose is a weak attack, which its cell alone cannot tell from a robust policy."""
-    from torchrl_uap.experiments.study import uap_dir
+    from torchrl_uap.study.runner import uap_dir
     from torchrl_uap.transforms import UAPTransform
 
     lines = []
@@ -534,8 +534,8 @@ def _uap_rows(root: Path, tasks: list[str], cells: dict) -> list[str]:
                       f"- {t}: ε = {e:g}/255; the loss is the algorithm's attack loss over Algorithm 1's epochs (each "
                       "UAP's `history`), its rise (last − first) / |first|; the kept epoch is the snapshot with the "
                       "lowest success on the validation seeds; clean → UAP: that policy seed's Table I cells; attack "
-                      "data: the SHA-256 (first 8 digits) of the demonstrations it was crafted on (recorded since "
-                      "session 28; – before)", ""]
+                      "data: the SHA-256 (first 8 digits) of the demonstrations it was crafted on (– where the UAP does "
+                      "not record it)", ""]
     return lines
 
 
@@ -975,7 +975,7 @@ def _media(root: Path, task: str, cells: dict, out: Path) -> list[str]:
     per policy seed with UAPs at several ε one picture of them side by side (the ε sweep's)."""
     from torchrl_uap.attacks import save_uap_figure, save_uap_sweep_figure
     from torchrl_uap.collectors import load_frames
-    from torchrl_uap.experiments.study import uap_dir
+    from torchrl_uap.study.runner import uap_dir
     from torchrl_uap.transforms import UAPTransform
 
     def uap_file(c):
@@ -1031,8 +1031,8 @@ def _checkpoints(root: Path, tasks: list[str], policies: Path, archive: Path | N
     the seconds of the training epochs and the demonstrations they were trained on — from an archive's training
     records (``<root>/<task>/policies``) or, for a study root, from the ``train_policy`` runs under ``policies``
     (their demonstrations' digests from the ``archive`` exported beside it)."""
-    from torchrl_uap.experiments.archive import recorded_digests
-    from torchrl_uap.experiments.runs import training_in_progress
+    from torchrl_uap.study.archive import recorded_digests
+    from torchrl_uap.study.queue import training_in_progress
 
     lines = []
     for t in tasks:
@@ -1090,17 +1090,17 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
                  carry_mb: float = 16.0) -> Path:
     """Render the study's report for ``tasks`` from ``root`` (a study root or an archive of one) into
     ``out_dir``; returns its README. With ``archive``, the results it renders are first exported there
-    (:func:`~torchrl_uap.experiments.archive.export_archive`, carrying unfinished training runs of at most
+    (:func:`~torchrl_uap.study.archive.export_archive`, carrying unfinished training runs of at most
     ``carry_mb`` megabytes), so that a committed report carries its data."""
-    from torchrl_uap.experiments.archive import export_archive
-    from torchrl_uap.experiments.study import uap_seconds
+    from torchrl_uap.study.archive import export_archive
+    from torchrl_uap.study.runner import uap_seconds
 
     root, out = Path(root), Path(out_dir)
     tasks = [str(t) for t in tasks]
     not_run = [t for t in tasks if not (root / t / "manifests").is_dir()]
     if len(not_run) == len(tasks):
         raise ConfigError(f"no study results under {root} for {tasks}: run "
-                          "`python -m torchrl_uap.experiments.run experiment=whitebox task=<task>` first.")
+                          "`python -m torchrl_uap.study.run experiment=whitebox task=<task>` first.")
     out.mkdir(parents=True, exist_ok=True)
     if archive is not None:
         for t in tasks:
@@ -1117,7 +1117,7 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
     header = ["# UAP study report", "",
               f"Rendered from the stored cells under `{root}` (tasks {tasks}; {sum(map(len, cells.values()))} cells, "
               f"{seconds / 3600:.1f} h of evaluation episodes; {len(uaps)} UAPs, {sum(uaps) / 3600:.1f} h "
-              "crafting and selecting them); rerun `python -m torchrl_uap.experiments.report` to refresh.", ""]
+              "crafting and selecting them); rerun `python -m torchrl_uap.study.report` to refresh.", ""]
     if any(cells.values()):
         header += [f"Computed on: {_machines([c['machine'] for t in tasks for c in cells[t].values()], 'cell')}.", ""]
     if any(stale.values()):
@@ -1128,14 +1128,14 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
         one = len(not_run) == 1
         header += [f"Not run: {', '.join(not_run)} — nothing is stored for {'it' if one else 'them'} under `{root}` "
                    f"(no manifests), so {'its' if one else 'their'} claims below read 'not measured'; start with "
-                   "`python -m torchrl_uap.experiments.run -m experiment=train,whitebox,transfer,eps_sweep "
+                   "`python -m torchrl_uap.study.run -m experiment=train,whitebox,transfer,eps_sweep "
                    f"task={not_run[0] if one else '<task>'}`.", ""]
     if archive is not None:
         where = Path(archive)
         where = where.relative_to(out) if where.is_relative_to(out) else where
         header[-1:] = ["", f"Its results (every cell's episodes, the manifests, the UAPs, the checkpoints and their training records) "
                        f"are archived in [`{where}`]({where}): render the tables and plots from them alone with "
-                       f"`python -m torchrl_uap.experiments.report root={archive} out_dir=<dir>` (the videos need "
+                       f"`python -m torchrl_uap.study.report root={archive} out_dir=<dir>` (the videos need "
                        "the episode images, which are not archived).", ""]
     firm = _stability(tasks, wb, tr, _judge(tasks, wb, tr)[1])  # drawn once, for the claims and beside the paper's
     incomplete, first = _first_seed_entries(root, tasks, cells, wb, tr)
