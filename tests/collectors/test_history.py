@@ -84,6 +84,7 @@ def test_an_evaluation_is_the_same_in_a_fresh_process_and_after_any_history(tmp_
     collect_demos("lift", 1, demos, image_size=SIZE, progress=False)
     dropped = RobosuiteEnv("can", image_size=24, render_mode="faithful")
     dropped.reset()
+    env.reset()  # the evaluation env renders last: the dropped one is freed while another context is current
     del dropped
     gc.collect()
     small = tiny_policy("bc")

@@ -34,16 +34,22 @@ Examples:
 from __future__ import annotations
 
 import functools
+import threading
+import weakref
 
 __all__ = ["install", "installed"]
 
 _MARK = "_torchrl_uap_gl_hygiene"
 
 
+_LAST = threading.local()  # the robosuite GL context this thread last made current (backends without a query)
+
+
 def _make_current(ctx) -> None:
     gl_ctx = getattr(ctx, "gl_ctx", None)
     if gl_ctx is not None:
         gl_ctx.make_current()
+        _LAST.ref = weakref.ref(gl_ctx)
 
 
 def _current_egl():
@@ -90,13 +96,16 @@ def _free(self) -> None:
                 gl_ctx.free()  # EGL: destroys the context and releases the thread's current one
             except Exception:  # noqa: BLE001 - as robosuite: a GLError at teardown is not worth raising
                 pass
-        if previous is not None and not _same_context(previous[3], own):
-            try:
-                _restore_egl(previous)  # the env that was drawing keeps its context
-            except Exception:  # noqa: BLE001 - that context was destroyed meanwhile
-                pass
-    for name in ("con", "gl_ctx", "scn", "cam", "vopt", "pert"):
-        self.__dict__.pop(name, None)
+        last = getattr(_LAST, "ref", lambda: None)()
+        try:  # the env that was drawing keeps its context
+            if previous is not None and not _same_context(previous[3], own):
+                _restore_egl(previous)
+            elif previous is None and last is not None and last is not gl_ctx:
+                last.make_current()  # OSMesa, GLFW: the context this thread made current last
+        except Exception:  # noqa: BLE001 - that context was destroyed meanwhile
+            pass
+        for name in ("con", "gl_ctx", "scn", "cam", "vopt", "pert"):
+            self.__dict__.pop(name, None)
 
 
 def install() -> None:

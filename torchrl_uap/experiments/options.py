@@ -41,6 +41,8 @@ def integer(cfg: DictConfig, key: str, *, minimum: int = 1, optional: bool = Fal
     value = _get(cfg, key)
     if value is None and optional:
         return None
+    if isinstance(value, float) and value.is_integer():  # steps=2e4 arrives as a float
+        value = int(value)
     if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
         hint = f"e.g. {key}={minimum}" + (f" or {key}=null" if optional else "")
         raise ConfigError(f"{key} must be an integer >= {minimum}{' or null' if optional else ''}, got {value!r}: "

@@ -75,9 +75,13 @@ class TrainJob:
 
     @staticmethod
     def finished(cfg: DictConfig) -> bool:
+        """Whether the run has its budget: ``steps`` gradient steps when the recipe gives them, else ``epochs``."""
         summary = Path(cfg.run_dir) / "summary.json"
         try:
-            return json.loads(summary.read_text())["epochs"] >= int(cfg.epochs)
+            done = json.loads(summary.read_text())
+            if cfg.get("steps"):
+                return done["steps"] >= int(cfg.steps)
+            return done["epochs"] >= int(cfg.epochs)
         except (OSError, ValueError, KeyError):
             return False
 
@@ -87,8 +91,9 @@ class TrainJob:
         if TrainJob.finished(cfg):
             return "done", ""
         state = Path(cfg.run_dir) / "last" / "state.json"
-        why = (f"epoch {json.loads(state.read_text())['info']['epoch']} of {cfg.epochs}" if state.exists()
-               else f"new, {cfg.epochs} epochs")
+        budget = f"{cfg.steps} steps" if cfg.get("steps") else f"{cfg.epochs} epochs"
+        why = (f"epoch {json.loads(state.read_text())['info']['epoch']}, budget {budget}" if state.exists()
+               else f"new, {budget}")
         if CellLock(Path(cfg.run_dir) / "training").claimed_by_other():
             why += ", being trained by another process"
         return "to run", why
