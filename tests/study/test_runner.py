@@ -470,3 +470,13 @@ def test_inference_overrides_are_part_of_a_cells_identity():
     params = _experiment_params(compose("run", ["+policy_overrides.dp.inference=ddpm"]))
     assert params["policy_overrides"] == {"dp": {"ddim_eta": 1.0, "inference": "ddpm"}}
     assert "inference options: DP ddim_eta=1.0, inference=ddpm;" in _setting(params, {}, [])
+
+
+def test_a_training_job_with_a_step_budget_is_finished_by_its_steps_not_its_epochs(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "summary.json").write_text(json.dumps({"epochs": 44, "steps": 20000}))
+    cfg = compose("train_policy", [f"run_dir={run}", "steps=20000"])  # epochs keeps its default, 60
+    assert train_jobs.TrainJob.finished(cfg)
+    assert not train_jobs.TrainJob.finished(compose("train_policy", [f"run_dir={run}", "steps=30000"]))
+    assert not train_jobs.TrainJob.finished(compose("train_policy", [f"run_dir={run}"]))  # 44 of 60 epochs
