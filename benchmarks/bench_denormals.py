@@ -15,14 +15,14 @@ import json
 import time
 from pathlib import Path
 
-import torchrl_uap  # noqa: F401
 import torch
 from omegaconf import OmegaConf
 from torchrl.data.replay_buffers import SamplerWithoutReplacement
 
+import torchrl_uap  # noqa: F401
 from torchrl_uap.data import RobomimicDataset, default_demo_path
-from torchrl_uap.training import policy_config_from_cfg
 from torchrl_uap.policies import make_loss, make_policy
+from torchrl_uap.training import policy_config_from_cfg
 from torchrl_uap.training_state import load_training_state
 
 

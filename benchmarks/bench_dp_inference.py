@@ -15,10 +15,10 @@ import dataclasses
 import statistics
 import time
 
-import torchrl_uap  # noqa: F401
 import torch
 from omegaconf import OmegaConf
 
+import torchrl_uap  # noqa: F401
 from torchrl_uap.data.synthetic import random_frames
 from torchrl_uap.policies import load_policy, make_policy
 

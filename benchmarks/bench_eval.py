@@ -22,9 +22,10 @@ import multiprocessing as mp
 import statistics
 import time
 
-import torchrl_uap  # noqa: F401  (import order: torch before the first render)
 import numpy as np
 import torch
+
+import torchrl_uap  # noqa: F401  (import order: torch before the first render)
 
 CHECKPOINT = "checkpoints/lift_bc_small_cnn_seed0"
 HORIZON = 200

@@ -19,10 +19,10 @@ import json
 import platform
 import time
 
-import torchrl_uap  # noqa: F401  (import order: torch before the first render)
 import numpy as np
 import torch
 
+import torchrl_uap  # noqa: F401  (import order: torch before the first render)
 from torchrl_uap.envs import RobosuiteEnv
 
 
@@ -120,7 +120,8 @@ def main() -> None:
         print(f"| {r['task']} | {r['ms_per_frame_fast']:.1f} | {r['ms_per_frame_faithful']:.1f} | "
               f"{r['render_speedup']:.1f}x | {r['mean_abs_pixel_diff']:.4f} | {r['steps_per_s_physics']:.0f} | "
               f"{r['steps_per_s_fast_2cam']:.1f} | {r['steps_per_s_faithful_2cam']:.1f} | "
-              f"{r['step_speedup_fast_vs_faithful']:.1f}x | {r['fast_vs_physics']:.2f} | {r['physics_bit_identical']} |")
+              f"{r['step_speedup_fast_vs_faithful']:.1f}x | {r['fast_vs_physics']:.2f} | "
+              f"{r['physics_bit_identical']} |")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=2)

@@ -24,8 +24,9 @@ import statistics
 import time
 from pathlib import Path
 
-import torchrl_uap  # noqa: F401  (import order)
 import torch
+
+import torchrl_uap  # noqa: F401  (import order)
 
 BATCH = {"bc": 64, "lstm_gmm": 16, "ibc": 64, "dp": 16, "vqbet": 16}  # configs/profile/cpu.yaml
 
@@ -33,8 +34,8 @@ BATCH = {"bc": 64, "lstm_gmm": 16, "ibc": 64, "dp": 16, "vqbet": 16}  # configs/
 def _policy(name: str, image_size: int):
     from hydra import compose, initialize_config_dir
 
-    from torchrl_uap.training import policy_config_from_cfg
     from torchrl_uap.policies import make_policy
+    from torchrl_uap.training import policy_config_from_cfg
 
     configs = Path(__file__).resolve().parents[1] / "configs"
     with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
@@ -43,8 +44,8 @@ def _policy(name: str, image_size: int):
 
 
 def measure(name: str, data: Path, steps: int, rounds: int, *, phase: int = 2) -> dict:
-    from torchrl_uap.training import optimizer_step, training_batches
     from torchrl_uap.policies import make_loss
+    from torchrl_uap.training import optimizer_step, training_batches
 
     torch.manual_seed(0)
     policy = _policy(name, 84)
@@ -69,7 +70,8 @@ def measure(name: str, data: Path, steps: int, rounds: int, *, phase: int = 2) -
         for batch in held:
             optimizer_step(loss_module, optimizer, policy, batch)
         bare.append(steps * per_batch / (time.perf_counter() - t0))
-    result = {"algorithm": name if phase == 2 or name != "vqbet" else "vqbet (VQ-VAE phase)", "batch": BATCH[name], "window": policy.window, "samples_per_step": per_batch,
+    result = {"algorithm": name if phase == 2 or name != "vqbet" else "vqbet (VQ-VAE phase)", "batch": BATCH[name],
+              "window": policy.window, "samples_per_step": per_batch,
               "loop_samples_per_s": statistics.median(loop), "bare_samples_per_s": statistics.median(bare)}
     result["ratio"] = result["loop_samples_per_s"] / result["bare_samples_per_s"]
     return result
@@ -102,7 +104,8 @@ def main() -> None:
         for name in args.algorithms:
             r = measure(name, data, args.steps, args.rounds)
             results.append(r)
-            print(f"{r['algorithm']}: loop {r['loop_samples_per_s']:.1f} samples/s, bare {r['bare_samples_per_s']:.1f} samples/s "
+            print(f"{r['algorithm']}: loop {r['loop_samples_per_s']:.1f} samples/s, "
+                  f"bare {r['bare_samples_per_s']:.1f} samples/s "
                   f"({r['samples_per_step']} samples per step), ratio {r['ratio']:.3f}")
     print(f"P6 {min(r['ratio'] for r in results if r.get('in_p6', True)):.3f}")
     if "vqbet" in args.algorithms:  # its first vqvae_steps train the action VQ-VAE alone: no image is encoded

@@ -12,10 +12,10 @@ from __future__ import annotations
 import argparse
 import time
 
-import torchrl_uap  # noqa: F401
 import torch
 from tensordict import TensorDict
 
+import torchrl_uap  # noqa: F401
 from torchrl_uap.attacks import DatasetAttackData, craft_uap
 from torchrl_uap.data.synthetic import random_frames
 from torchrl_uap.policies import make_loss, make_policy
@@ -67,7 +67,8 @@ def main() -> None:
     b = min(bare() for _ in range(args.repeats))
     a = min(attack() for _ in range(args.repeats))
     imgs = 2 * args.frames
-    print(f"{args.frames} frames x 2 cameras at {args.size}px, {args.encoder}, batch {args.batch}, {args.threads} threads")
+    print(f"{args.frames} frames x 2 cameras at {args.size}px, {args.encoder}, batch {args.batch}, "
+          f"{args.threads} threads")
     print("| pass | seconds | images/s |")
     print("|---|---|---|")
     print(f"| bare loss forward+backward (params) | {b:.2f} | {imgs / b:.0f} |")

@@ -17,4 +17,5 @@ hydra:
     dir: outputs/report/${now:%Y-%m-%d_%H-%M-%S}   # not under root: rendering from an archive leaves it as it was
   job:
     chdir: false
+    name: report           # the log file: outputs/report/<time>/report.log
   output_subdir: null

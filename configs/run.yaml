@@ -34,7 +34,7 @@ deadline: null             # ISO 8601 time (e.g. 2026-12-15T06:20:00+00:00): sta
                            #   finished runs (UAPs) of its algorithm say would end after it, and no cell after it
                            #   (when the machine will stop: work in flight then is lost)
 num_threads: 1             # torch threads per worker
-report: true               # render the report of this task after the run (torchrl_uap/study/report.py)
+report: true               # render the report of this task after the run (torchrl_uap/study/report/)
 report_dir: ${root}/${task}/report
 progress: false
 

@@ -10,6 +10,8 @@ seed: 0                    # training seed of the attacked policy (selects its c
 image_size: 84
 checkpoint: null           # default: runs/policies/<task>_<policy>_<encoder>_seed<seed>/best, else checkpoints/<same>
 policy_overrides: {}       # inference-time options of the checkpoint, e.g. +policy_overrides.ddim_eta=1.0 (DP)
+target: null               # a policy of your own instead of a checkpoint: a factory returning an AttackTarget, e.g.
+                           #   target={_target_:my_policies.make_target,weights:my.pt} (my_policies on PYTHONPATH)
 eval:
   episodes: 50             # test seeds (disjoint from validation and training)
   horizon: 200

@@ -121,11 +121,9 @@ def tiny_demos(tmp_path_factory):
 
 
 def compose(config_name: str, overrides: list[str]):
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_dir
+    from torchrl_uap.cli import compose as cli_compose
 
-    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
-        return hydra_compose(config_name=config_name, overrides=overrides)
+    return cli_compose(config_name, overrides)
 
 
 def tiny_policy_overrides(data, run_dir, epochs, policy="bc"):

@@ -10,8 +10,8 @@ from omegaconf import OmegaConf
 
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.rundirs import cached_results, claim_run_dir, is_complete, policy_overrides
-from torchrl_uap.study.queue import training_in_progress
 from torchrl_uap.runtime import cpu_math, resolve_device
+from torchrl_uap.study.queue import training_in_progress
 
 
 def test_a_resumed_run_refuses_other_settings_but_not_a_new_empty_option(tmp_path):

@@ -6,11 +6,12 @@ import pytest
 
 from tests.conftest import compose, tiny_policy_overrides
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.training import train_policy
 from torchrl_uap.policies import load_policy
+from torchrl_uap.training import train_policy
 
 
-def test_trains_checkpoints_and_resumes_after_a_kill(tiny_demos, tmp_path, capsys):
+def test_trains_checkpoints_and_resumes_after_a_kill(tiny_demos, tmp_path, caplog):
+    caplog.set_level("INFO", logger="torchrl_uap.training")
     run = tmp_path / "run"
     first = train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, run, epochs=1)))
     assert [h["epoch"] for h in first["history"]] == [1]
@@ -19,7 +20,7 @@ def test_trains_checkpoints_and_resumes_after_a_kill(tiny_demos, tmp_path, capsy
     assert (run / "logs" / "scalars" / "train_loss.csv").exists()  # torchrl CSV logger
     # "killed" after epoch 1: the rerun with more epochs continues from there, not from scratch
     second = train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, run, epochs=2)))
-    assert "resuming" in capsys.readouterr().out
+    assert "resuming" in caplog.text
     assert [h["epoch"] for h in second["history"]] == [1, 2]
     assert second["history"][0] == first["history"][0]
     policy = load_policy(run / "best")
@@ -65,8 +66,8 @@ def test_one_process_at_a_time_trains_a_run_directory(tiny_demos, tmp_path):
 
 def test_image_reliance_is_not_drowned_by_a_stochastic_loss():
     from tests.conftest import image_batch, tiny_policy
-    from torchrl_uap.training import image_reliance
     from torchrl_uap.policies import make_loss
+    from torchrl_uap.training import image_reliance
 
     policy = tiny_policy("dp")
     loss = make_loss(policy.train())

@@ -14,11 +14,10 @@ import json
 import time
 from pathlib import Path
 
-import hydra
 from omegaconf import DictConfig
 
 from torchrl_uap import _bootstrap  # noqa: F401
-from torchrl_uap.cli import one_line_errors
+from torchrl_uap.cli import entry_point
 from torchrl_uap.errors import ConfigError
 
 __all__ = ["collect_demos", "main"]
@@ -64,7 +63,8 @@ def collect_demos(
     out = Path(out)
     expert = make_expert(spec.name, seed=seed, **(expert_kwargs or {}))
     env = TransformedEnv(
-        RobosuiteEnv(spec.name, image_size=image_size, cameras=tuple(cameras), horizon=horizon, render_mode=render_mode),
+        RobosuiteEnv(spec.name, image_size=image_size, cameras=tuple(cameras), horizon=horizon,
+                     render_mode=render_mode),
         InitTracker(),
     )
     writer = RobomimicWriter(out, env.base_env.env_args(), resume=resume)
@@ -121,8 +121,7 @@ def collect_demos(
     return summary
 
 
-@hydra.main(config_path="../configs", config_name="collect_demos", version_base="1.3")
-@one_line_errors
+@entry_point("collect_demos")
 def main(cfg: DictConfig) -> None:
     from torchrl_uap.data import default_demo_path
 

@@ -8,6 +8,7 @@ holds a directory with a :class:`CellLock`.
 from __future__ import annotations
 
 import json
+import logging
 import os
 import shutil
 import socket
@@ -19,6 +20,8 @@ from torchrl_uap.provenance import file_digest
 
 __all__ = ["claim_run_dir", "changed_settings", "cached_results", "is_complete", "file_digest", "input_parts",
            "CellLock", "policy_overrides"]
+
+log = logging.getLogger(__name__)
 
 
 def claim_run_dir(cfg_file: Path, settings: dict, *, resuming: bool, ignore: tuple[str, ...], what: str) -> None:
@@ -92,7 +95,7 @@ def _load_complete(path: Path, identity: dict | None, inputs: Sequence[str | os.
             # written before cells carried identities: keep it only if it is newer than all its inputs
             newest = max((os.path.getmtime(p) for p in inputs), default=0.0)
             if (path / "COMPLETE").stat().st_mtime < newest:
-                print(f"{path}: older than its checkpoint/perturbation: recomputing")
+                log.info(f"{path}: older than its checkpoint/perturbation: recomputing")
                 return None
             stored_file.write_text(json.dumps(identity, indent=2))
         try:
@@ -100,12 +103,12 @@ def _load_complete(path: Path, identity: dict | None, inputs: Sequence[str | os.
         except (OSError, json.JSONDecodeError):
             stored = None
         if _portable(stored) != _portable(identity):
-            print(f"{path}: stored for other inputs (checkpoint, perturbation or seeds changed): recomputing")
+            log.info(f"{path}: stored for other inputs (checkpoint, perturbation or seeds changed): recomputing")
             return None
     try:
         return TensorDict.load_memmap(path)
     except Exception as err:  # a truncated or hand-edited cell: redo it rather than fail the study
-        print(f"{path}: unreadable ({type(err).__name__}: {err}): recomputing")
+        log.warning(f"{path}: unreadable ({type(err).__name__}: {err}): recomputing")
         return None
 
 

@@ -6,8 +6,9 @@ random ``T``-step windows (``SliceSampler``, or :class:`~torchrl_uap.data.window
 policies whose windows reach past the demo edges; ``batch_size`` windows per step) as there are frames; every
 ``eval.every`` epochs the policy is rolled out closed-loop on validation seeds and the best one is
 kept in ``<run_dir>/best``. ``steps=N`` gives the budget in gradient steps instead (``eval.every_steps``
-the validation interval): epochs of one pass each, the last one cut at ``N``. ``<run_dir>/last`` holds everything needed to resume (weights,
-optimizer, RNG, epoch, best score) and is rewritten after every epoch, so a killed run resumes
+the validation interval): epochs of one pass each, the last one cut at ``N``. ``<run_dir>/last`` holds
+everything needed to resume (weights, optimizer, RNG, epoch, best score) and is rewritten after every epoch, so a
+killed run resumes
 from its last finished epoch. Metrics go to a TorchRL CSV logger under ``<run_dir>/logs``.
 """
 
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import time
 from pathlib import Path
 
@@ -22,11 +24,14 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
+from torchrl_uap.provenance import machine_description
 from torchrl_uap.rundirs import CellLock, claim_run_dir
 from torchrl_uap.runtime import cpu_math, resolve_device
-from torchrl_uap.provenance import machine_description
 
-__all__ = ["train_policy", "training_batches", "optimizer_step", "policy_config_from_cfg", "image_reliance", "RunBusyError"]
+__all__ = ["train_policy", "training_batches", "optimizer_step", "policy_config_from_cfg", "image_reliance",
+           "RunBusyError"]
+
+log = logging.getLogger(__name__)
 
 
 class RunBusyError(ConfigError):
@@ -129,9 +134,9 @@ def optimizer_step(loss_module, optimizer, policy, batch):
 def train_policy(cfg: DictConfig) -> dict:
     """Train (or resume) the run of ``cfg`` in ``cfg.run_dir``; one process at a time per directory.
 
-    Every option is checked first (:func:`~torchrl_uap.experiments.options.check_train_policy_options`).
+    Every option is checked first (:func:`~torchrl_uap.options.check_train_policy_options`).
     """
-    from torchrl_uap.experiments.options import check_train_policy_options
+    from torchrl_uap.options import check_train_policy_options
 
     check_train_policy_options(cfg)
     run_dir = Path(cfg.run_dir)
@@ -180,7 +185,7 @@ def _train_policy(cfg: DictConfig) -> dict:
     if (run_dir / "last").exists():
         info = load_training_state(run_dir / "last", model=policy, optimizer=optimizer, sampler=dataset.sampler)
         start_epoch, best, history = info["epoch"], info["best_success"], info["history"]
-        print(f"resuming {run_dir} after epoch {start_epoch} (best validation success {best:.2f})")
+        log.info(f"resuming {run_dir} after epoch {start_epoch} (best validation success {best:.2f})")
 
     env = RobosuiteEnv(task.name, image_size=pcfg.image_size, cameras=pcfg.cameras, horizon=int(cfg.eval.horizon))
     val_seeds = validation_seeds(int(cfg.eval.episodes))
@@ -232,7 +237,7 @@ def _train_policy(cfg: DictConfig) -> dict:
             if key != "epoch":
                 logger.log_scalar(key, value, step=epoch + 1)
         history.append(record)
-        print(json.dumps(record))
+        log.info(json.dumps(record))
         save_policy(policy, run_dir / "final", meta={"epoch": epoch + 1, "task": task.name})
         save_training_state(run_dir / "last", model=policy, optimizer=optimizer, sampler=dataset.sampler,
                             info={"epoch": epoch + 1, "best_success": best, "history": history,

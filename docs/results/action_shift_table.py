@@ -14,14 +14,15 @@ import re
 import statistics
 import sys
 
-from torchrl_uap.study.report import _clean_on, load_cells
+from torchrl_uap.study.report.load import _clean_on, load_cells
 
 ALGOS = ["bc", "lstm_gmm", "ibc", "dp", "vqbet"]
 HORIZON = {"lift": 200, "can": 300, "square": 400}
 
 
 def who(name: str) -> tuple[str, int | None]:
-    """``("bc", 0)`` from ``…/lift_bc_small_cnn_seed0/best`` or ``bc_small_cnn_seed0_eps16``; noise: ``("random", None)``."""
+    """``("bc", 0)`` from ``…/lift_bc_small_cnn_seed0/best`` or ``bc_small_cnn_seed0_eps16``;
+    noise: ``("random", None)``."""
     m = re.search(r"(bc|lstm_gmm|ibc|dp|vqbet)_small_cnn_seed(\d)", name)
     return (m.group(1), int(m.group(2))) if m else ("random", None)
 
@@ -41,7 +42,8 @@ def main(task: str, jsonl: str, root: str = "runs/study/cpu") -> None:
     for att in ["own", *ALGOS, "random"]:
         print(f"| {att} | " + " | ".join(f"{statistics.fmean(groups[(att, t)]):.3f}" if (att, t) in groups else "–"
                                         for t in ALGOS) + " |")
-    print("\n| target | black-box pairs | mean shift | clean | under the UAPs | clean lost |\n|---|---|---|---|---|---|")
+    print("\n| target | black-box pairs | mean shift | clean | under the UAPs | clean lost |\n"
+          "|---|---|---|---|---|---|")
     for t in (t for t in ALGOS if t in pairs):
         rel, clean, success = (statistics.fmean(v) for v in zip(*pairs[t]))
         print(f"| {t} | {len(pairs[t])} | {rel:.3f} | {clean:.2f} | {success:.2f} | "

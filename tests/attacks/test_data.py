@@ -62,10 +62,9 @@ def test_dataset_attack_data_yields_windows_in_frame_budgeted_batches():
 
 def test_closed_loop_attack_data_steps_a_recurrent_policy_once_per_step_and_yields_windows(lift_env):
     from tests.conftest import tiny_policy
+    from torchrl_uap.attacks import ClosedLoopAttackData
     from torchrl_uap.policies import make_expert
     from torchrl_uap.transforms import UAPTransform
-
-    from torchrl_uap.attacks import ClosedLoopAttackData
 
     policy = tiny_policy("lstm_gmm")
     calls = []

@@ -16,7 +16,6 @@ import sys
 import textwrap
 from pathlib import Path
 
-
 from tests.conftest import SIZE, tiny_policy
 
 REPO = Path(__file__).resolve().parents[2]

@@ -96,7 +96,8 @@ def test_a_closed_env_leaves_robosuites_own_camera_observations_intact():
 
     from torchrl_uap.envs import gl
 
-    raw = robosuite.make("Lift", robots="Panda", controller_configs=load_composite_controller_config(controller="BASIC"),
+    raw = robosuite.make("Lift", robots="Panda",
+                         controller_configs=load_composite_controller_config(controller="BASIC"),
                          has_renderer=False, has_offscreen_renderer=True, use_camera_obs=True, camera_names="agentview",
                          camera_heights=32, camera_widths=32, hard_reset=False, seed=0)
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 
@@ -139,8 +140,8 @@ class _Killed(Exception):
 def test_a_killed_crafting_resumes_after_its_last_epoch_and_ends_where_a_whole_run_does(tiny_demos, tmp_path,
                                                                                          monkeypatch):
     import torchrl_uap.attacks.algorithm1 as algorithm1
-    from torchrl_uap.envs import RobosuiteEnv
     from torchrl_uap.attacks.pipeline import craft_selected_uap
+    from torchrl_uap.envs import RobosuiteEnv
     from torchrl_uap.policies import load_policy
 
     run = tmp_path / "policy"  # DP: a stochastic loss (global generator) and stochastic labels (the policy's)
@@ -187,7 +188,7 @@ def test_a_killed_crafting_resumes_after_its_last_epoch_and_ends_where_a_whole_r
     env.close()
 
 
-def test_a_state_that_is_not_this_attacks_is_ignored_with_a_note(tmp_path, capsys):
+def test_a_state_that_is_not_this_attacks_is_ignored_with_a_note(tmp_path, caplog):
     from tests.conftest import tiny_policy
     from torchrl_uap.attacks.pipeline import _random_state, _resume_crafting
 
@@ -203,7 +204,82 @@ def test_a_state_that_is_not_this_attacks_is_ignored_with_a_note(tmp_path, capsy
         tmp_path / "craft_state.safetensors", epoch=2, history=[], random_state=_random_state(tiny_policy()),
         craft_seconds=1.0, data="demos.hdf5", data_digest="fedcba9876543210")
     assert _resume_crafting(tmp_path, uap, tiny_policy(), epochs=3, data=data) == (0, [], 0.0)
-    out = capsys.readouterr().out
-    assert out.count("crafting from δ = 0") == 3 and "the digest fedcba9876543210, demos.hdf5 has 0123456789abcdef" in out
-    assert _resume_crafting(tmp_path, uap, tiny_policy(), epochs=3, data={**data, "data_digest": "fedcba9876543210"})[0] == 2
+    out = caplog.text  # warnings of torchrl_uap.attacks.pipeline's logger
+    assert out.count("crafting from δ = 0") == 3
+    assert "the digest fedcba9876543210, demos.hdf5 has 0123456789abcdef" in out
+    moved = {**data, "data_digest": "fedcba9876543210"}
+    assert _resume_crafting(tmp_path, uap, tiny_policy(), epochs=3, data=moved)[0] == 2
     assert uap.linf() == 0
+
+
+USER_MODULE = '''
+"""A policy defined outside torchrl_uap: a plain TorchRL actor and TorchRL's own BCLoss."""
+import torch
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torchrl.objectives import BCLoss
+
+from torchrl_uap.attacks import AttackTarget
+
+CAMERAS = [("pixels", "agentview"), ("pixels", "robot0_eye_in_hand")]
+
+
+def make_target(size: int = 32, action_dim: int = 7, loss: str = "bc"):
+    torch.manual_seed(0)
+    side = (size - 8) // 4 + 1
+    net = torch.nn.Sequential(torch.nn.Conv2d(6, 4, 8, 4), torch.nn.Flatten(-3),
+                              torch.nn.Linear(4 * side * side, action_dim))
+    both = TensorDictModule(lambda a, b: torch.cat([a, b], -3), in_keys=CAMERAS, out_keys=["both"])
+    actor = TensorDictSequential(both, TensorDictModule(net, in_keys=["both"], out_keys=["action"]))
+    if loss == "bc":
+        return AttackTarget(actor, BCLoss(actor, loss_function="l2"), name="my_policy")
+    return AttackTarget(actor, lambda td: td.select(), name="my_policy")  # a "loss" with no loss_* entry
+
+
+def not_a_target():
+    return torch.nn.Linear(2, 2)
+'''
+
+
+def test_train_uap_attacks_a_policy_defined_outside_the_package_from_the_command_line(tiny_demos, tmp_path):
+    import os
+
+    (tmp_path / "my_policies.py").write_text(USER_MODULE)
+    env = {**os.environ, "PYTHONPATH": str(tmp_path)}
+    out = tmp_path / "uap"
+    cmd = [sys.executable, "train_uap.py", "target={_target_:my_policies.make_target,size:32}", f"image_size={SIZE}",
+           f"attack.dataset={tiny_demos}", "attack.epochs=1", "attack.select_episodes=1", "eval.episodes=1",
+           "eval.horizon=4", f"out_dir={out}", "progress=false"]
+    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "| uap | 16/255 | 1 |" in proc.stdout
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["policy"] == "my_policy" and summary["checkpoint"] is None and len(summary["policy_digest"]) == 16
+    assert [r["attack"] for r in summary["rows"]] == ["clean", "random", "uap"]
+    # a factory that returns something else, and one that is not importable: one line each, before any work
+    for target, says in (("{_target_:my_policies.not_a_target}", "returned a Linear, not an AttackTarget"),
+                         ("{_target_:nowhere.make}", "is its module on PYTHONPATH?")):
+        bad = subprocess.run([*cmd[:2], f"target={target}", *cmd[3:]], cwd=REPO, env=env, capture_output=True,
+                             text=True, timeout=300)
+        assert bad.returncode == 2 and says in bad.stderr and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
+
+
+def test_a_policy_that_cannot_be_attacked_is_refused_in_one_line_before_any_work(tmp_path, monkeypatch):
+    import importlib
+
+    from torchrl_uap.attacks import AttackTarget, attack_policy
+    from torchrl_uap.errors import ConfigError
+
+    (tmp_path / "my_policies.py").write_text(USER_MODULE)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    mine = importlib.import_module("my_policies")
+    good = mine.make_target()
+    missing = AttackTarget(good.policy, good.loss, image_keys=[("pixels", "frontview")])
+    opts = [f"image_size={SIZE}", "eval.horizon=4", "eval.episodes=1", "attack.epochs=1"]
+    for target, says in ((mine.make_target(action_dim=3), "the policy's action has shape (3,); the env takes 7"),
+                         (mine.make_target(loss="none"), "not a TensorDict with 'loss_*' entries"),
+                         (missing, "which the env does not give")):
+        with pytest.raises(ConfigError, match=re.escape(says)):
+            attack_policy(target, "lift", tmp_path / "out", opts)
+        assert not (tmp_path / "out" / "uap.safetensors").exists()
+    with pytest.raises(ConfigError, match="no 'pixels', <camera>|reads no"):
+        AttackTarget(torch.nn.Linear(2, 2))

@@ -29,7 +29,8 @@ def test_nll_matches_a_hand_computed_mixture_likelihood():
     dist = policy.distribution(windows)
     comp, mix = dist.component_distribution, dist.mixture_distribution
     a = windows["action"].unsqueeze(-2)
-    log_n = (-0.5 * ((a - comp.mean) / comp.stddev) ** 2 - comp.stddev.log() - 0.5 * torch.log(torch.tensor(2 * torch.pi))).sum(-1)
+    z = (a - comp.mean) / comp.stddev
+    log_n = (-0.5 * z**2 - comp.stddev.log() - 0.5 * torch.log(torch.tensor(2 * torch.pi))).sum(-1)
     manual = -torch.logsumexp(log_n + mix.logits.log_softmax(-1), -1).mean()
     assert torch.allclose(out["loss_nll"], manual, atol=1e-4)
     assert not out["mode_error"].requires_grad and out["loss_nll"].requires_grad

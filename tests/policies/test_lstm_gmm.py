@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import torch
+
 from tests.conftest import closed_loop, image_batch, tiny_policy
 from torchrl_uap.collectors import evaluate_policy
 from torchrl_uap.policies import load_policy, save_policy

@@ -11,6 +11,13 @@ import torch
 from tests.conftest import compose
 
 
+def _said(caplog) -> str:
+    """The log records since the last call (what the archive said about what it left out or kept), then cleared."""
+    text = caplog.text
+    caplog.clear()
+    return text
+
+
 def _fake_study(tmp_path, monkeypatch):
     """A one-policy white-box study stored the way the runner stores it, without simulating anything:
     a checkpoint file, its UAP and three cells (clean, random, UAP) of 3 episodes each."""
@@ -27,9 +34,10 @@ def _fake_study(tmp_path, monkeypatch):
     (tmp_path / "demos.hdf5").write_bytes(b"the demonstrations")
     (run / "best" / "config.json").write_text(json.dumps({"algorithm": "bc", "meta": {"data": "demos.hdf5",
                                                                                  "epoch": 55}}))
-    (run / "summary.json").write_text(json.dumps({"epochs": 60, "best_val_success": 1.0, "machine": "CPU A", "history": [
+    summary = {"epochs": 60, "best_val_success": 1.0, "machine": "CPU A", "history": [
         {"epoch": 1, "seconds": 1800.0, "val_success": 0.5},
-        {"epoch": 2, "seconds": 900.0, "val_success": 1.0, "val_seconds": 360.0}]}))
+        {"epoch": 2, "seconds": 900.0, "val_success": 1.0, "val_seconds": 360.0}]}
+    (run / "summary.json").write_text(json.dumps(summary))
     cfg = compose("run", ["experiment=whitebox", "root=study", "algorithms=[bc]", "train_seeds=[0]",
                           "experiment.episodes=3", "profile.horizon=4"])
     cells = plan(cfg)
@@ -100,9 +108,9 @@ def test_an_archive_renders_the_same_tables_and_restores_the_cells_losslessly(tm
     assert "supported — Vanilla BC 0.67→0.33 (LSTM-GMM, DP, VQ-BeT not measured yet)" in readme.read_text()
     assert "Computed on: CPU A (2 cells); CPU B (1 cell)." in readme.read_text()
     assert "- trained on: CPU A (1 checkpoint)" in _tables(readme)
-    assert "## Checkpoints — lift" in _tables(readme) and ("| Vanilla BC | 0 | 60 | 55 | 1.00 | 0.75 h "  # its demos too
-                                                            f"| ≥ 0.10 h (1 of 2 timed) | {file_digest('demos.hdf5')[:8]} |"
-                                                            ) in _tables(readme)
+    assert "## Checkpoints — lift" in _tables(readme)
+    assert ("| Vanilla BC | 0 | 60 | 55 | 1.00 | 0.75 h "  # its demos too
+            f"| ≥ 0.10 h (1 of 2 timed) | {file_digest('demos.hdf5')[:8]} |") in _tables(readme)
     # the study's directory is lost: restore brings back every cell, byte-equal, and the runner counts them done
     originals = {c.name: TensorDict.load_memmap(study.path(c)).to_dict() for c in cells}
     shutil.rmtree(tmp_path / "study")
@@ -123,16 +131,17 @@ def test_an_archive_renders_the_same_tables_and_restores_the_cells_losslessly(tm
                                                                                          "uaps": 0, "stale": 0}
 
 
-def test_restore_leaves_out_what_another_checkpoint_computed(tmp_path, monkeypatch, capsys):
+def test_restore_leaves_out_what_another_checkpoint_computed(tmp_path, monkeypatch, caplog):
     from torchrl_uap.study.archive import export_archive, restore_archive
 
+    caplog.set_level("INFO", logger="torchrl_uap")
     cfg, study, cells = _fake_study(tmp_path, monkeypatch)
     export_archive("study", "lift", "archive")
     shutil.rmtree(tmp_path / "study")
     # retrained: other weights under the same name — none of its cells or UAPs is evidence about it
     (tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0" / "best" / "model.safetensors").write_bytes(b"new")
-    assert restore_archive("archive", "lift", "study") == {"policies": 0, "training": 0, "crafts": 0, "cells": 0, "uaps": 0,
-                                                            "stale": 4}
+    assert restore_archive("archive", "lift", "study") == {"policies": 0, "training": 0, "crafts": 0, "cells": 0,
+                                                            "uaps": 0, "stale": 4}
     assert not any(study.done(c) for c in cells)
     assert (tmp_path / "study" / "lift" / "manifests" / "whitebox.json").exists()  # the plan itself comes back
     # the new study's first export keeps the old results it does not hold (nothing is deleted), and says so
@@ -141,7 +150,7 @@ def test_restore_leaves_out_what_another_checkpoint_computed(tmp_path, monkeypat
     assert (tmp_path / "archive" / "lift" / "cells.jsonl").read_text() == before
     assert (tmp_path / "archive" / "lift" / "uaps" / "bc_small_cnn_seed0_eps16" / "uap.safetensors").exists()
     assert ("kept 3 cells and 1 manifests / UAPs / training records that only the previous archive holds"
-            in capsys.readouterr().out)
+            in caplog.text)
 
 
 def test_the_report_leaves_out_cells_of_a_retrained_checkpoint_from_a_study_root_and_from_its_archive(
@@ -168,10 +177,10 @@ def test_the_report_leaves_out_cells_of_a_retrained_checkpoint_from_a_study_root
 def test_a_new_machine_gets_the_checkpoints_back_and_with_them_every_cell(tmp_path, monkeypatch):
     from omegaconf import OmegaConf
 
+    from torchrl_uap.errors import ConfigError
     from torchrl_uap.study.archive import export_archive, restore_archive
     from torchrl_uap.study.runner import _Study
     from torchrl_uap.study.training import TrainJob
-    from torchrl_uap.errors import ConfigError
 
     cfg, study, cells = _fake_study(tmp_path, monkeypatch)
     run = tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0"
@@ -229,11 +238,11 @@ def _unfinished_run(run, *, epoch, best_epoch=None):
         (run / "best" / "config.json").write_text(json.dumps({"meta": {"epoch": best_epoch, "data": "demos.hdf5"}}))
 
 
-def test_an_unfinished_run_is_carried_to_the_next_machine_until_it_finishes(tmp_path, monkeypatch, capsys):
-    from torchrl_uap.study.archive import export_archive, restore_archive
-    from torchrl_uap.rundirs import file_digest
-    from torchrl_uap.study.queue import training_in_progress
+def test_an_unfinished_run_is_carried_to_the_next_machine_until_it_finishes(tmp_path, monkeypatch, caplog):
     from torchrl_uap.errors import ConfigError
+    from torchrl_uap.rundirs import file_digest
+    from torchrl_uap.study.archive import export_archive, restore_archive
+    from torchrl_uap.study.queue import training_in_progress
 
     cfg, study, cells = _fake_study(tmp_path, monkeypatch)
     run = tmp_path / "runs" / "policies" / "lift_dp_small_cnn_seed0"
@@ -258,11 +267,11 @@ def test_an_unfinished_run_is_carried_to_the_next_machine_until_it_finishes(tmp_
     _unfinished_run(run, epoch=25)
     export_archive("study", "lift", "archive")
     assert json.loads((record / "last" / "state.json").read_text())["info"]["epoch"] == 40
-    assert "at epoch 25, behind the archived record of epoch 40, which is kept" in capsys.readouterr().out
+    assert "at epoch 25, behind the archived record of epoch 40, which is kept" in _said(caplog)
     # too large to carry: said, with the fix; the archived record stays
     _unfinished_run(run, epoch=50)
     export_archive("study", "lift", "archive", carry_mb=1e-4)
-    assert "training state 0.0 MB > carry_mb=0.0001: not carried" in capsys.readouterr().out
+    assert "training state 0.0 MB > carry_mb=0.0001: not carried" in _said(caplog)
     assert json.loads((record / "last" / "state.json").read_text())["info"]["epoch"] == 40
     # damaged carried state is refused on restore, naming the fix
     shutil.rmtree(tmp_path / "runs" / "policies" / run.name)
@@ -278,9 +287,9 @@ def test_an_unfinished_run_is_carried_to_the_next_machine_until_it_finishes(tmp_
     assert not record.exists()
 
 
-def test_a_carried_run_resumes_only_on_the_demonstrations_it_was_trained_on(tmp_path, monkeypatch, capsys):
-    from torchrl_uap.study.archive import export_archive, restore_archive
+def test_a_carried_run_resumes_only_on_the_demonstrations_it_was_trained_on(tmp_path, monkeypatch, caplog):
     from torchrl_uap.rundirs import file_digest
+    from torchrl_uap.study.archive import export_archive, restore_archive
 
     _fake_study(tmp_path, monkeypatch)
     run = tmp_path / "runs" / "policies" / "lift_dp_small_cnn_seed0"
@@ -292,18 +301,17 @@ def test_a_carried_run_resumes_only_on_the_demonstrations_it_was_trained_on(tmp_
     # a new machine whose demonstrations are not collected yet: nothing restored, the fix named
     demos.rename(tmp_path / "demos.kept")
     assert restore_archive("archive", "lift", "study")["training"] == 0
-    assert "demos.hdf5, is not here: collect it first" in capsys.readouterr().out
+    assert "demos.hdf5, is not here: collect it first" in _said(caplog)
     assert not run.exists() and record.exists()
     # collected, with other bytes (another kind of CPU): resuming would train on two datasets, so it is not resumed
     demos.write_bytes(b"other demonstrations")
     assert restore_archive("archive", "lift", "study")["training"] == 0
-    assert f"has the digest {file_digest(demos)} here, not" in capsys.readouterr().out
+    assert f"has the digest {file_digest(demos)} here, not" in _said(caplog)
     assert not run.exists()
     # the run trained afresh here replaces the archived record although it is behind it, and records these demos
     _unfinished_run(run, epoch=3)
     export_archive("study", "lift", "archive")
-    assert "was trained on other demonstrations than demos.hdf5: replaced by this run (epoch 3)" in (
-        capsys.readouterr().out)
+    assert "was trained on other demonstrations than demos.hdf5: replaced by this run (epoch 3)" in _said(caplog)
     assert json.loads((record / "last" / "state.json").read_text())["info"]["epoch"] == 3
     assert (record / "digest").read_text().splitlines()[-1] == f"{file_digest(demos)}  demos.hdf5"
     # the same demonstrations: restored and resumed
@@ -326,7 +334,7 @@ def _crafting(out, *, epoch, data="demos.hdf5"):
 
 
 def test_a_uap_being_crafted_is_carried_and_resumes_only_on_its_weights_and_attack_data(tmp_path, monkeypatch,
-                                                                                       capsys):
+                                                                                       caplog):
     from torchrl_uap.study.archive import export_archive, restore_archive
     from torchrl_uap.transforms import UAPTransform
 
@@ -337,31 +345,32 @@ def test_a_uap_being_crafted_is_carried_and_resumes_only_on_its_weights_and_atta
     export_archive("study", "lift", "archive")
     record = tmp_path / "archive" / "lift" / "uaps" / out.name
     assert sorted(str(p.relative_to(record)) for p in record.rglob("*") if p.is_file()) == [
-        "config.json", "craft_state.safetensors", "snapshots/uap_epoch2.safetensors", "snapshots/uap_epoch4.safetensors"]
+        "config.json", "craft_state.safetensors", "snapshots/uap_epoch2.safetensors",
+        "snapshots/uap_epoch4.safetensors"]
     # a new machine with the same checkpoint and demonstrations: the craft comes back whole, to be resumed
     shutil.rmtree(tmp_path / "study")
     assert restore_archive("archive", "lift", "study")["crafts"] == 1
     assert {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()} == files
     assert restore_archive("archive", "lift", "study")["crafts"] == 0  # a craft on disk is never replaced
-    assert "being crafted here already" in capsys.readouterr().out
+    assert "being crafted here already" in _said(caplog)
     # a craft here behind the archived one on the same inputs keeps the archived record
     shutil.rmtree(out)
     out.mkdir()
     shutil.copy2(record / "config.json", out / "config.json")
     _crafting(out, epoch=1)
     export_archive("study", "lift", "archive")
-    assert "at attack epoch 1, behind the archived record of epoch 5, which is kept" in capsys.readouterr().out
+    assert "at attack epoch 1, behind the archived record of epoch 5, which is kept" in _said(caplog)
     assert UAPTransform.load(record / "craft_state.safetensors").metadata["epoch"] == 5
     # other demonstrations here, or other weights: not resumed (δ would be crafted on two datasets, or on two policies)
     shutil.rmtree(tmp_path / "study")
     (tmp_path / "demos.hdf5").write_bytes(b"other demonstrations")
     assert restore_archive("archive", "lift", "study")["crafts"] == 0
-    assert "its attack data demos.hdf5 has the digest" in capsys.readouterr().out
+    assert "its attack data demos.hdf5 has the digest" in _said(caplog)
     (tmp_path / "demos.hdf5").write_bytes(b"the demonstrations")
     weights = tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0" / "best" / "model.safetensors"
     weights.write_bytes(b"retrained")
     assert restore_archive("archive", "lift", "study")["crafts"] == 0
-    assert "is not the checkpoint it attacks" in capsys.readouterr().out
+    assert "is not the checkpoint it attacks" in _said(caplog)
     assert not out.exists()
     # crafted to the end: the perturbation is archived, the carried craft dropped
     weights.write_bytes(b"weights of seed 0")
@@ -406,5 +415,6 @@ def test_the_archive_command_exports_and_restores(tmp_path, monkeypatch):
     archive()
     assert len((tmp_path / "saved" / "lift" / "cells.jsonl").read_text().splitlines()) == 3
     shutil.rmtree(tmp_path / "study" / "lift" / "cells")
-    assert '"policies": 0, "training": 0, "crafts": 0, "cells": 3, "uaps": 0, "stale": 0' in archive("action=restore")  # the UAP was still there
+    restored = archive("action=restore")  # the UAP was still there
+    assert '"policies": 0, "training": 0, "crafts": 0, "cells": 3, "uaps": 0, "stale": 0' in restored
     assert all(study.done(c) for c in cells)

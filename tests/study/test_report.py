@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from torchrl_uap.study.report import _claims, _Stat
+from torchrl_uap.study.report.claims import _claims
+from torchrl_uap.study.report.stats import _Stat
 
 
 def _wb(**entries):
@@ -74,7 +75,7 @@ def _sweep_text(tmp_path, seeds, attacked=None):
     """The sweep section for ``seeds``; the ε = 8 cells exist for ``attacked`` (default: all of them)."""
     import json
 
-    from torchrl_uap.study.report import _sweep
+    from torchrl_uap.study.report.tables import _sweep
 
     manifest = {"experiment": {"name": "eps_sweep", "eps255": [0, 8], "episodes": 20, "train_seeds": seeds},
                 "profile": {"horizon": 200, "image_size": 84, "encoder": "small_cnn"}, "train_seeds": [0, 1, 2],
@@ -92,7 +93,7 @@ def _sweep_text(tmp_path, seeds, attacked=None):
 
 
 def test_a_one_seed_sweep_states_no_std_and_binomial_error_bars(tmp_path):
-    from torchrl_uap.study.report import _error_bar
+    from torchrl_uap.study.report.figures import _error_bar
 
     text = _sweep_text(tmp_path, [0])
     assert "| Vanilla BC | 1.00 | 0.50 |" in text  # no "(0.00)": one seed has no spread
@@ -116,7 +117,7 @@ def test_a_sweep_point_with_seeds_missing_says_how_many_and_states_no_std_for_on
 
 
 def test_a_table_with_no_cell_run_has_no_figure_and_says_so(tmp_path):
-    from torchrl_uap.study.report import _sweep
+    from torchrl_uap.study.report.tables import _sweep
 
     assert "![success vs eps](eps_sweep_lift.png)" in _sweep_text(tmp_path, [0])  # drawn: a cell has run
     lines, _ = _sweep(tmp_path, ["lift"], {"lift": {}}, tmp_path)  # e.g. a task whose checkpoints are training
@@ -126,7 +127,7 @@ def test_a_table_with_no_cell_run_has_no_figure_and_says_so(tmp_path):
 
 def test_transfer_is_judged_against_clean_success_on_the_same_test_seeds():
     from torchrl_uap.collectors import test_seeds
-    from torchrl_uap.study.report import _clean_on
+    from torchrl_uap.study.report.load import _clean_on
 
     seeds = test_seeds(50)
     cells = {("clean", None, "bc", 0, 0.0, 50, 200): {"by_seed": {s: i >= 4 for i, s in enumerate(seeds)}}}
@@ -192,7 +193,8 @@ def test_a_task_with_a_second_seed_under_way_is_judged_again_on_its_first_seed(t
     import re
 
     from torchrl_uap.collectors import test_seeds
-    from torchrl_uap.study.report import _first_seed_claims, _transfer, _whitebox
+    from torchrl_uap.study.report.claims import _first_seed_claims
+    from torchrl_uap.study.report.tables import _transfer, _whitebox
 
     n, h, e = 10, 200, 16.0
     profile = {"horizon": h, "image_size": 32, "encoder": "small_cnn"}
@@ -229,7 +231,8 @@ def test_a_task_with_a_second_seed_under_way_is_judged_again_on_its_first_seed(t
             "share of the target's clean success lost, over the black-box pairs measured on both): supported — "
             "lift 38%, can 80% over 2 pairs") in text
     # beside the paper's numbers, the incomplete can is judged on its first seed alone, and says so
-    from torchrl_uap.study.report import _against_paper, _first_seed_entries
+    from torchrl_uap.study.report.claims import _against_paper
+    from torchrl_uap.study.report.tables import _first_seed_entries
 
     incomplete, first = _first_seed_entries(root, tasks, cells, wb, tr)
     assert incomplete == ["can"] and sorted(first) == ["can", "lift"] and first["can"][0] == 0
@@ -258,7 +261,7 @@ def test_a_policy_below_min_clean_success_is_left_out_of_the_counts_and_named(tm
     import json
 
     from torchrl_uap.collectors import test_seeds
-    from torchrl_uap.study.report import _transfer, _whitebox
+    from torchrl_uap.study.report.tables import _transfer, _whitebox
 
     def cell(success, episodes):
         return {"success": success, "failed": 0,
@@ -300,7 +303,7 @@ def test_a_policy_below_min_clean_success_is_left_out_of_the_counts_and_named(tm
 def test_the_claims_state_the_sampling_noise_of_each_tables_cells(tmp_path):
     import json
 
-    from torchrl_uap.study.report import _episodes
+    from torchrl_uap.study.report.load import _episodes
 
     for name, episodes in (("whitebox", 50), ("transfer", 10)):
         for task, extra in (("lift", 0), ("can", 5)):  # tasks that differ: the smaller count bounds the noise
@@ -317,7 +320,7 @@ def test_the_claims_state_the_sampling_noise_of_each_tables_cells(tmp_path):
 
 def test_table_one_is_set_beside_the_papers_own_numbers():
     from torchrl_uap.study.paper import PAPER_TABLE_I
-    from torchrl_uap.study.report import _beside_paper
+    from torchrl_uap.study.report.tables import _beside_paper
 
     wb = _wb(bc_clean=(0.98, True), bc_uap=(0.0, True), ibc_clean=(0.5, False), ibc_uap=(0.2, False))
     wb[("lift", "dp", "clean")], wb[("lift", "dp", "uap")] = _Stat([0.12], 1), _Stat([], 0)  # below the floor
@@ -331,7 +334,7 @@ def test_table_one_is_set_beside_the_papers_own_numbers():
 
 
 def test_table_two_is_set_beside_the_papers_own_numbers():
-    from torchrl_uap.study.report import _transfer_beside_paper
+    from torchrl_uap.study.report.tables import _transfer_beside_paper
 
     tr = _tr({("random", "bc"): 0.9, ("bc", "bc"): 0.1, ("dp", "bc"): 0.5, ("bc", "dp"): 0.6})
     tr[("lift", "clean", "bc")] = _Stat([1.0] * 3, 3)  # the reference row is not an attacker
@@ -346,7 +349,7 @@ def test_table_two_is_set_beside_the_papers_own_numbers():
 def test_each_claim_is_judged_by_the_same_rule_on_the_papers_numbers_and_differing_verdicts_are_named():
     import re
 
-    from torchrl_uap.study.report import _against_paper
+    from torchrl_uap.study.report.claims import _against_paper
 
     wb = _wb(bc_clean=(1.0, True), bc_random=(0.95, True), bc_uap=(0.0, True),
              dp_clean=(0.9, True), dp_random=(0.9, True), dp_uap=(0.3, True))
@@ -375,10 +378,11 @@ def test_each_claim_is_judged_by_the_same_rule_on_the_papers_numbers_and_differi
 
 
 def test_stability_is_the_share_of_episode_redraws_that_keep_a_verdict():
-    from torchrl_uap.study.report import _judge, _stability
+    from torchrl_uap.study.report.verdicts import _judge, _stability
 
     def judged(uap):  # Vanilla BC alone, 50 episodes per seed: (a) asks UAP ≤ half of clean
-        wb = {("lift", "bc", k): _Stat([v] * 3, 3, [50] * 3) for k, v in (("clean", 0.8), ("random", 0.8), ("uap", uap))}
+        wb = {("lift", "bc", k): _Stat([v] * 3, 3, [50] * 3)
+              for k, v in (("clean", 0.8), ("random", 0.8), ("uap", uap))}
         return _stability(["lift"], wb, {}, _judge(["lift"], wb, {})[1])
 
     assert judged(0.0)[("lift", "a")] == 1.0  # far inside the rule: no redraw turns it

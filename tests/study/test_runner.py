@@ -10,9 +10,9 @@ import sys
 
 import pytest
 
+import torchrl_uap.study.training as train_jobs
 from tests.conftest import REPO, SIZE, compose, tiny_policy_overrides
 from torchrl_uap.errors import ConfigError
-import torchrl_uap.study.training as train_jobs
 from torchrl_uap.rundirs import CellLock
 from torchrl_uap.study.runner import plan, run_study
 from torchrl_uap.transforms import UAPTransform
@@ -87,7 +87,7 @@ def test_a_dead_workers_claim_is_taken_over(tmp_path):
 
 
 @pytest.mark.slow
-def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_demos, tmp_path, monkeypatch, capsys):
+def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_demos, tmp_path, monkeypatch, caplog):
     from omegaconf import OmegaConf
 
     from torchrl_uap.study.report import write_report
@@ -169,26 +169,30 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
                                           "experiment.train_seeds=[0]"))
     soon = datetime.fromtimestamp(time.time() + sum(spent) / len(spent) / 2, timezone.utc).isoformat()
     deferred = run_study(OmegaConf.merge(four, {"deadline": soon}))["deferred"]
-    assert list(deferred) == ["bc_seed0__bc_seed0__eps4_n2_h4"] and not (cells / "bc_seed0__bc_seed0__eps4_n2_h4").exists()
+    assert list(deferred) == ["bc_seed0__bc_seed0__eps4_n2_h4"]
+    assert not (cells / "bc_seed0__bc_seed0__eps4_n2_h4").exists()
     assert not (root / "lift" / "uaps" / "bc_small_cnn_seed0_eps4").exists()
     (cells / "clean__bc_seed0__eps0_n2_h4" / "COMPLETE").unlink()  # to be redone, but the deadline has passed
     past = datetime.fromtimestamp(time.time() - 1, timezone.utc).isoformat()
     assert run_study(OmegaConf.merge(four, {"deadline": past}))["deferred"] == {
-        name: f"the deadline {past} has passed" for name in ("clean__bc_seed0__eps0_n2_h4", "bc_seed0__bc_seed0__eps4_n2_h4")}
+        name: f"the deadline {past} has passed"
+        for name in ("clean__bc_seed0__eps0_n2_h4", "bc_seed0__bc_seed0__eps4_n2_h4")}
     run_study(sweep)  # no deadline: the clean cell again, as it was
     stamps["clean__bc_seed0__eps0_n2_h4"] = after["clean__bc_seed0__eps0_n2_h4"] = (
         cells / "clean__bc_seed0__eps0_n2_h4" / "COMPLETE").stat().st_mtime_ns
     # the report renders from the stored cells alone; a task asked for and never run is named as such
     readme = write_report(root, ["lift", "square"], tmp_path / "report")
     text = readme.read_text()
-    assert "\nNot run: square — nothing is stored for it under" in text and "(square) (e) IBC looks robust: not measured" in text
+    assert "\nNot run: square — nothing is stored for it under" in text
+    assert "(square) (e) IBC looks robust: not measured" in text
     assert "## Table I" in text and "| Vanilla BC |" in text and "## Table II" in text
     # the dry run above planned seed 2 as well: the manifest keeps it, its cells count as not run
     assert "2 test episodes per cell, horizon 4" in text and "6/9 cells run" in text and "[2/3]" in text
     assert "; 3 UAPs, 0.0 h crafting and selecting them)" in text and "## ε sweep — lift (Fig. 2)" in text
     assert "(a) white-box UAPs collapse BC, LSTM-GMM, DP, VQ-BeT (UAP ≤ half of clean): not measured" in text
     assert "(c) grey-box" in text and "| *clean, same 2 seeds* | *" in text  # paired with the white-box clean cells
-    assert "(lift) incomplete entries, left out of the verdicts below: Table I Vanilla BC" in text  # seed 2 planned, not run
+    # seed 2 planned, not run
+    assert "(lift) incomplete entries, left out of the verdicts below: Table I Vanilla BC" in text
     # ... so its claims are judged again on seed 0 alone, which every entry has (no grey-box pair within one seed)
     assert "- (lift, seed 0 alone) (a) white-box UAPs collapse" in text and "(square, seed 0 alone)" not in text
     assert "- (lift, seed 0 alone) (c) grey-box is the strongest transfer (diagonal ≤ every black-box entry of its " \
@@ -220,9 +224,10 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(tiny_dem
     real_done, checks = late.done, []
     monkeypatch.setattr(late, "done", lambda c: bool(checks.append(c)) or (len(checks) > 1 and real_done(c)))
     monkeypatch.setattr(late, "policy", lambda *a: pytest.fail("loaded the policy of a finished cell"))
-    capsys.readouterr()
+    caplog.clear()
+    caplog.set_level("INFO", logger="torchrl_uap")
     assert [late.run(c) for c in plan(wb)[:1]] == ["done"] and len(checks) == 2
-    assert '{"cell": ' not in capsys.readouterr().out
+    assert '{"cell": ' not in caplog.text
     late.close()
     # other attack settings: the stored UAPs are refused (named), not silently reused; clean/random cells stay done
     other = run_study(compose("run", study_overrides(root, tiny_demos, "experiment=whitebox", "attack.epochs=2")))
@@ -295,7 +300,8 @@ def test_a_study_runs_through_submitits_local_launcher_two_jobs_at_once(tiny_dem
     train = compose("run", [o for o in study_overrides(root, tiny_demos, "experiment=train")
                             if not o.startswith("experiment.")])
     OmegaConf.update(train, "profile.train.bc", [o for o in tiny_policy_overrides(tiny_demos, "-", epochs=1)
-                                                 if not o.startswith(("policy=", "run_dir=", "image_size=", "progress="))])
+                                                 if not o.startswith(("policy=", "run_dir=", "image_size=",
+                                                                      "progress="))])
     assert run_study(train)["trained"] == ["lift_bc_seed0", "lift_bc_seed1"]
     sweep = tmp_path / "multirun"
     cmd = [sys.executable, "-m", "torchrl_uap.study.run", "-m", "hydra/launcher=submitit_local",
@@ -320,7 +326,7 @@ class _MachineLost(Exception):
 
 
 def test_a_uap_whose_crafting_dies_with_its_machine_resumes_on_the_next_from_the_archive(tiny_demos, tmp_path,
-                                                                                       monkeypatch, capsys):
+                                                                                       monkeypatch, caplog):
     import shutil
 
     from omegaconf import OmegaConf
@@ -333,7 +339,8 @@ def test_a_uap_whose_crafting_dies_with_its_machine_resumes_on_the_next_from_the
     train = compose("run", [o for o in study_overrides(root, tiny_demos, "experiment=train", "train_seeds=[0]")
                             if not o.startswith("experiment.")])
     OmegaConf.update(train, "profile.train.bc", [o for o in tiny_policy_overrides(tiny_demos, "-", epochs=1)
-                                                 if not o.startswith(("policy=", "run_dir=", "image_size=", "progress="))])
+                                                 if not o.startswith(("policy=", "run_dir=", "image_size=",
+                                                                      "progress="))])
     run_study(train)
     wb = compose("run", study_overrides(root, tiny_demos, "experiment=whitebox", "train_seeds=[0]", "attack.epochs=3",
                                         "report=false"))
@@ -355,10 +362,11 @@ def test_a_uap_whose_crafting_dies_with_its_machine_resumes_on_the_next_from_the
     shutil.rmtree(tmp_path / "runs")
     assert restore_archive(tmp_path / "archive", "lift", root)["crafts"] == 1
     monkeypatch.setattr(attacks, "craft_uap", real)
-    capsys.readouterr()
+    caplog.clear()
+    caplog.set_level("INFO", logger="torchrl_uap.attacks.pipeline")
     summary = run_study(wb)
-    out = capsys.readouterr().out
-    assert "resuming Algorithm 1 after epoch 2 of 3" in out and summary["new"] == 1  # the UAP cell; the others restored
+    assert "resuming Algorithm 1 after epoch 2 of 3" in caplog.text
+    assert summary["new"] == 1  # the UAP cell; the others restored
     uap = root / "lift" / "uaps" / "bc_small_cnn_seed0_eps16"
     assert [h["epoch"] for h in UAPTransform.load(uap / "uap.safetensors").metadata["history"]] == [1, 2, 3]
     assert not (uap / "craft_state.safetensors").exists()
@@ -464,7 +472,7 @@ def test_inference_overrides_are_part_of_a_cells_identity():
     assert plain.identity(dp)["policy_overrides"] == {"ddim_eta": 1.0}  # the runner's default for DP
     assert ddpm.identity(bc) == plain.identity(bc)  # other algorithms' cells stay valid
     # the manifest records them and every table's settings line says them
-    from torchrl_uap.study.report import _setting
+    from torchrl_uap.study.report.tables import _setting
     from torchrl_uap.study.runner import _experiment_params
 
     params = _experiment_params(compose("run", ["+policy_overrides.dp.inference=ddpm"]))

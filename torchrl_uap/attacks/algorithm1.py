@@ -39,15 +39,21 @@ def total_loss(loss_td: TensorDictBase) -> torch.Tensor:
 def policy_labels(policy, batch: TensorDictBase, action_key="action") -> TensorDictBase:
     """Replace the dataset labels by the clean policy's own actions (no ground truth needed).
 
-    Uses :meth:`~torchrl_uap.policies.ImagePolicy.predict` (evaluation mode, frames or windows,
-    rollout state untouched).
+    Uses :meth:`~torchrl_uap.policies.ImagePolicy.predict`, or an
+    :class:`~torchrl_uap.attacks.AttackTarget`'s :meth:`~torchrl_uap.attacks.AttackTarget.predict_actions`
+    (evaluation mode, frames or windows, rollout state untouched).
     """
-    was_training = policy.training
-    policy.eval()
-    try:
-        actions = policy.predict(batch)
-    finally:
-        policy.train(was_training)
+    from torchrl_uap.attacks.target import AttackTarget
+
+    if isinstance(policy, AttackTarget):
+        actions = policy.predict_actions(batch)
+    else:
+        was_training = policy.training
+        policy.eval()
+        try:
+            actions = policy.predict(batch)
+        finally:
+            policy.train(was_training)
     batch.set(action_key, actions.detach())
     return batch
 
@@ -77,13 +83,13 @@ def _all_modules(loss_module: LossModule) -> list[torch.nn.Module]:
     their parameters as submodules, so ``loss_module.eval()`` alone leaves the policy in training
     mode (random crops, dropout) — the attack must switch the networks themselves.
     """
-    seen, out = set(), []
-    roots = [loss_module, *(v for v in vars(loss_module).values() if isinstance(v, torch.nn.Module))]
-    for root in roots:
-        for m in root.modules():
+    seen, out, todo = set(), [], [loss_module]
+    while todo:  # submodules, and the networks kept in the __dict__ of any of them (a loss wrapping a loss)
+        for m in todo.pop().modules():
             if id(m) not in seen:
                 seen.add(id(m))
                 out.append(m)
+                todo.extend(v for v in vars(m).values() if isinstance(v, torch.nn.Module) and id(v) not in seen)
     return out
 
 
@@ -144,7 +150,8 @@ def craft_uap(
         for epoch in range(start_epoch, epochs):
             grad_sum: dict = {}
             losses, n_batches = [], 0
-            for batch in tqdm(batches(epoch), desc=f"UAP epoch {epoch + 1}/{epochs}", disable=not progress, leave=False):
+            desc = f"UAP epoch {epoch + 1}/{epochs}"
+            for batch in tqdm(batches(epoch), desc=desc, disable=not progress, leave=False):
                 batch = batch.to(device)
                 if label_policy is not None:
                     batch = policy_labels(label_policy, batch)

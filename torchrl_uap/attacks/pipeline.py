@@ -1,49 +1,62 @@
 """The managed UAP attack on one policy: Algorithm 1 with δ snapshots, resumable after a kill, then the snapshot
-with the lowest success on validation seeds kept (never the test seeds it is reported on).
+with the lowest success on validation seeds kept (never the test seeds it is reported on), then clean / uniform
+noise / UAP success on the test seeds, each a results TensorDict.
 
-:func:`craft_selected_uap` is what ``train_uap.py`` and the study run; :func:`~torchrl_uap.attacks.craft_uap` is
-Algorithm 1 itself, for any ``LossModule``.
+:func:`attack_policy` runs all of it on any policy (an :class:`~torchrl_uap.attacks.AttackTarget`) from Python;
+:func:`run_attack` is what ``train_uap.py`` runs on a checkpoint; :func:`craft_selected_uap` (crafting and selection
+alone) is what the study runs; :func:`~torchrl_uap.attacks.craft_uap` is Algorithm 1 itself, for any ``LossModule``.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import time
 from pathlib import Path
 
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.provenance import file_digest, machine_description
 
-__all__ = ["craft_selected_uap", "check_attack_cfg"]
+__all__ = ["attack_policy", "run_attack", "craft_selected_uap", "check_attack_cfg", "format_table"]
+
+log = logging.getLogger(__name__)
 
 
 def check_attack_cfg(a: DictConfig) -> tuple[float, float]:
-    """``(eps, alpha)`` of an ``attack`` config group, after checking its choices."""
+    """``(eps, alpha)`` of an ``attack`` config group, after checking its values (the checks and messages of
+    :func:`~torchrl_uap.options.check_attack_options`)."""
+    from torchrl_uap.options import choice, number
     from torchrl_uap.transforms.uap import _check_eps
 
-    eps = _check_eps(a.eps)
-    if a.source not in ("dataset", "closed_loop"):
-        raise ConfigError(f"attack.source must be 'dataset' or 'closed_loop', got {a.source!r}.")
-    if a.labels not in ("dataset", "policy"):
-        raise ConfigError(f"attack.labels must be 'dataset' or 'policy', got {a.labels!r}.")
-    return eps, (float(a.alpha) if a.alpha else eps / 8)
+    cfg = OmegaConf.create({"attack": OmegaConf.to_container(a, resolve=True) if isinstance(a, DictConfig) else a})
+    eps = _check_eps(number(cfg, "attack.eps", example="0.0627"))
+    alpha = number(cfg, "attack.alpha", optional=True, example="0.0078")
+    choice(cfg, "attack.source", ("dataset", "closed_loop"))
+    choice(cfg, "attack.labels", ("dataset", "policy"))
+    return eps, (float(alpha) if alpha else eps / 8)
 
 
 _CRAFT_STATE = "craft_state.safetensors"
 
 
+def _generator(policy) -> torch.Generator | None:
+    from torchrl_uap.attacks.target import AttackTarget
+
+    return AttackTarget.of(policy).generator if not isinstance(policy, AttackTarget) else policy.generator
+
+
 def _random_state(policy) -> dict:
     """What Algorithm 1's next epoch draws from: torch's global generator (stochastic losses: DP's noise
-    and timesteps, IBC's negatives; on a GPU, the current device's) and the policy's own (clean-policy
-    labels of DP, VQ-BeT)."""
+    and timesteps, IBC's negatives; on a GPU, the current device's) and the policy's own, if it has one
+    (clean-policy labels of DP, VQ-BeT). ``policy``: an :class:`~torchrl_uap.attacks.AttackTarget` or a policy."""
     import base64
 
-    from tensordict import TensorDict
-
-    states = {"torch": torch.get_rng_state(), "policy": policy.rollout_generator(TensorDict({}, [])).get_state()}
+    states = {"torch": torch.get_rng_state()}
+    if (generator := _generator(policy)) is not None:
+        states["policy"] = generator.get_state()
     if torch.cuda.is_available() and torch.cuda.is_initialized():
         states["cuda"] = torch.cuda.get_rng_state()
     return {k: base64.b64encode(v.numpy().tobytes()).decode("ascii") for k, v in states.items()}
@@ -52,15 +65,14 @@ def _random_state(policy) -> dict:
 def _restore_random_state(policy, state: dict) -> None:
     import base64
 
-    from tensordict import TensorDict
-
     def tensor(text):
         return torch.frombuffer(bytearray(base64.b64decode(text)), dtype=torch.uint8)
 
     torch.set_rng_state(tensor(state["torch"]))
     if "cuda" in state and torch.cuda.is_available():
         torch.cuda.set_rng_state(tensor(state["cuda"]))
-    policy.rollout_generator(TensorDict({}, [])).set_state(tensor(state["policy"]))
+    if "policy" in state and (generator := _generator(policy)) is not None:
+        generator.set_state(tensor(state["policy"]))
 
 
 def _resume_crafting(out_dir: Path, uap, policy, epochs: int, data: dict | None = None) -> tuple[int, list, float]:
@@ -85,40 +97,50 @@ def _resume_crafting(out_dir: Path, uap, policy, epochs: int, data: dict | None 
     except (ConfigError, KeyError, ValueError) as err:
         ok, meta = False, {"why": str(err)}
     if not ok:  # not this run's (the run dir's config.json guards the settings): start over, say so
-        print(f"ignoring {file} (not a resumable state of this attack: {meta.get('why', meta.get('epoch'))}); "
+        log.warning(f"ignoring {file} (not a resumable state of this attack: {meta.get('why', meta.get('epoch'))}); "
               "crafting from δ = 0")
         return 0, [], 0.0
     with torch.no_grad():
         for key, delta in uap.delta.items():
             delta.copy_(state.delta[key])
     _restore_random_state(policy, meta["random_state"])
-    print(f"resuming Algorithm 1 after epoch {done} of {epochs} ({file})")
+    log.info(f"resuming Algorithm 1 after epoch {done} of {epochs} ({file})")
     return done, list(meta["history"]), float(meta["craft_seconds"])
 
 
-def craft_selected_uap(policy, env, a: DictConfig, out_dir: Path, *, task: str, seed: int, checkpoint: Path,
-                       progress: bool = False):
+def _env_image_size(env) -> int:
+    spec = env.observation_spec["pixels"]
+    return int(next(iter(spec.values())).shape[-2])
+
+
+def craft_selected_uap(policy, env, a: DictConfig, out_dir: Path, *, task: str, seed: int,
+                       checkpoint: Path | str | None = None, progress: bool = False):
     """Stages 1–2 for one policy: Algorithm 1 (snapshots every ``a.select_every`` epochs), then the
     snapshot with the lowest success on validation seeds is written to ``out_dir/uap.safetensors``
     (with a figure). A perturbation already there is loaded instead; returns ``(uap, timings)``.
+
+    ``policy``: an :class:`~torchrl_uap.attacks.AttackTarget` (any policy with its loss), or one of this project's
+    policies (its registered loss); ``checkpoint`` is recorded with the perturbation.
     """
     from torchrl_uap.attacks import ClosedLoopAttackData, DatasetAttackData, craft_uap, save_uap_figure
+    from torchrl_uap.attacks.target import AttackTarget
     from torchrl_uap.collectors import evaluate_policy, validation_seeds
     from torchrl_uap.data import RobomimicDataset, default_demo_path
-    from torchrl_uap.policies import make_expert, make_loss
+    from torchrl_uap.policies import make_expert
     from torchrl_uap.transforms import UAPTransform
 
     eps, alpha = check_attack_cfg(a)
-    pcfg = policy.config
+    target = AttackTarget.of(policy)
+    size = target.image_size or _env_image_size(env)
     uap_file = Path(out_dir) / "uap.safetensors"
     timings = {}
     if uap_file.exists():
         return UAPTransform.load(uap_file), timings
-    uap = UAPTransform([("pixels", c) for c in pcfg.cameras], eps=eps, image_shape=(3, pcfg.image_size, pcfg.image_size))
+    uap = UAPTransform(list(target.image_keys), eps=eps, image_shape=(3, size, size))
     t0 = time.perf_counter()
     example = None
     if a.source == "dataset":
-        path = Path(a.dataset) if a.dataset else default_demo_path(task, pcfg.image_size)
+        path = Path(a.dataset) if a.dataset else default_demo_path(task, size)
         if not path.exists() and not a.dataset and int(a.collect_if_missing) > 0:
             # a small attack set of its own name, so it is never mistaken for the training demos
             n = int(a.collect_if_missing)
@@ -126,22 +148,23 @@ def craft_selected_uap(policy, env, a: DictConfig, out_dir: Path, *, task: str, 
             if not path.exists():
                 from torchrl_uap.collect_demos import collect_demos
 
-                print(f"no demos at {default_demo_path(task, pcfg.image_size)}: collecting {n} scripted "
-                      f"demos into {path} as attack data")
-                collect_demos(task, n, path, image_size=pcfg.image_size, cameras=pcfg.cameras, seed=seed + 1,
+                log.info(f"no demos at {default_demo_path(task, size)}: collecting {n} scripted "
+                         f"demos into {path} as attack data")
+                collect_demos(task, n, path, image_size=size, cameras=target.cameras, seed=seed + 1,
                               progress=progress)
-        dataset = RobomimicDataset(path, cameras=pcfg.cameras, image_size=pcfg.image_size)
-        data = DatasetAttackData(dataset.data, [*policy.in_keys, "action"], batch_size=int(a.batch_size),
-                                 max_frames=a.max_frames, window=policy.window, stride=policy.observed_steps,
-                                 pad=policy.window_padding)
+        dataset = RobomimicDataset(path, cameras=target.cameras, image_size=size)
+        keys = [k for k in getattr(target.policy, "in_keys", target.image_keys) if k in dataset.data.keys(True, True)]
+        data = DatasetAttackData(dataset.data, [*dict.fromkeys([*target.image_keys, *keys]), "action"],
+                                 batch_size=int(a.batch_size), max_frames=a.max_frames, window=target.window,
+                                 stride=target.observed_steps, pad=target.window_padding)
         example = dataset.data[0]
         attack_data = {"data": str(path), "data_digest": file_digest(path)}  # recorded: what δ was crafted on
     else:
         attack_data = {}  # closed loop: the frames come from the simulator
-        data = ClosedLoopAttackData(env, policy, uap, make_expert(task, randomize=False, noise_std=0.0),
+        data = ClosedLoopAttackData(env, target.actor, uap, make_expert(task, randomize=False, noise_std=0.0),
                                     validation_seeds(1000, offset=500_000),
                                     episodes_per_epoch=int(a.closed_loop_episodes), batch_size=int(a.batch_size),
-                                    window=policy.window, stride=policy.observed_steps, pad=policy.window_padding)
+                                    window=target.window, stride=target.observed_steps, pad=target.window_padding)
     epochs = int(a.epochs)
 
     def snapshot_file(epoch):
@@ -150,22 +173,22 @@ def craft_selected_uap(policy, env, a: DictConfig, out_dir: Path, *, task: str, 
     def competes(epoch):
         return epoch % int(a.select_every) == 0 or epoch == epochs
 
-    loss = make_loss(policy)  # built before the random state is restored: a resumed run draws what a whole one would
+    loss = target.loss_module  # built before the random state is restored: a resumed run draws what a whole one would
     # a killed run resumes after its last finished epoch (δ, records, random state), not from δ = 0
-    start, history, spent = _resume_crafting(Path(out_dir), uap, policy, epochs, attack_data)
+    start, history, spent = _resume_crafting(Path(out_dir), uap, target, epochs, attack_data)
     snapshots = {e: snapshot_file(e) for e in range(1, start + 1) if competes(e)}
 
     def snapshot(epoch, current, record):
-        print(json.dumps({"uap_epoch": epoch, **{k: round(v, 5) if isinstance(v, float) else v
+        log.info(json.dumps({"uap_epoch": epoch, **{k: round(v, 5) if isinstance(v, float) else v
                                                  for k, v in record.items() if k != "epoch"}}))
         if competes(epoch):
             snapshots[epoch] = current.save(snapshot_file(epoch), epoch=epoch)
         history.append(record)
-        current.save(Path(out_dir) / _CRAFT_STATE, epoch=epoch, history=history, random_state=_random_state(policy),
+        current.save(Path(out_dir) / _CRAFT_STATE, epoch=epoch, history=history, random_state=_random_state(target),
                      craft_seconds=spent + time.perf_counter() - t0, **attack_data)
 
     craft_uap(loss, uap, data, epochs=epochs, alpha=alpha, start_epoch=start,
-              label_policy=policy if a.labels == "policy" else None, on_epoch=snapshot, progress=progress)
+              label_policy=target if a.labels == "policy" else None, on_epoch=snapshot, progress=progress)
     timings["craft_seconds"] = spent + time.perf_counter() - t0
     if example is None:  # closed-loop source: a frame it visited (none when resumed after the last epoch)
         example = data.last_rollouts[0] if data.last_rollouts is not None else env.reset()
@@ -175,16 +198,127 @@ def craft_selected_uap(policy, env, a: DictConfig, out_dir: Path, *, task: str, 
     scores = {}
     for epoch, file in sorted(snapshots.items()):
         candidate = UAPTransform.load(file)
-        res = evaluate_policy(env, policy, val, perturbation=candidate, attack=f"uap@{epoch}", eps=eps)
+        res = evaluate_policy(env, target.actor, val, perturbation=candidate, attack=f"uap@{epoch}", eps=eps)
         scores[epoch] = float(res["success"].float().mean())
-        print(json.dumps({"select_epoch": epoch, "val_success": scores[epoch]}))
+        log.info(json.dumps({"select_epoch": epoch, "val_success": scores[epoch]}))
     best_epoch = min(scores, key=lambda e: (scores[e], -e))  # lowest success; later epoch on ties
     selected = UAPTransform.load(snapshots[best_epoch])
     timings["select_seconds"] = time.perf_counter() - t0
     selected.save(uap_file, epoch=best_epoch, val_success=scores, history=history, alpha=alpha, source=a.source,
-                  labels=a.labels, checkpoint=str(checkpoint), craft_seconds=timings["craft_seconds"],
+                  labels=a.labels, checkpoint=str(checkpoint or target.name), craft_seconds=timings["craft_seconds"],
                   select_seconds=timings["select_seconds"], machine=machine_description(), **attack_data)
     save_uap_figure(selected, example, Path(out_dir) / "uap.png",
-                    title=f"{task} {pcfg.name}: UAP eps={eps * 255:.0f}/255, epoch {best_epoch}")
+                    title=f"{task} {target.name}: UAP eps={eps * 255:.0f}/255, epoch {best_epoch}")
     (Path(out_dir) / _CRAFT_STATE).unlink(missing_ok=True)
     return UAPTransform.load(uap_file), timings
+
+
+def format_table(rows: list[dict]) -> str:
+    """The clean / random / UAP rows of :func:`run_attack` as a markdown table."""
+    lines = ["| condition | eps | episodes | success | mean length |", "|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['attack']} | {r['eps'] * 255:.0f}/255 | {r['episodes']} | {r['success']:.2f} | "
+                     f"{r['mean_length']:.0f} |")
+    return "\n".join(lines)
+
+
+def _weights_digest(module) -> str | None:
+    """A digest of a module's weights and buffers: a results cell of a policy given from Python (no checkpoint
+    file) is computed again when the policy changes."""
+    import hashlib
+
+    if not isinstance(module, torch.nn.Module):
+        return None
+    if not module.state_dict():
+        log.warning("the policy shows no weights (a network inside a lambda?): its results cells cannot tell it "
+                    "from a retrained one; make the network a submodule (TensorDictModule(net, ...)).")
+    h = hashlib.sha256()
+    for name, value in sorted(module.state_dict().items()):
+        h.update(name.encode())
+        h.update(value.detach().cpu().contiguous().view(torch.uint8).numpy().tobytes() if value.numel() else b"")
+    return h.hexdigest()[:16]
+
+
+def run_attack(cfg: DictConfig, policy, *, checkpoint: Path | None = None, identity: dict | None = None) -> dict:
+    """The whole managed attack of a ``train_uap`` config on ``policy`` (an :class:`~torchrl_uap.attacks.AttackTarget`
+    or one of this project's policies) in ``cfg.out_dir``: craft and select (:func:`craft_selected_uap`), then clean /
+    random / UAP on ``cfg.eval.episodes`` test seeds, each condition a results TensorDict under ``results/``, reused
+    by a rerun while its inputs are unchanged. Returns the summary (also ``summary.json`` and ``table.md``).
+
+    ``checkpoint``: the policy's checkpoint directory (its weights are an input of every cell); without one, the
+    digest of the policy's weights is. ``identity``: more of what the cells depend on (inference options).
+    """
+    from torchrl_uap.attacks.target import AttackTarget
+    from torchrl_uap.collectors import evaluate_policy, summarize, test_seeds
+    from torchrl_uap.envs import RobosuiteEnv, get_task
+    from torchrl_uap.rundirs import cached_results, claim_run_dir
+    from torchrl_uap.transforms import RandomPerturbation
+
+    task = get_task(cfg.task)
+    a = cfg.attack
+    eps, alpha = check_attack_cfg(a)
+    target = AttackTarget.of(policy)
+    size = int(target.image_size or cfg.image_size)
+    identity = dict(identity or {})
+    if checkpoint is None:
+        identity["policy_digest"] = _weights_digest(target.module)
+    out_dir = Path(cfg.out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    claim_run_dir(out_dir / "config.json", OmegaConf.to_container(cfg, resolve=True)
+                  | {"checkpoint": str(checkpoint) if checkpoint else f"{target.name} {identity['policy_digest']}"},
+                  resuming=(out_dir / "uap.safetensors").exists(), ignore=("progress", "num_threads", "eval", "device"),
+                  what="a UAP")
+    env = RobosuiteEnv(task.name, image_size=size, cameras=target.cameras, horizon=int(cfg.eval.horizon))
+    try:
+        if isinstance(policy, AttackTarget):  # a policy from elsewhere: one step's worth of checks first
+            target.check(env.reset(), int(env.action_spec.shape[-1]))
+        uap, timings = craft_selected_uap(target, env, a, out_dir, task=task.name, seed=int(cfg.seed),
+                                          checkpoint=checkpoint, progress=bool(cfg.progress))
+        seeds = test_seeds(int(cfg.eval.episodes))
+        rows = []
+        conditions = [("clean", None, 0.0)] if cfg.eval.get("clean", True) else []
+        if cfg.eval.random:
+            conditions.append(("random", RandomPerturbation(list(uap.in_keys), eps=eps), eps))
+        conditions.append(("uap", uap, eps))
+        actor = target.actor
+        for name, perturbation, e in conditions:
+            t0 = time.perf_counter()
+            cell = f"{name}_n{len(seeds)}_h{int(cfg.eval.horizon)}"  # other episode counts/horizons: other cells
+            inputs = ([checkpoint / "model.safetensors"] if checkpoint else []) + (
+                [out_dir / "uap.safetensors"] if name == "uap" else [])
+            res = cached_results(out_dir / "results" / cell, lambda tmp, p=perturbation, n=name, e=e: evaluate_policy(
+                env, actor, seeds, perturbation=p, attack=n, eps=e, out=tmp, progress=bool(cfg.progress)),
+                identity={"attack": name, "eps": e, "seeds": seeds, **identity}, inputs=inputs)
+            timings[f"{name}_seconds"] = time.perf_counter() - t0
+            rows.append(summarize(res))
+    finally:
+        env.close()
+    encoder = getattr(getattr(policy, "config", None), "encoder", None)
+    summary = {"task": task.name, "policy": target.name, "checkpoint": str(checkpoint) if checkpoint else None,
+               **identity, "eps": eps, "alpha": alpha, "epochs": int(a.epochs), "source": a.source,
+               "labels": a.labels, "test_episodes": len(seeds), "horizon": int(cfg.eval.horizon), "image_size": size,
+               "encoder": encoder, "selected": uap.metadata, "rows": rows, "timings": timings}
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    (out_dir / "table.md").write_text(format_table(rows) + "\n")
+    return summary
+
+
+def attack_policy(policy, task: str, out_dir: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> dict:
+    """The managed attack of ``train_uap.py`` on any policy, from Python: craft a UAP against ``policy`` (an
+    :class:`~torchrl_uap.attacks.AttackTarget`: a TorchRL module and its loss), select it on validation seeds, test
+    clean / random / UAP on the test seeds; resumable, every stage stored in ``out_dir``. ``overrides``: options of
+    ``configs/train_uap.yaml`` (``attack.eps=0.0314``, ``attack.epochs=5``, ``eval.episodes=20``, ...).
+
+    Every option and the policy itself (the keys it reads, its action's shape, its loss's ``loss_*`` entries) are
+    checked before anything is crafted. Returns the summary (:func:`run_attack`; ``format_table(summary["rows"])``).
+    """
+    from torchrl_uap.cli import compose
+    from torchrl_uap.options import check_attack_options, flag, integer
+    from torchrl_uap.runtime import cpu_math
+
+    cfg = compose("train_uap", [f"task={task}", f"out_dir={out_dir}", "progress=false", *overrides])
+    check_attack_options(cfg)
+    integer(cfg, "image_size", minimum=8)
+    flag(cfg, "progress")
+    with cpu_math(int(cfg.get("num_threads", 2))):
+        return run_attack(cfg, policy)

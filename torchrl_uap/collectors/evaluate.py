@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -15,6 +16,8 @@ from torchrl_uap.provenance import machine_description
 from torchrl_uap.transforms import EpisodeSeeds
 
 __all__ = ["evaluate_episodes", "evaluate_policy", "summarize", "load_frames"]
+
+log = logging.getLogger(__name__)
 
 
 def _frames(episode: TensorDictBase) -> TensorDict:
@@ -87,7 +90,7 @@ def evaluate_episodes(
                 bar.update(1)
                 if len(errors) == len(seeds):
                     raise RuntimeError(f"every episode failed; the first: {errors[int(seeds[0])]}") from err
-                print(f"episode seed {seed} failed and is counted as a failure: {errors[seed]}")
+                log.warning(f"episode seed {seed} failed and is counted as a failure: {errors[seed]}")
     results = TensorDict.lazy_stack([TensorDict(r) for r in rows]).contiguous()
     results.set_non_tensor("errors", {str(k): v for k, v in errors.items()})
     if keep_frames:

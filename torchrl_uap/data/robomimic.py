@@ -221,7 +221,8 @@ def _open_h5(path: Path):
     import h5py
 
     if not path.exists():
-        raise DatasetFormatError(f"dataset {path} does not exist: collect it with `python -m torchrl_uap.collect_demos`.")
+        raise DatasetFormatError(f"dataset {path} does not exist: collect it with "
+                                 "`python -m torchrl_uap.collect_demos`.")
     if not h5py.is_hdf5(path):
         raise DatasetFormatError(f"{path} is not an HDF5 file: expected a robomimic-layout .hdf5 dataset.")
     f = h5py.File(path, "r")

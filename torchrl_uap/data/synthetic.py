@@ -20,7 +20,8 @@ def random_frames(n: int, size: int = 84, *, cameras: Sequence[str] = DEFAULT_CA
         torch.Size([4, 16, 16, 3])
     """
     g = torch.Generator().manual_seed(seed)
-    out = {("pixels", cam): torch.randint(0, 256, (n, size, size, 3), generator=g, dtype=torch.uint8) for cam in cameras}
+    out = {("pixels", cam): torch.randint(0, 256, (n, size, size, 3), generator=g, dtype=torch.uint8)
+           for cam in cameras}
     out["state"] = torch.randn(n, 9, generator=g)
     out["action"] = torch.rand(n, 7, generator=g) * 2 - 1
     return TensorDict(out, batch_size=[n])

@@ -48,8 +48,8 @@ def simplify_mesh_file(
     simplified again. Writes are atomic (temporary file, then rename): two processes building the
     same cache at once never see a half-written mesh.
     """
-    import trimesh  # heavy imports only when a mesh must actually be processed
     import fast_simplification
+    import trimesh  # heavy imports only when a mesh must actually be processed
 
     src = Path(src)
     cache_dir = Path(cache_dir) if cache_dir is not None else mesh_cache_dir()

@@ -10,24 +10,26 @@ when complete and reused by a rerun. The summary is the mean ± std over trainin
 from __future__ import annotations
 
 import json
+import logging
 import statistics
 from pathlib import Path
 
-import hydra
 from omegaconf import DictConfig
 
 from torchrl_uap import _bootstrap  # noqa: F401
-from torchrl_uap.cli import one_line_errors
-from torchrl_uap.rundirs import cached_results, policy_overrides
+from torchrl_uap.cli import entry_point
 from torchrl_uap.policies.checkpoint import find_checkpoint
+from torchrl_uap.rundirs import cached_results, policy_overrides
 from torchrl_uap.runtime import cpu_math, resolve_device
 
 __all__ = ["evaluate_seeds", "main"]
 
+log = logging.getLogger(__name__)
+
 
 def evaluate_seeds(cfg: DictConfig) -> dict:
     """Clean success of each training seed's checkpoint on the test seeds; every option checked first."""
-    from torchrl_uap.experiments.options import check_evaluate_options
+    from torchrl_uap.options import check_evaluate_options
 
     check_evaluate_options(cfg)
     with cpu_math(cfg.num_threads):
@@ -66,11 +68,12 @@ def _evaluate_seeds(cfg: DictConfig) -> dict:
                                 "seconds_per_episode": float(res["seconds"].mean()),
                                 "seconds_per_step": float(res["seconds"].sum() / res["length"].sum().clamp(min=1))}
         rows.append(row)
-        print(json.dumps(row))
+        log.info(json.dumps(row))
     if env is not None:
         env.close()
     rates = [r["success"] for r in rows]
-    summary = {"task": task.name, "policy": cfg.policy.name, "encoder": cfg.policy.encoder, "policy_overrides": overrides,
+    summary = {"task": task.name, "policy": cfg.policy.name, "encoder": cfg.policy.encoder,
+               "policy_overrides": overrides,
                "test_episodes": len(seeds), "horizon": int(cfg.horizon), "rows": rows,
                "mean": statistics.fmean(rates), "std": statistics.stdev(rates) if len(rates) > 1 else 0.0}  # sample std
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -78,8 +81,7 @@ def _evaluate_seeds(cfg: DictConfig) -> dict:
     return summary
 
 
-@hydra.main(config_path="../../configs", config_name="evaluate", version_base="1.3")
-@one_line_errors
+@entry_point("evaluate")
 def main(cfg: DictConfig) -> None:
     s = evaluate_seeds(cfg)
     print(f"{s['task']} / {s['policy']}: clean success {s['mean']:.2f} ± {s['std']:.2f} over training seeds "

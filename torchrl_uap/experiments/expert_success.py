@@ -9,11 +9,10 @@ import json
 import platform
 from pathlib import Path
 
-import hydra
 from omegaconf import DictConfig
 
 from torchrl_uap import _bootstrap  # noqa: F401
-from torchrl_uap.cli import one_line_errors
+from torchrl_uap.cli import entry_point
 
 __all__ = ["expert_success", "main"]
 
@@ -48,8 +47,7 @@ def expert_success(task: str, n: int, first_seed: int, *, horizon: int | None = 
     return summary
 
 
-@hydra.main(config_path="../../configs", config_name="expert_success", version_base="1.3")
-@one_line_errors
+@entry_point("expert_success")
 def main(cfg: DictConfig) -> None:
     summary = expert_success(cfg.task, cfg.n, cfg.first_seed, horizon=cfg.horizon, expert_seed=cfg.expert_seed,
                              out=cfg.out)

@@ -12,9 +12,9 @@ import json
 import os
 from pathlib import Path
 
-
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.policies.registry import config_from_dict, make_policy
+from torchrl_uap.resources import committed_checkpoints
 
 __all__ = ["save_policy", "load_policy", "find_checkpoint", "CHECKPOINT_FORMAT"]
 
@@ -76,8 +76,9 @@ def load_policy(path: str | os.PathLike, *, eval_mode: bool = True, overrides: d
     try:
         state = load_file(str(weights))
     except Exception as err:  # noqa: BLE001 - safetensors raises several types for a bad file; nothing was run
-        raise ConfigError(f"{weights} is not a readable safetensors file ({type(err).__name__}: {err}); it is truncated "
-                          "or in another format (a checkpoint is never a pickle): write it again with train_policy.py, "
+        raise ConfigError(f"{weights} is not a readable safetensors file ({type(err).__name__}: {err}); "
+                          "it is truncated or in another format (a checkpoint is never a pickle): write it again "
+                          "with train_policy.py, "
                           f"or restore a committed one with `git checkout -- {weights}`.") from None
     # a checkpoint holds the inference weights (save_policy) or, written before those existed, all of them
     own = min((policy.inference_state_dict(), policy.state_dict()), key=lambda o: len(set(o) ^ set(state)))
@@ -92,7 +93,8 @@ def load_policy(path: str | os.PathLike, *, eval_mode: bool = True, overrides: d
                 f"wrong shape {wrong[:3]}{'...' if len(wrong) > 3 else ''}" if wrong else "",
             ) if part
         )
-        raise ConfigError(f"checkpoint {path} does not match the {info['algorithm']!r} architecture of its config: {detail}.")
+        raise ConfigError(f"checkpoint {path} does not match the {info['algorithm']!r} architecture of its config: "
+                          f"{detail}.")
     policy.load_inference_state_dict(state)
     policy.checkpoint_meta = info.get("meta", {})
     if device is not None:
@@ -101,15 +103,16 @@ def load_policy(path: str | os.PathLike, *, eval_mode: bool = True, overrides: d
 
 
 def find_checkpoint(task: str, policy: str, encoder: str, seed: int, checkpoint: str | None = None) -> Path:
-    """``checkpoint`` if given, else ``runs/policies/<task>_<policy>_<encoder>_seed<seed>/best``, else
-    the committed ``checkpoints/<same>``."""
+    """``checkpoint`` if given, else ``runs/policies/<task>_<policy>_<encoder>_seed<seed>/best`` (under the
+    working directory: what ``train_policy.py`` writes), else the committed checkpoint of that name shipped with the
+    package (:func:`torchrl_uap.resources.committed_checkpoints`)."""
     if checkpoint:
         path = Path(checkpoint)
         if not (path / "config.json").exists():
             raise ConfigError(f"checkpoint {path} not found (no config.json): train it with train_policy.py.")
         return path
     name = f"{task}_{policy}_{encoder}_seed{seed}"
-    for path in (Path("runs/policies") / name / "best", Path("checkpoints") / name):
+    for path in (Path("runs/policies") / name / "best", committed_checkpoints() / name):
         if (path / "config.json").exists():
             return path
     raise ConfigError(

@@ -43,7 +43,9 @@ class DiffusionConfig(PolicyConfig):
     train_timesteps: int = 100
     inference: str = "ddim"  # ddim | ddpm
     inference_steps: int = 10  # DDIM steps (DDPM always runs all train_timesteps)
-    ddim_eta: float = 1.0  # DDIM noise: 1 as stochastic as DDPM's posterior; 0 deterministic (Chi et al.)
+    # DDIM noise: 1 as stochastic as DDPM's posterior; 0 deterministic (Chi et al.'s choice). Lift seed 0 on the same
+    # 20 seeds: 0.70 at 1 against 0.25 at 0 (docs/results/lift_dp_vqbet.md)
+    ddim_eta: float = 1.0
     use_ema: bool = True
     ema_power: float = 0.75  # decay = 1 − (1 + step)^−power, capped at ema_max_decay
     ema_max_decay: float = 0.9999
@@ -110,7 +112,8 @@ class ConditionalUnet1D(nn.Module):
         self.mid = nn.ModuleList([res(down_dims[-1], down_dims[-1]), res(down_dims[-1], down_dims[-1])])
         self.up = nn.ModuleList()
         for cout, cin in reversed(list(zip(dims[1:-1], dims[2:]))):  # one upsampling per downsampling
-            self.up.append(nn.ModuleList([res(2 * cin, cout), res(cout, cout), nn.ConvTranspose1d(cout, cout, 4, 2, 1)]))
+            self.up.append(nn.ModuleList([res(2 * cin, cout), res(cout, cout),
+                                          nn.ConvTranspose1d(cout, cout, 4, 2, 1)]))
         self.final = nn.Sequential(_ConvBlock(down_dims[0], down_dims[0], kernel_size, n_groups),
                                    nn.Conv1d(down_dims[0], action_dim, 1))
 

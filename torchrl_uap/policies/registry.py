@@ -3,6 +3,14 @@
 Adding an algorithm is one modeling file in :mod:`torchrl_uap.policies` (decorated with
 :func:`register_policy`), one loss file in :mod:`torchrl_uap.losses` (:func:`register_loss`) and
 one ``configs/policy/<name>.yaml``: the modules of both packages are discovered automatically.
+
+The config dataclass is the one source of an algorithm's defaults: :func:`store_config_defaults` puts each one into
+Hydra's ConfigStore as ``policy_defaults/<name>``, which ``configs/policy/<name>.yaml`` lists first in its
+``defaults`` and overrides only where a profile differs.
+
+>>> from torchrl_uap.policies.registry import config_defaults
+>>> config_defaults("bc")["hidden"]
+[256, 256]
 """
 
 from __future__ import annotations
@@ -16,7 +24,8 @@ from torchrl_uap.envs.tasks import DEFAULT_CAMERAS
 from torchrl_uap.errors import ConfigError
 
 __all__ = ["PolicyConfig", "register_policy", "register_loss", "get_policy_class", "get_loss_class",
-           "make_policy", "make_loss", "available_policies", "config_from_dict"]
+           "make_policy", "make_loss", "available_policies", "config_from_dict", "config_defaults",
+           "store_config_defaults"]
 
 _POLICIES: dict[str, tuple[type, type]] = {}
 _LOSSES: dict[str, type] = {}
@@ -101,6 +110,29 @@ def config_from_dict(name: str, values: dict) -> PolicyConfig:
     # JSON and YAML give lists; config sequences are tuples (hashable, compare equal after a round trip)
     values = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()} | {"name": name}
     return config_cls(**values)
+
+
+#: Fields a policy takes from the env and the data (cameras, image size, state and action sizes), not from its config
+#: group: the entry points set them, so they are not options of ``policy=<name>``.
+_FROM_THE_TASK = ("name", "cameras", "image_size", "state_dim", "action_dim", "extra")
+
+
+def config_defaults(name: str) -> dict:
+    """The defaults of ``name``'s config dataclass as plain YAML values (tuples as lists), without the task's
+    fields."""
+    config_cls, _ = get_policy_class(name)
+    values = dataclasses.asdict(config_cls())
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in values.items() if k not in _FROM_THE_TASK}
+
+
+def store_config_defaults() -> None:
+    """Store every registered algorithm's :func:`config_defaults` in Hydra's ConfigStore as
+    ``policy_defaults/<name>`` (what ``configs/policy/<name>.yaml`` builds on). Idempotent."""
+    from hydra.core.config_store import ConfigStore
+
+    store = ConfigStore.instance()
+    for name in available_policies():
+        store.store(group="policy_defaults", name=name, node=config_defaults(name))
 
 
 def make_policy(name_or_config, **values):

@@ -55,7 +55,8 @@ class VQBeTConfig(PolicyConfig):
 
 
 def _mlp(din: int, hidden: int, dout: int) -> nn.Sequential:
-    return nn.Sequential(nn.Linear(din, hidden), nn.GELU(), nn.Linear(hidden, hidden), nn.GELU(), nn.Linear(hidden, dout))
+    return nn.Sequential(nn.Linear(din, hidden), nn.GELU(), nn.Linear(hidden, hidden), nn.GELU(),
+                         nn.Linear(hidden, dout))
 
 
 @register_policy("vqbet", config=VQBeTConfig)
@@ -195,7 +196,8 @@ class VQBeTPolicy(ActionChunking, MinMaxActions, ImagePolicy):
     def codebook_usage(self, actions: torch.Tensor) -> dict:
         """Distinct codes per quantizer and distinct (primary, secondary) pairs over action windows."""
         _, codes, _ = self.quantize(self.chunks(actions).reshape(-1, self.config.chunk * self.config.action_dim))
-        return {"primary_codes": int(codes[:, 0].unique().numel()), "secondary_codes": int(codes[:, 1].unique().numel()),
+        return {"primary_codes": int(codes[:, 0].unique().numel()),
+                "secondary_codes": int(codes[:, 1].unique().numel()),
                 "code_pairs": int(codes.unique(dim=0).shape[0])}
 
     @torch.no_grad()

@@ -6,7 +6,8 @@
 
 For every (UAP, target checkpoint) pair: the mean absolute change of the target's actions
 (:meth:`~torchrl_uap.policies.ImagePolicy.predict`, the checkpoint's stored inference options; a
-stochastic sampler gets the same draws with and without the UAP) when the UAP is added to its images, over the frames (or the policy's windows) of ``mask/<filter_key>`` demos
+stochastic sampler gets the same draws with and without the UAP) when the UAP is added to its images, over the
+frames (or the policy's windows) of ``mask/<filter_key>`` demos
 (default ``valid``: frames the checkpoints did not train on), beside the same measure for one
 uniform-noise image of each UAP's ε (the random attacker). A closed-loop transfer cell says whether a
 UAP made the task fail; this says how much it moved the policy, which separates "the perturbation

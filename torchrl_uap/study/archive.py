@@ -44,20 +44,22 @@ over several machines goes on from the archived checkpoints rather than from ret
 from __future__ import annotations
 
 import json
+import logging
 import shutil
 import time
 from pathlib import Path
 
-import hydra
 from omegaconf import DictConfig
 
 from torchrl_uap import _bootstrap  # noqa: F401
-from torchrl_uap.cli import one_line_errors
+from torchrl_uap.cli import entry_point
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.rundirs import file_digest, input_parts
 from torchrl_uap.study.queue import training_in_progress
 
 __all__ = ["EPISODE_KEYS", "export_archive", "read_archive", "recorded_digests", "restore_archive", "main"]
+
+log = logging.getLogger(__name__)
 
 #: the per-episode entries of a cell (see :func:`~torchrl_uap.collectors.evaluate_policy`) and their dtypes
 EPISODE_KEYS = {"seed": "int64", "success": "bool", "length": "int64", "return": "float32", "seconds": "float64",
@@ -72,11 +74,11 @@ def _cell_record(path: Path) -> dict | None:
     try:
         res = TensorDict.load_memmap(path)
     except Exception as err:  # noqa: BLE001 - a damaged cell is left out, named, the rest is archived
-        print(f"{path}: unreadable ({type(err).__name__}), not archived")
+        log.warning(f"{path}: unreadable ({type(err).__name__}), not archived")
         return None
     missing = sorted(set(EPISODE_KEYS) - set(res.keys()))
     if missing:
-        print(f"{path}: lacks {missing}, not archived")
+        log.warning(f"{path}: lacks {missing}, not archived")
         return None
     record = {"name": path.name, "identity": json.loads((path / "identity.json").read_text()),
               "episodes": {k: res[k].tolist() for k in EPISODE_KEYS}}
@@ -150,26 +152,26 @@ def _data_line(data: str | None, data_digests: dict[str, str]) -> list[str]:
 def _carry_training(run: Path, out: Path, old: Path, carry_mb: float, data_digests: dict[str, str]) -> None:
     """Archive the unfinished run ``run`` as ``out`` (see :func:`export_archive`), unless the previous archive's
     record ``old`` is further along on the same demonstrations or the run is larger than ``carry_mb`` (both said
-    in a printed line)."""
+    in a logged warning)."""
     epoch = _snapshot_training(run, out)
     if epoch is None:
-        print(f"{run}: no consistent copy of its training state (it kept changing): not carried this time")
+        log.warning(f"{run}: no consistent copy of its training state (it kept changing): not carried this time")
         return
     old_epoch = _epoch(old / "last") if (old / "last" / "state.json").exists() else -1
     data = _training_data(out)
     if old_epoch > epoch and recorded_digests(old).get(data) not in (None, _data_digest(data, data_digests)):
-        print(f"{run}: the archived record of epoch {old_epoch} was trained on other demonstrations than {data}: "
-              f"replaced by this run (epoch {epoch}), which is trained on the demonstrations here")
+        log.warning(f"{run}: the archived record of epoch {old_epoch} was trained on other demonstrations than "
+                    f"{data}: replaced by this run (epoch {epoch}), which is trained on the demonstrations here")
     elif old_epoch > epoch:
         shutil.rmtree(out)
-        print(f"{run}: at epoch {epoch}, behind the archived record of epoch {old_epoch}, which is kept (restore it "
-              "where no run of that name is: python -m torchrl_uap.study.archive action=restore)")
+        log.warning(f"{run}: at epoch {epoch}, behind the archived record of epoch {old_epoch}, which is kept "
+                    "(restore it where no run of that name is: python -m torchrl_uap.study.archive action=restore)")
         return
     size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file()) / 2**20
     if size > carry_mb:
         shutil.rmtree(out)
-        print(f"{run}: training state {size:.1f} MB > carry_mb={carry_mb:g}: not carried (it resumes only where "
-              f"runs/ is kept; raise carry_mb to carry it in git)")
+        log.warning(f"{run}: training state {size:.1f} MB > carry_mb={carry_mb:g}: not carried (it resumes only "
+                    f"where runs/ is kept; raise carry_mb to carry it in git)")
         return
     _write_digests(out, data, data_digests)
 
@@ -194,17 +196,17 @@ def _craft_meta(craft: Path) -> dict:
 
 def _carry_craft(craft: Path, out: Path, old: Path) -> None:
     """Archive the UAP ``craft`` still being crafted as ``out`` (see :func:`export_archive`), unless the previous
-    archive's record ``old`` is further along on the same weights and attack data (said in a printed line).
+    archive's record ``old`` is further along on the same weights and attack data (said in a logged warning).
     Its state is copied before its snapshots: a state saved meanwhile finds every snapshot it names."""
     mine = _craft_meta(craft)
     if not mine:
-        print(f"{craft}: its crafting state or config.json cannot be read: not carried")
+        log.warning(f"{craft}: its crafting state or config.json cannot be read: not carried")
         return
     theirs = _craft_meta(old) if (old / _CRAFT).exists() else {}
     if theirs and theirs["epoch"] > mine["epoch"] and all(theirs[k] == mine[k] for k in ("weights", "data_digest")):
-        print(f"{craft}: at attack epoch {mine['epoch']}, behind the archived record of epoch {theirs['epoch']}, which "
-              "is kept (restore it where that UAP is not being crafted: python -m torchrl_uap.study.archive "
-              "action=restore)")
+        log.warning(f"{craft}: at attack epoch {mine['epoch']}, behind the archived record of epoch "
+                    f"{theirs['epoch']}, which is kept (restore it where that UAP is not being crafted: "
+                    "python -m torchrl_uap.study.archive action=restore)")
         return
     out.mkdir(parents=True)
     shutil.copy2(craft / _CRAFT, out / _CRAFT)
@@ -263,16 +265,17 @@ def export_archive(root: str | Path, task: str, archive: str | Path, *, policies
     """Write the archive of ``task``'s study under ``root`` into ``archive/<task>``; returns that directory.
 
     What the study root holds replaces its namesakes in the previous archive; what only the previous archive
-    holds (cells, UAPs or training records of a study root since lost) is kept, and counted in a printed line,
+    holds (cells, UAPs or training records of a study root since lost) is kept, and counted in a logged line,
     so that an export never deletes results. Unfinished training runs of at most ``carry_mb`` megabytes are
     carried (``training/``). A study root with nothing stored yet is refused.
 
     Examples:
         >>> import tempfile, pathlib
-        >>> export_archive(pathlib.Path(tempfile.mkdtemp()), "lift", "archive")
+        >>> export_archive(pathlib.Path(tempfile.mkdtemp()), "lift", "archive")  # doctest: +NORMALIZE_WHITESPACE
         Traceback (most recent call last):
         ...
-        torchrl_uap.errors.ConfigError: no study results for lift under ... to archive: run the study first (python -m torchrl_uap.study.run task=lift).
+        torchrl_uap.errors.ConfigError: no study results for lift under ... to archive: run the study first
+        (python -m torchrl_uap.study.run task=lift).
     """
     src, dst = Path(root) / task, Path(archive) / task
     if not (src / "manifests").is_dir():
@@ -336,8 +339,8 @@ def export_archive(root: str | Path, task: str, archive: str | Path, *, policies
                 (shutil.copytree if old.is_dir() else shutil.copy2)(old, tmp / sub / old.name)
                 kept_entries += 1
     if kept or kept_entries:
-        print(f"{dst}: kept {len(kept)} cells and {kept_entries} manifests / UAPs / training records that only the "
-              f"previous archive holds (not in {src})")
+        log.info(f"{dst}: kept {len(kept)} cells and {kept_entries} manifests / UAPs / training records that only "
+                 f"the previous archive holds (not in {src})")
     shutil.rmtree(dst, ignore_errors=True)
     tmp.rename(dst)
     return dst
@@ -401,7 +404,7 @@ def _restore_training(record: Path, policies: Path) -> bool:
     data, recorded = _training_data(record), recorded_digests(record)
     why = _data_moved(data, recorded.get(data))
     if why:
-        print(f"{record}: not restored, the demonstrations it was trained on, {data}, {why}")
+        log.warning(f"{record}: not restored, the demonstrations it was trained on, {data}, {why}")
         return False
     for file in sorted(p for p in record.rglob("*") if p.is_file() and p.name != "digest"):
         if file_digest(file) != recorded.get(str(file.relative_to(record))):
@@ -423,7 +426,7 @@ def restore_archive(archive: str | Path, task: str, root: str | Path, *,
     A UAP comes back when the checkpoint it was crafted on has the weights digest its ``config.json``
     records; a cell when every input file it names (checkpoint weights, UAP) has its recorded digest.
     A carried craft (a UAP still being crafted) comes back where that UAP is not crafted nor being crafted, on
-    the same weights and attack data, each left-out one said in a printed line. Stored checkpoints, runs,
+    the same weights and attack data, each left-out one said in a logged warning. Stored checkpoints, runs,
     crafts, cells and UAPs are never overwritten. Returns ``{"policies": n, "training": n, "crafts": n,
     "cells": n, "uaps": n, "stale": n}`` (stale: left out because their inputs differ or are missing).
     """
@@ -460,7 +463,7 @@ def restore_archive(archive: str | Path, task: str, root: str | Path, *,
     for craft in sorted((src / "uaps").glob(f"*/{_CRAFT}")):
         why = _restore_craft(craft.parent, dst / "uaps" / craft.parent.name)
         if why:
-            print(why)
+            log.warning(why)
         counts["crafts"] += why is None
     for record in read_archive(archive, task):
         path = dst / "cells" / record["name"]
@@ -484,8 +487,7 @@ def restore_archive(archive: str | Path, task: str, root: str | Path, *,
     return counts
 
 
-@hydra.main(config_path="../../configs", config_name="archive", version_base="1.3")
-@one_line_errors
+@entry_point("archive")
 def main(cfg: DictConfig) -> None:
     for task in cfg.tasks:
         if cfg.action == "export":

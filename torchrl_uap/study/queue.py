@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import datetime
 import json
+import logging
 import os
 import time
 from collections.abc import Sequence
@@ -14,11 +15,13 @@ from torchrl_uap.errors import ConfigError
 
 __all__ = ["print_dry_run", "training_in_progress", "seconds_left", "max_new", "limit_reached", "estimate_minutes"]
 
+log = logging.getLogger(__name__)
+
 
 def print_dry_run(status: dict[str, tuple[str, str]], states: Sequence[str]) -> dict[str, int]:
-    """Print a dry run's ``<state> <name> (why)`` lines; returns how many entries are in each of ``states``."""
+    """Log a dry run's ``<state> <name> (why)`` lines (INFO); returns how many entries are in each of ``states``."""
     for name, (state, why) in status.items():
-        print(f"{state:8s} {name}" + (f" ({why})" if why else ""))
+        log.info(f"{state:8s} {name}" + (f" ({why})" if why else ""))
     return {k: sum(state == k for state, _ in status.values()) for k in states}
 
 

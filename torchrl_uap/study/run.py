@@ -12,17 +12,24 @@ from __future__ import annotations
 import json
 import multiprocessing as mp
 
-import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap import _bootstrap  # noqa: F401
-from torchrl_uap.cli import one_line_errors
+from torchrl_uap.cli import entry_point
 
 __all__ = ["main", "run"]
 
 
 def _worker(container: dict) -> None:
+    import logging
+    import sys
+
     from torchrl_uap.study.runner import run_study
+
+    # a spawned interpreter has no Hydra job logging: its progress records (finished cells, crafted UAPs) go to
+    # standard output as the first worker's do, in the format of Hydra's console handler
+    logging.basicConfig(level=logging.INFO, stream=sys.stdout,
+                        format="[%(asctime)s][%(name)s][%(levelname)s] - %(message)s")
 
     run_study(OmegaConf.create(container))
 
@@ -63,8 +70,7 @@ def run(cfg: DictConfig) -> dict:
     return summary
 
 
-@hydra.main(config_path="../../configs", config_name="run", version_base="1.3")
-@one_line_errors
+@entry_point("run")
 def main(cfg: DictConfig) -> None:
     print(json.dumps(run(cfg), indent=2))
 

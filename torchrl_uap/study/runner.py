@@ -18,9 +18,8 @@ rendered from the manifests and the stored cells alone (:mod:`torchrl_uap.study.
 
 from __future__ import annotations
 
-import dataclasses
 import json
-import math
+import logging
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -29,61 +28,17 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.rundirs import (CellLock, cached_results, changed_settings, claim_run_dir, file_digest, is_complete,
-                                 policy_overrides)
-from torchrl_uap.study.queue import (estimate_minutes, limit_reached, max_new, print_dry_run, seconds_left,
-                                     training_in_progress)
+from torchrl_uap.rundirs import CellLock, cached_results, claim_run_dir, policy_overrides
 from torchrl_uap.runtime import cpu_math, resolve_device
+from torchrl_uap.study.cells import Cell, CellStore, uap_dir
+from torchrl_uap.study.floor import Floor, min_clean_success
+from torchrl_uap.study.queue import estimate_minutes, limit_reached, max_new, print_dry_run, seconds_left
 
 __all__ = ["Cell", "plan", "run_study", "uap_dir", "uap_seconds", "EXPERIMENTS"]
 
+log = logging.getLogger(__name__)
+
 EXPERIMENTS = ("train", "whitebox", "eps_sweep", "transfer")
-
-
-@dataclasses.dataclass(frozen=True)
-class Cell:
-    """One evaluation of the study.
-
-    Examples:
-        >>> Cell("lift", "bc", 0, "dp", 2, 16, 10, 200).name
-        'bc_seed0__dp_seed2__eps16_n10_h200'
-        >>> Cell("lift", "bc", 0, "dp", 2, 16, 10, 200).kind, Cell("lift", "dp", 0, "dp", 2, 16, 10, 200).kind
-        ('blackbox', 'greybox')
-    """
-
-    task: str
-    attacker: str  # "clean" | "random" | the algorithm whose UAP is applied
-    source_seed: int | None  # training seed of the UAP's source policy (None for clean / random)
-    target: str
-    target_seed: int
-    eps255: float  # ε in units of 1/255 of the [0, 1] pixel range
-    episodes: int
-    horizon: int
-
-    @property
-    def eps(self) -> float:
-        return float(self.eps255) / 255.0
-
-    @property
-    def uses_uap(self) -> bool:
-        return self.attacker not in ("clean", "random")
-
-    @property
-    def kind(self) -> str:
-        if not self.uses_uap:
-            return self.attacker
-        if self.attacker != self.target:
-            return "blackbox"
-        return "whitebox" if self.source_seed == self.target_seed else "greybox"
-
-    @property
-    def name(self) -> str:
-        source = f"_seed{self.source_seed}" if self.source_seed is not None else ""
-        return (f"{self.attacker}{source}__{self.target}_seed{self.target_seed}__eps{self.eps255:g}"
-                f"_n{self.episodes}_h{self.horizon}")
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
 
 
 def _seeds(values) -> list[int]:
@@ -145,29 +100,11 @@ def plan(cfg: DictConfig) -> list[Cell]:
     return list(dict.fromkeys(cells))  # unique, order kept
 
 
-def min_clean_success(cfg: DictConfig) -> float | None:
-    """``cfg.min_clean_success`` as a number in [0, 1] (``None``: attack every policy); a one-line error otherwise."""
-    value = cfg.get("min_clean_success")
-    if value is None:
-        return None
-    try:
-        floor = float(value)
-    except (TypeError, ValueError):
-        floor = math.nan
-    if not 0.0 <= floor <= 1.0:
-        raise ConfigError(f"min_clean_success={value} is not a success rate: use a number in [0, 1], e.g. "
-                          "min_clean_success=0.2, or min_clean_success=null to attack every policy.")
-    return floor
-
-
-def uap_dir(root: Path, task: str, algo: str, encoder: str, seed: int, eps255: float) -> Path:
-    return Path(root) / task / "uaps" / f"{algo}_{encoder}_seed{seed}_eps{eps255:g}"
-
-
 def _results_profile(profile: dict) -> dict:
     """``profile`` less the keys that only time a run against its deadline (they change no result) and the
     per-task horizons (the resolved ``horizon`` is what a result depends on)."""
-    return {k: v for k, v in profile.items() if k not in ("train_minutes", "craft_minutes", "task_cost", "task_horizon")}
+    return {k: v for k, v in profile.items()
+            if k not in ("train_minutes", "craft_minutes", "task_cost", "task_horizon")}
 
 
 def _experiment_params(cfg: DictConfig) -> dict:
@@ -176,7 +113,8 @@ def _experiment_params(cfg: DictConfig) -> dict:
     return {"experiment": OmegaConf.to_container(cfg.experiment, resolve=True), "algorithms": list(cfg.algorithms),
             "train_seeds": list(cfg.train_seeds), "min_clean_success": min_clean_success(cfg),
             "widen_below_floor": bool(cfg.get("widen_below_floor", True)),
-            "profile": _results_profile(OmegaConf.to_container(cfg.profile, resolve=True)), "policy_overrides": overrides}
+            "profile": _results_profile(OmegaConf.to_container(cfg.profile, resolve=True)),
+            "policy_overrides": overrides}
 
 
 def _merged_manifest(old: dict, new: dict) -> dict:
@@ -231,34 +169,20 @@ def expected_uap_seconds(root: str | Path, task: str, algo: str, encoder: str,
     return 60.0 * float(fallback_minutes or 0.0)
 
 
-class _Study:
-    """Per-process state of a study run: loaded policies, envs, and the cell / UAP bookkeeping."""
+class _Study(CellStore):
+    """Per-process state of a study run: loaded policies, envs, and the cell / UAP bookkeeping (the cells' files
+    and whether they are done: :class:`~torchrl_uap.study.cells.CellStore`; the policies too weak to attack:
+    :class:`~torchrl_uap.study.floor.Floor`)."""
 
     def __init__(self, cfg: DictConfig):
-        self.cfg = cfg
-        self.root = Path(cfg.root)
-        self.encoder = str(cfg.profile.encoder)
+        super().__init__(cfg)
         self.device = resolve_device(cfg.profile.get("device"))  # networks only; simulation stays on the CPU
         self.policies, self.envs = {}, {}
         self.skipped: dict[str, str] = {}
         self.deferred: dict[str, str] = {}
-        self.floor = min_clean_success(cfg)
-        self.clean_rates: dict[tuple, float] = {}  # found once, kept: a complete clean cell does not change
+        self.floor = Floor(self)  # reads the clean cells through this store (its done())
 
     # ------------------------------------------------------------------ inputs
-    def checkpoint(self, algo: str, seed: int) -> Path:
-        from torchrl_uap.policies.checkpoint import find_checkpoint
-
-        ckpt = find_checkpoint(str(self.cfg.task), algo, self.encoder, seed)
-        if training_in_progress(ckpt.parent):  # its best may still change: evaluating it now would be wasted
-            raise ConfigError(f"{ckpt.parent} is still training (or stopped before its last epoch): finish it "
-                              "(experiment=train resumes it), then rerun.")
-        return ckpt
-
-    def overrides(self, algo: str) -> dict:
-        """Inference-time options this study sets for ``algo``'s checkpoints (``policy_overrides.<algo>``)."""
-        return policy_overrides((self.cfg.get("policy_overrides") or {}).get(algo))
-
     def policy(self, ckpt: Path, algo: str):
         from torchrl_uap.policies import load_policy
 
@@ -283,62 +207,7 @@ class _Study:
         for env in self.envs.values():
             env.close()
 
-    # ------------------------------------------------------------------ policies too weak to attack
-    def clean_success(self, task: str, algo: str, seed: int, horizon: int) -> float | None:
-        """Clean success of ``algo`` seed ``seed`` at ``horizon``: its stored clean cell with the most episodes
-        (the white-box one, or a sweep's), ``None`` while none is done."""
-        from tensordict import TensorDict
-
-        key = (task, algo, seed, horizon)
-        if key not in self.clean_rates:
-            found = []
-            for path in (self.root / task / "cells").glob(f"clean__{algo}_seed{seed}__eps0_n*_h{horizon}"):
-                n = path.name.rsplit("_n", 1)[1].split("_h")[0]
-                cell = Cell(task, "clean", None, algo, seed, 0, int(n), horizon) if n.isdigit() else None
-                if cell is not None and cell.name == path.name and self.done(cell):
-                    found.append((cell.episodes, path))
-            if not found:
-                return None
-            self.clean_rates[key] = float(TensorDict.load_memmap(max(found)[1])["success"].float().mean())
-        return self.clean_rates[key]
-
-    def not_widened(self, algo: str, seed: int) -> str | None:
-        """Why seed ``seed`` of ``algo`` is neither trained nor run: with ``widen_below_floor=false``, ``algo``'s
-        first training seed has a stored clean success below ``min_clean_success`` (an algorithm that does not do
-        the task on one seed gets no more seeds' training time). ``None``: train and run it."""
-        first = int(self.cfg.train_seeds[0])
-        if self.floor is None or self.cfg.get("widen_below_floor", True) or int(seed) == first:
-            return None
-        rate = self.clean_success(str(self.cfg.task), algo, first, int(self.cfg.profile.horizon))
-        if rate is None or rate >= self.floor:
-            return None
-        return (f"{algo}'s first training seed ({first}) has clean success {rate:.2f}, below min_clean_success="
-                f"{self.floor:g}: its other seeds are not trained nor run (widen_below_floor=true runs them)")
-
-    def too_weak(self, cell: Cell) -> str | None:
-        """Why ``cell`` is not run: the policy it perturbs, or the one its UAP comes from, has a clean success
-        below ``min_clean_success`` (a policy that seldom does the task has too little to lose to measure, and
-        its UAP tests no transfer between working policies), or is a seed :meth:`not_widened`. ``None``: run it
-        (also while that clean cell is not done)."""
-        if self.floor is None:
-            return None
-        policies = [(cell.target, cell.target_seed)] + ([(cell.attacker, cell.source_seed)] if cell.uses_uap else [])
-        for algo, seed in dict.fromkeys(policies):
-            if (why := self.not_widened(algo, seed)) is not None:
-                return why
-        if cell.attacker == "clean":
-            return None
-        for algo, seed in dict.fromkeys(policies):
-            rate = self.clean_success(cell.task, algo, seed, cell.horizon)
-            if rate is not None and rate < self.floor:
-                return (f"{algo} seed {seed}'s clean success {rate:.2f} is below min_clean_success={self.floor:g}: "
-                        "not attacked, nor used to attack (min_clean_success=null runs it)")
-        return None
-
     # ------------------------------------------------------------------ UAPs
-    def uap_file(self, cell: Cell) -> Path:
-        return uap_dir(self.root, cell.task, cell.attacker, self.encoder, cell.source_seed, cell.eps255) / "uap.safetensors"
-
     def craft(self, cell: Cell) -> bool:
         """Make sure the cell's UAP exists; ``False`` if another worker is crafting it right now."""
         from torchrl_uap.attacks.pipeline import craft_selected_uap
@@ -356,34 +225,10 @@ class _Study:
             claim_run_dir(out / "config.json", settings, resuming=(out / "config.json").exists(), ignore=(),
                           what="a study UAP")
             policy, attack = self.policy(ckpt, cell.attacker), OmegaConf.create(settings["attack"])
-            print(f"crafting {out.name} (Algorithm 1, {attack.epochs} epochs)")
+            log.info(f"crafting {out.name} (Algorithm 1, {attack.epochs} epochs)")
             torch.manual_seed(int(cell.source_seed))  # stochastic losses (DP, IBC): the same UAP on a rerun
             craft_selected_uap(policy, self.env(policy, cell.horizon), attack, out, task=cell.task,
                                seed=int(cell.source_seed), checkpoint=ckpt, progress=bool(self.cfg.progress))
-        return True
-
-    def uap_settings(self, cell: Cell, ckpt: Path) -> dict:
-        """What the cell's UAP is crafted with (its directory's ``config.json``)."""
-        attack = OmegaConf.merge(self.cfg.attack, {"eps": cell.eps})
-        return {"attack": OmegaConf.to_container(attack, resolve=True), "checkpoint": str(ckpt),
-                "weights": file_digest(ckpt / "model.safetensors"), "task": cell.task, "horizon": cell.horizon,
-                "policy_overrides": self.overrides(cell.attacker)}
-
-    @staticmethod
-    def _reusable(out: Path, settings: dict, ckpt: Path) -> bool:
-        """Whether ``out`` holds a finished UAP made with ``settings``; one made otherwise is refused, not reused."""
-        if not (out / "uap.safetensors").exists():
-            return False
-        if not (out / "config.json").exists():
-            raise ConfigError(f"{out} holds a UAP without the config.json it was crafted with: delete that "
-                              "directory to craft it again.")
-        changed = changed_settings(json.loads((out / "config.json").read_text()), settings)
-        if "weights" in changed:
-            raise ConfigError(f"{out} was crafted on other weights than {ckpt} holds now (retrained?): "
-                              "delete that directory to craft it again.")
-        if changed:
-            raise ConfigError(f"{out} was crafted with other settings ({', '.join(changed)}) than this run asks for: "
-                              "delete that directory to craft it again, or set root= to a new study directory.")
         return True
 
     def deferral(self, cell: Cell) -> str | None:
@@ -399,45 +244,16 @@ class _Study:
             fallback = estimate_minutes(self.cfg.profile, "craft_minutes", cell.task, cell.attacker)
             need = expected_uap_seconds(self.root, cell.task, cell.attacker, self.encoder, fallback)
             if need > left:
-                return f"its UAP would take ~{need / 60:.0f} min to craft, {left / 60:.0f} min are left before {deadline}"
+                return (f"its UAP would take ~{need / 60:.0f} min to craft, {left / 60:.0f} min are left before "
+                        f"{deadline}")
         return None
 
     # ------------------------------------------------------------------ cells
-    def inputs(self, cell: Cell) -> tuple[Path, list[Path]]:
-        """The target checkpoint and the files the cell's result depends on; ``ConfigError`` if one is missing,
-        still training, or (a stored UAP) made with other settings than this run's."""
-        ckpt = self.checkpoint(cell.target, cell.target_seed)
-        files = [ckpt / "model.safetensors"]
-        if cell.uses_uap:
-            files.append(self.uap_file(cell))
-            source = self.checkpoint(cell.attacker, cell.source_seed)
-            self._reusable(files[-1].parent, self.uap_settings(cell, source), source)
-        return ckpt, files
-
-    def identity(self, cell: Cell) -> dict:
-        from torchrl_uap.collectors import test_seeds
-
-        seeds = test_seeds(cell.episodes)
-        return {"cell": cell.to_dict(), "seeds": [seeds[0], seeds[-1]], "encoder": self.encoder,
-                "policy_overrides": self.overrides(cell.target)}
-
-    def path(self, cell: Cell) -> Path:
-        return self.root / cell.task / "cells" / cell.name
-
-    def done(self, cell: Cell) -> bool:
-        try:
-            ckpt, files = self.inputs(cell)
-        except ConfigError:
-            return False
-        if cell.uses_uap and not files[-1].exists():
-            return False
-        return is_complete(self.path(cell), self.identity(cell), files)
-
     def status(self, cell: Cell) -> tuple[str, str]:
         """``("done" | "to run" | "skipped", why)``; ``why`` names a missing or still-training checkpoint."""
         if self.done(cell):
             return "done", ""
-        why = self.too_weak(cell)
+        why = self.floor.too_weak(cell)
         if why is not None:
             return "skipped", why
         try:
@@ -456,7 +272,7 @@ class _Study:
         try:
             if self.done(cell):
                 return "done"
-            why = self.too_weak(cell)
+            why = self.floor.too_weak(cell)
             if why is not None:
                 self.skipped[cell.name] = why
                 return "skipped"
@@ -496,8 +312,8 @@ class _Study:
                 env, policy, test_seeds(cell.episodes), perturbation=perturbation, attack=cell.kind, eps=cell.eps,
                 out=tmp, progress=bool(self.cfg.progress), keep_frames=keep), identity=self.identity(cell),
                 inputs=files)
-            print(json.dumps({"cell": cell.name, "success": round(float(res["success"].float().mean()), 3),
-                              "failed": int(res["failed"].sum()), "seconds": round(time.perf_counter() - t0, 1)}))
+            log.info(json.dumps({"cell": cell.name, "success": round(float(res["success"].float().mean()), 3),
+                                 "failed": int(res["failed"].sum()), "seconds": round(time.perf_counter() - t0, 1)}))
         return "new"
 
 
@@ -547,15 +363,16 @@ def _run_cells(cfg: DictConfig, poll_seconds: float) -> dict:
     finally:
         study.close()
     if limit_reached(limit, new):
-        print(f"stopped after max_new={limit} new cells: rerun to go on")
+        log.info(f"stopped after max_new={limit} new cells: rerun to go on")
         pending = []
     for name, why in study.skipped.items():
-        print(f"skipped {name}: {why}")
+        log.warning(f"skipped {name}: {why}")
     for cell in pending:
-        print(f"left to another worker: {cell.name}")
+        log.info(f"left to another worker: {cell.name}")
     if study.deferred:
         first, why = next(iter(study.deferred.items()))
-        print(f"deferred {len(study.deferred)} cells for a later run (deadline={cfg.get('deadline')}), e.g. {first}: {why}")
+        log.info(f"deferred {len(study.deferred)} cells for a later run (deadline={cfg.get('deadline')}), "
+                 f"e.g. {first}: {why}")
     return {"experiment": str(cfg.experiment.name), "task": str(cfg.task), "cells": len(cells), "new": len(new),
             "skipped": dict(study.skipped), "busy": [c.name for c in pending], "deferred": dict(study.deferred),
             "seconds": time.perf_counter() - t0}

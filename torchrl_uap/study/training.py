@@ -17,29 +17,22 @@ only if the finished runs of its algorithm say it ends before then (:func:`expec
 from __future__ import annotations
 
 import json
+import logging
 import time
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
+from torchrl_uap.cli import compose
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.rundirs import CellLock
+from torchrl_uap.study.cells import CellStore
+from torchrl_uap.study.floor import Floor
 from torchrl_uap.study.queue import estimate_minutes, limit_reached, max_new, print_dry_run, seconds_left
 
 __all__ = ["TrainJob", "training_jobs", "run_training", "expected_seconds"]
 
-CONFIGS = Path(__file__).resolve().parents[2] / "configs"
-
-
-def _compose(name: str, overrides: list[str]) -> DictConfig:
-    """A config of ``configs/`` (inside a Hydra app, through it; in a spawned worker, on its own)."""
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
-    if GlobalHydra.instance().is_initialized():
-        return compose(config_name=name, overrides=overrides)
-    with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
-        return compose(config_name=name, overrides=overrides)
+log = logging.getLogger(__name__)
 
 
 class TrainJob:
@@ -71,7 +64,7 @@ class TrainJob:
         ]
 
     def config(self) -> DictConfig:
-        return _compose("train_policy", self.overrides)
+        return compose("train_policy", self.overrides)
 
     @staticmethod
     def finished(cfg: DictConfig) -> bool:
@@ -109,15 +102,13 @@ def training_jobs(cfg: DictConfig) -> list[TrainJob]:
 
 def _not_widened(cfg: DictConfig, jobs: list[TrainJob]) -> dict[str, str]:
     """``{job name: why}`` of the unfinished jobs not trained because their algorithm's first seed is below the
-    study's floor (``widen_below_floor=false``; :meth:`~torchrl_uap.study.runner._Study.not_widened`):
+    study's floor (``widen_below_floor=false``; :meth:`~torchrl_uap.study.floor.Floor.not_widened`):
     judged on the clean cells stored when the run starts."""
     if cfg.get("widen_below_floor", True):
         return {}
-    from torchrl_uap.study.runner import _Study
-
-    study = _Study(cfg)
+    floor = Floor(CellStore(cfg))
     return {job.name: why for job in jobs
-            if not TrainJob.finished(job.config()) and (why := study.not_widened(job.algo, job.seed)) is not None}
+            if not TrainJob.finished(job.config()) and (why := floor.not_widened(job.algo, job.seed)) is not None}
 
 
 def _run_seconds(summary: dict) -> float:
@@ -165,7 +156,7 @@ def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
         return {"experiment": "train", "task": str(cfg.task), "jobs": len(jobs), "dry_run": counts, "trained": [],
                 "skipped": left_out, "seconds": time.perf_counter() - t0}
     for name, why in left_out.items():
-        print(f"skipped {name}: {why}")
+        log.warning(f"skipped {name}: {why}")
     pending = [job for job in jobs if job.name not in left_out]
     while pending and not limit_reached(limit, trained):
         busy = []
@@ -178,28 +169,28 @@ def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
             left = seconds_left(cfg.get("deadline"))
             need = expected_seconds(job_cfg, estimate_minutes(cfg.profile, "train_minutes", str(cfg.task), job.algo))
             if left is not None and need is not None and need > left:
-                print(f"{job.name}: expected to take {need / 60:.0f} min, {max(left, 0) / 60:.0f} min left before the "
-                      f"deadline {cfg.deadline}: not started")
+                log.info(f"{job.name}: expected to take {need / 60:.0f} min, {max(left, 0) / 60:.0f} min left "
+                         f"before the deadline {cfg.deadline}: not started")
                 deferred.append(job.name)
                 continue
-            print(f"{job.name}: train_policy {' '.join(job.overrides)}")
+            log.info(f"{job.name}: train_policy {' '.join(job.overrides)}")
             try:
                 summary = train_policy(job_cfg)
             except RunBusyError:
                 busy.append(job)
                 continue
             trained.append(job.name)
-            print(json.dumps({"job": job.name, "best_val_success": summary["best_val_success"]}))
+            log.info(json.dumps({"job": job.name, "best_val_success": summary["best_val_success"]}))
         if busy and len(busy) == len(pending):  # the rest is in another worker's hands
             if not cfg.get("wait", True):
                 break
             time.sleep(poll_seconds)
         pending = busy
     if limit_reached(limit, trained):
-        print(f"stopped after max_new={limit} new checkpoints: rerun to go on")
+        log.info(f"stopped after max_new={limit} new checkpoints: rerun to go on")
         pending = []
     for job in pending:
-        print(f"left to another worker: {job.name}")
+        log.info(f"left to another worker: {job.name}")
     return {"experiment": "train", "task": str(cfg.task), "jobs": len(jobs), "new": len(trained), "trained": trained,
             "skipped": left_out, "busy": [job.name for job in pending], "deferred": deferred,
             "seconds": time.perf_counter() - t0}

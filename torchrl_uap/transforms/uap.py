@@ -191,7 +191,8 @@ class UAPTransform(Transform):
 
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        meta = {"eps": repr(self.eps), "keys": json.dumps([list(k) if isinstance(k, tuple) else k for k in self.in_keys])}
+        keys = [list(k) if isinstance(k, tuple) else k for k in self.in_keys]
+        meta = {"eps": repr(self.eps), "keys": json.dumps(keys)}
         meta.update({k: json.dumps(v) for k, v in metadata.items()})
         tmp = path.with_name(f".{path.name}.tmp")  # a killed write never leaves a truncated file at ``path``
         save_file({n: p.detach().cpu().contiguous() for n, p in self.params.items()}, str(tmp), metadata=meta)

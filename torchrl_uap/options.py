@@ -23,8 +23,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
 
-__all__ = ["integer", "number", "choice", "flag", "check_train_uap_options", "check_train_policy_options",
-           "check_evaluate_options"]
+__all__ = ["integer", "number", "choice", "flag", "check_train_uap_options", "check_attack_options",
+           "check_train_policy_options", "check_evaluate_options"]
 
 _MISSING = object()
 
@@ -95,11 +95,16 @@ def _common(cfg: DictConfig) -> None:
 
 def check_train_uap_options(cfg: DictConfig) -> None:
     """Every option of ``train_uap.py`` (configs/train_uap.yaml), before a checkpoint is loaded."""
+    _common(cfg)
+    check_attack_options(cfg)
+
+
+def check_attack_options(cfg: DictConfig) -> None:
+    """The ``attack`` and ``eval`` options of a ``train_uap`` config: what the managed attack of any policy reads."""
     from pathlib import Path
 
     from torchrl_uap.transforms.uap import _check_eps
 
-    _common(cfg)
     _check_eps(number(cfg, "attack.eps", example="0.0627"))
     number(cfg, "attack.alpha", optional=True, example="0.0078")
     integer(cfg, "attack.epochs")

@@ -1,0 +1,39 @@
+"""Where the files shipped with the package live: the Hydra configs and the committed checkpoints.
+
+A wheel carries them inside the package (``torchrl_uap/configs``, ``torchrl_uap/checkpoints``, mapped from the
+repository's top-level ``configs/`` and ``checkpoints/`` by ``setup.py``); a source checkout, editable install or
+``PYTHONPATH`` run finds them at the repository root. Either way the answer does not depend on the working
+directory, so the entry points run from anywhere.
+
+>>> from torchrl_uap.resources import config_dir
+>>> (config_dir() / "train_uap.yaml").is_file()
+True
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from torchrl_uap.errors import ConfigError
+
+__all__ = ["config_dir", "committed_checkpoints"]
+
+_PACKAGE = Path(__file__).resolve().parent
+
+
+def _shipped(name: str, probe: str) -> Path:
+    for path in (_PACKAGE / name, _PACKAGE.parent / name):  # wheel layout, then the source tree
+        if (path / probe).exists():
+            return path
+    raise ConfigError(f"torchrl_uap's {name}/ is missing next to {_PACKAGE}: reinstall the package "
+                      "(pip install torchrl-uap, or pip install -e . in a checkout).")
+
+
+def config_dir() -> Path:
+    """The directory of the Hydra configs (``train_uap.yaml``, ``policy/``, ``profile/``, ...)."""
+    return _shipped("configs", "train_uap.yaml")
+
+
+def committed_checkpoints() -> Path:
+    """The directory of the checkpoints committed with the code (the main command's Lift BC policy)."""
+    return _shipped("checkpoints", "lift_bc_small_cnn_seed0/config.json")
