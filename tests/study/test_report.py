@@ -371,7 +371,7 @@ def test_each_claim_is_judged_by_the_same_rule_on_the_papers_numbers_and_differi
            "supported · N%, here supported; (lift) (d): paper not supported (4 of 20 pairs) · 100%, here supported " \
            "(2 of 2 pairs)." in text
     # (d) keeps its verdict in every redraw of the paper's and has no episodes to redraw here; (b) turns in some
-    assert "Of these, firm on both sides (≥ 90% of redraws): (lift) (d); within episode noise on at least one side: " \
+    assert "Of these, firm on both sides (≥ 90% of redraws): (lift) (d); within the noise on at least one side: " \
            "(lift) (b)." in text
     assert "(d) more on the harder task" not in text  # one task: no pair of tasks
     assert _against_paper(["lift"], {}, {}) == []  # nothing measured: no section
@@ -407,8 +407,40 @@ def test_stability_is_the_share_of_episode_redraws_that_keep_a_verdict():
     assert any(line.startswith("- (lift) (a) ") and line.endswith(f"[kept in {judged(0.4)[('lift', 'a')]:.0%} of "
                                                                    "redraws]") for line in lines)
     assert any(line.startswith("- (lift) (c) ") and line.endswith(": not measured") for line in lines)
-    assert f"Verdicts within episode noise (kept in fewer than 90% of redraws): (lift) (a) " \
+    assert f"Verdicts within the noise of seeds and episodes (kept in fewer than 90% of redraws): (lift) (a) " \
            f"{judged(0.4)[('lift', 'a')]:.0%}." in lines
     # entries without their episodes (stored before they were recorded, or built by hand): nothing to redraw
     bare = _wb(bc_clean=(0.8, True), bc_random=(0.8, True), bc_uap=(0.4, True))
     assert _stability(["lift"], bare, {}, _judge(["lift"], bare, {})[1]) == {}
+
+def test_the_redraws_resample_training_seeds_then_episodes():
+    import numpy as np
+
+    from torchrl_uap.study.report.stats import _redrawn, _stat
+    from torchrl_uap.study.report.verdicts import _judge, _stability
+
+    # Vanilla BC on three training seeds that disagree: the UAP halves seed 0 and 1, and leaves seed 2 as it was
+    episodes = {seed: 1.0 for seed in range(50)}
+    cells = {}
+    for s, uap in ((0, 0.0), (1, 0.0), (2, 1.0)):
+        cells[("clean", None, "bc", s, 0.0, 50, 200)] = {"success": 1.0, "by_seed": episodes}
+        cells[("random", None, "bc", s, 16.0, 50, 200)] = {"success": 1.0, "by_seed": episodes}
+        cells[("bc", s, "bc", s, 16.0, 50, 200)] = {"success": uap, "by_seed": {k: uap for k in range(50)}}
+    wb = {("lift", "bc", g): _stat(cells, [k for k in cells if (k[0] == g if g != "uap" else k[0] == "bc")])
+          for g in ("clean", "random", "uap")}
+    assert wb[("lift", "bc", "uap")].seeds == [(("bc", 0),), (("bc", 1),), (("bc", 2),)]
+    verdicts = _judge(["lift"], wb, {})[1]
+    # the episodes alone leave every seed where it was: (a) (UAP 0.33 ≤ half of clean 1.0) never turns
+    rng = np.random.default_rng(0)
+    assert all(again[("lift", "bc", "uap")].mean == wb[("lift", "bc", "uap")].mean
+               for again in (_redrawn(rng, wb, seeds=False)[0] for _ in range(20)))
+    # seeds redrawn: three draws of seed 2 alone (or two of it) give a UAP that no longer halves success
+    firm = _stability(["lift"], wb, {}, verdicts)[("lift", "a")]
+    assert 0.5 < firm < 0.9
+    # a redrawn entry stays complete, and its seeds move together with the same seeds' clean entry
+    again = _redrawn(np.random.default_rng(1), wb)[0]
+    assert all(e.complete for e in again.values())
+    assert again[("lift", "bc", "uap")].seeds == again[("lift", "bc", "clean")].seeds
+    # a transferred UAP's value counts as often as its source's draws times its target's
+    pair = {("dp", 1, "bc", 0, 16.0, 50, 200): {"success": 0.5, "by_seed": episodes}}
+    assert _stat(pair, list(pair)).seeds == [(("bc", 0), ("dp", 1))]

@@ -7,7 +7,7 @@ Reads the experiments' manifests and the cells under ``<root>/<task>/`` (see
 (white-box, clean / random / UAP), the ε sweep and Table II (transfer), each as mean(std) over
 training seeds (transfer: over source/target seed pairs) with the episodes, horizon, image size
 and encoder it used, and a line per paper claim (judged on the paper's own numbers too, each verdict with
-the share of bootstrap redraws of the episodes that keep it);
+the share of bootstrap redraws of training seeds and episodes that keep it);
 ``eps_sweep.png`` (Fig. 2, error bars); ``transfer_<task>.png`` (heatmap); ``videos/*.webp``
 (animated, clean vs attacked, both cameras) and ``uaps/*.png`` (the perturbations; ``*_sweep.png``:
 a policy's UAPs across ε). Cells not run yet show as ``–`` and are counted. With ``archive`` (the

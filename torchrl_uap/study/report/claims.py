@@ -42,9 +42,11 @@ def _claims(tasks: list[str], wb: dict, tr: dict, sw: dict | None = None,
              "subsets of seeds would not compare. Where a task's entries are incomplete, its claims are judged again "
              "on its first training seed alone (what a one-seed pass runs first), marked `(task, seed k alone)`."
              + _noise(episodes or {}) + (f" How often it does: `[kept in p of redraws]` after a verdict is the share "
-                                         f"of {_REDRAWS} bootstrap redraws of the test episodes (one weight per test "
-                                         "seed, shared by every cell that ran it) in which the same rule reaches the "
-                                         "same verdict." if firm else ""), ""]
+                                         f"of {_REDRAWS} hierarchical bootstrap redraws — the training seeds of each "
+                                         "algorithm drawn again with replacement (the same draw in every cell of it), "
+                                         "then the test episodes within them (one weight per test seed, shared by "
+                                         "every cell that ran it) — in which the same rule reaches the same verdict."
+                                         if firm else ""), ""]
     claim = re.compile(r"- \((.+?)\) \(([a-e]|d, harder task)\) ")
     judged = []
     for line in _judge(tasks, wb, tr, sw)[0]:
@@ -53,7 +55,7 @@ def _claims(tasks: list[str], wb: dict, tr: dict, sw: dict | None = None,
     judged += list(more)
     loose = [f"({t}) ({c}) {share:.0%}" for (t, c), share in (firm or {}).items() if share < _FIRM]
     if firm:
-        judged += ["", f"Verdicts within episode noise (kept in fewer than {_FIRM:.0%} of redraws): "
+        judged += ["", f"Verdicts within the noise of seeds and episodes (kept in fewer than {_FIRM:.0%} of redraws): "
                    + (", ".join(loose) if loose else "none") + "."]
     return lines + judged + [""]
 
@@ -86,7 +88,7 @@ def _paper_entries(tasks: list[str]) -> tuple[dict, dict]:
 def _against_paper(tasks: list[str], wb: dict, tr: dict, firm_here: dict | None = None,
                    alone: dict[str, tuple[int, dict, dict]] | None = None) -> list[str]:
     """Each claim judged by the same rules on the paper's own Tables I and II beside this study's verdict, for the
-    tasks both have, each with how firmly episode noise leaves it (:func:`_stability`; ``firm_here``: this study's,
+    tasks both have, each with how firmly it stands in redraws (:func:`_stability`; ``firm_here``: this study's,
     when already drawn): where the two verdicts differ, and both are firm, the difference between the settings
     changes a conclusion; elsewhere it changes digits only, or the episodes are too few to tell. ``alone``:
     ``{task: (seed, wb, tr)}`` for tasks whose entries are incomplete, judged here on that seed's entries alone
@@ -118,13 +120,14 @@ def _against_paper(tasks: list[str], wb: dict, tr: dict, firm_here: dict | None 
              "row standing in for Table I's random column; its Table I clean success the reference of (d)), beside "
              "this study's verdict above (on its complete entries; a task whose entries are incomplete on its first "
              "training seed alone, as its column says). After each verdict, the share of "
-             f"{_REDRAWS} redraws of the episodes in which the same rule gives the same verdict: here a bootstrap "
-             "over the test initial conditions (one weight per test seed, shared by every cell that ran it, so "
-             "that an attacked cell moves with its clean reference), for the paper binomial draws at its means "
+             f"{_REDRAWS} redraws in which the same rule gives the same verdict: here the hierarchical bootstrap above "
+             "(training seeds, then the test initial conditions, one weight per test seed shared by every cell that "
+             "ran it, so that an attacked cell moves with its clean reference), for the paper binomial draws at its "
+             "means "
              f"(as {_PAPER_EPISODES['table_i']} episodes in Table I, {_PAPER_EPISODES['grey']} grey-box and "
              f"{_PAPER_EPISODES['black']} black-box in Table II, {_PAPER_EPISODES['random']} for its random row, "
-             "whose count it does not state); episode noise alone, the training seeds not redrawn. Where the two "
-             "verdicts differ and both keep theirs in at least "
+             "whose count it does not state): episode noise alone, as its per-seed values are not published. "
+             "Where the two verdicts differ and both keep theirs in at least "
              f"{_FIRM:.0%} of redraws, the difference between the settings changes a conclusion; where they agree, "
              "it changes digits only.", "",
              "| claim | " + " | ".join(f"{t}: paper | {t}: here"
@@ -155,7 +158,7 @@ def _against_paper(tasks: list[str], wb: dict, tr: dict, firm_here: dict | None 
         loose = [k for k in differ if k not in firmly]
         lines.append(f"Of these, firm on both sides (≥ {_FIRM:.0%} of redraws): "
                      + (", ".join(f"({name(k)})" for k in firmly) or "none")
-                     + ("; within episode noise on at least one side: " + ", ".join(f"({name(k)})" for k in loose)
+                     + ("; within the noise on at least one side: " + ", ".join(f"({name(k)})" for k in loose)
                         if loose else "") + ".")
     return lines + ["", "The paper's own numbers, claim by claim:", "", *paper_lines, ""]
 

@@ -75,12 +75,15 @@ def write_report(root: str | Path, tasks: Sequence[str], out_dir: str | Path, *,
                    f"(no manifests), so {'its' if one else 'their'} claims below read 'not measured'; start with "
                    "`python -m torchrl_uap.study.run -m experiment=train,whitebox,transfer,eps_sweep "
                    f"task={not_run[0] if one else '<task>'}`.", ""]
-    if archive is not None:
-        where = Path(archive)
+    # rendered from an archive (its cells.jsonl files) rather than exporting one: that archive is where they are
+    shown = archive if archive is not None else (
+        root if any((Path(root) / t / "cells.jsonl").exists() for t in tasks) else None)
+    if shown is not None:
+        where = Path(shown)
         where = where.relative_to(out) if where.is_relative_to(out) else where
         header[-1:] = ["", "Its results (every cell's episodes, the manifests, the UAPs, the checkpoints and their "
                        f"training records) are archived in [`{where}`]({where}): render the tables and plots from "
-                       f"them alone with `python -m torchrl_uap.study.report root={archive} out_dir=<dir>` (the "
+                       f"them alone with `python -m torchrl_uap.study.report root={shown} out_dir=<dir>` (the "
                        "videos need the episode images, which are not archived).", ""]
     firm = _stability(tasks, wb, tr, _judge(tasks, wb, tr)[1])  # drawn once, for the claims and beside the paper's
     incomplete, first = _first_seed_entries(root, tasks, cells, wb, tr)

@@ -223,7 +223,7 @@ def _transfer(root: Path, tasks: list[str], cells: dict, out: Path | None,
             ref = {j: o for j in seeds if (o := _clean_on(cells[t], tgt, j, n, h)) is not None}
             expected = sum(j in ref or narrow.get(tgt, j) == j for j in seeds)  # a narrow target: its first seed
             stats[(t, "clean", tgt)] = _Stat([statistics.fmean(o.values()) for o in ref.values()], expected,
-                                             list(ref.values()))
+                                             list(ref.values()), [((tgt, int(j)),) for j in ref])
         for att in attackers:
             for tgt in m["algorithms"]:
                 if att == "random":

@@ -1,6 +1,6 @@
 """The rules that judge the paper's claims on a set of table entries: claims (a)–(e) per task, (e) again on the ε
 sweep, (d) on the harder task over consecutive tasks (:func:`_judge`), each as a report line and a short verdict;
-and how firmly episode noise leaves each verdict, the same rules applied to bootstrap redraws of the episodes
+and how firmly each verdict stands, the same rules applied to bootstrap redraws of the training seeds and episodes
 (:func:`_stability`). Policies below :data:`_MIN_CLEAN` clean success are left out of the verdicts.
 """
 
@@ -193,9 +193,9 @@ def _sweep_claim(task: str, sw: dict) -> list[str]:
 def _stability(tasks: list[str], wb: dict, tr: dict, verdicts: dict[tuple[str, str], str], *,
                draws: int = _REDRAWS, seed: int = 0) -> dict[tuple[str, str], float]:
     """For each measured verdict of ``verdicts`` (:func:`_judge`'s on ``wb``, ``tr``), the share of ``draws``
-    redraws of the episodes (:func:`_redrawn`; seeded: the same report each time) in which the same rule reaches
-    the same verdict: how firmly episode noise alone leaves it (the training seeds are not redrawn). Empty where no
-    entry knows its episodes."""
+    hierarchical redraws — training seeds, then episodes (:func:`_redrawn`; seeded: the same report each time) — in
+    which the same rule reaches the same verdict: how firmly the noise of training and of evaluation leaves it. Empty
+    where no entry knows its episodes."""
     import numpy as np
 
     if not any(s.episodes for s in [*wb.values(), *tr.values()]):
