@@ -41,6 +41,13 @@ def test_a_budget_in_gradient_steps_cuts_the_last_epoch_and_validates_by_steps(t
     # validation after the epoch that crosses step n + 1 (the second) and after the last, not after the first
     assert ["val_success" in h for h in history] == [False, True, True]
     assert load_policy(run / "best").checkpoint_meta["step"] in (2 * n, 2 * n + 1)
+    # the budget raised after a partial last epoch: the run goes on from step 2n + 1, full passes then the rest
+    more = train_policy(compose("train_policy", [*overrides[:-2], f"steps={4 * n}", f"eval.every_steps={n + 1}"]))
+    assert [h["step"] for h in more["history"]] == [n, 2 * n, 2 * n + 1, 3 * n + 1, 4 * n]
+    assert more["steps"] == 4 * n and more["epochs"] == 5
+    # and cut below what was done: nothing more is trained, the summary says where the run stands
+    cut = train_policy(compose("train_policy", [*overrides[:-2], f"steps={n}", f"eval.every_steps={n + 1}"]))
+    assert len(cut["history"]) == 5 and cut["steps"] == 4 * n
 
 
 def test_resume_refuses_a_different_configuration(tiny_demos, tmp_path):

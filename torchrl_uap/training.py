@@ -190,13 +190,19 @@ def _train_policy(cfg: DictConfig) -> dict:
     env = RobosuiteEnv(task.name, image_size=pcfg.image_size, cameras=pcfg.cameras, horizon=int(cfg.eval.horizon))
     val_seeds = validation_seeds(int(cfg.eval.episodes))
     steps_per_epoch = max(1, len(dataset) // (int(cfg.batch_size) * window))  # one pass over the frames
+    # steps already taken: the record of the last finished epoch (it may have been cut short by an earlier budget)
+    offset = int(history[-1].get("step", start_epoch * steps_per_epoch)) if history else 0
     budget = cfg.get("steps")  # gradient steps: the same meaning on every task (an epoch of Lift is short)
-    epochs = -(-int(budget) // steps_per_epoch) if budget else int(cfg.epochs)
-    total_steps = int(budget) if budget else epochs * steps_per_epoch
+    if budget:
+        epochs = start_epoch + max(0, -(-(int(budget) - offset) // steps_per_epoch))
+        total_steps = max(int(budget), offset)  # a budget cut below what was done ends the run where it is
+    else:
+        epochs = max(int(cfg.epochs), start_epoch)
+        total_steps = offset + (epochs - start_epoch) * steps_per_epoch
     every_steps = cfg.eval.get("every_steps")
 
-    def steps_done(n_epochs):
-        return min(n_epochs * steps_per_epoch, total_steps)
+    def steps_done(n_epochs):  # after epoch n_epochs (>= start_epoch), each a full pass but the last of a budget
+        return min(offset + (n_epochs - start_epoch) * steps_per_epoch, total_steps)
 
     def validates(epoch):  # after epoch ``epoch`` (1-based): every eval.every epochs, or eval.every_steps steps
         if epoch == epochs:
@@ -243,7 +249,8 @@ def _train_policy(cfg: DictConfig) -> dict:
                             info={"epoch": epoch + 1, "best_success": best, "history": history,
                                   "policy_config": dataclasses.asdict(pcfg)})
     env.close()
-    summary = {"run_dir": str(run_dir), "epochs": epochs, "steps": total_steps, "steps_per_epoch": steps_per_epoch,
+    summary = {"run_dir": str(run_dir), "epochs": epochs, "steps": steps_done(epochs),
+               "steps_per_epoch": steps_per_epoch,
                "best_val_success": best, "history": history,
                "machine": machine_description()}
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
