@@ -2,15 +2,17 @@
 target (any policy with its loss) and the managed pipeline (craft with snapshots, resume, select on validation
 seeds)."""
 
-from torchrl_uap.attacks.algorithm1 import accumulate_gradient, craft_uap, policy_labels, total_loss
+from torchrl_uap.attacks.algorithm1 import accumulate_gradient, craft_uap, policy_labels, target_labels, total_loss
 from torchrl_uap.attacks.data import ClosedLoopAttackData, DatasetAttackData
 from torchrl_uap.attacks.figures import save_uap_figure, save_uap_sweep_figure
+from torchrl_uap.attacks.online import OnlineAttack, pgd
 from torchrl_uap.attacks.pipeline import attack_policy, check_attack_cfg, craft_selected_uap, format_table, run_attack
 from torchrl_uap.attacks.target import AttackTarget, ImageFormat
 
 __all__ = [
     "AttackTarget",
     "ImageFormat",
+    "OnlineAttack",
     "ClosedLoopAttackData",
     "DatasetAttackData",
     "accumulate_gradient",
@@ -19,9 +21,11 @@ __all__ = [
     "craft_selected_uap",
     "craft_uap",
     "format_table",
+    "pgd",
     "policy_labels",
     "run_attack",
     "save_uap_figure",
     "save_uap_sweep_figure",
+    "target_labels",
     "total_loss",
 ]

@@ -15,7 +15,7 @@ On a GPU policy, batches and δ move to its device for the attack and δ comes b
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 
 import torch
 from tensordict import TensorDictBase
@@ -24,7 +24,7 @@ from torchrl.objectives import LossModule
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.transforms import UAPTransform
 
-__all__ = ["craft_uap", "accumulate_gradient", "total_loss", "policy_labels"]
+__all__ = ["craft_uap", "accumulate_gradient", "total_loss", "policy_labels", "target_labels"]
 
 
 def total_loss(loss_td: TensorDictBase) -> torch.Tensor:
@@ -58,22 +58,63 @@ def policy_labels(policy, batch: TensorDictBase, action_key="action") -> TensorD
     return batch
 
 
-def accumulate_gradient(loss_module: LossModule, uap: UAPTransform, batch: TensorDictBase) -> tuple[dict, float]:
-    """``(Σ_batch ∇_s̃ L, L)`` for one batch: the inner loop body of Algorithm 1."""
-    perturbed = batch.clone(False)
-    leaves = {}
-    with torch.no_grad():
-        inputs = {key: uap.perturb(key, batch.get(key)) for key in _keys(uap, batch)}
-    for key, value in inputs.items():
-        leaf = value.detach().requires_grad_(True)
-        perturbed.set(key, leaf)
-        leaves[key] = leaf
-    loss = total_loss(loss_module(perturbed))
-    grads = torch.autograd.grad(loss, list(leaves.values()))
-    out = {}
-    for (key, _), g in zip(leaves.items(), grads):
-        out[key] = g.reshape(-1, *g.shape[-3:]).sum(0)
-    return out, float(loss.detach())
+def target_labels(action: Sequence[float] | torch.Tensor, *, dims: Sequence[int] | None = None,
+                  action_key="action") -> Callable[[TensorDictBase], TensorDictBase]:
+    """Labels for a targeted attack: every sample's action (at every step of a window) set to ``action`` — on the
+    dimensions ``dims`` only, where given, the others keeping their demonstrated values (e.g. ``action=[-1.0],
+    dims=[6]``: the gripper open, the arm as demonstrated).
+
+    >>> import torch
+    >>> from tensordict import TensorDict
+    >>> open_gripper = target_labels([-1.0], dims=[6])
+    >>> open_gripper(TensorDict({"action": torch.ones(2, 7)}, [2]))["action"][0].tolist()
+    [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, -1.0]
+    """
+    target = torch.as_tensor(action, dtype=torch.float32)
+
+    def set_labels(batch: TensorDictBase) -> TensorDictBase:
+        labels = batch.get(action_key).clone()
+        value = target.to(labels.device, labels.dtype)
+        if dims is None:
+            labels[...] = value.expand_as(labels)
+        else:
+            labels[..., list(dims)] = value.expand(*labels.shape[:-1], len(dims))
+        batch.set(action_key, labels)
+        return batch
+
+    return set_labels
+
+
+def accumulate_gradient(loss_module: LossModule, uap: UAPTransform, batch: TensorDictBase, *,
+                        eot: int = 1) -> tuple[dict, float]:
+    """``(Σ_batch ∇_s̃ L, L)`` for one batch: the inner loop body of Algorithm 1.
+
+    ``eot``: expectation over transformation — the gradient and the loss averaged over ``eot`` evaluations of the
+    loss on the same batch, each with its own random draws (a stochastic loss: DP's noise and timesteps, IBC's
+    negatives; a perturbation with random placement: :class:`~torchrl_uap.transforms.PatchUAP`). ``eot=1`` is one
+    draw, exactly Algorithm 1.
+    """
+    if int(eot) < 1:
+        raise ConfigError(f"eot must be an integer >= 1 (draws averaged per gradient), got {eot}.")
+    out, total = {}, 0.0
+    for _ in range(int(eot)):
+        perturbed = batch.clone(False)
+        leaves = {}
+        with torch.no_grad():
+            inputs = {key: uap.perturb(key, batch.get(key)) for key in _keys(uap, batch)}
+        for key, value in inputs.items():
+            leaf = value.detach().requires_grad_(True)
+            perturbed.set(key, leaf)
+            leaves[key] = leaf
+        loss = total_loss(loss_module(perturbed))
+        grads = torch.autograd.grad(loss, list(leaves.values()))
+        for (key, _), g in zip(leaves.items(), grads):
+            g = uap.delta_gradient(key, g) if hasattr(uap, "delta_gradient") else g.reshape(-1, *g.shape[-3:]).sum(0)
+            out[key] = out[key] + g if key in out else g
+        total += float(loss.detach())
+    if eot > 1:
+        out = {key: g / eot for key, g in out.items()}
+    return out, total / eot
 
 
 def _all_modules(loss_module: LossModule) -> list[torch.nn.Module]:
@@ -110,6 +151,9 @@ def craft_uap(
     on_epoch: Callable[[int, UAPTransform, dict], None] | None = None,
     progress: bool = False,
     start_epoch: int = 0,
+    labels: Callable[[TensorDictBase], TensorDictBase] | None = None,
+    targeted: bool = False,
+    eot: int = 1,
 ) -> list[dict]:
     """Run Algorithm 1 on ``uap`` in place; returns per-epoch records (mean loss, |δ|∞, batches).
 
@@ -121,6 +165,10 @@ def craft_uap(
         epochs: E.
         alpha: step size α (paper: a fraction of ε).
         label_policy: if given, labels are this (clean) policy's own actions on the clean states.
+        labels: if given, ``labels(batch)`` sets the labels of each batch (after ``label_policy``'s): e.g.
+            :func:`target_labels` for a targeted attack.
+        targeted: descend the loss instead of ascending it: with target labels, δ drives the policy toward them.
+        eot: draws of a stochastic loss averaged per gradient (:func:`accumulate_gradient`).
         on_epoch: ``on_epoch(epoch, uap, record)`` after each update (snapshots, logging).
         start_epoch: resume after this many epochs: ``uap`` then holds their δ (not zeroed) and the
             caller has restored the random state they left (stochastic losses); the records returned
@@ -155,7 +203,9 @@ def craft_uap(
                 batch = batch.to(device)
                 if label_policy is not None:
                     batch = policy_labels(label_policy, batch)
-                grads, loss = accumulate_gradient(loss_module, uap, batch)
+                if labels is not None:
+                    batch = labels(batch)
+                grads, loss = accumulate_gradient(loss_module, uap, batch, eot=eot)
                 for key, g in grads.items():
                     grad_sum[key] = grad_sum[key] + g if key in grad_sum else g
                 losses.append(loss)
@@ -165,7 +215,7 @@ def craft_uap(
             with torch.no_grad():
                 for key, g in grad_sum.items():
                     delta = uap.delta[key]
-                    delta.add_(alpha * g.sign().to(delta.device))
+                    delta.add_((-alpha if targeted else alpha) * g.sign().to(delta.device))
                 uap.project_()
             record = {"epoch": epoch + 1, "loss": sum(losses) / len(losses), "linf": uap.linf(), "batches": n_batches}
             history.append(record)

@@ -1,0 +1,122 @@
+"""The attack ladder's parts at 32 px on tiny policies: targeted and patch UAPs, per-step FGSM / PGD, EOT."""
+
+from __future__ import annotations
+
+import torch
+
+from tests.conftest import SIZE, image_batch, tiny_policy
+from torchrl_uap.attacks import AttackTarget, OnlineAttack, accumulate_gradient, craft_uap, pgd, target_labels
+from torchrl_uap.attacks.algorithm1 import total_loss
+from torchrl_uap.policies import make_loss
+from torchrl_uap.policies.encoders import to_float_chw
+from torchrl_uap.transforms import PatchUAP, UAPTransform
+
+KEYS = [("pixels", "agentview"), ("pixels", "robot0_eye_in_hand")]
+
+
+def _loss_at(target, batch, images):
+    attacked = batch.clone(False)
+    for k, v in images.items():
+        attacked.set(k, v)
+    with torch.no_grad():
+        return float(total_loss(target.loss_module(attacked)))
+
+
+def test_pgd_raises_the_policys_loss_more_than_fgsm_within_eps():
+    torch.manual_seed(0)
+    target = AttackTarget.of(tiny_policy().eval())
+    batch = image_batch(8, seed=11)
+    labelled = batch.clone(False)
+    labelled.set("action", target.predict_actions(batch))  # the clean policy's own actions: the attack's labels
+    eps = 4 / 255
+    clean = {k: to_float_chw(batch.get(k)) for k in KEYS}
+    fgsm = pgd(target, batch, eps=eps, steps=1, alpha=eps)
+    strong = pgd(target, batch, eps=eps, steps=10)
+    base = _loss_at(target, labelled, clean)
+    assert base < _loss_at(target, labelled, fgsm) < _loss_at(target, labelled, strong)
+    for out in (fgsm, strong):
+        assert all(float((out[k] - clean[k]).abs().max()) <= eps + 1e-6 for k in KEYS)
+        assert all(float(out[k].min()) >= 0.0 and float(out[k].max()) <= 1.0 for k in KEYS)
+
+
+def test_a_targeted_uap_moves_the_policy_toward_the_target_action():
+    torch.manual_seed(0)
+    policy = tiny_policy().eval()
+    target = AttackTarget.of(policy)
+    batches = [image_batch(8, seed=s) for s in (1, 2)]
+    uap = UAPTransform(KEYS, eps=32 / 255, image_shape=(3, SIZE, SIZE))
+    goal = target_labels([-1.0], dims=[6])  # the gripper open, the arm as demonstrated
+
+    def gripper_gap():
+        with torch.no_grad():
+            return sum(float((policy.predict(uap(b.clone()))[..., 6] + 1.0).abs().mean()) for b in batches)
+
+    before = gripper_gap()
+    history = craft_uap(target.loss_module, uap, lambda e: iter([b.clone() for b in batches]), epochs=8,
+                        alpha=4 / 255, labels=goal, targeted=True)
+    assert gripper_gap() < before
+    assert history[-1]["loss"] < history[0]["loss"]  # descending the loss to the target labels
+
+
+def test_a_patch_changes_only_the_pixels_inside_its_square():
+    torch.manual_seed(0)
+    target = AttackTarget.of(tiny_policy().eval())
+    batch = image_batch(6, seed=5)
+    fixed = PatchUAP(KEYS, size=6, place=(3, 20), image_shape=(3, SIZE, SIZE))
+    craft_uap(target.loss_module, fixed, lambda e: iter([batch.clone()]), epochs=3, alpha=0.1)
+    for k in KEYS:
+        clean, out = to_float_chw(batch.get(k)), fixed(batch.clone())[k].detach()
+        changed = (out != clean).any(-3)  # [B, H, W]
+        assert changed.any() and not (changed & ~fixed.mask(k, (SIZE, SIZE))).any()
+        assert float(fixed.delta[k].min()) >= 0.0 and float(fixed.delta[k].max()) <= 1.0  # unbounded but pixels
+    # a random place per sample while crafting (EOT over places): each sample's change is one 6x6 square
+    moving = PatchUAP(KEYS, size=6, place="random", image_shape=(3, SIZE, SIZE))
+    craft_uap(target.loss_module, moving, lambda e: iter([batch.clone()]), epochs=2, alpha=0.2)
+    out = moving(batch.clone())
+    for k in KEYS:
+        changed = (out[k].detach() != to_float_chw(batch.get(k))).any(-3)
+        places = moving._last_places[k[0] + "__" + k[1]]
+        assert len(set(places)) > 1
+        for c, place in zip(changed, places):
+            assert not (c & ~moving.mask(k, (SIZE, SIZE), place)).any()
+
+
+def test_eot_averages_draws_and_is_the_single_draw_when_n_is_1():
+    policy = tiny_policy("ibc").eval()  # a stochastic loss: InfoNCE negatives drawn per call
+    loss = make_loss(policy)
+    batch = image_batch(4, seed=7)
+    uap = UAPTransform(KEYS, eps=8 / 255, image_shape=(3, SIZE, SIZE))
+
+    def draws(n, seed=3):
+        torch.manual_seed(seed)
+        return [accumulate_gradient(loss, uap, batch.clone()) for _ in range(n)]
+
+    torch.manual_seed(3)
+    one = accumulate_gradient(loss, uap, batch.clone(), eot=1)
+    single = draws(1)[0]
+    assert all(torch.equal(one[0][k], single[0][k]) for k in KEYS) and one[1] == single[1]
+    torch.manual_seed(3)
+    three, mean_loss = accumulate_gradient(loss, uap, batch.clone(), eot=3)
+    separate = draws(3)
+    for k in KEYS:
+        assert torch.allclose(three[k], sum(g[k] for g, _ in separate) / 3, atol=1e-6)
+    assert abs(mean_loss - sum(v for _, v in separate) / 3) < 1e-6
+    assert not torch.equal(separate[0][0][KEYS[0]], separate[1][0][KEYS[0]])  # the draws do differ
+
+
+def test_an_online_attack_runs_in_the_env_within_eps_and_counts_its_cost(lift_env):
+    from torchrl.envs import TransformedEnv
+
+    torch.manual_seed(0)
+    target = AttackTarget.of(tiny_policy().eval())
+    attack = OnlineAttack(target, eps=8 / 255, steps=2)
+    env = TransformedEnv(lift_env, attack)
+    lift_env.set_seed(4)
+    base = lift_env.reset()
+    lift_env.set_seed(4)
+    attacked = env.reset()  # the same initial state, its images attacked
+    for k in KEYS:
+        diff = attacked[k] - to_float_chw(base[k])
+        assert float(diff.abs().max()) <= 8 / 255 + 1e-6 and float(diff.abs().max()) > 0
+    rollout = env.rollout(3, target.actor)
+    assert rollout.shape == (3,) and attack.calls == 5 and attack.ms_per_step > 0  # 2 resets, 3 steps
