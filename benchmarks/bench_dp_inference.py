@@ -16,11 +16,12 @@ import statistics
 import time
 
 import torch
-from omegaconf import OmegaConf
 
 import torchrl_uap  # noqa: F401
+from torchrl_uap.cli import compose
 from torchrl_uap.data.synthetic import random_frames
 from torchrl_uap.policies import load_policy, make_policy
+from torchrl_uap.training import policy_config_from_cfg
 
 
 def main() -> None:
@@ -34,8 +35,7 @@ def main() -> None:
     if args.checkpoint:
         ddpm = load_policy(args.checkpoint)
     else:
-        values = OmegaConf.to_container(OmegaConf.load("configs/policy/dp.yaml"))
-        ddpm = make_policy(values.pop("name"), **values)
+        ddpm = make_policy(policy_config_from_cfg(compose("train_policy", ["policy=dp"])))  # the CPU profile's DP
     base = dataclasses.replace(ddpm.config, inference="ddpm")
     ddpm = make_policy(base).eval()
     ddim = make_policy(dataclasses.replace(base, inference="ddim", inference_steps=args.ddim_steps)).eval()

@@ -32,14 +32,11 @@ BATCH = {"bc": 64, "lstm_gmm": 16, "ibc": 64, "dp": 16, "vqbet": 16}  # configs/
 
 
 def _policy(name: str, image_size: int):
-    from hydra import compose, initialize_config_dir
-
+    from torchrl_uap.cli import compose
     from torchrl_uap.policies import make_policy
     from torchrl_uap.training import policy_config_from_cfg
 
-    configs = Path(__file__).resolve().parents[1] / "configs"
-    with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
-        cfg = compose("train_policy", [f"policy={name}", f"image_size={image_size}"])
+    cfg = compose("train_policy", [f"policy={name}", f"image_size={image_size}"])
     return make_policy(policy_config_from_cfg(cfg))
 
 

@@ -13,7 +13,7 @@ __all__ = ["machine_description", "file_digest"]
 
 @functools.cache
 def machine_description() -> str:
-    """This machine in one line: CPU model, cores, and the torch and MuJoCo versions.
+    """The host in one line: CPU model, cores, and the torch and MuJoCo versions.
 
     Examples:
         >>> "cores, torch" in machine_description()

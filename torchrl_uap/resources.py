@@ -21,9 +21,9 @@ __all__ = ["config_dir", "committed_checkpoints"]
 _PACKAGE = Path(__file__).resolve().parent
 
 
-def _shipped(name: str, probe: str) -> Path:
+def _shipped(name: str, probe: str = "") -> Path:
     for path in (_PACKAGE / name, _PACKAGE.parent / name):  # wheel layout, then the source tree
-        if (path / probe).exists():
+        if path.is_dir() and (not probe or (path / probe).exists()):
             return path
     raise ConfigError(f"torchrl_uap's {name}/ is missing next to {_PACKAGE}: reinstall the package "
                       "(pip install torchrl-uap, or pip install -e . in a checkout).")
@@ -36,4 +36,4 @@ def config_dir() -> Path:
 
 def committed_checkpoints() -> Path:
     """The directory of the checkpoints committed with the code (the main command's Lift BC policy)."""
-    return _shipped("checkpoints", "lift_bc_small_cnn_seed0/config.json")
+    return _shipped("checkpoints")

@@ -41,11 +41,27 @@ def claim_run_dir(cfg_file: Path, settings: dict, *, resuming: bool, ignore: tup
     cfg_file.write_text(json.dumps(settings, indent=2))
 
 
+def _same(old, new) -> bool:
+    """``old == new``, where a key ``new`` added with an empty default (``{}``, ``[]``, ``None``), at any depth of
+    nested dicts, is no difference (an option added since ``old`` was written, left at its default)."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        keys = set(old) | set(new)
+        return all(k not in old and new[k] in (None, {}, []) or (k in old and k in new and _same(old[k], new[k]))
+                   for k in keys)
+    return old == new
+
+
 def changed_settings(old: dict, new: dict, *, ignore: tuple[str, ...] = ()) -> list[str]:
     """The top-level keys whose values differ between ``old`` and ``new`` (sorted), leaving out ``ignore``
-    and keys ``new`` added with an empty default (``{}``, ``[]``, ``None``)."""
-    new_empty = {k for k in set(new) - set(old) if new[k] in (None, {}, [])}
-    return sorted(k for k in set(old) | set(new) if k not in ignore and k not in new_empty and old.get(k) != new.get(k))
+    and keys ``new`` added, at any depth, with an empty default (``{}``, ``[]``, ``None``).
+
+    >>> changed_settings({"attack": {"eps": 0.06}}, {"attack": {"eps": 0.06, "strengthen": None}, "target": None})
+    []
+    >>> changed_settings({"attack": {"eps": 0.06}}, {"attack": {"eps": 0.03}})
+    ['attack']
+    """
+    return sorted(k for k in set(old) | set(new) if k not in ignore and not (
+        k not in old and new[k] in (None, {}, [])) and not (k in old and k in new and _same(old[k], new[k])))
 
 
 def policy_overrides(node) -> dict:

@@ -69,7 +69,7 @@ def resolve_device(name: str | None):
     except RuntimeError as err:
         raise ConfigError(f"device={name!r} is not a torch device ({err}); use device=cpu, cuda or auto.") from None
     if device.type == "cuda" and not torch.cuda.is_available():
-        raise ConfigError(f"device={name} but this machine has no CUDA GPU for torch: use device=cpu or device=auto.")
+        raise ConfigError(f"device={name} but torch sees no CUDA GPU: use device=cpu or device=auto.")
     if device.type not in ("cpu", "cuda"):
         raise ConfigError(f"device={name!r}: only cpu and cuda are supported; use device=cpu, cuda or auto.")
     return device

@@ -11,3 +11,5 @@ collect_if_missing: 50   # no dataset: collect this many demos into data/demos/<
 closed_loop_episodes: 5  # closed_loop source: rollouts per epoch
 select_every: 5          # δ snapshots every N epochs (and the last) compete on validation seeds
 select_episodes: 10
+strengthen: null         # {min_rise: 0.25, factor: 3}: a UAP whose attack loss rose < 25% is crafted again with 3x the
+                         #   epochs and the one with the lower validation success kept (both recorded)

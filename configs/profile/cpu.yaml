@@ -1,4 +1,4 @@
-# What fits this 2-core CPU machine: small CNN encoders at 84 px, 200 / 300 / 400-step episodes on Lift / Can / Square.
+# What fits a 2-core CPU: small CNN encoders at 84 px, 200 / 300 / 400-step episodes on Lift / Can / Square.
 name: cpu
 encoder: small_cnn
 image_size: 84

@@ -151,9 +151,9 @@ def test_a_killed_crafting_resumes_after_its_last_epoch_and_ends_where_a_whole_r
     env = RobosuiteEnv("lift", image_size=SIZE, cameras=("agentview", "robot0_eye_in_hand"), horizon=4)
     calls, real = [0], algorithm1.accumulate_gradient
 
-    def counted(*args):
+    def counted(*args, **kwargs):
         calls[0] += 1
-        return real(*args)
+        return real(*args, **kwargs)
 
     def craft(out):
         torch.manual_seed(0)  # as the study does before crafting
@@ -166,10 +166,10 @@ def test_a_killed_crafting_resumes_after_its_last_epoch_and_ends_where_a_whole_r
     batches = whole.metadata["history"][0]["batches"]
     assert calls[0] == 3 * batches
 
-    def killed_in_epoch_3(*args):
+    def killed_in_epoch_3(*args, **kwargs):
         if calls[0] == 2 * batches:  # the first batch of epoch 3
             raise _Killed
-        return counted(*args)
+        return counted(*args, **kwargs)
 
     monkeypatch.setattr(algorithm1, "accumulate_gradient", killed_in_epoch_3)
     with pytest.raises(_Killed):
@@ -185,6 +185,35 @@ def test_a_killed_crafting_resumes_after_its_last_epoch_and_ends_where_a_whole_r
     for key in ("history", "val_success", "epoch", "data_digest"):
         assert resumed.metadata[key] == whole.metadata[key], key
     assert not (out / "craft_state.safetensors").exists() and (out / "uap.png").exists()
+    env.close()
+
+
+def test_a_weak_uap_is_crafted_again_with_more_epochs_and_the_stronger_kept(tiny_demos, tmp_path):
+    from torchrl_uap.attacks.pipeline import craft_selected_uap
+    from torchrl_uap.envs import RobosuiteEnv
+    from torchrl_uap.policies import load_policy
+
+    run = tmp_path / "policy"
+    train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, run, epochs=1)))
+    env = RobosuiteEnv("lift", image_size=SIZE, cameras=("agentview", "robot0_eye_in_hand"), horizon=4)
+
+    def craft(out, min_rise):
+        attack = compose("train_uap", [f"attack.dataset={tiny_demos}", "attack.epochs=1", "attack.select_episodes=2",
+                                       f"attack.strengthen={{min_rise:{min_rise},factor:2}}"]).attack
+        return craft_selected_uap(load_policy(run / "best"), env, attack, out, task="lift", seed=0,
+                                  checkpoint=run / "best")[0]
+
+    weak = craft(tmp_path / "weak", 100.0)  # every rise is below 10000%: always crafted again
+    info = weak.metadata["strengthened"]
+    assert set(info["tries"]) == {"first", "stronger"} and info["tries"]["stronger"]["epochs"] == 2
+    scores = {k: v["val_success"] for k, v in info["tries"].items()}
+    assert info["kept"] == min(scores, key=lambda k: (scores[k], k != "first"))
+    kept = UAPTransform.load(tmp_path / "weak" / info["kept"] / "uap.safetensors")
+    assert all(torch.equal(weak.delta[k], d) for k, d in kept.delta.items())
+    assert (tmp_path / "weak" / "uap.png").exists()
+    strong = craft(tmp_path / "strong", -100.0)  # no rise is below -10000%: the first try is kept
+    assert set(strong.metadata["strengthened"]["tries"]) == {"first"}
+    assert not (tmp_path / "strong" / "stronger").exists()
     env.close()
 
 

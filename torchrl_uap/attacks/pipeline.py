@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import logging
+import shutil
 import time
 from pathlib import Path
 
@@ -113,6 +114,12 @@ def _env_image_size(env) -> int:
     return int(next(iter(spec.values())).shape[-2])
 
 
+def _loss_rise(history: list[dict]) -> float | None:
+    """The attack loss's rise over Algorithm 1's epochs, ``(last − first) / |first|`` (the report's measure)."""
+    losses = [float(r["loss"]) for r in history]
+    return (losses[-1] - losses[0]) / abs(losses[0]) if losses and losses[0] else None
+
+
 def craft_selected_uap(policy, env, a: DictConfig, out_dir: Path, *, task: str, seed: int,
                        checkpoint: Path | str | None = None, progress: bool = False):
     """Stages 1–2 for one policy: Algorithm 1 (snapshots every ``a.select_every`` epochs), then the
@@ -121,7 +128,49 @@ def craft_selected_uap(policy, env, a: DictConfig, out_dir: Path, *, task: str, 
 
     ``policy``: an :class:`~torchrl_uap.attacks.AttackTarget` (any policy with its loss), or one of this project's
     policies (its registered loss); ``checkpoint`` is recorded with the perturbation.
+
+    Attack strength checked, not assumed: with ``a.strengthen`` (``{min_rise: 0.25, factor: 3}``) a UAP whose
+    attack loss rose less than ``min_rise`` over its epochs is crafted again with ``factor`` times the epochs (in
+    ``out_dir/stronger``, the first in ``out_dir/first``), and the one with the lower validation success is kept
+    (the first on a tie); the kept file records both (``strengthened``).
     """
+    from torchrl_uap.transforms import UAPTransform
+
+    uap_file = Path(out_dir) / "uap.safetensors"
+    plan = a.get("strengthen") if hasattr(a, "get") else None
+    if uap_file.exists() or not plan:
+        return _craft_and_select(policy, env, a, Path(out_dir), task=task, seed=seed, checkpoint=checkpoint,
+                                 progress=progress)
+    min_rise, factor = float(plan.get("min_rise", 0.25)), int(plan.get("factor", 3))
+    if factor < 2:
+        raise ConfigError(f"attack.strengthen.factor must be an integer >= 2 (epochs of the second try), got "
+                          f"{plan.get('factor')}.")
+    first, timings = _craft_and_select(policy, env, a, Path(out_dir) / "first", task=task, seed=seed,
+                                       checkpoint=checkpoint, progress=progress)
+    tries = {"first": first}
+    rise = _loss_rise(first.metadata.get("history") or [])
+    if rise is not None and rise < min_rise:
+        log.info(f"{out_dir}: the attack loss rose {rise:+.0%} (< {min_rise:.0%}): crafting again with {factor}x "
+                 "the epochs")
+        again = OmegaConf.merge(a, {"epochs": int(a.epochs) * factor, "strengthen": None})
+        tries["stronger"], more = _craft_and_select(policy, env, again, Path(out_dir) / "stronger", task=task,
+                                                    seed=seed, checkpoint=checkpoint, progress=progress)
+        timings = {k: timings.get(k, 0.0) + more.get(k, 0.0) for k in {*timings, *more}}
+    scores = {name: min(u.metadata["val_success"].values()) for name, u in tries.items()}
+    kept = min(scores, key=lambda name: (scores[name], name != "first"))
+    record = {}
+    for name, u in tries.items():
+        history = u.metadata.get("history") or []
+        record[name] = {"epochs": len(history), "loss_rise": _loss_rise(history), "val_success": scores[name],
+                        "epoch": u.metadata.get("epoch")}
+    chosen = tries[kept]
+    chosen.save(uap_file, **chosen.metadata, strengthened={"kept": kept, "min_rise": min_rise, "tries": record})
+    shutil.copyfile(Path(out_dir) / kept / "uap.png", Path(out_dir) / "uap.png")
+    return UAPTransform.load(uap_file), timings
+
+
+def _craft_and_select(policy, env, a: DictConfig, out_dir: Path, *, task: str, seed: int,
+                      checkpoint: Path | str | None = None, progress: bool = False):
     from torchrl_uap.attacks import ClosedLoopAttackData, DatasetAttackData, craft_uap, save_uap_figure
     from torchrl_uap.attacks.target import AttackTarget
     from torchrl_uap.collectors import evaluate_policy, validation_seeds
@@ -136,6 +185,9 @@ def craft_selected_uap(policy, env, a: DictConfig, out_dir: Path, *, task: str, 
     timings = {}
     if uap_file.exists():
         return UAPTransform.load(uap_file), timings
+    if a.labels == "policy" and target.window > 1 and target.predict is None:
+        raise ConfigError(f"attack.labels=policy needs the clean actions on windows of {target.window} steps: give "
+                          "AttackTarget(..., predict=fn) (batch [B, T] -> actions), or attack.labels=dataset.")
     uap = UAPTransform(list(target.image_keys), eps=eps, image_shape=(3, size, size))
     t0 = time.perf_counter()
     example = None
@@ -235,7 +287,8 @@ def _weights_digest(module) -> str | None:
     h = hashlib.sha256()
     for name, value in sorted(module.state_dict().items()):
         h.update(name.encode())
-        h.update(value.detach().cpu().contiguous().view(torch.uint8).numpy().tobytes() if value.numel() else b"")
+        h.update(value.detach().cpu().reshape(-1).contiguous().view(torch.uint8).numpy().tobytes()
+                 if value.numel() else b"")
     return h.hexdigest()[:16]
 
 
@@ -260,8 +313,14 @@ def run_attack(cfg: DictConfig, policy, *, checkpoint: Path | None = None, ident
     target = AttackTarget.of(policy)
     size = int(target.image_size or cfg.image_size)
     identity = dict(identity or {})
-    if checkpoint is None:
+    if checkpoint is None:  # a policy given from Python: its weights and how it reads its images identify it
         identity["policy_digest"] = _weights_digest(target.module)
+        if identity["policy_digest"] is None:
+            log.warning(f"the policy {target.name!r} is not a torch module: its results cells cannot tell it from "
+                        "another; give each policy its own out_dir.")
+        identity["target"] = {"image_keys": [list(k) for k in target.image_keys], "window": target.window,
+                              "observed_steps": target.observed_steps, "window_padding": list(target.window_padding),
+                              "image_format": repr(target.image_format)}
     out_dir = Path(cfg.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     claim_run_dir(out_dir / "config.json", OmegaConf.to_container(cfg, resolve=True)
@@ -316,9 +375,11 @@ def attack_policy(policy, task: str, out_dir: str | Path, overrides: list[str] |
     from torchrl_uap.options import check_attack_options, flag, integer
     from torchrl_uap.runtime import cpu_math
 
-    cfg = compose("train_uap", [f"task={task}", f"out_dir={out_dir}", "progress=false", *overrides])
+    cfg = compose("train_uap", [f"task={task}", "progress=false", *overrides])
+    cfg.out_dir = str(out_dir)  # any path (commas, spaces): not through Hydra's override grammar
     check_attack_options(cfg)
     integer(cfg, "image_size", minimum=8)
     flag(cfg, "progress")
+    torch.manual_seed(int(cfg.seed))  # a stochastic policy or loss: the same attack on a rerun
     with cpu_math(int(cfg.get("num_threads", 2))):
         return run_attack(cfg, policy)

@@ -67,12 +67,12 @@ class ImageFormat:
     def __call__(self, img: torch.Tensor) -> torch.Tensor:
         if img.dtype == torch.uint8:  # the env's and the demonstrations' layout
             img = img.movedim(-1, -3).float().div(255.0)
-        if self.mean is not None:
+        if self.scale != 1.0:
+            img = img * self.scale
+        if self.mean is not None:  # in the units of ``scale``
             mean = torch.as_tensor(self.mean, dtype=img.dtype, device=img.device).reshape(-1, 1, 1)
             std = torch.as_tensor(self.std, dtype=img.dtype, device=img.device).reshape(-1, 1, 1)
             img = (img - mean) / std
-        if self.scale != 1.0:
-            img = img * self.scale
         return img.movedim(-3, -1) if self.layout == "hwc" else img
 
 
@@ -103,7 +103,11 @@ class _Actor(TensorDictModuleBase):
             if is_init is not None and bool(is_init.any()):
                 t.reset()
         out = t.policy(_format(tensordict, t.image_keys, t.image_format))
-        tensordict.set("action", out.get("action"))
+        if out.get("action", None) is None:
+            raise ConfigError(f"the policy {t.name!r} wrote no 'action' (it wrote {sorted(map(str, out.keys()))}): "
+                              "give it out_keys=['action'].")
+        # everything it writes (the action, a recurrent module's next state, ...), the images left as they came
+        tensordict.update(out.select(*self.out_keys, strict=False))
         return tensordict
 
 
@@ -207,8 +211,10 @@ class AttackTarget:
     @property
     def actor(self) -> TensorDictModuleBase:
         """The policy as the collectors run it (images formatted, ``reset`` at each episode start)."""
-        if isinstance(self.policy, TensorDictModuleBase) and self.image_format is None:
-            return self.policy  # its own layout: nothing in between (this project's policies)
+        from torchrl_uap.policies.base import ImagePolicy
+
+        if isinstance(self.policy, ImagePolicy) and self.image_format is None and self.reset is None:
+            return self.policy  # its own layout and its own episode starts: nothing in between (this project's)
         return _Actor(self)
 
     @property
@@ -232,7 +238,7 @@ class AttackTarget:
             module.eval()
         try:
             if self.predict is not None:
-                return self.predict(batch)
+                return self.predict(_format(batch, self.image_keys, self.image_format))
             flat = _format(batch.reshape(-1).clone(False), self.image_keys, self.image_format)
             return self.policy(flat).get("action").reshape(*batch.shape, -1)
         finally:
@@ -244,12 +250,26 @@ class AttackTarget:
         expensive: keys it reads that the env does not give, an action of the wrong shape, a loss without
         ``loss_*`` entries."""
         have = set(example.keys(True, True))
-        missing = [k for k in getattr(self.policy, "in_keys", self.image_keys) if k not in have]
+        # the episode-start flag and a recurrent module's own state are given in closed loop (InitTracker, primers)
+        own = {k[1:] if isinstance(k, tuple) and k[0] == "next" else k for k in getattr(self.policy, "out_keys", [])}
+        own = {k[0] if isinstance(k, tuple) and len(k) == 1 else k for k in own}
+        missing = [k for k in getattr(self.policy, "in_keys", self.image_keys)
+                   if k not in have and k != "is_init" and k not in own]
         if missing:
             raise ConfigError(f"the policy reads {missing}, which the env does not give (it gives "
                               f"{sorted(map(str, have))}): build it on the env's keys.")
-        with torch.no_grad():
-            action = self.actor(example.clone()).get("action", None)
+        if any(k == "is_init" or k in own for k in getattr(self.policy, "in_keys", ())):
+            return  # a recurrent module needs its closed-loop state to run: checked on its first step instead
+        module = self.module
+        was_training = module.training if module is not None else False
+        if module is not None:
+            module.eval()  # as in closed loop: no batch-norm statistics moved, batch-1 safe
+        try:
+            with torch.no_grad():
+                action = self.actor(example.clone()).get("action", None)
+        finally:
+            if module is not None:
+                module.train(was_training)
         if action is None or tuple(action.shape) != (*example.shape, action_dim):
             shape = None if action is None else tuple(action.shape)
             raise ConfigError(f"the policy's action has shape {shape}; the env takes {action_dim} numbers per step "

@@ -15,7 +15,7 @@ from omegaconf import DictConfig
 
 from torchrl_uap.attacks.pipeline import check_attack_cfg, format_table, run_attack
 from torchrl_uap.cli import entry_point
-from torchrl_uap.errors import ConfigError
+from torchrl_uap.errors import ConfigError, UserInputError
 from torchrl_uap.policies.checkpoint import find_checkpoint
 from torchrl_uap.rundirs import policy_overrides
 from torchrl_uap.runtime import cpu_math, resolve_device
@@ -53,13 +53,19 @@ def user_target(cfg: DictConfig):
     if "_target_" not in cfg.target:
         raise ConfigError("target= needs a factory: target={_target_:my_module.make_target} (a function returning "
                           "an AttackTarget, my_module on PYTHONPATH).")
+    if str(cfg.out_dir).startswith(f"runs/uap/{cfg.task}_{cfg.policy.name}_seed"):
+        raise ConfigError("a policy of your own needs its own out_dir (the default is this project's "
+                          f"{cfg.policy.name} checkpoint's): add out_dir=runs/uap/<name>.")
     try:
         made = instantiate(cfg.target, _convert_="all")
     except InstantiationException as err:
         cause = err.__cause__ or err
+        if isinstance(cause, UserInputError):
+            raise cause from None  # the factory's own one-line error
         first = str(cause).splitlines()[0] if str(cause) else ""
+        hint = "; is its module on PYTHONPATH?" if isinstance(cause, (ImportError, AttributeError)) else ""
         raise ConfigError(f"target._target_={cfg.target._target_} could not be built ({type(cause).__name__}: "
-                          f"{first}); is its module on PYTHONPATH?") from None
+                          f"{first}){hint}") from None
     if not isinstance(made, AttackTarget):
         raise ConfigError(f"target._target_={cfg.target._target_} returned a {type(made).__name__}, not an "
                           "AttackTarget: return AttackTarget(policy, loss) (torchrl_uap.attacks).")

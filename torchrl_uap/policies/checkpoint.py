@@ -112,9 +112,15 @@ def find_checkpoint(task: str, policy: str, encoder: str, seed: int, checkpoint:
             raise ConfigError(f"checkpoint {path} not found (no config.json): train it with train_policy.py.")
         return path
     name = f"{task}_{policy}_{encoder}_seed{seed}"
-    for path in (Path("runs/policies") / name / "best", committed_checkpoints() / name):
-        if (path / "config.json").exists():
-            return path
+    trained = Path("runs/policies") / name / "best"
+    if (trained / "config.json").exists():
+        return trained
+    committed = committed_checkpoints() / name
+    if (committed / "config.json").exists():
+        try:  # recorded as it always was (checkpoints/<name> from a checkout): the same settings on every rerun
+            return committed.relative_to(Path.cwd())
+        except ValueError:
+            return committed
     raise ConfigError(
         f"no checkpoint for {name}: run `python train_policy.py task={task} policy={policy} seed={seed}` "
         "or pass checkpoint=PATH."

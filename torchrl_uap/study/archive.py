@@ -322,7 +322,7 @@ def export_archive(root: str | Path, task: str, archive: str | Path, *, policies
         data = json.loads(config.read_text()).get("meta", {}).get("data") if config.exists() else None
         old = recorded_digests(dst / "policies" / run.name)
         if data in old and old.get(str(best)) == weights:  # archived before, restored here: keep the demos it
-            lines.append(f"{old[data]}  {data}")            # was trained on, not those on this machine now
+            lines.append(f"{old[data]}  {data}")            # was trained on, not those on disk now
         else:
             lines += _data_line(data, data_digests)  # trained here: the demonstrations it was trained on
         (out / "digest").write_text("\n".join(lines) + "\n")

@@ -41,7 +41,7 @@ def training_in_progress(run_dir: str | os.PathLike) -> bool:
 
 
 def seconds_left(deadline) -> float | None:
-    """Seconds until ``deadline`` (an ISO 8601 time; without a zone, this machine's), ``None`` for none."""
+    """Seconds until ``deadline`` (an ISO 8601 time; without a zone, local time), ``None`` for none."""
     if deadline in (None, ""):
         return None
     try:

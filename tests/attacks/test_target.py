@@ -1,0 +1,61 @@
+"""The attack-target protocol on plain TorchRL modules (no class of this project's)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+from torchrl.objectives import BCLoss
+
+from torchrl_uap.attacks import AttackTarget, ImageFormat
+from torchrl_uap.attacks.pipeline import _weights_digest
+from torchrl_uap.errors import ConfigError
+
+KEY = ("pixels", "agentview")
+
+
+def test_image_format_scales_then_normalises_and_lets_gradients_through():
+    fmt = ImageFormat(layout="hwc", scale=255.0, mean=(100.0, 100.0, 100.0), std=(2.0, 2.0, 2.0))
+    white = torch.ones(1, 3, 2, 2, requires_grad=True)
+    out = fmt(white)
+    assert out.shape == (1, 2, 2, 3) and torch.allclose(out, torch.full_like(out, (255.0 - 100.0) / 2.0))
+    out.sum().backward()
+    assert torch.allclose(white.grad, torch.full_like(white, 255.0 / 2.0 * 1.0))
+    uint8 = torch.full((1, 2, 2, 3), 255, dtype=torch.uint8)  # the env's layout: the same result
+    assert torch.allclose(fmt(uint8), out.detach())
+    with pytest.raises(ConfigError, match="layout"):
+        ImageFormat(layout="nchw")
+
+
+def test_the_actor_writes_what_the_policy_writes_and_resets_it_at_episode_starts():
+    calls = []
+
+    class Recurrent(torch.nn.Module):
+        def forward(self, img):
+            return torch.zeros(*img.shape[:-3], 7), img.flatten(-3).mean(-1, keepdim=True)
+
+    policy = TensorDictModule(Recurrent(), in_keys=[KEY], out_keys=["action", ("next", "memory")])
+    policy.reset = lambda: calls.append("reset")
+    target = AttackTarget(policy, BCLoss(policy), image_format=None)
+    td = TensorDict({KEY: torch.rand(3, 4, 4), "is_init": torch.tensor([True])}, [])
+    out = target.actor(td)
+    assert calls == ["reset"] and ("next", "memory") in out.keys(True) and out["action"].shape == (7,)
+    target.actor(TensorDict({KEY: torch.rand(3, 4, 4), "is_init": torch.tensor([False])}, []))
+    assert calls == ["reset"]  # only where an episode starts
+
+
+def test_a_policy_without_an_action_is_one_line():
+    policy = TensorDictModule(torch.nn.Flatten(-3), in_keys=[KEY], out_keys=["features"])
+    target = AttackTarget(policy, BCLoss(TensorDictModule(torch.nn.Flatten(-3), in_keys=[KEY], out_keys=["action"])))
+    with pytest.raises(ConfigError, match="wrote no 'action'"):
+        target.actor(TensorDict({KEY: torch.zeros(4, 4, 3, dtype=torch.uint8)}, []))
+
+
+def test_the_weights_digest_takes_every_buffer_and_changes_with_the_weights():
+    net = torch.nn.Sequential(torch.nn.Conv2d(3, 4, 3), torch.nn.BatchNorm2d(4))  # a 0-dim num_batches_tracked
+    before = _weights_digest(net)
+    assert before == _weights_digest(net) and len(before) == 16
+    with torch.no_grad():
+        net[0].weight.add_(1e-3)
+    assert _weights_digest(net) != before
