@@ -109,7 +109,7 @@ def accumulate_gradient(loss_module: LossModule, uap: UAPTransform, batch: Tenso
         loss = total_loss(loss_module(perturbed))
         grads = torch.autograd.grad(loss, list(leaves.values()))
         for (key, _), g in zip(leaves.items(), grads):
-            g = uap.delta_gradient(key, g) if hasattr(uap, "delta_gradient") else g.reshape(-1, *g.shape[-3:]).sum(0)
+            g = uap.delta_gradient(key, g)
             out[key] = out[key] + g if key in out else g
         total += float(loss.detach())
     if eot > 1:

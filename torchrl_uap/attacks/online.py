@@ -16,14 +16,14 @@ from collections.abc import Sequence
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
-from torchrl.data import Bounded, Composite
+from torchrl.data import Composite
 from torchrl.envs.transforms import Transform
 
 from torchrl_uap.attacks.algorithm1 import _all_modules, total_loss
 from torchrl_uap.attacks.target import AttackTarget
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.policies.encoders import to_float_chw
-from torchrl_uap.transforms.uap import _check_eps
+from torchrl_uap.transforms.uap import _check_eps, float_chw_spec
 
 __all__ = ["pgd", "OnlineAttack"]
 
@@ -140,8 +140,5 @@ class OnlineAttack(Transform):
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         for key in self.in_keys:
-            spec = observation_spec[key]
-            h, w, c = spec.shape[-3:] if spec.dtype == torch.uint8 else (spec.shape[-2], spec.shape[-1], spec.shape[-3])
-            observation_spec[key] = Bounded(0.0, 1.0, shape=(*spec.shape[:-3], c, h, w), dtype=torch.float32,
-                                            device=spec.device)
+            observation_spec[key] = float_chw_spec(observation_spec[key])
         return observation_spec

@@ -44,9 +44,13 @@ _CRAFT_STATE = "craft_state.safetensors"
 
 
 def _generator(policy) -> torch.Generator | None:
+    from tensordict import TensorDict
+
     from torchrl_uap.attacks.target import AttackTarget
 
-    return AttackTarget.of(policy).generator if not isinstance(policy, AttackTarget) else policy.generator
+    if isinstance(policy, AttackTarget):
+        return policy.generator
+    return policy.rollout_generator(TensorDict({}, []))  # one of this project's policies: no loss to build for it
 
 
 def _random_state(policy) -> dict:

@@ -39,6 +39,12 @@ def _key(name: str) -> NestedKey:
     return parts if len(parts) > 1 else parts[0]
 
 
+def float_chw_spec(spec) -> Bounded:
+    """The spec of an image after a perturbation: float CHW in [0, 1], whether it came as uint8 HWC or float CHW."""
+    h, w, c = spec.shape[-3:] if spec.dtype == torch.uint8 else (spec.shape[-2], spec.shape[-1], spec.shape[-3])
+    return Bounded(0.0, 1.0, shape=(*spec.shape[:-3], c, h, w), dtype=torch.float32, device=spec.device)
+
+
 def _check_eps(eps: float) -> float:
     eps = float(eps)
     if not 0.0 < eps <= 1.0:
@@ -137,6 +143,11 @@ class UAPTransform(Transform):
         delta = self._ensure(key, tuple(image.shape[-3:]))
         return (image + delta.to(image.device, image.dtype)).clamp(0.0, 1.0)
 
+    def delta_gradient(self, key: NestedKey, grad: torch.Tensor) -> torch.Tensor:
+        """The gradient w.r.t. δ from that w.r.t. the perturbed images of ``key`` (``[..., 3, H, W]``): summed over
+        the samples, as Algorithm 1 accumulates it (δ is added to every image alike)."""
+        return grad.reshape(-1, *grad.shape[-3:]).sum(0)
+
     def _perturb_td(self, tensordict: TensorDictBase) -> TensorDictBase:
         self._discover(list(tensordict.keys(True, True)))
         for key in self.in_keys:
@@ -168,12 +179,8 @@ class UAPTransform(Transform):
                     f"UAPTransform: the env has no image {key}; its images are "
                     f"{[k for k in keys if isinstance(k, tuple) and k[0] == 'pixels']}."
                 )
-            spec = observation_spec[key]
-            h, w, c = spec.shape[-3:] if spec.dtype == torch.uint8 else (spec.shape[-2], spec.shape[-1], spec.shape[-3])
-            self._ensure(key, (c, h, w))
-            observation_spec[key] = Bounded(
-                0.0, 1.0, shape=(*spec.shape[:-3], c, h, w), dtype=torch.float32, device=spec.device
-            )
+            observation_spec[key] = float_chw_spec(observation_spec[key])
+            self._ensure(key, tuple(observation_spec[key].shape[-3:]))
         return observation_spec
 
     # ------------------------------------------------------------------ sharing, persistence
