@@ -11,7 +11,9 @@ action: export             # export | restore
 tasks: [lift]
 root: runs/study/${profile.name}
 archive: docs/results/study/archive
-policies: runs/policies    # where the study's checkpoints live (archived with their training records)
+policies: ${oc.select:profile.policies,runs/policies}
+                           # where the study's checkpoints live (archived with their training records);
+                           #   profile.policies where the profile has its own
 carry_mb: 0                # unfinished training runs up to this size (MB) are carried in the archive (training/); 0:
                            #   none, so re-rendering adds no training state to git (raise it before a machine stops)
 

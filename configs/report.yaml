@@ -7,7 +7,9 @@ defaults:
 tasks: [lift]
 root: runs/study/${profile.name}
 out_dir: ${root}/report
-policies: runs/policies    # the study's checkpoints (their training records: the report's checkpoint table)
+policies: ${oc.select:profile.policies,runs/policies}
+                           # the study's checkpoints (their training records: the report's checkpoint table);
+                           #   profile.policies where the profile has its own
 carry_mb: 0                # unfinished training runs up to this size (MB) are carried in the archive (training/); 0:
                            #   none, so re-rendering adds no training state to git (raise it before a machine stops)
 archive: ${out_dir}/archive   # the rendered results, exported for git (null: none); render from it with root=<archive>

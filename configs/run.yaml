@@ -13,6 +13,9 @@ task: lift
 algorithms: [bc, lstm_gmm, ibc, dp, vqbet]
 train_seeds: [0, 1, 2]     # checkpoints runs/policies/<task>_<algo>_<encoder>_seed<k>/best (train_policy.py)
 root: runs/study/${profile.name}
+policies: ${oc.select:profile.policies,runs/policies}   # the checkpoints (profile.policies where it has its own)
+attack:
+  strengthen: ${oc.select:profile.strengthen,null}      # the profile's attack-strength check (configs/attack/uap.yaml)
 policy_overrides:          # inference-time options per algorithm, part of every cell's identity
   dp: {ddim_eta: 1.0}      # every DP seed on stochastic DDIM (Lift seed 0 was saved with the old default 0);
                            # the full sampler: +policy_overrides.dp.inference=ddpm (docs/results/lift_dp_vqbet.md)

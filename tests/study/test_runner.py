@@ -74,6 +74,54 @@ def test_the_cpu_profiles_horizon_is_the_tasks_unless_overridden():
     assert "eval.horizon=300" in job.overrides
 
 
+def test_the_second_cpu_protocol_has_its_horizon_budgets_episodes_and_checkpoints(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    one = ["profile=cpu_v2", "algorithms=[bc]", "train_seeds=[0]"]
+    for t in ("lift", "can", "square"):
+        cells = plan(compose("run", [*one, "experiment=transfer", "algorithms=[bc,dp]", f"task={t}"]))
+        assert {(c.horizon, c.episodes) for c in cells} == {(400, 20)}  # Table II cells of 20 episodes
+    cfg = compose("run", [*one, "experiment=whitebox", "task=can"])
+    assert {c.episodes for c in plan(cfg)} == {50} and cfg.root == "runs/study/cpu_v2"
+    assert cfg.attack.strengthen == {"min_rise": 0.25, "factor": 3}
+    assert compose("run", ["experiment=whitebox"]).attack.strengthen is None  # the earlier protocol's
+    job = train_jobs.TrainJob(compose("run", [*one, "experiment=train", "task=square"]), "dp", 0).config()
+    assert (job.steps, job.eval.horizon, job.eval.every_steps, job.run_dir) == (
+        30000,
+        400,
+        2500,
+        "runs/policies/cpu_v2/square_dp_small_cnn_seed0",
+    )
+    # its checkpoints only: neither the earlier protocol's run of that name nor the committed one stands in
+    from torchrl_uap.study.cells import CellStore
+
+    earlier = tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0" / "best"
+    earlier.mkdir(parents=True)
+    (earlier / "config.json").write_text("{}")
+    assert CellStore(compose("run", one[1:])).checkpoint("bc", 0) == earlier.relative_to(tmp_path)
+    with pytest.raises(ConfigError, match=r"run_dir=runs/policies/cpu_v2/lift_bc_small_cnn_seed0"):
+        CellStore(compose("run", one)).checkpoint("bc", 0)
+    assert compose("report", ["profile=cpu_v2"]).policies == compose("archive", ["profile=cpu_v2"]).policies
+
+
+def test_a_step_budget_is_estimated_per_gradient_step(tmp_path, monkeypatch):
+    import json
+
+    monkeypatch.chdir(tmp_path)
+    cfg = compose("run", ["profile=cpu_v2", "experiment=train", "algorithms=[dp]", "train_seeds=[0]"])
+    (job,) = (job.config() for job in train_jobs.training_jobs(cfg))
+    assert train_jobs.expected_seconds(job, fallback_minutes=10) == 600.0
+    done = tmp_path / "runs" / "policies" / "cpu_v2" / "lift_dp_small_cnn_seed1"  # 2 s per step, 1 000 steps
+    done.mkdir(parents=True)
+    history = [{"epoch": 1, "step": 600, "seconds": 1000.0}, {"epoch": 2, "step": 1000, "seconds": 900.0}]
+    history[-1]["val_seconds"] = 100.0
+    (done / "summary.json").write_text(json.dumps({"epochs": 2, "steps": 1000, "history": history}))
+    assert train_jobs.expected_seconds(job) == 2.0 * 30000
+    state = tmp_path / job.run_dir / "last" / "state.json"  # 10k steps trained: 20k left
+    state.parent.mkdir(parents=True)
+    state.write_text(json.dumps({"info": {"epoch": 400, "history": [{"epoch": 400, "step": 10000}]}}))
+    assert train_jobs.expected_seconds(job) == 2.0 * 20000
+
+
 def test_a_run_on_a_subset_adds_to_the_manifest_other_settings_replace_it(tmp_path):
     from torchrl_uap.study.runner import write_manifest
 

@@ -16,9 +16,10 @@ from torchrl_uap.errors import ConfigError
 from torchrl_uap.policies.registry import config_from_dict, make_policy
 from torchrl_uap.resources import committed_checkpoints
 
-__all__ = ["save_policy", "load_policy", "find_checkpoint", "CHECKPOINT_FORMAT"]
+__all__ = ["save_policy", "load_policy", "find_checkpoint", "CHECKPOINT_FORMAT", "DEFAULT_RUNS"]
 
 CHECKPOINT_FORMAT = 1
+DEFAULT_RUNS = "runs/policies"  # where train_policy.py writes its runs (configs/train_policy.yaml: run_dir)
 
 
 def save_policy(policy, path: str | os.PathLike, *, meta: dict | None = None) -> Path:
@@ -120,27 +121,45 @@ def load_policy(
     return policy.eval() if eval_mode else policy
 
 
-def find_checkpoint(task: str, policy: str, encoder: str, seed: int, checkpoint: str | None = None) -> Path:
-    """``checkpoint`` if given, else ``runs/policies/<task>_<policy>_<encoder>_seed<seed>/best`` (under the
-    working directory: what ``train_policy.py`` writes), else the committed checkpoint of that name shipped
-    with the package (:func:`torchrl_uap.resources.committed_checkpoints`)."""
+def find_checkpoint(
+    task: str,
+    policy: str,
+    encoder: str,
+    seed: int,
+    checkpoint: str | None = None,
+    *,
+    runs: str | Path = DEFAULT_RUNS,
+    committed: bool = True,
+) -> Path:
+    """``checkpoint`` if given, else ``<runs>/<task>_<policy>_<encoder>_seed<seed>/best`` (``runs``: by
+    default ``runs/policies`` under the working directory, what ``train_policy.py`` writes), else, with
+    ``committed``, the committed checkpoint of that name shipped with the package
+    (:func:`torchrl_uap.resources.committed_checkpoints`). A study profile with checkpoints of its own
+    (``profile.policies``) passes its directory and ``committed=False``: a checkpoint trained under another
+    protocol never stands in.
+
+    Examples:
+        >>> find_checkpoint("lift", "bc", "small_cnn", 0, runs="runs/none").name  # the committed one
+        'lift_bc_small_cnn_seed0'
+    """
     if checkpoint:
         path = Path(checkpoint)
         if not (path / "config.json").exists():
             raise ConfigError(f"checkpoint {path} not found (no config.json): train it with train_policy.py.")
         return path
     name = f"{task}_{policy}_{encoder}_seed{seed}"
-    trained = Path("runs/policies") / name / "best"
+    trained = Path(runs) / name / "best"
     if (trained / "config.json").exists():
         return trained
-    committed = committed_checkpoints() / name
-    if (committed / "config.json").exists():
+    shipped = committed_checkpoints() / name
+    if committed and (shipped / "config.json").exists():
         # recorded as it always was (checkpoints/<name> from a checkout): the same settings on every rerun
         try:
-            return committed.relative_to(Path.cwd())
+            return shipped.relative_to(Path.cwd())
         except ValueError:
-            return committed
+            return shipped
+    where = "" if Path(runs) == Path(DEFAULT_RUNS) else f" run_dir={Path(runs) / name}"
     raise ConfigError(
-        f"no checkpoint for {name}: run `python train_policy.py task={task} policy={policy} seed={seed}` "
-        "or pass checkpoint=PATH."
+        f"no checkpoint for {name} under {runs}: run `python train_policy.py task={task} policy={policy} "
+        f"seed={seed}{where}` or pass checkpoint=PATH."
     )

@@ -22,7 +22,7 @@ from torchrl_uap.errors import ConfigError
 from torchrl_uap.rundirs import changed_settings, file_digest, is_complete, policy_overrides
 from torchrl_uap.study.queue import training_in_progress
 
-__all__ = ["Cell", "CellStore", "uap_dir"]
+__all__ = ["Cell", "CellStore", "policies_dir", "uap_dir"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,6 +73,14 @@ class Cell:
         return dataclasses.asdict(self)
 
 
+def policies_dir(cfg: DictConfig) -> Path:
+    """Where a study's checkpoints live: ``cfg.policies`` (``profile.policies`` where the profile has its own,
+    so that checkpoints trained under another protocol never stand in), else ``runs/policies``."""
+    from torchrl_uap.policies.checkpoint import DEFAULT_RUNS
+
+    return Path(cfg.get("policies") or DEFAULT_RUNS)
+
+
 def uap_dir(root: Path, task: str, algo: str, encoder: str, seed: int, eps255: float) -> Path:
     return Path(root) / task / "uaps" / f"{algo}_{encoder}_seed{seed}_eps{eps255:g}"
 
@@ -84,12 +92,17 @@ class CellStore:
         self.cfg = cfg
         self.root = Path(cfg.root)
         self.encoder = str(cfg.profile.encoder)
+        self.policies = policies_dir(cfg)
+        # the package's committed checkpoints stand in only where the study keeps the default directory
+        self.committed = self.policies == policies_dir({})
 
     # ------------------------------------------------------------------ inputs
     def checkpoint(self, algo: str, seed: int) -> Path:
         from torchrl_uap.policies.checkpoint import find_checkpoint
 
-        ckpt = find_checkpoint(str(self.cfg.task), algo, self.encoder, seed)
+        ckpt = find_checkpoint(
+            str(self.cfg.task), algo, self.encoder, seed, runs=self.policies, committed=self.committed
+        )
         if training_in_progress(ckpt.parent):  # its best may still change: evaluating it now would be wasted
             raise ConfigError(
                 f"{ckpt.parent} is still training (or stopped before its last epoch): finish it "

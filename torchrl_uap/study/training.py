@@ -4,7 +4,8 @@ with the profile's recipe for that algorithm.
     python -m torchrl_uap.study.run experiment=train task=lift workers=2
 
 Each job is one :func:`~torchrl_uap.training.train_policy` run into the directory the
-study reads checkpoints from (``runs/policies/<task>_<algo>_<encoder>_seed<k>``). A recipe is a list
+study reads checkpoints from (``<policies>/<task>_<algo>_<encoder>_seed<k>``; ``runs/policies`` unless the
+profile has a directory of its own, ``profile.policies``). A recipe is a list
 of ``train_policy`` overrides under ``profile.train.<algo>`` (epochs, batch size, validation
 cadence); the profile adds its encoder, image size, horizon and device. A job is done when its
 ``summary.json`` reports the recipe's epochs; an unfinished one resumes from its last epoch, and
@@ -26,7 +27,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl_uap.cli import compose
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.rundirs import CellLock
-from torchrl_uap.study.cells import CellStore
+from torchrl_uap.study.cells import CellStore, policies_dir
 from torchrl_uap.study.floor import Floor
 from torchrl_uap.study.queue import estimate_minutes, limit_reached, max_new, print_dry_run, seconds_left
 
@@ -46,6 +47,8 @@ class TrainJob:
         >>> job = TrainJob(cfg, "bc", 1)
         >>> job.name, job.overrides[-2:]
         ('lift_bc_seed1', ['epochs=60', 'eval.every=5'])
+        >>> job.overrides[4]
+        'run_dir=runs/policies/lift_bc_small_cnn_seed1'
     """
 
     def __init__(self, cfg: DictConfig, algo: str, seed: int):
@@ -63,6 +66,7 @@ class TrainJob:
             f"policy={algo}",
             f"seed={int(seed)}",
             f"policy.encoder={p.encoder}",
+            f"run_dir={policies_dir(cfg) / f'{cfg.task}_{algo}_{p.encoder}_seed{int(seed)}'}",
             f"image_size={p.image_size}",
             f"eval.horizon={p.horizon}",
             f"device={p.get('device', 'auto')}",
@@ -135,25 +139,32 @@ def _run_seconds(summary: dict) -> float:
 
 
 def expected_seconds(job_cfg: DictConfig, fallback_minutes: float | None = None) -> float | None:
-    """Seconds the ``train_policy`` run ``job_cfg`` still needs: the mean time per epoch of the finished runs
-    of the same task, algorithm and encoder beside it (other seeds) times the epochs it has left. With no
-    such run, ``fallback_minutes`` for a whole run (the profile's ``train_minutes`` for the task) scaled to
-    the epochs left, else ``None`` (nothing to go by)."""
+    """Seconds the ``train_policy`` run ``job_cfg`` still needs: the mean time per unit of budget of the
+    finished runs of the same task, algorithm and encoder beside it (other seeds) times the units it has left
+    — gradient steps where the recipe gives ``steps``, else epochs. With no such run, ``fallback_minutes`` for
+    a whole run (the profile's ``train_minutes`` for the task) scaled to the share left, else ``None``
+    (nothing to go by)."""
     run_dir = Path(job_cfg.run_dir)
+    unit = "step" if job_cfg.get("steps") else "epoch"
+    budget = int(job_cfg.steps) if unit == "step" else int(job_cfg.epochs)
     prefix = run_dir.name.rsplit("_seed", 1)[0]
-    per_epoch = []
+    per_unit = []
     for summary in sorted(run_dir.parent.glob(f"{prefix}_seed*/summary.json")):
         try:
-            record = json.loads(summary.read_text())
-            per_epoch.append(_run_seconds(record) / len(record["history"]))
-        except (OSError, ValueError, KeyError, ZeroDivisionError):
+            history = json.loads(summary.read_text())["history"]
+            per_unit.append(_run_seconds({"history": history}) / int(history[-1][unit]))
+        except (OSError, ValueError, KeyError, IndexError, ZeroDivisionError):
             continue
     state = run_dir / "last" / "state.json"
-    done = int(json.loads(state.read_text())["info"]["epoch"]) if state.exists() else 0
-    left = max(0, int(job_cfg.epochs) - done)
-    if per_epoch:
-        return sum(per_epoch) / len(per_epoch) * left
-    return None if fallback_minutes is None else 60.0 * float(fallback_minutes) * left / int(job_cfg.epochs)
+    done = 0  # units of budget already trained: the last epoch's (its record's step, or the epoch)
+    if state.exists():
+        info = json.loads(state.read_text())["info"]
+        last = (info.get("history") or [{}])[-1]
+        done = int(last.get("step", 0)) if unit == "step" else int(info["epoch"])
+    left = max(0, budget - done)
+    if per_unit:
+        return sum(per_unit) / len(per_unit) * left
+    return None if fallback_minutes is None else 60.0 * float(fallback_minutes) * left / budget
 
 
 def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:

@@ -1,0 +1,30 @@
+# The CPU profile's second protocol (the earlier one is profile=cpu): the same small CNN encoders at 84 px, with
+# - training budgets in gradient steps, the same on every task, chosen by the recipe search on validation seeds
+#   (docs/results/recipes.md; a budget whose search has not finished is the search's own, marked below);
+# - every task at the paper's 400-step horizon, in training validation and in every cell;
+# - Table II cells of 20 episodes per (source seed, target seed) pair;
+# - attack strength checked: a UAP whose attack loss rose < 25% is crafted again with 3x the epochs, the one
+#   with the lower validation success kept (both recorded);
+# - checkpoints of its own under runs/policies/cpu_v2 (a checkpoint of the earlier protocol never stands in).
+defaults:
+  - cpu
+  - _self_
+
+name: cpu_v2
+policies: runs/policies/cpu_v2
+task_horizon: {lift: 400, can: 400, square: 400}
+train:                     # train_policy overrides per algorithm; validation every 2 500 steps on 20 validation seeds
+  bc: [steps=20000, batch_size=64, eval.every_steps=2500, eval.episodes=20]          # search: the run's budget
+  lstm_gmm: [steps=20000, batch_size=16, eval.every_steps=2500, eval.episodes=20]    # search: the run's budget
+  ibc: [steps=20000, batch_size=64, eval.every_steps=2500, eval.episodes=20]         # search: the run's budget
+  dp: [steps=30000, batch_size=16, eval.every_steps=2500, eval.episodes=20]          # Lift curve: 0.95 from 20k, 1.00 at 30k
+  vqbet: [steps=20000, batch_size=16, eval.every_steps=2500, eval.episodes=20]       # search: the run's budget
+train_minutes:             # wall minutes per Lift run of these budgets, validation included (one core each)
+  bc: 150
+  lstm_gmm: 380
+  ibc: 150
+  dp: 205
+  vqbet: 150
+episodes:                  # test episodes per cell where an experiment's own default is not the protocol's
+  transfer: 20
+strengthen: {min_rise: 0.25, factor: 3}
