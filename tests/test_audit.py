@@ -32,7 +32,10 @@ def _options(tiny_demos):
 def test_a_report_card_for_a_checkpoint_then_for_a_plain_torchrl_actor_that_the_first_ones_uap_transfers_to(
     tiny_demos, tmp_path
 ):
+    from omegaconf import OmegaConf
+
     from torchrl_uap.audit import audit
+    from torchrl_uap.rundirs import file_digest
     from torchrl_uap.training import train_policy
     from torchrl_uap.transforms import UAPTransform
 
@@ -73,6 +76,15 @@ def test_a_report_card_for_a_checkpoint_then_for_a_plain_torchrl_actor_that_the_
     UAPTransform(keys, eps=16 / 255, image_shape=(3, 16, 16)).save(
         root / "lift" / "uaps" / "dp_small_cnn_seed0_eps16" / "uap.safetensors"
     )
+    # as a study stores it: the digest of the weights it was crafted on, which are the audited checkpoint's
+    (root / "lift" / "uaps" / "bc_small_cnn_seed0_eps16" / "config.json").write_text(
+        json.dumps({"weights": file_digest(run / "best" / "model.safetensors")})
+    )
+    again = audit(OmegaConf.merge(cfg, {"transfer": {"root": str(root)}}))
+    assert again["transfer"] == [] and [s["reason"] for s in again["skipped"]] == [
+        "crafted on this policy's own weights: white-box, not transfer",
+        "16 px, the policy reads 32 px",
+    ]
     (tmp_path / "my_policies.py").write_text(USER_MODULE)
     mine = tmp_path / "mine"
     proc = subprocess.run(

@@ -18,6 +18,7 @@ every option, and the policy itself, is checked before anything is crafted.
 
 from __future__ import annotations
 
+import json
 import logging
 import time
 from pathlib import Path
@@ -270,6 +271,14 @@ def _incompatible(uap, target, size: int) -> str | None:
     return None
 
 
+def _crafted_on(uap_file: Path) -> str | None:
+    """The digest of the checkpoint weights a stored UAP was crafted on (its ``config.json``'s ``weights``)."""
+    try:
+        return json.loads((Path(uap_file).parent / "config.json").read_text()).get("weights")
+    except (OSError, ValueError):
+        return None
+
+
 def _transfer(
     cfg, target, checkpoint, identity, out: Path, sources: list[dict], algorithm
 ) -> tuple[list, list]:
@@ -278,7 +287,7 @@ def _transfer(
     from torchrl_uap.attacks.pipeline import _weights_digest
     from torchrl_uap.collectors import evaluate_policy, test_seeds
     from torchrl_uap.envs import RobosuiteEnv
-    from torchrl_uap.rundirs import cached_results
+    from torchrl_uap.rundirs import cached_results, file_digest
     from torchrl_uap.transforms import UAPTransform
 
     size = int(target.image_size or cfg.image_size)
@@ -291,11 +300,16 @@ def _transfer(
     rows, skipped = [], []
     if not sources:
         return rows, skipped
+    own = file_digest(Path(checkpoint) / "model.safetensors") if checkpoint is not None else None
     env = RobosuiteEnv(cfg.task, image_size=size, cameras=target.cameras, horizon=horizon)
     try:
         for src in sources:
             uap = UAPTransform.load(src["file"])
-            reason = _incompatible(uap, target, size)
+            reason = _incompatible(uap, target, size) or (
+                "crafted on this policy's own weights: white-box, not transfer"
+                if own is not None and _crafted_on(src["file"]) == own
+                else None
+            )
             if reason:
                 skipped.append({"name": src["name"], "reason": reason})
                 continue

@@ -93,6 +93,39 @@ def test_a_patch_changes_only_the_pixels_inside_its_square():
             assert not (c & ~moving.mask(k, (SIZE, SIZE), place)).any()
 
 
+def test_a_resumed_random_place_patch_draws_the_places_a_whole_run_does():
+    from torchrl_uap.attacks.crafting import _random_state, _restore_random_state
+
+    target = AttackTarget.of(tiny_policy().eval())
+    batch = image_batch(6, seed=5)
+
+    def craft(patch, epochs, start=0):
+        craft_uap(
+            target.loss_module,
+            patch,
+            lambda e: iter([batch.clone()]),
+            epochs=epochs,
+            alpha=0.2,
+            start_epoch=start,
+        )
+
+    torch.manual_seed(0)
+    whole = PatchUAP(KEYS, size=6, place="random", image_shape=(3, SIZE, SIZE))
+    craft(whole, 3)
+    torch.manual_seed(0)
+    first = PatchUAP(KEYS, size=6, place="random", image_shape=(3, SIZE, SIZE))
+    craft(first, 2)
+    state = _random_state(target, first)  # what a killed craft stores after epoch 2
+    assert "perturbation" in state
+    resumed = PatchUAP(KEYS, size=6, place="random", image_shape=(3, SIZE, SIZE))  # a new process
+    with torch.no_grad():
+        for k, d in first.delta.items():
+            resumed.delta[k].copy_(d)
+    _restore_random_state(target, state, resumed)
+    craft(resumed, 3, start=2)
+    assert all(torch.equal(d, resumed.delta[k]) for k, d in whole.delta.items())
+
+
 def test_eot_averages_draws_and_is_the_single_draw_when_n_is_1():
     policy = tiny_policy("ibc").eval()  # a stochastic loss: InfoNCE negatives drawn per call
     loss = make_loss(policy)

@@ -89,22 +89,24 @@ def _generator(policy) -> torch.Generator | None:
     )  # one of this project's policies: no loss to build for it
 
 
-def _random_state(policy) -> dict:
+def _random_state(policy, uap=None) -> dict:
     """What Algorithm 1's next epoch draws from: torch's global generator (stochastic losses: DP's noise
-    and timesteps, IBC's negatives; on a GPU, the current device's) and the policy's own, if it has one
-    (clean-policy labels of DP, VQ-BeT). ``policy``: an :class:`~torchrl_uap.attacks.AttackTarget` or a
-    policy."""
+    and timesteps, IBC's negatives; on a GPU, the current device's), the policy's own, if it has one
+    (clean-policy labels of DP, VQ-BeT), and the perturbation's, if it has one (a patch's random places).
+    ``policy``: an :class:`~torchrl_uap.attacks.AttackTarget` or a policy."""
     import base64
 
     states = {"torch": torch.get_rng_state()}
     if (generator := _generator(policy)) is not None:
         states["policy"] = generator.get_state()
+    if (own := getattr(uap, "generator", None)) is not None:
+        states["perturbation"] = own.get_state()
     if torch.cuda.is_available() and torch.cuda.is_initialized():
         states["cuda"] = torch.cuda.get_rng_state()
     return {k: base64.b64encode(v.numpy().tobytes()).decode("ascii") for k, v in states.items()}
 
 
-def _restore_random_state(policy, state: dict) -> None:
+def _restore_random_state(policy, state: dict, uap=None) -> None:
     import base64
 
     def tensor(text):
@@ -115,6 +117,8 @@ def _restore_random_state(policy, state: dict) -> None:
         torch.cuda.set_rng_state(tensor(state["cuda"]))
     if "policy" in state and (generator := _generator(policy)) is not None:
         generator.set_state(tensor(state["policy"]))
+    if "perturbation" in state and (own := getattr(uap, "generator", None)) is not None:
+        own.set_state(tensor(state["perturbation"]))
 
 
 def _resume_crafting(
@@ -154,7 +158,7 @@ def _resume_crafting(
     with torch.no_grad():
         for key, delta in uap.delta.items():
             delta.copy_(state.delta[key])
-    _restore_random_state(policy, meta["random_state"])
+    _restore_random_state(policy, meta["random_state"], uap)
     log.info(f"resuming Algorithm 1 after epoch {done} of {epochs} ({file})")
     return done, list(meta["history"]), float(meta["craft_seconds"])
 
@@ -379,7 +383,7 @@ def _craft_and_select(
             Path(out_dir) / _CRAFT_STATE,
             epoch=epoch,
             history=history,
-            random_state=_random_state(target),
+            random_state=_random_state(target, current),
             craft_seconds=spent + time.perf_counter() - t0,
             **attack_data,
         )

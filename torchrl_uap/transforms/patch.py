@@ -65,11 +65,17 @@ class PatchUAP(UAPTransform):
         self._images: dict[str, tuple[int, ...]] = {}
         self._episode_places: dict[str, tuple[int, int]] = {}
         self._last_places: dict[str, list[tuple[int, int]]] = {}
-        self._generator = torch.Generator().manual_seed(0)
+        self._generator = torch.Generator().manual_seed(0)  # offline places: part of a craft's random state
         self.in_env = False
         if image_shape is not None:
             for key in self.in_keys:
                 self._ensure(key, tuple(image_shape))
+
+    @property
+    def generator(self) -> torch.Generator:
+        """What the offline places (one per sample while crafted, EOT over places) are drawn from: saved and
+        restored with a resumed craft's random state, so that it draws the places a whole run would."""
+        return self._generator
 
     # ------------------------------------------------------------------ the patch
     def _ensure(self, key: NestedKey, shape: tuple[int, ...]) -> nn.Parameter:
