@@ -272,7 +272,7 @@ def _incompatible(uap, target, size: int) -> str | None:
 
 
 def _crafted_on(uap_file: Path) -> str | None:
-    """The digest of the checkpoint weights a stored UAP was crafted on (its ``config.json``'s ``weights``)."""
+    """The digest of the weights a stored UAP was crafted on (``weights`` in its ``config.json``)."""
     try:
         return json.loads((Path(uap_file).parent / "config.json").read_text()).get("weights")
     except (OSError, ValueError):

@@ -215,3 +215,38 @@ def test_a_windowed_policy_is_attacked_online_on_its_history_with_only_the_curre
     assert rollout.shape == (3,) and len(attack._seen) == min(4, target.window) and attack.ms_per_step > 0
     env.reset()
     assert len(attack._seen) == 1
+
+
+def test_a_recurrent_policy_is_attacked_online_on_the_frames_since_its_last_reset(lift_env, monkeypatch):
+    from torchrl.envs import TransformedEnv
+
+    import torchrl_uap.attacks.online as online
+
+    torch.manual_seed(0)
+    policy = tiny_policy("lstm_gmm", seq_length=3).eval()
+    target = AttackTarget.of(policy)
+    assert target.resets_every == 3 == policy.resets_every
+    calls, real = [], online.pgd
+
+    def recorded(target, batch, **kwargs):
+        out = real(target, batch, **kwargs)
+        calls.append((batch.clone(), kwargs["at"], out))
+        return out
+
+    monkeypatch.setattr(online, "pgd", recorded)
+    env = TransformedEnv(lift_env, OnlineAttack(target, eps=8 / 255, steps=1))
+    env.rollout(6, target.actor, break_when_any_done=False)  # the reset and 6 steps: 7 observations
+    # the LSTM is zeroed at steps 0, 3, 6: the window is what it holds, the current frame last and attacked
+    assert [(c[0].shape[1], c[1]) for c in calls] == [
+        (1, [0]),
+        (2, [1]),
+        (3, [2]),
+        (1, [0]),
+        (2, [1]),
+        (3, [2]),
+        (1, [0]),
+    ]
+    for (window, at, _), (_, _, before) in zip(calls[1:], calls):
+        if at != [0]:  # the previous frame in the window as the policy saw it: attacked
+            assert all(torch.equal(window.get(k)[0, at[0] - 1], before[k][0]) for k in KEYS)
+    assert policy.resets == [0, 3]  # the policy acted 6 times: zeroed at steps 0 and 3, as the windows say

@@ -141,7 +141,9 @@ class OnlineAttack(Transform):
     on a window as it trains on: the last ``observed_steps − 1`` observations as the policy saw them
     (attacked; the first repeated before the episode's start), the current one — the only one δ is added to —
     and, after it, the current one repeated where the window holds future steps; labelled with the clean
-    policy's actions on the same window of clean observations.
+    policy's actions on the same window of clean observations. A recurrent one (``target.resets_every``:
+    LSTM-GMM, BC-RNN) on what its hidden state holds in closed loop: the observations since its last reset
+    (as seen), then the current one, attacked through the loss at that step.
 
     Args:
         target: the attacked policy and its loss (:class:`~torchrl_uap.attacks.AttackTarget`).
@@ -171,6 +173,7 @@ class OnlineAttack(Transform):
             TensorDictBase
         ] = []  # windowed targets: this episode's observations, clean and as seen
         self._seen: list[TensorDictBase] = []
+        self._steps = 0  # observations attacked in this episode (a recurrent target's place in its cadence)
 
     @property
     def seconds(self) -> float:
@@ -204,6 +207,11 @@ class OnlineAttack(Transform):
         with ``frame``; before the episode's start its first observation is repeated (as the policy's own
         queue does), so at the start the current one fills the whole observed part and is attacked there."""
         t = self.target
+        if t.resets_every:  # a recurrent policy: the frames since its state was last zeroed, then this one
+            k = self._steps % int(t.resets_every)
+            past_seen, past_clean = self._seen[len(self._seen) - k :], self._clean[len(self._clean) - k :]
+            seen, clean = torch.stack([*past_seen, frame]), torch.stack([*past_clean, frame])
+            return seen.unsqueeze(0), clean.unsqueeze(0), [k]
         obs, horizon = t.observed_steps, t.window
         past_clean = self._clean[-(obs - 1) :] if obs > 1 else []
         past_seen = self._seen[-(obs - 1) :] if obs > 1 else []
@@ -262,7 +270,9 @@ class OnlineAttack(Transform):
                 td.set(key, value.squeeze(0))
             self._clean.append(frame)
             self._seen.append(attacked)
-            del self._clean[: -self.target.window], self._seen[: -self.target.window]
+            self._steps += 1
+            keep = max(self.target.window, int(self.target.resets_every or 0))
+            del self._clean[:-keep], self._seen[:-keep]
         self._stats["seconds"] += time.perf_counter() - t0
         self._stats["calls"] += 1
         return td
@@ -271,7 +281,7 @@ class OnlineAttack(Transform):
         return self._attack(next_tensordict)
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        self._clean, self._seen = [], []  # a new episode: no history
+        self._clean, self._seen, self._steps = [], [], 0  # a new episode: no history
         return self._attack(tensordict_reset)
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:

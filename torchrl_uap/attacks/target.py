@@ -185,6 +185,10 @@ class AttackTarget:
         window: consecutive steps of a demonstration in one training sample (1: single frames).
         observed_steps: the leading steps of a window the policy conditions on (default: the whole window).
         window_padding: frames a window may reach before an episode's start and past its end.
+        resets_every: a recurrent policy's hidden-state cadence: it conditions on the frames since its state
+            was last zeroed, at each episode start and every ``resets_every`` steps (BC-RNN: its sequence
+            length); ``None``: no state, or a history of ``observed_steps`` frames. Online attacks build
+            their windows by it.
         reset: called at every episode start (default: the policy's own ``reset()``, if it has one).
         predict: actions for a batch of independent samples without touching rollout state (the clean labels
             of ``attack.labels=policy``); default: the policy on the flattened samples, in evaluation mode.
@@ -201,6 +205,7 @@ class AttackTarget:
     window: int = 1
     observed_steps: int | None = None
     window_padding: tuple[int, int] = (0, 0)
+    resets_every: int | None = None
     reset: Callable[[], None] | None = None
     predict: Callable[[TensorDictBase], torch.Tensor] | None = None
     generator: torch.Generator | None = None
@@ -230,6 +235,11 @@ class AttackTarget:
         self.window_padding = tuple(int(p) for p in self.window_padding)
         if self.observed_steps is None:
             self.observed_steps = self.window
+        if self.resets_every is not None and int(self.resets_every) < 1:
+            raise ConfigError(
+                f"AttackTarget(resets_every={self.resets_every}) must be >= 1 (steps between hidden-state "
+                "resets), or None for a policy without one."
+            )
 
     @classmethod
     def of(cls, policy, loss: LossModule | None = None, **fields) -> AttackTarget:
@@ -252,6 +262,7 @@ class AttackTarget:
                 window=policy.window,
                 observed_steps=policy.observed_steps,
                 window_padding=policy.window_padding,
+                resets_every=policy.resets_every,
                 reset=None,
                 predict=policy.predict,
                 generator=policy.rollout_generator(TensorDict({}, [])),
@@ -294,6 +305,7 @@ class AttackTarget:
             window=self.window,
             observed_steps=self.observed_steps,
             window_padding=self.window_padding,
+            resets_every=self.resets_every,
             reset=None,
             # windows need the policy's own predict (no per-frame stand-in: the labels check sees it missing)
             predict=None

@@ -376,6 +376,8 @@ def make_target(checkpoint: str, device: str = "cpu", name: str | None = None):
         image_size=size,
         window=window,
         window_padding=(0, window - 1),
+        # its rollout zeroes the RNN state every rnn.horizon steps (robomimic's RolloutPolicy cadence)
+        resets_every=window if window > 1 else None,
         reset=actor.reset,  # robomimic pads sequence ends
         name=name or ("robomimic_bc_rnn_gmm" if window > 1 else "robomimic_bc"),
     )

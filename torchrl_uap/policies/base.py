@@ -60,6 +60,13 @@ class ImagePolicy(TensorDictModuleBase):
         return self.window
 
     @property
+    def resets_every(self) -> int | None:
+        """A recurrent policy's cadence: in closed loop it conditions on the frames since its hidden state
+        was last zeroed, at each episode start and every ``resets_every`` steps after. ``None`` (default): it
+        keeps no state across calls, or conditions on its last :attr:`observed_steps` frames."""
+        return None
+
+    @property
     def window_padding(self) -> tuple[int, int]:
         """Frames by which training and attack windows may reach before an episode's start and past
         its end (edge frames repeated, :func:`~torchrl_uap.data.windows.window_index`). Default none."""

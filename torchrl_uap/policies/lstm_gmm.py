@@ -77,6 +77,10 @@ class LSTMGMMPolicy(ImagePolicy):
     def window(self) -> int:
         return int(self.config.seq_length)
 
+    @property
+    def resets_every(self) -> int:
+        return int(self.config.seq_length)  # the rollout's hidden-state zeroing (:meth:`_memory`)
+
     # ------------------------------------------------------------------ mixture
     def _mixture_params(self, out: torch.Tensor):
         k, a = self.config.num_modes, self.config.action_dim
