@@ -28,3 +28,4 @@ train_minutes:             # wall minutes per Lift run of these budgets, validat
 episodes:                  # test episodes per cell where an experiment's own default is not the protocol's
   transfer: 20
 strengthen: {min_rise: 0.25, factor: 3}
+earlier: docs/results/study/archive   # the first protocol's cells: the report sets its verdicts beside these

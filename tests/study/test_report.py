@@ -610,3 +610,32 @@ def test_the_redraws_resample_training_seeds_then_episodes():
     # a transferred UAP's value counts as often as its source's draws times its target's
     pair = {("dp", 1, "bc", 0, 16.0, 50, 200): {"success": 0.5, "by_seed": episodes}}
     assert _stat(pair, list(pair)).seeds == [(("bc", 0), ("dp", 1))]
+
+
+def test_the_earlier_protocols_verdicts_are_set_beside_these_with_what_changed(tmp_path):
+    import json
+    import shutil
+
+    from torchrl_uap.resources import study_archive
+    from torchrl_uap.study.report.earlier import against_earlier, earlier_entries
+
+    earlier = study_archive()  # the first CPU protocol's archived Lift cells
+    now = tmp_path / "now"
+    shutil.copytree(earlier / "lift" / "manifests", now / "lift" / "manifests")
+    for file in (now / "lift" / "manifests").glob("*.json"):
+        manifest = json.loads(file.read_text())
+        manifest["profile"]["horizon"] = 400
+        file.write_text(json.dumps(manifest))
+    wb, tr, _ = earlier_entries(earlier, ["lift"], tmp_path / "none")
+    page = "\n".join(against_earlier(now, earlier, ["lift"], wb, tr, None))
+    assert "| lift | (b) random noise hurts far less | supported · 100% | supported · 100% | no |" in page
+    assert "Why, in numbers" not in page and "`profile.horizon` 200 → 400" in page
+    # BC's UAP no longer collapses it (every seed's attacked success as high as its clean): (a) turns
+    bc_clean = wb[("lift", "bc", "clean")]
+    wb[("lift", "bc", "uap")] = _Stat(
+        list(bc_clean.values), bc_clean.expected, bc_clean.episodes, bc_clean.seeds
+    )
+    page = "\n".join(against_earlier(now, earlier, ["lift"], wb, tr, None))
+    row = next(line for line in page.splitlines() if line.startswith("| lift | (a)"))
+    assert "| supported · " in row and "| not supported" in row and row.endswith(" |") and "yes" in row
+    assert "- (lift, earlier) (a)" in page and "- (lift) (a)" in page  # the numbers behind both

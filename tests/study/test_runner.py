@@ -752,3 +752,46 @@ def test_a_training_job_with_a_step_budget_is_finished_by_its_steps_not_its_epoc
     assert train_jobs.TrainJob.finished(cfg)
     assert not train_jobs.TrainJob.finished(compose("train_policy", [f"run_dir={run}", "steps=30000"]))
     assert not train_jobs.TrainJob.finished(compose("train_policy", [f"run_dir={run}"]))  # 44 of 60 epochs
+
+
+def test_a_study_on_the_second_protocol_runs_on_its_own_checkpoints_and_reports_beside_the_earlier(
+    tiny_demos, tmp_path, monkeypatch
+):
+    import shutil
+
+    from torchrl_uap.resources import study_archive
+    from torchrl_uap.rundirs import file_digest
+    from torchrl_uap.study.run import run
+    from torchrl_uap.training import train_policy
+
+    monkeypatch.chdir(tmp_path)
+    ours = tmp_path / "runs" / "policies" / "cpu_v2" / "lift_bc_small_cnn_seed0"
+    train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, ours, epochs=1)))
+    # the earlier protocol's checkpoint of the same name: other weights, never used by this study
+    theirs = tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0"
+    shutil.copytree(ours, theirs)
+    shutil.copy(ours / "best" / "model.safetensors", tmp_path / "ours.safetensors")
+    other = tmp_path / "other"
+    train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, other, epochs=1) + ["seed=7"]))
+    shutil.copy(other / "best" / "model.safetensors", theirs / "best" / "model.safetensors")
+    root = tmp_path / "study"
+    cfg = compose(
+        "run",
+        [
+            "profile=cpu_v2",
+            "experiment=whitebox",
+            *study_overrides(root, tiny_demos, "train_seeds=[0]", "experiment.random=false"),
+            f"profile.earlier={study_archive()}",
+        ],
+    )
+    summary = run(cfg)
+    assert summary["cells"] == 2 and summary["new"] == 2  # clean and UAP
+    identities = [
+        json.loads((c / "identity.json").read_text())
+        for c in sorted((root / "lift" / "cells").glob("*__eps*"))
+    ]
+    digest = file_digest(tmp_path / "ours.safetensors")
+    assert identities and all(digest in i["inputs"].values() for i in identities)
+    page = (root / "lift" / "report" / "README.md").read_text()
+    assert "Left out" not in page  # its cells are on the checkpoints it holds: none taken for stale
+    assert "## Against the earlier protocol" in page and "`profile.horizon` 200 → 4" in page

@@ -92,16 +92,16 @@ class CellStore:
         self.cfg = cfg
         self.root = Path(cfg.root)
         self.encoder = str(cfg.profile.encoder)
-        self.policies = policies_dir(cfg)
+        self.checkpoints = policies_dir(cfg)
         # the package's committed checkpoints stand in only where the study keeps the default directory
-        self.committed = self.policies == policies_dir({})
+        self.committed = self.checkpoints == policies_dir({})
 
     # ------------------------------------------------------------------ inputs
     def checkpoint(self, algo: str, seed: int) -> Path:
         from torchrl_uap.policies.checkpoint import find_checkpoint
 
         ckpt = find_checkpoint(
-            str(self.cfg.task), algo, self.encoder, seed, runs=self.policies, committed=self.committed
+            str(self.cfg.task), algo, self.encoder, seed, runs=self.checkpoints, committed=self.committed
         )
         if training_in_progress(ckpt.parent):  # its best may still change: evaluating it now would be wasted
             raise ConfigError(

@@ -38,6 +38,7 @@ def _worker(container: dict) -> None:
 
 def run(cfg: DictConfig) -> dict:
     """Run the configured experiment with ``cfg.workers`` processes, then render the task's report."""
+    from torchrl_uap.study.cells import policies_dir
     from torchrl_uap.study.report import write_report
     from torchrl_uap.study.runner import plan, run_study
     from torchrl_uap.study.training import training_jobs
@@ -70,7 +71,15 @@ def run(cfg: DictConfig) -> dict:
             f"{len(bad)} worker(s) failed (exit codes {bad}); rerun the same command to resume."
         )
     if cfg.report and not training:
-        summary["report"] = str(write_report(cfg.root, [str(cfg.task)], cfg.report_dir))
+        summary["report"] = str(
+            write_report(
+                cfg.root,
+                [str(cfg.task)],
+                cfg.report_dir,
+                policies=policies_dir(cfg),
+                earlier=cfg.profile.get("earlier"),
+            )
+        )
     return summary
 
 

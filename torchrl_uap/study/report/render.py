@@ -14,6 +14,7 @@ from omegaconf import DictConfig
 from torchrl_uap.cli import entry_point
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.study.report.claims import _against_paper, _claims, _first_seed_claims
+from torchrl_uap.study.report.earlier import against_earlier
 from torchrl_uap.study.report.load import _episodes, _machines, drop_stale, load_cells
 from torchrl_uap.study.report.media import _media
 from torchrl_uap.study.report.tables import (
@@ -39,11 +40,14 @@ def write_report(
     archive: str | Path | None = None,
     policies: str | Path = "runs/policies",
     carry_mb: float = 16.0,
+    earlier: str | Path | None = None,
 ) -> Path:
     """Render the study's report for ``tasks`` from ``root`` (a study root or an archive of one) into
     ``out_dir``; returns its README. With ``archive``, the results it renders are first exported there
     (:func:`~torchrl_uap.study.archive.export_archive`, carrying unfinished training runs of at most
-    ``carry_mb`` megabytes), so that a committed report carries its data."""
+    ``carry_mb`` megabytes), so that a committed report carries its data. ``earlier``: a study root or
+    archive of an earlier protocol, whose verdicts are set beside these
+    (:func:`~torchrl_uap.study.report.earlier.against_earlier`)."""
     from torchrl_uap.study.archive import export_archive
     from torchrl_uap.study.runner import uap_seconds
 
@@ -137,6 +141,7 @@ def write_report(
             more=_first_seed_claims(root, tasks, cells, wb, tr, (incomplete, first)),
         )
         + _against_paper(tasks, wb, tr, firm, {t: first[t] for t in incomplete})
+        + (against_earlier(root, Path(earlier), tasks, wb, tr, firm) if earlier else [])
         + _checkpoints(root, tasks, Path(policies), None if archive is None else Path(archive))
         + media
     )
@@ -155,5 +160,6 @@ def main(cfg: DictConfig) -> None:
             archive=cfg.get("archive"),
             policies=cfg.get("policies", "runs/policies"),
             carry_mb=float(cfg.get("carry_mb", 16.0)),
+            earlier=cfg.get("earlier"),
         )
     )
