@@ -451,6 +451,23 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(
     assert len(computed) == 8 and proc.stdout.count('{"cell": ') == 8, proc.stdout  # 6 white-box, 2 grey-box
     assert proc.stdout.count("crafting ") == 2, proc.stdout
     assert (fresh / "lift" / "report" / "README.md").exists()
+    # two workers give the serial run's results: per episode, and the kept episode's every image (the same
+    # actions all along), on the same seeds with the same UAPs
+    import torch
+    from tensordict import TensorDict
+
+    from torchrl_uap.collectors import load_frames
+
+    shared = [n for n in computed if (cells / n / "COMPLETE").exists()]
+    assert len(shared) == 8  # the serial runs above computed the same white-box and grey-box cells
+    for name in shared:
+        one, two = (TensorDict.load_memmap(r / "lift" / "cells" / name) for r in (root, fresh))
+        for key in ("seed", "success", "length", "return"):
+            assert torch.equal(one[key], two[key]), (name, key)
+        kept = load_frames(cells / name), load_frames(fresh / "lift" / "cells" / name)
+        assert kept[0].keys() == kept[1].keys()
+        for seed, frames in kept[0].items():
+            assert all(torch.equal(frames[k], kept[1][seed][k]) for k in frames.keys(True, True)), name
     # retrained seed 0 (other weights): its cells are stale and redone; its old UAP is refused, not reused
     seed0 = tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0" / "best" / "model.safetensors"
     shutil.copy(
