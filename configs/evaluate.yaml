@@ -12,6 +12,8 @@ train_seeds: [0, 1, 2]     # which train_policy runs (runs/policies/<task>_<poli
 episodes: 50               # test seeds (1_000_000 + i; never used for training or selection)
 split: test                # test, or validation: the validation seeds, for decisions about a recipe
 checkpoint: null           # one training seed's checkpoint directory (with train_seeds=[<its seed>])
+policies: runs/policies    # where checkpoints are looked up (runs/policies/cpu_v2: the second study protocol's;
+                           #   the committed checkpoints stand in only for the default)
 horizon: 200
 policy_overrides: {}       # inference-time options of the loaded checkpoints, e.g. +policy_overrides.inference=ddpm
 out_dir: runs/eval/${task}_${policy.name}_${policy.encoder}   # give overrides their own out_dir

@@ -8,7 +8,9 @@ defaults:
 task: lift
 seed: 0                    # training seed of the attacked policy (selects its checkpoint)
 image_size: 84
-checkpoint: null           # default: runs/policies/<task>_<policy>_<encoder>_seed<seed>/best, else checkpoints/<same>
+checkpoint: null           # default: <policies>/<task>_<policy>_<encoder>_seed<seed>/best, else checkpoints/<same>
+policies: runs/policies    # where checkpoints are looked up (runs/policies/cpu_v2: the second study protocol's;
+                           #   the committed checkpoints stand in only for the default)
 policy_overrides: {}       # inference-time options of the checkpoint, e.g. +policy_overrides.ddim_eta=1.0 (DP)
 target: null               # a policy of your own instead of a checkpoint: a factory returning an AttackTarget, e.g.
                            #   target={_target_:my_policies.make_target,weights:my.pt} (my_policies on PYTHONPATH)

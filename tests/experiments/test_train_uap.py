@@ -419,3 +419,22 @@ def test_a_policy_that_cannot_be_attacked_is_refused_in_one_line_before_any_work
         assert not (tmp_path / "out" / "uap.safetensors").exists()
     with pytest.raises(ConfigError, match="no 'pixels', <camera>|reads no"):
         AttackTarget(torch.nn.Linear(2, 2))
+
+
+def test_checkpoints_are_looked_up_under_the_policies_option(tmp_path, monkeypatch):
+    from torchrl_uap.errors import ConfigError
+    from torchrl_uap.experiments.train_uap import resolve_checkpoint
+
+    monkeypatch.chdir(tmp_path)
+    assert resolve_checkpoint(compose("train_uap", [])).name == "lift_bc_small_cnn_seed0"  # the committed one
+    with pytest.raises(ConfigError, match=r"run_dir=runs/policies/cpu_v2/lift_bc_small_cnn_seed0"):
+        resolve_checkpoint(compose("train_uap", ["policies=runs/policies/cpu_v2"]))  # never the committed one
+    run = tmp_path / "runs" / "policies" / "cpu_v2" / "lift_bc_small_cnn_seed0" / "best"
+    run.mkdir(parents=True)
+    (run / "config.json").write_text("{}")
+    assert resolve_checkpoint(compose("ladder", ["policies=runs/policies/cpu_v2"])) == run.relative_to(
+        tmp_path
+    )
+    assert resolve_checkpoint(compose("defences", ["policies=runs/policies/cpu_v2"])) == run.relative_to(
+        tmp_path
+    )

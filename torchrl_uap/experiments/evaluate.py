@@ -18,7 +18,7 @@ from omegaconf import DictConfig
 
 from torchrl_uap import _bootstrap  # noqa: F401
 from torchrl_uap.cli import entry_point
-from torchrl_uap.policies.checkpoint import find_checkpoint
+from torchrl_uap.policies.checkpoint import checkpoint_lookup, find_checkpoint
 from torchrl_uap.rundirs import cached_results, policy_overrides
 from torchrl_uap.runtime import cpu_math, resolve_device
 
@@ -53,7 +53,9 @@ def _evaluate_seeds(cfg: DictConfig) -> dict:
             f"checkpoint={cfg.checkpoint} is one training seed's: give train_seeds=[<its seed>] with it."
         )
     checkpoints = {
-        s: find_checkpoint(task.name, cfg.policy.name, cfg.policy.encoder, s, cfg.get("checkpoint"))
+        s: find_checkpoint(
+            task.name, cfg.policy.name, cfg.policy.encoder, s, cfg.get("checkpoint"), **checkpoint_lookup(cfg)
+        )
         for s in train_seeds
     }
     validation = cfg.get("split", "test") == "validation"  # recipe decisions: never on the test seeds

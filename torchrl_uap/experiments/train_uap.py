@@ -16,7 +16,7 @@ from omegaconf import DictConfig
 from torchrl_uap.attacks.pipeline import check_attack_cfg, format_table, run_attack
 from torchrl_uap.cli import entry_point
 from torchrl_uap.errors import ConfigError, UserInputError
-from torchrl_uap.policies.checkpoint import find_checkpoint
+from torchrl_uap.policies.checkpoint import checkpoint_lookup, find_checkpoint
 from torchrl_uap.rundirs import policy_overrides
 from torchrl_uap.runtime import cpu_math, resolve_device
 
@@ -24,8 +24,11 @@ __all__ = ["train_uap", "resolve_checkpoint", "load_checkpoint_policy", "user_ta
 
 
 def resolve_checkpoint(cfg: DictConfig) -> Path:
-    """``cfg.checkpoint``, else the train_policy run of this task/policy/seed, else the committed one."""
-    return find_checkpoint(cfg.task, cfg.policy.name, cfg.policy.encoder, int(cfg.seed), cfg.checkpoint)
+    """``cfg.checkpoint``, else the train_policy run of this task/policy/seed under ``cfg.policies``, else
+    (for the default directory) the committed one."""
+    return find_checkpoint(
+        cfg.task, cfg.policy.name, cfg.policy.encoder, int(cfg.seed), cfg.checkpoint, **checkpoint_lookup(cfg)
+    )
 
 
 def train_uap(cfg: DictConfig) -> dict:

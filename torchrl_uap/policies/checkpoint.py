@@ -16,7 +16,14 @@ from torchrl_uap.errors import ConfigError
 from torchrl_uap.policies.registry import config_from_dict, make_policy
 from torchrl_uap.resources import committed_checkpoints
 
-__all__ = ["save_policy", "load_policy", "find_checkpoint", "CHECKPOINT_FORMAT", "DEFAULT_RUNS"]
+__all__ = [
+    "save_policy",
+    "load_policy",
+    "find_checkpoint",
+    "checkpoint_lookup",
+    "CHECKPOINT_FORMAT",
+    "DEFAULT_RUNS",
+]
 
 CHECKPOINT_FORMAT = 1
 DEFAULT_RUNS = "runs/policies"  # where train_policy.py writes its runs (configs/train_policy.yaml: run_dir)
@@ -119,6 +126,17 @@ def load_policy(
     if device is not None:
         policy.to(device)
     return policy.eval() if eval_mode else policy
+
+
+def checkpoint_lookup(cfg) -> dict:
+    """``find_checkpoint``'s ``runs`` and ``committed`` from a command's config (its ``policies`` option):
+    the package's committed checkpoints stand in only where the default directory is searched.
+
+    >>> checkpoint_lookup({"policies": "runs/policies/cpu_v2"})["committed"]
+    False
+    """
+    runs = Path(cfg.get("policies") or DEFAULT_RUNS)
+    return {"runs": runs, "committed": runs == Path(DEFAULT_RUNS)}
 
 
 def find_checkpoint(

@@ -76,9 +76,9 @@ class Cell:
 def policies_dir(cfg: DictConfig) -> Path:
     """Where a study's checkpoints live: ``cfg.policies`` (``profile.policies`` where the profile has its own,
     so that checkpoints trained under another protocol never stand in), else ``runs/policies``."""
-    from torchrl_uap.policies.checkpoint import DEFAULT_RUNS
+    from torchrl_uap.policies.checkpoint import checkpoint_lookup
 
-    return Path(cfg.get("policies") or DEFAULT_RUNS)
+    return checkpoint_lookup(cfg)["runs"]
 
 
 def uap_dir(root: Path, task: str, algo: str, encoder: str, seed: int, eps255: float) -> Path:
@@ -92,17 +92,13 @@ class CellStore:
         self.cfg = cfg
         self.root = Path(cfg.root)
         self.encoder = str(cfg.profile.encoder)
-        self.checkpoints = policies_dir(cfg)
-        # the package's committed checkpoints stand in only where the study keeps the default directory
-        self.committed = self.checkpoints == policies_dir({})
 
     # ------------------------------------------------------------------ inputs
     def checkpoint(self, algo: str, seed: int) -> Path:
-        from torchrl_uap.policies.checkpoint import find_checkpoint
+        from torchrl_uap.policies.checkpoint import checkpoint_lookup, find_checkpoint
 
-        ckpt = find_checkpoint(
-            str(self.cfg.task), algo, self.encoder, seed, runs=self.checkpoints, committed=self.committed
-        )
+        # the package's committed checkpoints stand in only where the study keeps the default directory
+        ckpt = find_checkpoint(str(self.cfg.task), algo, self.encoder, seed, **checkpoint_lookup(self.cfg))
         if training_in_progress(ckpt.parent):  # its best may still change: evaluating it now would be wasted
             raise ConfigError(
                 f"{ckpt.parent} is still training (or stopped before its last epoch): finish it "
