@@ -13,8 +13,9 @@ purifications:             # test-time, between the perturbation and the policy 
   bit_depth: {bits: 4}
   random_crop: {min_scale: 0.85}   # randomised: the adaptive attacker averages adaptive_eot draws per gradient
 adaptive_eot: 8
-trained: {}                # training-time: name -> checkpoint trained with train_policy.py adversarial={kind:uap,...}
-                           #   (uat) or adversarial={kind:noise,...} (its control), same task and algorithm
+trained:                   # training-time: name -> checkpoint (its best/ directory) trained with train_policy.py
+  uat: null                #   adversarial={kind:uap,...}, same task and algorithm (null: not measured)
+  noise: null              #   adversarial={kind:noise,...}, its control; another name: +trained.<name>=<checkpoint>
 records: runs/defences/defences.json  # records merged in (a rerun replaces its own); the page is written beside it
 out_dir: runs/defences/${task}_${policy.name}_seed${seed}
 eval:

@@ -36,7 +36,7 @@ def test_defences_are_measured_against_the_undefended_uap_and_an_adaptive_one(ti
             "~purifications.bit_depth",
             "purifications.random_crop.min_scale=0.9",
             "adaptive_eot=2",
-            f"+trained.uat={uat / 'best'}",
+            f"trained.uat={uat / 'best'}",
             f"records={records}",
             f"out_dir={tmp_path / 'cells'}",
             "progress=false",

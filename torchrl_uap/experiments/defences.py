@@ -48,12 +48,17 @@ def _check(cfg: DictConfig) -> None:
     for name in cfg.purifications or {}:
         if name not in PURIFICATIONS:
             raise ConfigError(f"purifications.{name}: unknown defence; one of {', '.join(PURIFICATIONS)}.")
-    for name, path in (cfg.trained or {}).items():
+    for name, path in _trained(cfg).items():
         if not (Path(str(path)) / "config.json").exists():
             raise ConfigError(
                 f"trained.{name}={path} is not a checkpoint: give the best/ directory of a "
                 "train_policy.py run with adversarial={kind:uap,...}."
             )
+
+
+def _trained(cfg: DictConfig) -> dict:
+    """The training-time defences asked for: ``cfg.trained``'s entries that name a checkpoint."""
+    return {str(k): v for k, v in (cfg.trained or {}).items() if v is not None}
 
 
 def measure_defences(cfg: DictConfig) -> list[dict]:
@@ -166,7 +171,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 eot=int(cfg.adaptive_eot) if randomised else None,
             )
             transferred(name, defended.actor, {"defence": repr(purification)}, [ckpt / "model.safetensors"])
-        for name, path in (cfg.trained or {}).items():
+        for name, path in _trained(cfg).items():
             trained = load_policy(path, device=device)
             if trained.config.name != policy.config.name:
                 raise ConfigError(

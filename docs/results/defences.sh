@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# The defences of docs/results/defences.{json,md}: Vanilla BC and Diffusion Policy on Lift and Can, training seed 0
+# of the second study protocol (runs/policies/cpu_v2), 50 test episodes per cell at horizon 400. First the two
+# training-time defences, each with the protocol's own recipe for the algorithm (configs/profile/cpu_v2.yaml):
+# universal adversarial training (adversarial={kind:uap}) and its control, uniform noise of the same eps
+# (adversarial={kind:noise}); then every defence against the UAP crafted on the undefended policy and against the
+# adaptive one crafted through it. Training runs resume and cells are stored as they complete: rerun to go on.
+# Usage: [CORE=0] docs/results/defences.sh [tasks, default: lift can]
+set -uo pipefail
+cd "$(dirname "$0")/../.."
+export MUJOCO_GL=egl
+if [ $# -gt 0 ]; then tasks=("$@"); else tasks=(lift can); fi
+pin=(); [ -n "${CORE:-}" ] && pin=(taskset -c "$CORE")
+mkdir -p runs/logs
+log=runs/logs/defences.log
+recipe() {  # the protocol's train_policy overrides for task $1, algorithm $2 (its run_dir left out)
+  python -c "
+import sys
+from torchrl_uap.cli import compose
+from torchrl_uap.study.training import TrainJob
+job = TrainJob(compose('run', ['profile=cpu_v2', 'experiment=train', 'task=$1']), '$2', 0)
+print(' '.join(o for o in job.overrides if not o.startswith('run_dir=')))"
+}
+for task in "${tasks[@]}"; do
+  for algo in bc dp; do
+    ckpt=runs/policies/cpu_v2/${task}_${algo}_small_cnn_seed0
+    if [ ! -f "$ckpt/summary.json" ]; then echo "$(date -Is) SKIP $task $algo: $ckpt not trained" >> "$log"; continue; fi
+    overrides=$(recipe "$task" "$algo")
+    for kind in uat noise; do
+      adv=uap; [ "$kind" = noise ] && adv=noise
+      echo "$(date -Is) START train $task $algo $kind" >> "$log"
+      # shellcheck disable=SC2086
+      "${pin[@]}" python train_policy.py $overrides "adversarial={kind:$adv,eps:0.0627}" \
+        run_dir=runs/defences/train/${task}_${algo}_${kind}_seed0 >> "$log" 2>&1
+      echo "$(date -Is) END rc=$? train $task $algo $kind" >> "$log"
+    done
+    echo "$(date -Is) START defences $task $algo" >> "$log"
+    "${pin[@]}" python -m torchrl_uap.experiments.defences task="$task" policy="$algo" seed=0 \
+      policies=runs/policies/cpu_v2 records=docs/results/defences.json num_threads=1 progress=false \
+      trained.uat=runs/defences/train/${task}_${algo}_uat_seed0/best \
+      trained.noise=runs/defences/train/${task}_${algo}_noise_seed0/best >> "$log" 2>&1
+    echo "$(date -Is) END rc=$? defences $task $algo" >> "$log"
+  done
+done

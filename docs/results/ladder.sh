@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# The attack ladder of docs/results/attack_ladder.{json,md}: every rung on Lift and Can for the five algorithms,
+# training seed 0 of the second study protocol (runs/policies/cpu_v2, profile=cpu_v2), 50 test episodes per cell at
+# horizon 400. First every policy's white-box UAP (the black-box rung takes the strongest of another algorithm's),
+# then the whole ladder. Every cell is stored as it completes and a rerun skips it; a policy not trained yet is
+# skipped with a line. Usage: [CORE=0] docs/results/ladder.sh [tasks, default: lift can]
+set -uo pipefail
+cd "$(dirname "$0")/../.."
+export MUJOCO_GL=egl
+if [ $# -gt 0 ]; then tasks=("$@"); else tasks=(lift can); fi
+pin=(); [ -n "${CORE:-}" ] && pin=(taskset -c "$CORE")
+mkdir -p runs/logs
+log=runs/logs/ladder.log
+for pass in whitebox all; do
+  for task in "${tasks[@]}"; do
+    for algo in bc lstm_gmm ibc dp vqbet; do
+      ckpt=runs/policies/cpu_v2/${task}_${algo}_small_cnn_seed0
+      if [ ! -f "$ckpt/summary.json" ]; then echo "$(date -Is) SKIP $task $algo: $ckpt not trained" >> "$log"; continue; fi
+      rungs=(); [ "$pass" = whitebox ] && rungs=("rungs=[whitebox_uap]")
+      echo "$(date -Is) START $pass $task $algo" >> "$log"
+      "${pin[@]}" python -m torchrl_uap.experiments.ladder task="$task" policy="$algo" seed=0 \
+        policies=runs/policies/cpu_v2 records=docs/results/attack_ladder.json num_threads=1 progress=false \
+        "${rungs[@]}" >> "$log" 2>&1
+      echo "$(date -Is) END rc=$? $pass $task $algo" >> "$log"
+    done
+  done
+done
