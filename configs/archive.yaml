@@ -10,7 +10,7 @@ defaults:
 action: export             # export | restore
 tasks: [lift]
 root: runs/study/${profile.name}
-archive: docs/results/study/archive
+archive: ${oc.select:profile.archive,docs/results/study/archive}   # the profile's own (profile=cpu_v2: its own)
 policies: ${oc.select:profile.policies,runs/policies}
                            # where the study's checkpoints live (archived with their training records);
                            #   profile.policies where the profile has its own

@@ -5,7 +5,10 @@
 # - Table II cells of 20 episodes per (source seed, target seed) pair;
 # - attack strength checked: a UAP whose attack loss rose < 25% is crafted again with 3x the epochs, the one
 #   with the lower validation success kept (both recorded);
-# - checkpoints of its own under runs/policies/cpu_v2 (a checkpoint of the earlier protocol never stands in).
+# - checkpoints of its own under runs/policies/cpu_v2 (a checkpoint of the earlier protocol never stands in), a root
+#   of its own (runs/study/cpu_v2) and an archive of its own.
+# craft_minutes are the earlier protocol's (horizon 200, no UAP crafted again): until this protocol's first UAPs of an
+# algorithm are in, deadlines go by them.
 defaults:
   - cpu
   - _self_
@@ -19,7 +22,8 @@ train:                     # train_policy overrides per algorithm; validation ev
   ibc: [steps=20000, batch_size=64, eval.every_steps=2500, eval.episodes=20]         # search: the run's budget
   dp: [steps=30000, batch_size=16, eval.every_steps=2500, eval.episodes=20]          # Lift curve: 0.95 from 20k, 1.00 at 30k
   vqbet: [steps=20000, batch_size=16, eval.every_steps=2500, eval.episodes=20]       # search: the run's budget
-train_minutes:             # wall minutes per Lift run of these budgets, validation included (one core each)
+train_minutes:             # wall minutes per run of these budgets, validation included (one core each); a gradient
+                           #   step costs the same on every task, so task_cost does not scale them
   bc: 150
   lstm_gmm: 380
   ibc: 150
@@ -29,3 +33,4 @@ episodes:                  # test episodes per cell where an experiment's own de
   transfer: 20
 strengthen: {min_rise: 0.25, factor: 3}
 earlier: docs/results/study/archive   # the first protocol's cells: the report sets its verdicts beside these
+archive: docs/results/study_cpu_v2/archive   # this protocol's own (python -m torchrl_uap.study.archive profile=cpu_v2)

@@ -250,3 +250,17 @@ def test_a_recurrent_policy_is_attacked_online_on_the_frames_since_its_last_rese
         if at != [0]:  # the previous frame in the window as the policy saw it: attacked
             assert all(torch.equal(window.get(k)[0, at[0] - 1], before[k][0]) for k in KEYS)
     assert policy.resets == [0, 3]  # the policy acted 6 times: zeroed at steps 0 and 3, as the windows say
+
+
+def test_online_attacks_refuse_a_windowed_policy_without_stateless_labels():
+    from tensordict.nn import TensorDictModule
+
+    from torchrl_uap.errors import ConfigError
+
+    net = torch.nn.Sequential(torch.nn.Flatten(-3), torch.nn.LazyLinear(7))
+    actor = TensorDictModule(net, in_keys=[KEYS[0]], out_keys=["action"])
+    windowed = AttackTarget(actor, None, window=4, name="mine")
+    with pytest.raises(ConfigError, match=r"need clean labels on windows .* predict=fn"):
+        OnlineAttack(windowed, eps=8 / 255)
+    with pytest.raises(ConfigError, match=r"resets_every=5, window=1\): .* \(window > 1\)"):
+        AttackTarget(actor, None, resets_every=5)

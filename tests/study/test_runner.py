@@ -98,9 +98,17 @@ def test_the_second_cpu_protocol_has_its_horizon_budgets_episodes_and_checkpoint
     earlier.mkdir(parents=True)
     (earlier / "config.json").write_text("{}")
     assert CellStore(compose("run", one[1:])).checkpoint("bc", 0) == earlier.relative_to(tmp_path)
-    with pytest.raises(ConfigError, match=r"run_dir=runs/policies/cpu_v2/lift_bc_small_cnn_seed0"):
+    with pytest.raises(
+        ConfigError,
+        match=r"under runs/policies/cpu_v2: train it with `python -m "
+        r"torchrl_uap.study.run profile=cpu_v2 experiment=train task=lift algorithms=\[bc\]",
+    ):
         CellStore(compose("run", one)).checkpoint("bc", 0)
-    assert compose("report", ["profile=cpu_v2"]).policies == compose("archive", ["profile=cpu_v2"]).policies
+    assert compose("report", ["profile=cpu_v2"]).policies == "runs/policies/cpu_v2"
+    assert compose("archive", ["profile=cpu_v2"]).policies == "runs/policies/cpu_v2"
+    # its own archive: never exported into (nor restored from) the first protocol's, which its report reads
+    assert compose("archive", ["profile=cpu_v2"]).archive == "docs/results/study_cpu_v2/archive"
+    assert compose("archive", []).archive == compose("report", ["profile=cpu_v2"]).earlier
 
 
 def test_a_step_budget_is_estimated_per_gradient_step(tmp_path, monkeypatch):
@@ -110,16 +118,21 @@ def test_a_step_budget_is_estimated_per_gradient_step(tmp_path, monkeypatch):
     cfg = compose("run", ["profile=cpu_v2", "experiment=train", "algorithms=[dp]", "train_seeds=[0]"])
     (job,) = (job.config() for job in train_jobs.training_jobs(cfg))
     assert train_jobs.expected_seconds(job, fallback_minutes=10) == 600.0
+    state = tmp_path / job.run_dir / "last" / "state.json"  # 10k of 30k steps trained (in 400 epochs)
+    state.parent.mkdir(parents=True)
+    state.write_text(json.dumps({"info": {"epoch": 400, "history": [{"epoch": 400, "step": 10000}]}}))
+    assert train_jobs.expected_seconds(job, fallback_minutes=30) == 1200.0  # two thirds of the run left
     done = tmp_path / "runs" / "policies" / "cpu_v2" / "lift_dp_small_cnn_seed1"  # 2 s per step, 1 000 steps
     done.mkdir(parents=True)
     history = [{"epoch": 1, "step": 600, "seconds": 1000.0}, {"epoch": 2, "step": 1000, "seconds": 900.0}]
-    history[-1]["val_seconds"] = 100.0
+    history[-1]["val_seconds"] = 100.0  # 1 000 s an epoch: per epoch, 20k steps left would read otherwise
     (done / "summary.json").write_text(json.dumps({"epochs": 2, "steps": 1000, "history": history}))
-    assert train_jobs.expected_seconds(job) == 2.0 * 30000
-    state = tmp_path / job.run_dir / "last" / "state.json"  # 10k steps trained: 20k left
-    state.parent.mkdir(parents=True)
-    state.write_text(json.dumps({"info": {"epoch": 400, "history": [{"epoch": 400, "step": 10000}]}}))
     assert train_jobs.expected_seconds(job) == 2.0 * 20000
+    # on Can, the first run of a step budget is not scaled by task_cost: a gradient step costs the same there
+    from torchrl_uap.study.queue import estimate_minutes
+
+    assert estimate_minutes(cfg.profile, "train_minutes", "can", "dp", per_task=False) == 205.0
+    assert estimate_minutes(cfg.profile, "train_minutes", "can", "dp") == 205.0 * 3.4
 
 
 def test_a_run_on_a_subset_adds_to_the_manifest_other_settings_replace_it(tmp_path):

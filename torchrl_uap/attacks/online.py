@@ -163,6 +163,11 @@ class OnlineAttack(Transform):
         random_start: bool = True,
         in_keys: Sequence[NestedKey] | None = None,
     ):
+        if target.window > 1 and target.predict is None:  # its labels would step the live, stateful policy
+            raise ConfigError(
+                f"online attacks on the windowed policy {target.name!r} need clean labels on windows without "
+                "touching its rollout state: give AttackTarget(..., predict=fn) (batch [B, T] -> actions)."
+            )
         keys = list(in_keys or target.image_keys)
         super().__init__(in_keys=keys, out_keys=keys)
         self.target, self.eps = target, _check_eps(eps)

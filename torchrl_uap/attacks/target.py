@@ -235,10 +235,11 @@ class AttackTarget:
         self.window_padding = tuple(int(p) for p in self.window_padding)
         if self.observed_steps is None:
             self.observed_steps = self.window
-        if self.resets_every is not None and int(self.resets_every) < 1:
+        if self.resets_every is not None and (int(self.resets_every) < 1 or int(self.window) < 2):
             raise ConfigError(
-                f"AttackTarget(resets_every={self.resets_every}) must be >= 1 (steps between hidden-state "
-                "resets), or None for a policy without one."
+                f"AttackTarget(resets_every={self.resets_every}, window={self.window}): a recurrent policy's "
+                "reset cadence must be >= 1 step and its loss must take windows (window > 1); None for a "
+                "policy without hidden state."
             )
 
     @classmethod

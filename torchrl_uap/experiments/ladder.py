@@ -217,7 +217,14 @@ def _climb(cfg: DictConfig) -> list[dict]:
             res = cached_results(
                 cell,
                 lambda tmp, a=attack, r=rung: _timed(env, policy, seeds, a, r, eps, tmp),
-                identity={"attack": rung, "eps": eps, "seeds": seeds, **options},
+                # a recurrent target's online window follows its resets (before: a history of window frames)
+                identity={
+                    "attack": rung,
+                    "eps": eps,
+                    "seeds": seeds,
+                    **options,
+                    **({"resets_every": target.resets_every} if target.resets_every else {}),
+                },
                 inputs=[ckpt / "model.safetensors"],
             )
             record(rung, res, cell, ms=float(res["ms_per_step"][0]) if "ms_per_step" in res.keys() else 0.0)

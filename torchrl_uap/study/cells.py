@@ -98,7 +98,15 @@ class CellStore:
         from torchrl_uap.policies.checkpoint import checkpoint_lookup, find_checkpoint
 
         # the package's committed checkpoints stand in only where the study keeps the default directory
-        ckpt = find_checkpoint(str(self.cfg.task), algo, self.encoder, seed, **checkpoint_lookup(self.cfg))
+        lookup = checkpoint_lookup(self.cfg)
+        try:
+            ckpt = find_checkpoint(str(self.cfg.task), algo, self.encoder, seed, **lookup)
+        except ConfigError:  # the study's own recipe trains it (not train_policy's defaults)
+            raise ConfigError(
+                f"no checkpoint {self.cfg.task}_{algo}_{self.encoder}_seed{seed} under {lookup['runs']}: "
+                f"train it with `python -m torchrl_uap.study.run profile={self.cfg.profile.name} "
+                f"experiment=train task={self.cfg.task} algorithms=[{algo}] train_seeds=[{seed}]`."
+            ) from None
         if training_in_progress(ckpt.parent):  # its best may still change: evaluating it now would be wasted
             raise ConfigError(
                 f"{ckpt.parent} is still training (or stopped before its last epoch): finish it "

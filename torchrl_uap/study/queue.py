@@ -82,11 +82,12 @@ def limit_reached(limit: int | None, new: Sequence) -> bool:
     return limit is not None and len(new) >= limit
 
 
-def estimate_minutes(profile, key: str, task: str, algo: str) -> float | None:
+def estimate_minutes(profile, key: str, task: str, algo: str, *, per_task: bool = True) -> float | None:
     """The profile's deadline estimate ``profile[key][algo]`` (minutes, measured on Lift: ``train_minutes`` or
-    ``craft_minutes``) times its ``task_cost[task]`` (1 where it names none); ``None`` where it has no such
-    entry."""
+    ``craft_minutes``) times its ``task_cost[task]`` (1 where it names none; not with ``per_task=False``: a
+    budget in gradient steps, which cost the same on every task); ``None`` where it has no such entry."""
     minutes = (profile.get(key) or {}).get(algo)
     if minutes is None:
         return None
-    return float(minutes) * float((profile.get("task_cost") or {}).get(task, 1.0))
+    scale = float((profile.get("task_cost") or {}).get(task, 1.0)) if per_task else 1.0
+    return float(minutes) * scale

@@ -108,12 +108,22 @@ def plan(cfg: DictConfig) -> list[Cell]:
 
 
 def _results_profile(profile: dict) -> dict:
-    """``profile`` less the keys that only time a run against its deadline (they change no result) and the
-    per-task horizons (the resolved ``horizon`` is what a result depends on)."""
+    """``profile`` less the keys that only time a run against its deadline or say where things are kept
+    (checkpoints, archive, an earlier study to compare with: they change no result; each cell records its
+    checkpoint's digest) and the per-task horizons (the resolved ``horizon`` is what a result depends on)."""
     return {
         k: v
         for k, v in profile.items()
-        if k not in ("train_minutes", "craft_minutes", "task_cost", "task_horizon")
+        if k
+        not in (
+            "train_minutes",
+            "craft_minutes",
+            "task_cost",
+            "task_horizon",
+            "earlier",
+            "archive",
+            "policies",
+        )
     }
 
 

@@ -8,9 +8,9 @@ study reads checkpoints from (``<policies>/<task>_<algo>_<encoder>_seed<k>``; ``
 profile has a directory of its own, ``profile.policies``). A recipe is a list
 of ``train_policy`` overrides under ``profile.train.<algo>`` (epochs, batch size, validation
 cadence); the profile adds its encoder, image size, horizon and device. A job is done when its
-``summary.json`` reports the recipe's epochs; an unfinished one resumes from its last epoch, and
-raising a recipe's epochs extends the runs (the learning rate is constant). Workers share the jobs
-through ``train_policy``'s own claim on its run directory: a job another process is training is
+``summary.json`` reports the recipe's budget (its ``steps``, else its epochs); an unfinished one resumes from
+its last epoch, and raising a recipe's budget extends the runs (the learning rate is constant). Workers share
+the jobs through ``train_policy``'s own claim on its run directory: a job another process is training is
 retried later. With a ``deadline`` (when the machine will stop, taking work in flight with it), a job is
 started only if the finished runs of its algorithm say it ends before then (:func:`expected_seconds`).
 """
@@ -211,7 +211,10 @@ def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
                 continue
             left = seconds_left(cfg.get("deadline"))
             need = expected_seconds(
-                job_cfg, estimate_minutes(cfg.profile, "train_minutes", str(cfg.task), job.algo)
+                job_cfg,
+                estimate_minutes(
+                    cfg.profile, "train_minutes", str(cfg.task), job.algo, per_task=not job_cfg.get("steps")
+                ),
             )
             if left is not None and need is not None and need > left:
                 log.info(

@@ -98,7 +98,7 @@ def against_earlier(
             return "not measured on both"
         if _bare(a) == _bare(b):
             return "no"
-        both = all(firm[s].get(k, 1.0) >= _FIRM for s in firm)
+        both = all(firm[s].get(k, 0.0) >= _FIRM for s in firm)  # a share not drawn is not firm
         return "**yes**" if both else "yes, within the noise"
 
     def label(k) -> str:
