@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # A robomimic 0.3.0 policy trained by robomimic's own trainer on this project's Lift demos, then its report card
-# (clean / random / white-box UAP on 50 test seeds, horizon 400, transfer from the study's UAPs) — the images are
-# the fast render mode's, as the demos it trained on.
+# (clean / random / white-box UAP on 50 test seeds, horizon 400, transfer from the study's UAPs; copied to
+# docs/results/robomimic_<name>/) — the images are the fast render mode's, as the demos it trained on.
 #   docs/results/robomimic.sh bc            (or bc_rnn_gmm)   [epochs, default 40; 500 gradient steps each]
 # Needs: pip install --no-deps robomimic==0.3.0 psutil tensorboardX protobuf; data/demos/lift_84px.hdf5.
 set -euo pipefail
@@ -21,3 +21,7 @@ if [ -z "$pth" ]; then
 fi
 python -m torchrl_uap.audit robomimic="$pth" eval.episodes=50 eval.horizon=400 eps255=[16] \
   out_dir=runs/audit/lift_robomimic_"$name" progress=false
+# the card beside the results page (docs/results/robomimic_<name>.md): its page, record, plot, perturbations, video
+mkdir -p docs/results/robomimic_"$name"
+cp runs/audit/lift_robomimic_"$name"/{report_card.md,report_card.json,eps_sweep.png,perturbations.png,clean_vs_attacked.webp} \
+  docs/results/robomimic_"$name"/
