@@ -22,7 +22,7 @@ from torchrl_uap.errors import ConfigError
 from torchrl_uap.rundirs import changed_settings, file_digest, is_complete, policy_overrides
 from torchrl_uap.study.queue import training_in_progress
 
-__all__ = ["Cell", "CellStore", "policies_dir", "uap_dir"]
+__all__ = ["Cell", "CellStore", "uap_dir"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,14 +71,6 @@ class Cell:
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
-
-
-def policies_dir(cfg: DictConfig) -> Path:
-    """Where a study's checkpoints live: ``cfg.policies`` (``profile.policies`` where the profile has its own,
-    so that checkpoints trained under another protocol never stand in), else ``runs/policies``."""
-    from torchrl_uap.policies.checkpoint import checkpoint_lookup
-
-    return checkpoint_lookup(cfg)["runs"]
 
 
 def uap_dir(root: Path, task: str, algo: str, encoder: str, seed: int, eps255: float) -> Path:

@@ -38,7 +38,7 @@ def _worker(container: dict) -> None:
 
 def run(cfg: DictConfig) -> dict:
     """Run the configured experiment with ``cfg.workers`` processes, then render the task's report."""
-    from torchrl_uap.study.cells import policies_dir
+    from torchrl_uap.policies.checkpoint import checkpoint_lookup
     from torchrl_uap.study.report import write_report
     from torchrl_uap.study.runner import plan, run_study
     from torchrl_uap.study.training import training_jobs
@@ -76,7 +76,7 @@ def run(cfg: DictConfig) -> dict:
                 cfg.root,
                 [str(cfg.task)],
                 cfg.report_dir,
-                policies=policies_dir(cfg),
+                policies=checkpoint_lookup(cfg)["runs"],
                 earlier=cfg.profile.get("earlier"),
             )
         )

@@ -107,24 +107,18 @@ def plan(cfg: DictConfig) -> list[Cell]:
     return list(dict.fromkeys(cells))  # unique, order kept
 
 
+#: profile keys that change no result: deadline estimates, where things are kept (checkpoints, archive, an
+#: earlier study to compare with; each cell records its checkpoint's digest) and the per-task horizons (the
+#: resolved ``horizon`` is what a result depends on)
+_NOT_RESULTS = (
+    *("train_minutes", "craft_minutes", "task_cost", "task_horizon"),
+    *("earlier", "archive", "policies"),
+)
+
+
 def _results_profile(profile: dict) -> dict:
-    """``profile`` less the keys that only time a run against its deadline or say where things are kept
-    (checkpoints, archive, an earlier study to compare with: they change no result; each cell records its
-    checkpoint's digest) and the per-task horizons (the resolved ``horizon`` is what a result depends on)."""
-    return {
-        k: v
-        for k, v in profile.items()
-        if k
-        not in (
-            "train_minutes",
-            "craft_minutes",
-            "task_cost",
-            "task_horizon",
-            "earlier",
-            "archive",
-            "policies",
-        )
-    }
+    """``profile`` less :data:`_NOT_RESULTS`."""
+    return {k: v for k, v in profile.items() if k not in _NOT_RESULTS}
 
 
 def _experiment_params(cfg: DictConfig) -> dict:

@@ -27,7 +27,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl_uap.cli import compose
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.rundirs import CellLock
-from torchrl_uap.study.cells import CellStore, policies_dir
+from torchrl_uap.study.cells import CellStore
 from torchrl_uap.study.floor import Floor
 from torchrl_uap.study.queue import estimate_minutes, limit_reached, max_new, print_dry_run, seconds_left
 
@@ -61,12 +61,15 @@ class TrainJob:
             )
         self.algo, self.seed, self.name = algo, int(seed), f"{cfg.task}_{algo}_seed{int(seed)}"
         p = cfg.profile
+        from torchrl_uap.policies.checkpoint import checkpoint_lookup
+
+        runs = checkpoint_lookup(cfg)["runs"]  # profile.policies where the profile has its own
         self.overrides = [
             f"task={cfg.task}",
             f"policy={algo}",
             f"seed={int(seed)}",
             f"policy.encoder={p.encoder}",
-            f"run_dir={policies_dir(cfg) / f'{cfg.task}_{algo}_{p.encoder}_seed{int(seed)}'}",
+            f"run_dir={runs / f'{cfg.task}_{algo}_{p.encoder}_seed{int(seed)}'}",
             f"image_size={p.image_size}",
             f"eval.horizon={p.horizon}",
             f"device={p.get('device', 'auto')}",
