@@ -1,13 +1,16 @@
-"""Collect the recipe search's validation curves (runs/recipes/*) into docs/results/recipes/ and plot them.
+"""Collect the recipe search's validation curves into docs/results/recipes/ and plot them.
 
-    python docs/results/recipe_curves.py [--runs runs/recipes] [--out docs/results/recipes]
+    python docs/results/recipe_curves.py [--runs DIR ...] [--out docs/results/recipes]
 
-For every run directory it writes ``<out>/<name>.json`` — the run's settings and its per-epoch records
-(gradient step, training loss, validation success on validation seeds, image reliance, seconds) as far as it
-has got, from the training state that ``train_policy`` rewrites after each epoch — and then
-``<out>/curves.png`` (validation success against gradient steps, one panel per task) and ``<out>/curves.md``
-(one table per run, validations only). Curves of runs whose directory is gone (another machine) are kept from
-their JSON.
+The runs are those of the search plans (runs/recipes/*) and the second protocol's own training runs — its
+training seed 0 is trained with the chosen recipe, validated the same way — on disk (runs/policies/cpu_v2/*)
+or in its archive (docs/results/study_cpu_v2/archive/<task>/{policies,training}/*), wherever they are now.
+For every run it writes ``<out>/<name>.json`` — the run's settings and its per-epoch records (gradient step,
+training loss, validation success on validation seeds, image reliance, seconds) as far as it has got, from
+its ``summary.json`` once finished, else from the training state that ``train_policy`` rewrites after each
+epoch — and then ``<out>/curves.png`` (validation success against gradient steps, one panel per task) and
+``<out>/curves.md`` (one table per run, validations only). Curves of runs whose directory is gone (another
+machine) are kept from their JSON; a run further along replaces its namesake's JSON, never one behind it.
 """
 
 from __future__ import annotations
@@ -16,16 +19,21 @@ import argparse
 import json
 from pathlib import Path
 
+RUNS = [
+    "runs/recipes",
+    "runs/policies/cpu_v2",
+    "docs/results/study_cpu_v2/archive/*/policies",
+    "docs/results/study_cpu_v2/archive/*/training",
+]
+
 
 def read_run(run: Path) -> dict | None:
-    state = run / "last" / "state.json"
-    config = run / "train_config.json"
-    if not state.exists() or not config.exists():
+    config, state, summary = run / "train_config.json", run / "last" / "state.json", run / "summary.json"
+    if not config.exists() or not (state.exists() or summary.exists()):
         return None
-    info = json.loads(state.read_text())["info"]
     cfg = json.loads(config.read_text())
-    summary = run / "summary.json"
     done = json.loads(summary.read_text()) if summary.exists() else None
+    history = done["history"] if done else json.loads(state.read_text())["info"]["history"]
     return {
         "name": run.name,
         "task": cfg["task"],
@@ -37,21 +45,30 @@ def read_run(run: Path) -> dict | None:
         "eval": cfg["eval"],
         "finished": done is not None,
         "machine": done["machine"] if done else None,
-        "history": info["history"],
+        "history": history,
     }
+
+
+def _progress(record: dict) -> tuple[bool, int]:
+    return record["finished"], record["history"][-1]["step"] if record["history"] else 0
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", default="runs/recipes")
+    parser.add_argument("--runs", nargs="+", default=RUNS, help="directories of runs (glob patterns too)")
     parser.add_argument("--out", default="docs/results/recipes")
     args = parser.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    for run in sorted(Path(args.runs).glob("*")) if Path(args.runs).is_dir() else []:
+    dirs = [d for pattern in args.runs for d in sorted(Path().glob(pattern)) if d.is_dir()]
+    for run in sorted(r for d in dirs for r in d.iterdir() if r.is_dir()):
         record = read_run(run)
-        if record is not None:
-            (out / f"{record['name']}.json").write_text(json.dumps(record, indent=1) + "\n")
+        if record is None:
+            continue
+        file = out / f"{record['name']}.json"
+        if file.exists() and _progress(json.loads(file.read_text())) > _progress(record):
+            continue  # the same run seen further along (a stale copy on disk or in an older archive)
+        file.write_text(json.dumps(record, indent=1) + "\n")
     records = [json.loads(p.read_text()) for p in sorted(out.glob("*.json"))]
     lines = []
     for r in records:

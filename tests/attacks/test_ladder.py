@@ -252,6 +252,60 @@ def test_a_recurrent_policy_is_attacked_online_on_the_frames_since_its_last_rese
     assert policy.resets == [0, 3]  # the policy acted 6 times: zeroed at steps 0 and 3, as the windows say
 
 
+def test_a_chunking_policy_reads_only_the_windows_it_plans_on_and_only_those_are_attacked(lift_env):
+    from torchrl.envs import TransformedEnv
+
+    torch.manual_seed(0)
+    policy = tiny_policy(
+        "dp"
+    ).eval()  # n_obs 2, a chunk of n_action 4: it plans at steps 0, 4, 8 on (3, 4), (7, 8)
+    target = AttackTarget.of(policy)
+    assert target.plans_every == 4 == policy.plans_every and target.observed_steps == 2
+    reads = [0, 3, 4, 7, 8]
+
+    def actions(frames):
+        policy.reset()
+        out = []
+        for t in range(len(frames)):
+            td = frames[t].clone()
+            td["is_init"] = torch.tensor([t == 0])
+            td["episode_seed"] = torch.tensor(5)
+            out.append(policy(td)["action"])
+        return torch.stack(out)
+
+    # the premise: no action depends on an observation the policy does not read
+    frames, other = image_batch(9, seed=1), image_batch(9, seed=2)
+    swapped = frames.clone()
+    for t in set(range(9)) - set(reads):
+        swapped[t] = other[t]
+    assert torch.equal(actions(frames), actions(swapped))
+    changed = frames.clone()
+    changed[3] = other[3]
+    assert not torch.equal(actions(frames), actions(changed))  # one it reads does move it
+    # in closed loop: the reset and 8 steps, 9 observations, 5 of them read and attacked, the rest as they are
+    attack = OnlineAttack(target, eps=8 / 255, steps=1)
+    env = TransformedEnv(lift_env, attack)
+    lift_env.set_seed(4)
+    rollout = env.rollout(8, target.actor, break_when_any_done=False)
+    assert attack.calls == 9 and attack.attacked == len(reads)
+    lift_env.set_seed(4)
+    clean = [lift_env.reset()]  # the same states again, unattacked: the same actions replayed
+    for action in rollout["action"]:
+        clean.append(lift_env.step(clean[-1].clone().set("action", action))["next"])
+    seen = [rollout[0]] + [rollout[t]["next"] for t in range(8)]
+    moved = [
+        t
+        for t in range(9)
+        if any(float((seen[t][k] - to_float_chw(clean[t][k])).abs().max()) > 0 for k in KEYS)
+    ]
+    assert moved == reads
+    assert all(
+        float((seen[t][k] - to_float_chw(clean[t][k])).abs().max()) <= 8 / 255 + 1e-6
+        for t in reads
+        for k in KEYS
+    )
+
+
 def test_online_attacks_refuse_a_windowed_policy_without_stateless_labels():
     from tensordict.nn import TensorDictModule
 

@@ -47,6 +47,7 @@ def _fake_study(tmp_path, monkeypatch):
         ],
     }
     (run / "summary.json").write_text(json.dumps(summary))
+    (run / "train_config.json").write_text(json.dumps({"task": "lift", "batch_size": 64, "epochs": 60}))
     cfg = compose(
         "run",
         [
@@ -257,6 +258,7 @@ def test_a_new_machine_gets_the_checkpoints_back_and_with_them_every_cell(tmp_pa
     export_archive("study", "lift", "archive")
     record = tmp_path / "archive" / "lift" / "policies" / run.name
     assert (record / "model.safetensors").read_bytes() == b"weights of seed 0"
+    assert json.loads((record / "train_config.json").read_text())["batch_size"] == 64  # the recipe it had
     # a new machine: only git is left
     shutil.rmtree(tmp_path / "runs")
     shutil.rmtree(tmp_path / "study")

@@ -143,7 +143,11 @@ class OnlineAttack(Transform):
     and, after it, the current one repeated where the window holds future steps; labelled with the clean
     policy's actions on the same window of clean observations. A recurrent one (``target.resets_every``:
     LSTM-GMM, BC-RNN) on what its hidden state holds in closed loop: the observations since its last reset
-    (as seen), then the current one, attacked through the loss at that step.
+    (as seen), then the current one, attacked through the loss at that step. A chunking one
+    (``target.plans_every > 1``: DP and VQ-BeT execute ``n_action`` actions per inference) only where it
+    reads: the ``observed_steps`` observations that end at each of its planning steps; the others, which no
+    action depends on, pass as they are (Diffusion Policy's 2 of every 8: a quarter of the gradient steps).
+    ``attacked`` counts the observations attacked, ``calls`` all of them.
 
     Args:
         target: the attacked policy and its loss (:class:`~torchrl_uap.attacks.AttackTarget`).
@@ -172,13 +176,14 @@ class OnlineAttack(Transform):
         super().__init__(in_keys=keys, out_keys=keys)
         self.target, self.eps = target, _check_eps(eps)
         self.steps, self.alpha, self.eot, self.random_start = int(steps), alpha, int(eot), bool(random_start)
-        self._stats = {"seconds": 0.0, "calls": 0}  # shared with its clones (a collector runs a clone)
+        # shared with its clones (a collector runs a clone); calls: observations seen, attacked: the attacked
+        self._stats = {"seconds": 0.0, "calls": 0, "attacked": 0}
         self._generator = torch.Generator().manual_seed(0)
         self._clean: list[
             TensorDictBase
         ] = []  # windowed targets: this episode's observations, clean and as seen
         self._seen: list[TensorDictBase] = []
-        self._steps = 0  # observations attacked in this episode (a recurrent target's place in its cadence)
+        self._steps = 0  # observations seen in this episode (the place in a recurrent or chunking cadence)
 
     @property
     def seconds(self) -> float:
@@ -187,6 +192,10 @@ class OnlineAttack(Transform):
     @property
     def calls(self) -> int:
         return self._stats["calls"]
+
+    @property
+    def attacked(self) -> int:
+        return self._stats["attacked"]
 
     @property
     def ms_per_step(self) -> float:
@@ -228,9 +237,35 @@ class OnlineAttack(Transform):
         seen, clean = seen + [frame] * (horizon - obs), clean + [frame] * (horizon - obs)  # future steps
         return torch.stack(seen).unsqueeze(0), torch.stack(clean).unsqueeze(0), current
 
+    def _reads(self) -> bool:
+        """Whether the policy will read this episode step's observation: one of the ``observed_steps`` that
+        end at a step where it plans (every ``plans_every`` from the episode's start); the rest pass as
+        they are, since no action depends on them."""
+        k, s = self.target.plans_every, self._steps % self.target.plans_every
+        return k == 1 or s == 0 or s > k - self.target.observed_steps
+
+    def _frame(self, td: TensorDictBase) -> TensorDictBase:
+        """What a windowed policy reads of ``td``, its images as float CHW."""
+        reads = {*getattr(self.target.policy, "in_keys", ()), *self.target.image_keys}
+        frame = td.select(*[k for k in td.keys(True, True) if k in reads]).clone()
+        for k in self.target.image_keys:
+            frame.set(k, to_float_chw(frame.get(k)))
+        return frame
+
     def _attack(self, td: TensorDictBase) -> TensorDictBase:
         t0 = time.perf_counter()
-        if self.target.window == 1:
+        if td.batch_dims and (self.target.window > 1 or self.target.plans_every > 1):
+            raise ConfigError(
+                "online attacks on windowed or chunking policies run one env at a time (batch_size=[])."
+            )
+        if not self._reads():  # unread: as it is (float CHW, as the spec says), and in the history as seen
+            for k in self.target.image_keys:
+                td.set(k, to_float_chw(td.get(k)))
+            if self.target.window > 1:
+                frame = self._frame(td)
+                self._clean.append(frame)
+                self._seen.append(frame)
+        elif self.target.window == 1:
             batch = td if td.batch_dims else td.unsqueeze(0)
             out = pgd(
                 self.target,
@@ -244,16 +279,9 @@ class OnlineAttack(Transform):
             )
             for key, value in out.items():
                 td.set(key, value if td.batch_dims else value.squeeze(0))
+            self._stats["attacked"] += 1
         else:
-            if td.batch_dims:
-                raise ConfigError(
-                    "online attacks on windowed policies run one env at a time (batch_size=[])."
-                )
-            reads = {*getattr(self.target.policy, "in_keys", ()), *self.target.image_keys}
-            keys = [k for k in td.keys(True, True) if k in reads]
-            frame = td.select(*keys).clone()
-            for k in self.target.image_keys:
-                frame.set(k, to_float_chw(frame.get(k)))
+            frame = self._frame(td)
             seen, clean, at = self._window(frame)
             labels = seen.select().clone()
             labels.set("action", self.target.predict_actions(clean))
@@ -275,9 +303,11 @@ class OnlineAttack(Transform):
                 td.set(key, value.squeeze(0))
             self._clean.append(frame)
             self._seen.append(attacked)
-            self._steps += 1
+            self._stats["attacked"] += 1
+        if self.target.window > 1:
             keep = max(self.target.window, int(self.target.resets_every or 0))
             del self._clean[:-keep], self._seen[:-keep]
+        self._steps += 1
         self._stats["seconds"] += time.perf_counter() - t0
         self._stats["calls"] += 1
         return td

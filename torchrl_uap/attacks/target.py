@@ -189,6 +189,9 @@ class AttackTarget:
             was last zeroed, at each episode start and every ``resets_every`` steps (BC-RNN: its sequence
             length); ``None``: no state, or a history of ``observed_steps`` frames. Online attacks build
             their windows by it.
+        plans_every: the policy reads its observations every ``plans_every`` steps from an episode's start
+            (its last ``observed_steps`` of them; an action chunk is executed in between: Diffusion Policy's
+            and VQ-BeT's ``n_action``); online attacks attack only the observations it reads. Default 1.
         reset: called at every episode start (default: the policy's own ``reset()``, if it has one).
         predict: actions for a batch of independent samples without touching rollout state (the clean labels
             of ``attack.labels=policy``); default: the policy on the flattened samples, in evaluation mode.
@@ -206,6 +209,7 @@ class AttackTarget:
     observed_steps: int | None = None
     window_padding: tuple[int, int] = (0, 0)
     resets_every: int | None = None
+    plans_every: int = 1
     reset: Callable[[], None] | None = None
     predict: Callable[[TensorDictBase], torch.Tensor] | None = None
     generator: torch.Generator | None = None
@@ -235,6 +239,12 @@ class AttackTarget:
         self.window_padding = tuple(int(p) for p in self.window_padding)
         if self.observed_steps is None:
             self.observed_steps = self.window
+        if int(self.plans_every) < 1:
+            raise ConfigError(
+                f"AttackTarget(plans_every={self.plans_every}): the policy reads its observations every "
+                "plans_every >= 1 steps (1: at every step)."
+            )
+        self.plans_every = int(self.plans_every)
         if self.resets_every is not None and (int(self.resets_every) < 1 or int(self.window) < 2):
             raise ConfigError(
                 f"AttackTarget(resets_every={self.resets_every}, window={self.window}): a recurrent policy's "
@@ -264,6 +274,7 @@ class AttackTarget:
                 observed_steps=policy.observed_steps,
                 window_padding=policy.window_padding,
                 resets_every=policy.resets_every,
+                plans_every=policy.plans_every,
                 reset=None,
                 predict=policy.predict,
                 generator=policy.rollout_generator(TensorDict({}, [])),
@@ -307,6 +318,7 @@ class AttackTarget:
             observed_steps=self.observed_steps,
             window_padding=self.window_padding,
             resets_every=self.resets_every,
+            plans_every=self.plans_every,
             reset=None,
             # windows need the policy's own predict (no per-frame stand-in: the labels check sees it missing)
             predict=None

@@ -217,13 +217,15 @@ def _climb(cfg: DictConfig) -> list[dict]:
             res = cached_results(
                 cell,
                 lambda tmp, a=attack, r=rung: _timed(env, policy, seeds, a, r, eps, tmp),
-                # a recurrent target's online window follows its resets (before: a history of window frames)
+                # a recurrent target's online window follows its resets (before: a history of window frames);
+                # a chunking one is attacked only where it reads (before: at every step)
                 identity={
                     "attack": rung,
                     "eps": eps,
                     "seeds": seeds,
                     **options,
                     **({"resets_every": target.resets_every} if target.resets_every else {}),
+                    **({"plans_every": target.plans_every} if target.plans_every > 1 else {}),
                 },
                 inputs=[ckpt / "model.safetensors"],
             )

@@ -67,6 +67,13 @@ class ImagePolicy(TensorDictModuleBase):
         return None
 
     @property
+    def plans_every(self) -> int:
+        """In closed loop the policy turns observations into actions every ``plans_every`` steps from an
+        episode's start (an action chunk is executed in between), each time from its last
+        :attr:`observed_steps` observations; the others it never reads. Default 1: every step."""
+        return 1
+
+    @property
     def window_padding(self) -> tuple[int, int]:
         """Frames by which training and attack windows may reach before an episode's start and past
         its end (edge frames repeated, :func:`~torchrl_uap.data.windows.window_index`). Default none."""

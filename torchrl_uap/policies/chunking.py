@@ -26,6 +26,12 @@ class ActionChunking:
         return int(self.config.n_obs)
 
     @property
+    def plans_every(self) -> int:
+        """A chunk of ``n_action`` actions per inference: the observation window is read every ``n_action``
+        steps."""
+        return int(self.config.n_action)
+
+    @property
     def window_padding(self) -> tuple[int, int]:
         """Chi et al.'s ``pad_before`` / ``pad_after``: the first frame ``n_obs − 1`` times (the
         closed-loop queue at an episode start), the last one ``n_action − 1`` times."""

@@ -17,9 +17,10 @@ per task, a copy that is small enough for git and has the study root's own layou
   ``{craft_state.safetensors,snapshots/,config.json}`` instead (δ, records and random state after its last
   Algorithm 1 epoch, the snapshots that compete in its selection), so that the next machine resumes it
   rather than crafting it from δ = 0;
-* ``<archive>/<task>/policies/<name>/{model.safetensors,config.json,summary.json,digest}`` — each finished
-  checkpoint (the weights a study evaluates and attacks, :func:`~torchrl_uap.policies.save_policy`), its
-  training record (per-epoch seconds and validation success) and the digests of its weights and of the
+* ``<archive>/<task>/policies/<name>/{model.safetensors,config.json,summary.json,train_config.json,digest}``
+  — each finished checkpoint (the weights a study evaluates and attacks,
+  :func:`~torchrl_uap.policies.save_policy`), its training record (per-epoch seconds and validation
+  success), the ``train_policy`` settings it was trained with and the digests of its weights and of the
   demonstrations it was trained on (not the demonstrations themselves: they are made again by
   ``collect_demos``, and only on the same kind of CPU byte for byte);
 * ``<archive>/<task>/training/<name>/{last/,best/,train_config.json,digest}`` — each unfinished training run
@@ -363,6 +364,7 @@ def export_archive(
         out.mkdir(parents=True)
         for file, name in (
             (run / "summary.json", "summary.json"),
+            (run / "train_config.json", "train_config.json"),
             (run / "best" / "config.json", "config.json"),
             (best, "model.safetensors"),
         ):
@@ -450,6 +452,8 @@ def _restore_policy(record: Path, policies: Path) -> bool:
     shutil.copy2(weights, tmp / "best" / "model.safetensors")
     shutil.copy2(record / "config.json", tmp / "best" / "config.json")
     shutil.copy2(record / "summary.json", tmp / "summary.json")
+    if (record / "train_config.json").exists():  # the recipe it was trained with (archived since then)
+        shutil.copy2(record / "train_config.json", tmp / "train_config.json")
     tmp.rename(run)
     return True
 
