@@ -135,9 +135,11 @@ def test_robomimic_trains_on_our_demos_and_its_bc_checkpoint_is_attacked_here(ti
 
 def test_a_bc_rnn_gmm_checkpoint_is_a_windowed_target_with_robomimics_sequence_loss(tiny_demos, tmp_path):
     from torchrl_uap.data import RobomimicDataset
-    from torchrl_uap.interop.robomimic import make_target
+    from torchrl_uap.interop.robomimic import load_checkpoint, make_target
 
-    target = make_target(str(_train(tiny_demos, tmp_path, "rnn", rnn=True, crop=28)))
+    pth = _train(tiny_demos, tmp_path, "rnn", rnn=True, crop=28, rnn_hidden=32)
+    assert json.loads(load_checkpoint(pth)["config"])["algo"]["rnn"]["hidden_dim"] == 32
+    target = make_target(str(pth))
     assert target.window == 10 and target.name == "robomimic_bc_rnn_gmm"
     windows = RobomimicDataset(tiny_demos, batch_size=40, slice_len=10).sample().reshape(4, 10)
     loss = target.loss_module(windows)[

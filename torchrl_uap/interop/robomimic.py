@@ -70,10 +70,11 @@ def train_config(
     epochs: int = 1,
     steps_per_epoch: int = 100,
     crop: int | None = None,
+    rnn_hidden: int = 1000,
 ) -> dict:
     """Overrides of robomimic's ``config_factory("bc")`` (write them as JSON for ``robomimic.scripts.train
     --config``): BC (``rnn=False``) or BC-RNN-GMM (robomimic's image recipe: 10-step windows, a 2-layer
-    1000-unit LSTM, 5 modes) on ``data``'s two cameras and the robot's proprioception (not the privileged
+    LSTM of ``rnn_hidden`` units — 1000 in its image configs, 400 in its low-dim ones — 5 modes) on ``data``'s two cameras and the robot's proprioception (not the privileged
     object state), ShallowConv encoders with a spatial softmax (robomimic's ResNet18 reduces a 32 px image to
     one feature), training only (robomimic's own rollouts need its env; this project rolls out in its own).
     ``output_dir`` must be absolute (robomimic resolves a relative one against its package).
@@ -146,7 +147,7 @@ def train_config(
             "rnn": {
                 "enabled": True,
                 "horizon": 10,
-                "hidden_dim": 1000,
+                "hidden_dim": int(rnn_hidden),
                 "rnn_type": "LSTM",
                 "num_layers": 2,
                 "open_loop": False,
