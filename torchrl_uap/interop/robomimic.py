@@ -74,10 +74,11 @@ def train_config(
 ) -> dict:
     """Overrides of robomimic's ``config_factory("bc")`` (write them as JSON for ``robomimic.scripts.train
     --config``): BC (``rnn=False``) or BC-RNN-GMM (robomimic's image recipe: 10-step windows, a 2-layer
-    LSTM of ``rnn_hidden`` units — 1000 in its image configs, 400 in its low-dim ones — 5 modes) on ``data``'s two cameras and the robot's proprioception (not the privileged
-    object state), ShallowConv encoders with a spatial softmax (robomimic's ResNet18 reduces a 32 px image to
-    one feature), training only (robomimic's own rollouts need its env; this project rolls out in its own).
-    ``output_dir`` must be absolute (robomimic resolves a relative one against its package).
+    LSTM of ``rnn_hidden`` units — 1000 in its image configs, 400 in its low-dim ones — 5 modes) on
+    ``data``'s two cameras and the robot's proprioception (not the privileged object state), ShallowConv
+    encoders with a spatial softmax (robomimic's ResNet18 reduces a 32 px image to one feature), training only
+    (robomimic's own rollouts need its env; this project rolls out in its own). ``output_dir`` must be
+    absolute (robomimic resolves a relative one against its package).
 
     >>> cfg = train_config("/data/lift_84px.hdf5", "/runs/robomimic", "bc_lift", rnn=True)
     >>> cfg["algo"]["rnn"]["horizon"], cfg["train"]["seq_length"]
