@@ -376,6 +376,31 @@ def test_an_unfinished_run_is_carried_to_the_next_machine_until_it_finishes(tmp_
     assert not record.exists()
 
 
+def test_a_study_that_has_only_trained_exports_its_runs(tmp_path, monkeypatch):
+    from torchrl_uap.study.archive import export_archive, restore_archive
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "demos.hdf5").write_bytes(b"the demonstrations")
+    done, going = (tmp_path / "runs" / "policies" / f"lift_{a}_small_cnn_seed0" for a in ("bc", "ibc"))
+    _unfinished_run(done, epoch=60, best_epoch=55)
+    (done / "summary.json").write_text(json.dumps({"epochs": 60, "history": []}))
+    _unfinished_run(going, epoch=20)
+    out = export_archive("study", "lift", "archive")  # the train experiment writes runs, no manifests
+    assert (out / "policies" / done.name / "model.safetensors").read_bytes() == b"best weights so far"
+    assert json.loads((out / "policies" / done.name / "train_config.json").read_text())["epochs"] == 60
+    assert (out / "training" / going.name / "last" / "state.json").exists()
+    assert not (out / "cells.jsonl").read_text()
+    shutil.rmtree(tmp_path / "runs")  # a new machine
+    assert restore_archive("archive", "lift", "study") == {
+        "policies": 1,
+        "training": 1,
+        "crafts": 0,
+        "cells": 0,
+        "uaps": 0,
+        "stale": 0,
+    }
+
+
 def test_a_carried_run_resumes_only_on_the_demonstrations_it_was_trained_on(tmp_path, monkeypatch, caplog):
     from torchrl_uap.rundirs import file_digest
     from torchrl_uap.study.archive import export_archive, restore_archive
@@ -492,8 +517,10 @@ def test_bad_archives_and_empty_studies_get_one_line_errors(tmp_path, monkeypatc
     from torchrl_uap.errors import ConfigError
     from torchrl_uap.study.archive import export_archive, read_archive, restore_archive
 
-    with pytest.raises(ConfigError, match="no study results for lift under .* run the study first"):
-        export_archive(tmp_path / "nothing", "lift", tmp_path / "archive")
+    with pytest.raises(
+        ConfigError, match="no study results for lift under .* nor training runs .* run the study"
+    ):
+        export_archive(tmp_path / "nothing", "lift", tmp_path / "archive", policies=tmp_path / "none")
     with pytest.raises(ConfigError, match="no archive for lift .* export one first"):
         restore_archive(tmp_path / "archive", "lift", tmp_path / "study")
     cfg, study, cells = _fake_study(tmp_path, monkeypatch)

@@ -314,7 +314,8 @@ def export_archive(
     What the study root holds replaces its namesakes in the previous archive; what only the previous archive
     holds (cells, UAPs or training records of a study root since lost) is kept, and counted in a logged line,
     so that an export never deletes results. Unfinished training runs of at most ``carry_mb`` megabytes are
-    carried (``training/``). A study root with nothing stored yet is refused.
+    carried (``training/``). A study that has only trained so far (``experiment=train``: runs, no manifests)
+    exports its runs; one with nothing stored yet is refused.
 
     Examples:
         >>> import tempfile, pathlib
@@ -322,14 +323,17 @@ def export_archive(
         ...                "archive")  # doctest: +NORMALIZE_WHITESPACE
         Traceback (most recent call last):
         ...
-        torchrl_uap.errors.ConfigError: no study results for lift under ... to archive: run the study first
-        (python -m torchrl_uap.study.run task=lift).
+        torchrl_uap.errors.ConfigError: no study results for lift under ... nor training runs under
+        runs/policies to archive: run the study first (python -m torchrl_uap.study.run task=lift).
     """
     src, dst = Path(root) / task, Path(archive) / task
-    if not (src / "manifests").is_dir():
+    runs = [
+        r for r in sorted(Path(policies).glob(f"{task}_*")) if (r / "best").is_dir() or (r / "last").is_dir()
+    ]
+    if not (src / "manifests").is_dir() and not runs:  # a study that only trains has runs and no manifests
         raise ConfigError(
-            f"no study results for {task} under {Path(root)} to archive: run the study first "
-            f"(python -m torchrl_uap.study.run task={task})."
+            f"no study results for {task} under {Path(root)} nor training runs under {Path(policies)} to "
+            f"archive: run the study first (python -m torchrl_uap.study.run task={task})."
         )
     if src.resolve() == dst.resolve():
         return dst  # rendering from the archive itself
@@ -356,7 +360,7 @@ def export_archive(
         if not (craft.parent / "uap.safetensors").exists():  # finished meanwhile: the next export archives it
             _carry_craft(craft.parent, tmp / "uaps" / craft.parent.name, dst / "uaps" / craft.parent.name)
     data_digests: dict[str, str] = {}
-    for run in sorted(Path(policies).glob(f"{task}_*")):
+    for run in runs:
         best = run / "best" / "model.safetensors"
         if not best.exists() or training_in_progress(run):
             continue  # not trained, or its best may still change
@@ -380,7 +384,7 @@ def export_archive(
         else:
             lines += _data_line(data, data_digests)  # trained here: the demonstrations it was trained on
         (out / "digest").write_text("\n".join(lines) + "\n")
-    for run in sorted(Path(policies).glob(f"{task}_*")):
+    for run in runs:
         if (run / "last" / "state.json").exists() and training_in_progress(run):
             _carry_training(
                 run, tmp / "training" / run.name, dst / "training" / run.name, carry_mb, data_digests
