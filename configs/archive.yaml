@@ -17,6 +17,10 @@ policies: ${oc.select:profile.policies,runs/policies}
 carry_mb: 0                # unfinished training runs up to this size (MB) are carried in the archive (training/); 0:
                            #   none, so re-rendering adds no training state to git (raise it before a machine stops)
 
+other_demos: false         # restore: resume a carried run on demonstrations whose bytes differ from those it began on
+                           #   (collected again on another kind of CPU), recorded in its demos_history.json;
+                           #   false: such a run starts afresh
+
 hydra:
   run:
     dir: ${root}/hydra

@@ -438,6 +438,51 @@ def test_a_carried_run_resumes_only_on_the_demonstrations_it_was_trained_on(tmp_
     assert json.loads((run / "last" / "state.json").read_text())["info"]["epoch"] == 3
 
 
+def test_a_carried_run_resumes_on_recollected_demonstrations_when_asked_and_keeps_their_history(
+    tmp_path, monkeypatch, caplog
+):
+    from torchrl_uap.rundirs import file_digest
+    from torchrl_uap.study.archive import export_archive, restore_archive
+
+    _fake_study(tmp_path, monkeypatch)
+    run = tmp_path / "runs" / "policies" / "lift_dp_small_cnn_seed0"
+    _unfinished_run(run, epoch=20, best_epoch=20)
+    demos = tmp_path / "demos.hdf5"
+    first = file_digest(demos)
+    export_archive("study", "lift", "archive")
+    shutil.rmtree(tmp_path / "runs")
+    demos.write_bytes(b"the same demonstrations collected on another CPU")  # a new machine of another kind
+    assert restore_archive("archive", "lift", "study")["training"] == 0
+    assert "or restore with other_demos=true to resume it on them" in _said(caplog)
+    assert restore_archive("archive", "lift", "study", other_demos=True)["training"] == 1
+    history = [{"until_epoch": 20, "data": "demos.hdf5", "digest": first}]
+    assert json.loads((run / "demos_history.json").read_text()) == history
+    assert "its first 20 epochs trained on" in _said(caplog)
+    # it goes on here, is carried with its history and the digest of the demonstrations it now trains on
+    _unfinished_run(run, epoch=40)
+    export_archive("study", "lift", "archive")
+    record = tmp_path / "archive" / "lift" / "training" / run.name
+    assert json.loads((record / "demos_history.json").read_text()) == history
+    assert (record / "digest").read_text().splitlines()[-1] == f"{file_digest(demos)}  demos.hdf5"
+    # finished: the archived checkpoint keeps the history, and brings it back on the next machine
+    _unfinished_run(run, epoch=60, best_epoch=55)
+    (run / "summary.json").write_text(json.dumps({"epochs": 60, "history": []}))
+    export_archive("study", "lift", "archive")
+    done = tmp_path / "archive" / "lift" / "policies" / run.name
+    assert json.loads((done / "demos_history.json").read_text()) == history
+    shutil.rmtree(tmp_path / "runs")
+    assert restore_archive("archive", "lift", "study")["policies"] == 2  # and the study's BC checkpoint
+    assert json.loads((run / "demos_history.json").read_text()) == history
+    # demonstrations not collected at all are never resumed on
+    shutil.rmtree(tmp_path / "runs")
+    shutil.rmtree(done)
+    _unfinished_run(run, epoch=30)
+    export_archive("study", "lift", "archive")
+    shutil.rmtree(tmp_path / "runs")
+    demos.unlink()
+    assert restore_archive("archive", "lift", "study", other_demos=True)["training"] == 0
+
+
 def _crafting(out, *, epoch, data="demos.hdf5"):
     """The UAP directory ``out`` as Algorithm 1 leaves it after attack epoch ``epoch`` of 10 (snapshots every
     2)."""

@@ -99,6 +99,11 @@ def _cell_record(path: Path) -> dict | None:
     return record
 
 
+_HISTORY = (
+    "demos_history.json"  # a run resumed on demonstrations other than its first epochs': which, until when
+)
+
+
 def _epoch(state_dir: Path) -> int:
     return int(json.loads((state_dir / "state.json").read_text())["info"]["epoch"])
 
@@ -118,6 +123,8 @@ def _snapshot_training(run: Path, out: Path, *, tries: int = 5) -> int | None:
                 if (run / sub).is_dir():
                     shutil.copytree(run / sub, out / sub)
             shutil.copy2(run / "train_config.json", out / "train_config.json")
+            if (run / _HISTORY).exists():
+                shutil.copy2(run / _HISTORY, out / _HISTORY)
             best = out / "best" / "config.json"
             best_epoch = json.loads(best.read_text())["meta"]["epoch"] if best.exists() else 0
             if _epoch(run / "last") == before == _epoch(out / "last") and best_epoch <= before:
@@ -156,7 +163,8 @@ def _data_moved(data: str | None, recorded: str | None) -> str | None:
         return "is not here: collect it first (python -m torchrl_uap.collect_demos) and restore again"
     return (
         f"has the digest {here} here, not {recorded} (collected on another kind of CPU?): it starts "
-        "afresh on these"
+        "afresh on these (or restore with other_demos=true to resume it on them, recorded in its "
+        f"{_HISTORY})"
     )
 
 
@@ -369,6 +377,7 @@ def export_archive(
         for file, name in (
             (run / "summary.json", "summary.json"),
             (run / "train_config.json", "train_config.json"),
+            (run / _HISTORY, _HISTORY),
             (run / "best" / "config.json", "config.json"),
             (best, "model.safetensors"),
         ):
@@ -456,24 +465,33 @@ def _restore_policy(record: Path, policies: Path) -> bool:
     shutil.copy2(weights, tmp / "best" / "model.safetensors")
     shutil.copy2(record / "config.json", tmp / "best" / "config.json")
     shutil.copy2(record / "summary.json", tmp / "summary.json")
-    if (record / "train_config.json").exists():  # the recipe it was trained with (archived since then)
-        shutil.copy2(record / "train_config.json", tmp / "train_config.json")
+    for name in (
+        "train_config.json",
+        _HISTORY,
+    ):  # its recipe (archived since then), its demonstrations' history
+        if (record / name).exists():
+            shutil.copy2(record / name, tmp / name)
     tmp.rename(run)
     return True
 
 
-def _restore_training(record: Path, policies: Path) -> bool:
+def _restore_training(record: Path, policies: Path, *, other_demos: bool = False) -> bool:
     """Put the carried training run ``record`` back as ``<policies>/<name>`` unless a run of that name is
     there, or the demonstrations it trains on are not here with the digest it records (then said, with the
-    fix: a run resumed on other demonstrations would be trained on two datasets); returns whether it did. A
-        file whose
-    digest is not the recorded one is refused, naming the fix."""
+    fix: a run resumed on other demonstrations would be trained on two datasets); returns whether it did.
+    ``other_demos``: resume it on the demonstrations here all the same where only their bytes differ (the
+    same file collected on another kind of CPU), the change recorded in the run's ``demos_history.json``
+    (``[{"until_epoch", "data", "digest"}]``: what its earlier epochs were trained on), which stays with it,
+    into its archived checkpoint. A file whose digest is not the recorded one is refused, naming the fix."""
     run = policies / record.name
     if run.exists():
         return False
     data, recorded = _training_data(record), recorded_digests(record)
     why = _data_moved(data, recorded.get(data))
-    if why:
+    moved = None
+    if why and other_demos and _data_digest(data, {}) is not None:
+        moved = {"until_epoch": _epoch(record / "last"), "data": data, "digest": recorded.get(data)}
+    elif why:
         log.warning(f"{record}: not restored, the demonstrations it was trained on, {data}, {why}")
         return False
     for file in sorted(p for p in record.rglob("*") if p.is_file() and p.name != "digest"):
@@ -485,12 +503,24 @@ def _restore_training(record: Path, policies: Path) -> bool:
     tmp = run.with_name(run.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     shutil.copytree(record, tmp, ignore=shutil.ignore_patterns("digest"))
+    if moved is not None:
+        history = json.loads((tmp / _HISTORY).read_text()) if (tmp / _HISTORY).exists() else []
+        (tmp / _HISTORY).write_text(json.dumps([*history, moved], indent=1) + "\n")
+        log.warning(
+            f"{record}: resumed on {data} as it is here ({_data_digest(data, {})}), its first "
+            f"{moved['until_epoch']} epochs trained on {moved['digest']} (other_demos=true; {run / _HISTORY})"
+        )
     tmp.rename(run)
     return True
 
 
 def restore_archive(
-    archive: str | Path, task: str, root: str | Path, *, policies: str | Path = "runs/policies"
+    archive: str | Path,
+    task: str,
+    root: str | Path,
+    *,
+    policies: str | Path = "runs/policies",
+    other_demos: bool = False,
 ) -> dict[str, int]:
     """Put archived checkpoints, UAPs and cells of ``task`` back: checkpoints under ``policies`` where none of
     that name exists, carried training runs where no run of that name is (to be resumed by the ``train``
@@ -499,7 +529,8 @@ def restore_archive(
     A UAP comes back when the checkpoint it was crafted on has the weights digest its ``config.json``
     records; a cell when every input file it names (checkpoint weights, UAP) has its recorded digest.
     A carried craft (a UAP still being crafted) comes back where that UAP is not crafted nor being crafted, on
-    the same weights and attack data, each left-out one said in a logged warning. Stored checkpoints, runs,
+    the same weights and attack data, each left-out one said in a logged warning; ``other_demos``: carried
+    runs resume on demonstrations with other bytes too (:func:`_restore_training`). Stored checkpoints, runs,
     crafts, cells and UAPs are never overwritten. Returns ``{"policies": n, "training": n, "crafts": n,
     "cells": n, "uaps": n, "stale": n}`` (stale: left out because their inputs differ or are missing).
     """
@@ -516,7 +547,7 @@ def restore_archive(
     for record in sorted((src / "policies").glob("*")) if (src / "policies").is_dir() else []:
         counts["policies"] += _restore_policy(record, Path(policies))
     for record in sorted((src / "training").glob("*")) if (src / "training").is_dir() else []:
-        counts["training"] += _restore_training(record, Path(policies))
+        counts["training"] += _restore_training(record, Path(policies), other_demos=other_demos)
     for manifest in sorted((src / "manifests").glob("*.json")):
         if not (dst / "manifests" / manifest.name).exists():
             (dst / "manifests").mkdir(parents=True, exist_ok=True)
@@ -581,7 +612,13 @@ def main(cfg: DictConfig) -> None:
                 json.dumps(
                     {
                         "task": str(task),
-                        **restore_archive(cfg.archive, str(task), cfg.root, policies=cfg.policies),
+                        **restore_archive(
+                            cfg.archive,
+                            str(task),
+                            cfg.root,
+                            policies=cfg.policies,
+                            other_demos=bool(cfg.get("other_demos", False)),
+                        ),
                     }
                 )
             )
