@@ -36,6 +36,7 @@ def test_defences_are_measured_against_the_undefended_uap_and_an_adaptive_one(ti
             "~purifications.bit_depth",
             "purifications.random_crop.min_scale=0.9",
             "adaptive_eot=2",
+            "pgd.steps=1",
             f"trained.uat={uat / 'best'}",
             f"records={records}",
             f"out_dir={tmp_path / 'cells'}",
@@ -51,6 +52,8 @@ def test_defences_are_measured_against_the_undefended_uap_and_an_adaptive_one(ti
         *{(d, a, False) for d in ("random_crop", "uat") for a in ("clean", "random", "whitebox_uap")},
         ("random_crop", "whitebox_uap", True),
         ("uat", "whitebox_uap", True),
+        ("none", "pgd", False),
+        *{(d, "pgd", adaptive) for d in ("random_crop", "uat") for adaptive in (False, True)},
     }
     assert all(
         r["episodes"] == 2 and r["task"] == "lift" and r["algorithm"] == "bc" and r["seed"] == 0 for r in rows
@@ -67,6 +70,7 @@ def test_defences_are_measured_against_the_undefended_uap_and_an_adaptive_one(ti
     }
     page = records.with_suffix(".md").read_text()
     assert "| random_crop |" in page and "| uat |" in page and "## lift / bc (training seed 0)" in page
+    assert "| PGD, non-adaptive | PGD, adaptive |" in page
     # the adaptive attacker crafted through the defence, with EOT: its own UAP, not the undefended one
     from torchrl_uap.transforms import UAPTransform
 

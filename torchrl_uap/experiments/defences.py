@@ -12,7 +12,10 @@ For one checkpoint of this project's, on the test seeds (``configs/defences.yaml
   (``adaptive: true``: :meth:`~torchrl_uap.attacks.AttackTarget.defended`, BPDA gradients, EOT for the
   randomised one);
 * each training-time defence (a checkpoint trained with ``adversarial=``): the same four, its adaptive UAP
-  being the white-box UAP of that policy.
+  being the white-box UAP of that policy;
+* per-step PGD (``pgd``, the attack ladder's online rung, :class:`~torchrl_uap.attacks.OnlineAttack`) on each:
+  through the undefended policy's loss (``adaptive: false``) and through the defence (``adaptive: true``: the
+  defended target, BPDA and EOT as for the UAP; a trained defence's own loss).
 
 Each cell is stored under ``out_dir`` and reused by a rerun; the records (``{"task", "algorithm", "seed",
 "defence", "attack", "adaptive", "episodes", "success", ...}``) are merged into ``records`` and the page
@@ -35,7 +38,7 @@ __all__ = ["measure_defences", "render_defences", "main"]
 
 log = logging.getLogger(__name__)
 
-KEYS = ("purifications", "adaptive_eot", "trained", "records")
+KEYS = ("purifications", "adaptive_eot", "trained", "records", "pgd")
 ATTACKS = {"clean": "clean", "random": "random", "uap": "whitebox_uap"}
 
 
@@ -79,7 +82,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
     import torch
     from tensordict import TensorDict
 
-    from torchrl_uap.attacks import AttackTarget, run_attack
+    from torchrl_uap.attacks import AttackTarget, OnlineAttack, run_attack
     from torchrl_uap.collectors import evaluate_policy, test_seeds, wilson_interval
     from torchrl_uap.envs import RobosuiteEnv
     from torchrl_uap.experiments.train_uap import resolve_checkpoint
@@ -157,8 +160,42 @@ def _measure(cfg: DictConfig) -> list[dict]:
         )
         record(defence, "whitebox_uap", False, res, cell)
 
+    def online(defence, attacker, actor, adaptive, identity, inputs, eot=1):  # per-step PGD through attacker
+        if cfg.get("pgd") is None:
+            return
+        options = {**OmegaConf.to_container(cfg.pgd), "eot": int(eot)}
+        eps = float(cfg.attack.eps)
+        torch.manual_seed(int(cfg.seed))
+        attack = OnlineAttack(attacker, eps, **options)
+        cell = (
+            out
+            / defence
+            / "results"
+            / f"pgd_{'adaptive' if adaptive else 'undefended'}_n{len(seeds)}_h{horizon}"
+        )
+        res = cached_results(
+            cell,
+            lambda tmp: evaluate_policy(
+                env, actor, seeds, perturbation=attack, attack="pgd", eps=eps, out=tmp
+            ),
+            identity={
+                "attack": "pgd",
+                "adaptive": adaptive,
+                "eps": eps,
+                "seeds": seeds,
+                "attacker": attacker.name,
+                "plans_every": attacker.plans_every,
+                **options,
+                **identity,
+            },
+            inputs=inputs,
+        )
+        record(defence, "pgd", adaptive, res, cell)
+
     try:
         target = AttackTarget.of(policy)
+        weights = ckpt / "model.safetensors"
+        online("none", target, policy, False, {}, [weights])
         for name, options in (cfg.purifications or {}).items():
             purification = make_purification(name, target.image_keys, **OmegaConf.to_container(options))
             defended = target.defended(purification)
@@ -170,7 +207,10 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 {"defence": repr(purification)},
                 eot=int(cfg.adaptive_eot) if randomised else None,
             )
-            transferred(name, defended.actor, {"defence": repr(purification)}, [ckpt / "model.safetensors"])
+            transferred(name, defended.actor, {"defence": repr(purification)}, [weights])
+            online(name, target, defended.actor, False, {"defence": repr(purification)}, [weights])
+            eot = int(cfg.adaptive_eot) if randomised else 1
+            online(name, defended, defended.actor, True, {"defence": repr(purification)}, [weights], eot)
         for name, path in _trained(cfg).items():
             trained = load_policy(path, device=device)
             if trained.config.name != policy.config.name:
@@ -179,7 +219,10 @@ def _measure(cfg: DictConfig) -> list[dict]:
                     f"{policy.config.name}: give a checkpoint of the same algorithm."
                 )
             managed(name, trained, Path(str(path)), {"defence": name})
-            transferred(name, trained, {"defence": name}, [Path(str(path)) / "model.safetensors"])
+            own = Path(str(path)) / "model.safetensors"
+            transferred(name, trained, {"defence": name}, [own])
+            online(name, target, trained, False, {"defence": name}, [weights, own])
+            online(name, AttackTarget.of(trained), trained, True, {"defence": name}, [own])
     finally:
         env.close()
     return records
@@ -211,7 +254,9 @@ def render_defences(records: str | Path) -> Path:
         "Each defence in front of (or trained into) a policy, on the test seeds: clean success, uniform "
         "noise at ε, the white-box UAP crafted on the undefended policy (*non-adaptive*) and a UAP crafted "
         "through the defence (*adaptive*: BPDA gradients for JPEG, median and bit depth; EOT over the random "
-        "crop; for a training-time defence, the white-box UAP of the defended policy). Success with its 95% "
+        "crop; for a training-time defence, the white-box UAP of the defended policy), and per-step PGD "
+        "crafted the same two ways (the attack ladder's `pgd`: each observation attacked through the loss). "
+        "Success with its 95% "
         "Wilson interval. *Clean cost*: clean success lost to the defence; *adaptive gain*: adaptive UAP "
         "success minus the undefended policy's UAP success (with Newcombe's 95% interval). A defence whose "
         "gain vanishes under the adaptive attack does not defend.",
@@ -226,8 +271,9 @@ def render_defences(records: str | Path) -> Path:
             f"## {task} / {algo} (training seed {seed}), ε = {first['eps'] * 255:.0f}/255, "
             f"{first['episodes']} episodes, horizon {first['horizon']}",
             "",
-            "| defence | clean | random | UAP, non-adaptive | UAP, adaptive | clean cost | adaptive gain |",
-            "|---|---|---|---|---|---|---|",
+            "| defence | clean | random | UAP, non-adaptive | UAP, adaptive | PGD, non-adaptive "
+            "| PGD, adaptive | clean cost | adaptive gain |",
+            "|---|---|---|---|---|---|---|---|---|",
         ]
         for defence in dict.fromkeys(d for d, _, _ in cells):
 
@@ -242,6 +288,7 @@ def render_defences(records: str | Path) -> Path:
             lines.append(
                 f"| {defence} | {cell('clean', False)} | {cell('random', False)} | "
                 f"{cell('whitebox_uap', False)} | {cell('whitebox_uap', True) if defence != 'none' else '—'}"
+                f" | {cell('pgd', False)} | {cell('pgd', True) if defence != 'none' else '—'}"
                 f" | {cost} | {gain} |"
             )
         lines.append("")
