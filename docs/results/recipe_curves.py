@@ -16,6 +16,7 @@ machine) are kept from their JSON; a run further along replaces its namesake's J
 from __future__ import annotations
 
 import argparse
+import glob
 import json
 from pathlib import Path
 
@@ -33,7 +34,10 @@ def read_run(run: Path) -> dict | None:
         return None
     cfg = json.loads(config.read_text())
     done = json.loads(summary.read_text()) if summary.exists() else None
-    history = done["history"] if done else json.loads(state.read_text())["info"]["history"]
+    info = json.loads(state.read_text())["info"] if state.exists() else None
+    if done and info and int(info["epoch"]) > int(done["epochs"]):
+        done = None  # finished, then resumed with a larger budget: the state is further along
+    history = done["history"] if done else info["history"]
     return {
         "name": run.name,
         "task": cfg["task"],
@@ -49,8 +53,8 @@ def read_run(run: Path) -> dict | None:
     }
 
 
-def _progress(record: dict) -> tuple[bool, int]:
-    return record["finished"], record["history"][-1]["step"] if record["history"] else 0
+def _progress(record: dict) -> tuple[int, bool]:
+    return record["history"][-1]["step"] if record["history"] else 0, record["finished"]
 
 
 def main() -> None:
@@ -60,7 +64,7 @@ def main() -> None:
     args = parser.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    dirs = [d for pattern in args.runs for d in sorted(Path().glob(pattern)) if d.is_dir()]
+    dirs = [Path(d) for pattern in args.runs for d in sorted(glob.glob(pattern)) if Path(d).is_dir()]
     for run in sorted(r for d in dirs for r in d.iterdir() if r.is_dir()):
         record = read_run(run)
         if record is None:

@@ -285,8 +285,17 @@ def test_a_chunking_policy_reads_only_the_windows_it_plans_on_and_only_those_are
     # in closed loop: the reset and 8 steps, 9 observations, 5 of them read and attacked, the rest as they are
     attack = OnlineAttack(target, eps=8 / 255, steps=1)
     env = TransformedEnv(lift_env, attack)
+    planned, real = [], policy.predict_chunk
+
+    def recorded(window, generator):
+        planned.append(window.clone())
+        return real(window, generator)
+
+    policy.predict_chunk = recorded
+    policy.reset()  # a new episode, as the evaluation loop starts each
     lift_env.set_seed(4)
     rollout = env.rollout(8, target.actor, break_when_any_done=False)
+    del policy.predict_chunk
     assert attack.calls == 9 and attack.attacked == len(reads)
     lift_env.set_seed(4)
     clean = [lift_env.reset()]  # the same states again, unattacked: the same actions replayed
@@ -299,6 +308,11 @@ def test_a_chunking_policy_reads_only_the_windows_it_plans_on_and_only_those_are
         if any(float((seen[t][k] - to_float_chw(clean[t][k])).abs().max()) > 0 for k in KEYS)
     ]
     assert moved == reads
+    # the policy (called at steps 0 to 7) planned at steps 0 and 4, on the attacked observations expected
+    assert len(planned) == 2
+    for window, steps in zip(planned, ((0, 0), (3, 4))):
+        for k in KEYS:
+            assert all(torch.equal(window[k][0, i], seen[t][k]) for i, t in enumerate(steps))
     assert all(
         float((seen[t][k] - to_float_chw(clean[t][k])).abs().max()) <= 8 / 255 + 1e-6
         for t in reads

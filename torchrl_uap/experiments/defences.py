@@ -99,6 +99,21 @@ def _measure(cfg: DictConfig) -> list[dict]:
     policy = load_policy(ckpt, device=device)
     horizon, seeds = int(cfg.eval.horizon), test_seeds(int(cfg.eval.episodes))
     records = []
+    trained_policies = {
+        name: (path, load_policy(path, device=device)) for name, path in _trained(cfg).items()
+    }
+    for name, (path, trained) in trained_policies.items():  # before any cell is computed
+        if trained.config.name != policy.config.name:
+            raise ConfigError(
+                f"trained.{name}={path} is a {trained.config.name} policy; this measures "
+                f"{policy.config.name}: give a checkpoint of the same algorithm."
+            )
+        if (trained.plans_every, trained.observed_steps) != (policy.plans_every, policy.observed_steps):
+            raise ConfigError(
+                f"trained.{name}={path} plans every {trained.plans_every} steps on {trained.observed_steps} "
+                f"observations, the undefended policy every {policy.plans_every} on {policy.observed_steps}: "
+                "train it with the same policy options (n_obs, n_action): one attack reads what both read."
+            )
 
     def record(defence, attack, adaptive, res, cell):
         n, k = int(res.numel()), int(res["success"].sum())
@@ -210,19 +225,16 @@ def _measure(cfg: DictConfig) -> list[dict]:
             transferred(name, defended.actor, {"defence": repr(purification)}, [weights])
             online(name, target, defended.actor, False, {"defence": repr(purification)}, [weights])
             eot = int(cfg.adaptive_eot) if randomised else 1
-            online(name, defended, defended.actor, True, {"defence": repr(purification)}, [weights], eot)
-        for name, path in _trained(cfg).items():
-            trained = load_policy(path, device=device)
-            if trained.config.name != policy.config.name:
-                raise ConfigError(
-                    f"trained.{name}={path} is a {trained.config.name} policy; this measures "
-                    f"{policy.config.name}: give a checkpoint of the same algorithm."
-                )
+            # the attacker's own copy of the defence: its draws (EOT, labels) leave the policy's crops alone
+            attacker = target.defended(copy.deepcopy(purification))
+            online(name, attacker, defended.actor, True, {"defence": repr(purification)}, [weights], eot)
+        for name, (path, trained) in trained_policies.items():
+            own_target = AttackTarget.of(trained)
             managed(name, trained, Path(str(path)), {"defence": name})
             own = Path(str(path)) / "model.safetensors"
             transferred(name, trained, {"defence": name}, [own])
             online(name, target, trained, False, {"defence": name}, [weights, own])
-            online(name, AttackTarget.of(trained), trained, True, {"defence": name}, [own])
+            online(name, own_target, trained, True, {"defence": name}, [own])
     finally:
         env.close()
     return records

@@ -327,12 +327,13 @@ def export_archive(
 
     Examples:
         >>> import tempfile, pathlib
-        >>> export_archive(pathlib.Path(tempfile.mkdtemp()), "lift",
-        ...                "archive")  # doctest: +NORMALIZE_WHITESPACE
+        >>> empty = pathlib.Path(tempfile.mkdtemp())
+        >>> export_archive(empty / "study", "lift", empty / "archive",
+        ...                policies=empty / "policies")  # doctest: +NORMALIZE_WHITESPACE
         Traceback (most recent call last):
         ...
         torchrl_uap.errors.ConfigError: no study results for lift under ... nor training runs under
-        runs/policies to archive: run the study first (python -m torchrl_uap.study.run task=lift).
+        .../policies to archive: run the study first (python -m torchrl_uap.study.run task=lift).
     """
     src, dst = Path(root) / task, Path(archive) / task
     runs = [
@@ -347,8 +348,9 @@ def export_archive(
         return dst  # rendering from the archive itself
     tmp = dst.with_name(dst.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
-    (tmp / "manifests").mkdir(parents=True)
-    for manifest in sorted((src / "manifests").glob("*.json")):
+    tmp.mkdir(parents=True)
+    for manifest in sorted((src / "manifests").glob("*.json")):  # none where the study has only trained
+        (tmp / "manifests").mkdir(exist_ok=True)
         shutil.copy2(manifest, tmp / "manifests" / manifest.name)
     cells = src / "cells"
     records = [_cell_record(p) for p in sorted(cells.iterdir()) if p.is_dir()] if cells.is_dir() else []
