@@ -123,8 +123,9 @@ def test_an_archive_renders_the_same_tables_and_restores_the_cells_losslessly(tm
     assert digests == [
         f"{file_digest(study.checkpoint('bc', 0) / 'model.safetensors')}  "
         "runs/policies/lift_bc_small_cnn_seed0/best/model.safetensors",
+        f"{file_digest(study.checkpoint('bc', 0).parent / 'train_config.json')}  train_config.json",
         f"{file_digest('demos.hdf5')}  demos.hdf5",
-    ]  # weights, and the demos they were trained on
+    ]  # weights, the recipe they were trained with, and the demos they were trained on
     assert "Its results (every cell's episodes" in readme.read_text() and "](archive)" in readme.read_text()
     # the report renders from the archive alone, with the same tables
     from_archive = write_report("report/archive", ["lift"], "report2")
@@ -294,6 +295,11 @@ def test_a_new_machine_gets_the_checkpoints_back_and_with_them_every_cell(tmp_pa
     assert restore_archive("archive", "lift", "study")["policies"] == 0
     assert (run / "best" / "model.safetensors").read_bytes() == b"retrained"
     shutil.rmtree(run)
+    recipe = (record / "train_config.json").read_text()
+    (record / "train_config.json").write_text(recipe.replace("64", "32"))  # its recipe edited: refused too
+    with pytest.raises(ConfigError, match="train_config.json does not have the digest .*git checkout"):
+        restore_archive("archive", "lift", "study")
+    (record / "train_config.json").write_text(recipe)
     (record / "model.safetensors").write_bytes(b"weights of seed 1")
     with pytest.raises(ConfigError, match="does not have the digest .*git checkout"):
         restore_archive("archive", "lift", "study")

@@ -387,6 +387,9 @@ def export_archive(
                 shutil.copy2(file, out / name)
         weights = file_digest(best)
         lines = [f"{weights}  {best}"]
+        lines += [
+            f"{file_digest(out / n)}  {n}" for n in ("train_config.json", _HISTORY) if (out / n).exists()
+        ]
         config = run / "best" / "config.json"
         data = json.loads(config.read_text()).get("meta", {}).get("data") if config.exists() else None
         old = recorded_digests(dst / "policies" / run.name)
@@ -456,9 +459,16 @@ def _restore_policy(record: Path, policies: Path) -> bool:
     if not weights.exists() or (run / "best").exists() or (run / "last").exists():
         return False
     recorded = (record / "digest").read_text().split()[0] if (record / "digest").exists() else None
-    if file_digest(weights) != recorded:
+    listed = recorded_digests(record)  # the training record's files too, where the archive lists them
+    damaged = [
+        file
+        for file, digest in [(weights, recorded)]
+        + [(record / n, listed[n]) for n in ("train_config.json", _HISTORY) if n in listed]
+        if not file.exists() or file_digest(file) != digest
+    ]
+    if damaged:
         raise ConfigError(
-            f"{weights} does not have the digest {record / 'digest'} records ({recorded}): restore "
+            f"{damaged[0]} does not have the digest {record / 'digest'} records: restore "
             "the archive from git (git checkout -- <archive>) or export it again."
         )
     tmp = run.with_name(run.name + ".tmp")
