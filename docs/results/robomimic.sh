@@ -18,7 +18,8 @@ size=${SIZE:-84}
 hidden=${RNN_HIDDEN:-1000}
 crop=$(( size * 76 / 84 ))
 rnn=False; [ "$name" = bc_rnn_gmm ] && rnn=True
-card=$name; [ "$size" = 84 ] || card=${name}_${size}px   # bc, bc_rnn_gmm_32px, ...
+card=$name; [ "$size" = 84 ] || card=${name}_${size}px   # bc, bc_rnn_gmm, bc_rnn_gmm_32px_h400, ...
+[ "$rnn" = True ] && [ "$hidden" != 1000 ] && card=${card}_h$hidden
 run=lift_$card
 mkdir -p runs/robomimic
 cfg=runs/robomimic/$run.json
