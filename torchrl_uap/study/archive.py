@@ -99,9 +99,10 @@ def _cell_record(path: Path) -> dict | None:
     return record
 
 
-_HISTORY = (
-    "demos_history.json"  # a run resumed on demonstrations other than its first epochs': which, until when
-)
+# a run resumed on demonstrations other than its first epochs': which ones, until which epoch
+_HISTORY = "demos_history.json"
+# what a checkpoint's record keeps beside its weights, configs and training record, digest-checked on restore
+_RECIPE = ("train_config.json", _HISTORY)
 
 
 def _epoch(state_dir: Path) -> int:
@@ -378,8 +379,7 @@ def export_archive(
         out.mkdir(parents=True)
         for file, name in (
             (run / "summary.json", "summary.json"),
-            (run / "train_config.json", "train_config.json"),
-            (run / _HISTORY, _HISTORY),
+            *((run / n, n) for n in _RECIPE),
             (run / "best" / "config.json", "config.json"),
             (best, "model.safetensors"),
         ):
@@ -387,9 +387,7 @@ def export_archive(
                 shutil.copy2(file, out / name)
         weights = file_digest(best)
         lines = [f"{weights}  {best}"]
-        lines += [
-            f"{file_digest(out / n)}  {n}" for n in ("train_config.json", _HISTORY) if (out / n).exists()
-        ]
+        lines += [f"{file_digest(out / n)}  {n}" for n in _RECIPE if (out / n).exists()]
         config = run / "best" / "config.json"
         data = json.loads(config.read_text()).get("meta", {}).get("data") if config.exists() else None
         old = recorded_digests(dst / "policies" / run.name)
@@ -462,8 +460,7 @@ def _restore_policy(record: Path, policies: Path) -> bool:
     listed = recorded_digests(record)  # the training record's files too, where the archive lists them
     damaged = [
         file
-        for file, digest in [(weights, recorded)]
-        + [(record / n, listed[n]) for n in ("train_config.json", _HISTORY) if n in listed]
+        for file, digest in [(weights, recorded)] + [(record / n, listed[n]) for n in _RECIPE if n in listed]
         if not file.exists() or file_digest(file) != digest
     ]
     if damaged:
@@ -477,10 +474,7 @@ def _restore_policy(record: Path, policies: Path) -> bool:
     shutil.copy2(weights, tmp / "best" / "model.safetensors")
     shutil.copy2(record / "config.json", tmp / "best" / "config.json")
     shutil.copy2(record / "summary.json", tmp / "summary.json")
-    for name in (
-        "train_config.json",
-        _HISTORY,
-    ):  # its recipe (archived since then), its demonstrations' history
+    for name in _RECIPE:  # where archived (train_config.json since it was added)
         if (record / name).exists():
             shutil.copy2(record / name, tmp / name)
     tmp.rename(run)
