@@ -1,6 +1,6 @@
 """Closed-loop evaluation throughput, measured side by side in one run.
 
-    python benchmarks/bench_eval.py [--quick] [--episodes 8] [--task lift] [--json out.json]
+    python benchmarks/bench_eval.py [--quick] [--episodes 8] [--task lift] [--parts] [--skip-p3] [--json F]
 
 * **P2** — steps/s of ``evaluate_policy`` (the Collector path, the committed small-CNN Lift BC policy, both
   84 px cameras) against a bare loop of the same env: robosuite's own ``env.reset()`` / ``env.step()`` plus
@@ -12,6 +12,8 @@
 
 Each measurement alternates its two sides (A B A B …) so that drift of a noisy machine reaches both; the
 ratio is of the medians. ``--quick`` (3 rounds of 4 episodes) finishes in a few minutes on 2 cores.
+``--parts`` also times, inside the same episodes, robosuite's ``step``, the rendering and the policy, the rest
+being the framework (what bounds P2).
 """
 
 from __future__ import annotations
@@ -69,6 +71,67 @@ def bare(env, lengths, seed=0) -> tuple[int, float]:
     return sum(lengths), time.perf_counter() - t0
 
 
+def parts(env, policy, seeds, rounds: int) -> dict:
+    """Milliseconds per control step of each part of ``evaluate_policy`` and of the bare loop, timed inside
+    the same episodes: robosuite's ``step``, rendering both cameras, the policy's forward pass, and the rest
+    (the TorchRL env, transforms, the Collector); then the policy alone on one held observation. Medians of
+    ``rounds``."""
+    import collections
+
+    spent = collections.defaultdict(float)
+    raw = env.robosuite_env
+    originals = {}
+
+    def timed(obj, name, key):
+        original = getattr(obj, name)
+        originals[(obj, name)] = original
+
+        def call(*args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return original(*args, **kwargs)
+            finally:
+                spent[key] += time.perf_counter() - t0
+
+        setattr(obj, name, call)
+
+    timed(raw, "step", "robosuite step")
+    timed(env, "render_cameras", "render")
+    timed(policy, "forward", "policy")
+    rows = collections.defaultdict(list)
+    try:
+        for _ in range(rounds):
+            for side in ("evaluation", "bare"):
+                spent.clear()
+                if side == "evaluation":
+                    steps, seconds, lengths = evaluation(env, policy, seeds)
+                else:
+                    steps, seconds = bare(env, lengths)
+                known = sum(spent.values())
+                for key, value in {**spent, "rest": seconds - known, "total": seconds}.items():
+                    rows[side, key].append(1000 * value / steps)
+    finally:
+        for (obj, name), original in originals.items():
+            if name in vars(obj):
+                delattr(obj, name)
+            else:
+                setattr(obj, name, original)
+    td = env.reset()
+    policy.eval()
+    with torch.no_grad():
+        for _ in range(5):
+            policy(td.clone())
+        t0 = time.perf_counter()
+        for _ in range(100):
+            policy(td.clone())
+    alone = (time.perf_counter() - t0) * 10
+    return {
+        "evaluation": {k: statistics.median(v) for (side, k), v in rows.items() if side == "evaluation"},
+        "bare": {k: statistics.median(v) for (side, k), v in rows.items() if side == "bare"},
+        "policy_alone_ms": alone,
+    }
+
+
 def _worker(task, seeds, ready, go, out):
     env, policy = _setup(task, threads=1)
     evaluation(env, policy, seeds[:1])  # warm: first calls allocate
@@ -104,6 +167,9 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--task", default="lift")
     parser.add_argument("--skip-p3", action="store_true", help="P2 only (one core is enough)")
+    parser.add_argument(
+        "--parts", action="store_true", help="also time each part of a step (robosuite, render, policy, rest)"
+    )
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
     if args.quick:
@@ -120,6 +186,7 @@ def main() -> None:
         ev.append(steps / seconds)
         steps, seconds = bare(env, lengths)
         br.append(steps / seconds)
+    split = parts(env, policy, seeds, args.rounds) if args.parts else None
     env.close()
     result = {
         "machine": machine_description(),
@@ -136,6 +203,11 @@ def main() -> None:
         "episodes)"
     )
     print(f"P2 {result['P2']:.3f}")
+    if split is not None:
+        result["parts_ms_per_step"] = split
+        for side in ("bare", "evaluation"):
+            print(f"{side:10s} ms per step: " + ", ".join(f"{k} {v:.2f}" for k, v in split[side].items()))
+        print(f"policy alone {split['policy_alone_ms']:.2f} ms per call")
     if not args.skip_p3:
         one, two = [], []
         p3_seeds = test_seeds(2 * args.episodes)
