@@ -2,8 +2,10 @@
 # The attack ladder of docs/results/attack_ladder.{json,md}: every rung on Lift and Can for the five algorithms,
 # training seed 0 of the second study protocol (runs/policies/cpu_v2, profile=cpu_v2), 50 test episodes per cell at
 # horizon 400. First every policy's white-box UAP (the black-box rung takes the strongest of another algorithm's),
-# then the whole ladder. Every cell is stored as it completes and a rerun skips it; a policy not trained yet is
-# skipped with a line. Usage: [CORE=0] docs/results/ladder.sh [tasks, default: lift can]
+# then the whole ladder. Every cell is stored as it completes and a rerun skips it; a rung already in the records
+# for the same checkpoint weights is not climbed again (a new machine goes on from the records), and every white-box
+# UAP is kept in docs/results/attack_ladder_uaps/ for the black-box rungs; a policy not trained yet is skipped with
+# a line. Usage: [CORE=0] docs/results/ladder.sh [tasks, default: lift can]
 set -uo pipefail
 cd "$(dirname "$0")/../.."
 export MUJOCO_GL=egl
@@ -11,16 +13,18 @@ if [ $# -gt 0 ]; then tasks=("$@"); else tasks=(lift can); fi
 pin=(); [ -n "${CORE:-}" ] && pin=(taskset -c "$CORE")
 mkdir -p runs/logs
 log=runs/logs/ladder.log
-for pass in whitebox all; do
+# First pass: clean, random and the white-box UAP of every policy; second: the other rungs, one call each, so that
+# each rung's record is in the records as soon as it is measured.
+for pass in whitebox blackbox_uap closed_loop_uap targeted_uap patch_uap fgsm pgd eot_uap eot_pgd; do
   for task in "${tasks[@]}"; do
     for algo in bc lstm_gmm ibc dp vqbet; do
       ckpt=runs/policies/cpu_v2/${task}_${algo}_small_cnn_seed0
       if [ ! -f "$ckpt/summary.json" ]; then echo "$(date -Is) SKIP $task $algo: $ckpt not trained" >> "$log"; continue; fi
-      rungs=(); [ "$pass" = whitebox ] && rungs=("rungs=[whitebox_uap]")
+      rungs="[$pass]"; [ "$pass" = whitebox ] && rungs="[random,whitebox_uap]"
       echo "$(date -Is) START $pass $task $algo" >> "$log"
-      "${pin[@]}" python -m torchrl_uap.experiments.ladder task="$task" policy="$algo" seed=0 \
+      "${pin[@]}" python -m torchrl_uap.experiments.ladder task="$task" policy="$algo" seed=0 rungs="$rungs" \
         policies=runs/policies/cpu_v2 records=docs/results/attack_ladder.json num_threads=1 progress=false \
-        "${rungs[@]}" >> "$log" 2>&1
+        skip_recorded=true keep_uaps=docs/results/attack_ladder_uaps >> "$log" 2>&1
       echo "$(date -Is) END rc=$? $pass $task $algo" >> "$log"
     done
   done

@@ -11,6 +11,7 @@ from torchrl_uap.training import train_policy
 
 def test_every_rung_of_the_ladder_and_the_black_box_one_from_another_algorithms(tiny_demos, tmp_path, caplog):
     from torchrl_uap.experiments.ladder import climb_ladder
+    from torchrl_uap.provenance import file_digest
     from torchrl_uap.transforms import PatchUAP, UAPTransform
 
     common = [
@@ -24,7 +25,8 @@ def test_every_rung_of_the_ladder_and_the_black_box_one_from_another_algorithms(
         "patch.size=8",
         "pgd.steps=2",
         "eot=2",
-        f"root={tmp_path / 'ladder'}",
+        f"records={tmp_path / 'ladder' / 'attack_ladder.json'}",
+        f"keep_uaps={tmp_path / 'kept'}",
         "progress=false",
     ]
     runs = {}
@@ -38,6 +40,7 @@ def test_every_rung_of_the_ladder_and_the_black_box_one_from_another_algorithms(
             "ladder",
             [
                 *common,
+                f"root={tmp_path / 'ladder'}",
                 f"checkpoint={runs['bc'] / 'best'}",
                 "policy=bc",
                 "rungs=[random,blackbox_uap,whitebox_uap,closed_loop_uap,targeted_uap,"
@@ -72,6 +75,7 @@ def test_every_rung_of_the_ladder_and_the_black_box_one_from_another_algorithms(
             "ladder",
             [
                 *common,
+                f"root={tmp_path / 'lost'}",  # bc's ladder dir is gone: its kept UAP is the black-box rung
                 f"checkpoint={runs['ibc'] / 'best'}",
                 "policy=ibc",
                 "rungs=[blackbox_uap,whitebox_uap,eot_uap,eot_pgd]",
@@ -90,3 +94,20 @@ def test_every_rung_of_the_ladder_and_the_black_box_one_from_another_algorithms(
     page = (tmp_path / "ladder" / "attack_ladder.md").read_text()
     assert "| bc (seed 0) |" in page and "| ibc (seed 0) |" in page and "attack_ladder.png" in page
     assert (tmp_path / "ladder" / "attack_ladder.png").stat().st_size > 1000
+    assert {r["weights"] for r in bc} == {file_digest(runs["bc"] / "best" / "model.safetensors")}
+    # a new root, the same records: with skip_recorded nothing of bc's is climbed again
+    again = climb_ladder(
+        compose(
+            "ladder",
+            [
+                *common,
+                f"root={tmp_path / 'new'}",
+                f"checkpoint={runs['bc'] / 'best'}",
+                "policy=bc",
+                "skip_recorded=true",
+                "rungs=[random,whitebox_uap,targeted_uap,pgd]",
+            ],
+        )
+    )
+    assert again == [] and not (tmp_path / "new" / "lift_bc_seed0" / "whitebox_uap").exists()
+    assert json.loads((tmp_path / "ladder" / "attack_ladder.json").read_text()) == records

@@ -15,9 +15,12 @@ Rungs (``configs/ladder.yaml``, each a results cell under ``out_dir``, reused by
   (:class:`~torchrl_uap.attacks.OnlineAttack`; its cost per step is ``ms_per_step``);
 * ``eot_uap`` / ``eot_pgd`` — for stochastic policies, gradients averaged over ``eot`` draws.
 
-Records ``{"task", "algorithm", "seed", "attack", "eps", "episodes", "success", "ms_per_step", ...}`` are
-merged into ``records`` and the page beside it (a table per task, a plot of the ladder) is rendered from all
-of them.
+Records ``{"task", "algorithm", "seed", "attack", "eps", "episodes", "success", "ms_per_step", "weights",
+...}`` are merged into ``records`` and the page beside it (a table per task, a plot of the ladder) is rendered
+from all of them. ``weights`` is the checkpoint's digest: with ``skip_recorded=true`` a rung already recorded
+for the same weights, ε, horizon and episodes is not climbed again, so a ladder goes on where its records stop
+on a machine that has lost ``root``. ``keep_uaps=<dir>`` keeps each white-box UAP (and its summary) there,
+where another algorithm's black-box rung finds it as it does under ``root``.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from __future__ import annotations
 import copy
 import json
 import logging
+import shutil
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
@@ -48,7 +52,18 @@ RUNGS = (
     "eot_uap",
     "eot_pgd",
 )
-KEYS = ("rungs", "target_action", "patch", "pgd", "eot", "stochastic", "root", "records")
+KEYS = (
+    "rungs",
+    "target_action",
+    "patch",
+    "pgd",
+    "eot",
+    "stochastic",
+    "root",
+    "records",
+    "skip_recorded",
+    "keep_uaps",
+)
 #: the managed attack's options of each offline rung (run_attack in out_dir/<rung>), from the ladder's config
 OFFLINE = {
     "whitebox_uap": lambda cfg: {},
@@ -61,7 +76,7 @@ OFFLINE = {
 
 def _check(cfg: DictConfig) -> None:
     from torchrl_uap.attacks import check_attack_cfg
-    from torchrl_uap.options import check_train_uap_options, integer, number
+    from torchrl_uap.options import check_train_uap_options, flag, integer, number
 
     check_train_uap_options(cfg)
     unknown = [r for r in cfg.rungs if r not in RUNGS]
@@ -70,6 +85,7 @@ def _check(cfg: DictConfig) -> None:
             f"rungs {unknown or '[]'}: each one of {', '.join(RUNGS)}; e.g. rungs=[random,pgd]."
         )
     integer(cfg, "eot")
+    flag(cfg, "skip_recorded")
     integer(cfg, "pgd.steps")
     number(cfg, "pgd.alpha", optional=True, example="0.0157")
     for rung in OFFLINE:  # each offline rung's attack options, as its managed attack will read them
@@ -91,11 +107,18 @@ def climb_ladder(cfg: DictConfig) -> list[dict]:
     return records
 
 
+def _ladder_dirs(cfg) -> list[Path]:
+    """Where white-box UAPs of ladders are looked for: ``root``, then ``keep_uaps`` where set."""
+    return [Path(cfg.root)] + ([Path(cfg.keep_uaps)] if cfg.get("keep_uaps") else [])
+
+
 def _strongest_other(cfg, algorithm: str, image_size: int):
     """The white-box UAP of another algorithm (same task, seed, ε, horizon and image size) with the lowest
-    success on its own policy, from the ladders under ``cfg.root``: ``(file, name)`` or ``None``."""
+    success on its own policy, from the ladders under ``cfg.root`` (and ``cfg.keep_uaps``): ``(file, name)``
+    or ``None``."""
     best = None
-    for summary in sorted(Path(cfg.root).glob(f"{cfg.task}_*_seed{cfg.seed}/whitebox_uap/summary.json")):
+    pattern = f"{cfg.task}_*_seed{cfg.seed}/whitebox_uap/summary.json"
+    for summary in sorted(s for d in _ladder_dirs(cfg) for s in d.glob(pattern)):
         info = json.loads(summary.read_text())
         if (
             info["policy"] == algorithm
@@ -119,6 +142,7 @@ def _climb(cfg: DictConfig) -> list[dict]:
     from torchrl_uap.envs import RobosuiteEnv
     from torchrl_uap.experiments.train_uap import resolve_checkpoint
     from torchrl_uap.policies import load_policy
+    from torchrl_uap.provenance import file_digest
     from torchrl_uap.rundirs import cached_results
     from torchrl_uap.runtime import resolve_device
     from torchrl_uap.transforms import UAPTransform
@@ -130,6 +154,15 @@ def _climb(cfg: DictConfig) -> list[dict]:
     algorithm, eps = policy.config.name, float(cfg.attack.eps)
     horizon, seeds = int(cfg.eval.horizon), test_seeds(int(cfg.eval.episodes))
     rungs = [r for r in RUNGS if r in cfg.rungs and (not r.startswith("eot_") or algorithm in cfg.stochastic)]
+    weights = file_digest(ckpt / "model.safetensors")
+    if cfg.get("skip_recorded"):
+        done = _recorded(cfg, algorithm, weights, eps, horizon, len(seeds))
+        if done & set(rungs):
+            log.info(
+                f"already recorded for weights {weights} in {cfg.records}, not climbed again: "
+                f"{', '.join(r for r in rungs if r in done)}"
+            )
+        rungs = [r for r in rungs if r not in done]
     records = []
 
     def record(attack, res, cell, ms=0.0, **extra):
@@ -149,6 +182,7 @@ def _climb(cfg: DictConfig) -> list[dict]:
                 "ms_per_step": ms,
                 "horizon": horizon,
                 "checkpoint": str(ckpt),
+                "weights": weights,
                 "cell": str(cell),
                 **extra,
             }
@@ -175,6 +209,11 @@ def _climb(cfg: DictConfig) -> list[dict]:
 
     if "whitebox_uap" in rungs or "random" in rungs:
         managed("whitebox_uap", {})
+        if cfg.get("keep_uaps"):  # the UAP and its summary, where a black-box rung elsewhere finds them
+            kept = Path(cfg.keep_uaps) / out.name / "whitebox_uap"
+            kept.mkdir(parents=True, exist_ok=True)
+            for name in ("summary.json", "uap.safetensors"):
+                shutil.copyfile(out / "whitebox_uap" / name, kept / name)
     for rung in ("closed_loop_uap", "targeted_uap", "patch_uap", "eot_uap"):
         if rung in rungs:
             managed(rung, OFFLINE[rung](cfg))
@@ -233,6 +272,21 @@ def _climb(cfg: DictConfig) -> list[dict]:
     finally:
         env.close()
     return records
+
+
+def _recorded(cfg, algorithm: str, weights: str, eps: float, horizon: int, episodes: int) -> set[str]:
+    """The rungs with a record in ``cfg.records`` for these weights, ε, horizon and number of episodes."""
+    path = Path(cfg.records)
+    rows = json.loads(path.read_text()) if path.exists() else []
+    return {
+        r["attack"]
+        for r in rows
+        if (r["task"], r["algorithm"], r["seed"]) == (cfg.task, algorithm, int(cfg.seed))
+        and r.get("weights") == weights
+        and int(r.get("horizon", -1)) == horizon
+        and int(r["episodes"]) == episodes
+        and abs(float(r["eps"]) - eps) < 1e-9
+    }
 
 
 def _timed(env, policy, seeds, attack, rung, eps, out):
