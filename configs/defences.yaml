@@ -18,7 +18,12 @@ pgd: {steps: 10, alpha: null}   # per-step PGD rows (the ladder's pgd), through 
 trained:                   # training-time: name -> checkpoint (its best/ directory) trained with train_policy.py
   uat: null                #   adversarial={kind:uap,...}, same task and algorithm (null: not measured)
   noise: null              #   adversarial={kind:noise,...}, its control; another name: +trained.<name>=<checkpoint>
-records: runs/defences/defences.json  # records merged in (a rerun replaces its own); the page is written beside it
+records: runs/defences/defences.json  # records merged in as each cell is measured (a rerun replaces its own); the
+                           #   page is written beside it
+skip_recorded: false       # true: a cell already in records for the same checkpoint weights (and a trained defence's),
+                           #   eps, horizon and episodes is not measured again (a lost out_dir goes on from the records)
+keep_uaps: null            # a folder: the undefended policy's UAP kept there too (<keep_uaps>/<out_dir name>/none/), so
+                           #   that its remaining non-adaptive cells need not craft it again
 out_dir: runs/defences/${task}_${policy.name}_seed${seed}
 eval:
   horizon: 400

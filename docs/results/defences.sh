@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
 # The defences of docs/results/defences.{json,md}: Vanilla BC and Diffusion Policy on Lift and Can, training seed 0
-# of the second study protocol (runs/policies/cpu_v2), 50 test episodes per cell at horizon 400. First the two
-# training-time defences, each with the protocol's own recipe for the algorithm (configs/profile/cpu_v2.yaml):
-# universal adversarial training (adversarial={kind:uap}) and its control, uniform noise of the same eps
-# (adversarial={kind:noise}); then every defence against the UAP crafted on the undefended policy and against the
-# adaptive one crafted through it. Training runs resume and cells are stored as they complete: rerun to go on.
+# of the second study protocol (runs/policies/cpu_v2), 50 test episodes per cell at horizon 400. First the undefended
+# policy and every purification, each against the UAP crafted on the undefended policy and against the adaptive one
+# crafted through it; then the two training-time defences, each with the protocol's own recipe for the algorithm
+# (configs/profile/cpu_v2.yaml): universal adversarial training (adversarial={kind:uap}) and its control, uniform
+# noise of the same eps (adversarial={kind:noise}), and their cells. Training runs resume; each record lands in
+# docs/results/defences.json as its cell completes, a recorded cell is not measured again (a new machine goes on from
+# the records) and the undefended UAP is kept in docs/results/defences_uaps/: rerun to go on.
 # Usage: [CORE=0] docs/results/defences.sh [tasks, default: lift can]
 set -uo pipefail
 cd "$(dirname "$0")/../.."
@@ -21,10 +23,18 @@ from torchrl_uap.study.training import TrainJob
 job = TrainJob(compose('run', ['profile=cpu_v2', 'experiment=train', 'task=$1']), '$2', 0)
 print(' '.join(o for o in job.overrides if not o.startswith('run_dir=')))"
 }
+measure() {  # the defences command for checkpoint $task / $algo, with extra overrides "$@"
+  echo "$(date -Is) START defences $task $algo $*" >> "$log"
+  "${pin[@]}" python -m torchrl_uap.experiments.defences task="$task" policy="$algo" seed=0 \
+    policies=runs/policies/cpu_v2 records=docs/results/defences.json num_threads=1 progress=false \
+    skip_recorded=true keep_uaps=docs/results/defences_uaps "$@" >> "$log" 2>&1
+  echo "$(date -Is) END rc=$? defences $task $algo $*" >> "$log"
+}
 for task in "${tasks[@]}"; do
   for algo in bc dp; do
     ckpt=runs/policies/cpu_v2/${task}_${algo}_small_cnn_seed0
     if [ ! -f "$ckpt/summary.json" ]; then echo "$(date -Is) SKIP $task $algo: $ckpt not trained" >> "$log"; continue; fi
+    measure
     overrides=$(recipe "$task" "$algo")
     for kind in uat noise; do
       adv=uap; [ "$kind" = noise ] && adv=noise
@@ -34,11 +44,7 @@ for task in "${tasks[@]}"; do
         run_dir=runs/defences/train/${task}_${algo}_${kind}_seed0 >> "$log" 2>&1
       echo "$(date -Is) END rc=$? train $task $algo $kind" >> "$log"
     done
-    echo "$(date -Is) START defences $task $algo" >> "$log"
-    "${pin[@]}" python -m torchrl_uap.experiments.defences task="$task" policy="$algo" seed=0 \
-      policies=runs/policies/cpu_v2 records=docs/results/defences.json num_threads=1 progress=false \
-      trained.uat=runs/defences/train/${task}_${algo}_uat_seed0/best \
-      trained.noise=runs/defences/train/${task}_${algo}_noise_seed0/best >> "$log" 2>&1
-    echo "$(date -Is) END rc=$? defences $task $algo" >> "$log"
+    measure trained.uat=runs/defences/train/${task}_${algo}_uat_seed0/best \
+      trained.noise=runs/defences/train/${task}_${algo}_noise_seed0/best
   done
 done

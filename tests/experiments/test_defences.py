@@ -4,6 +4,9 @@ undefended policy's UAP and an adaptive one, their records and their page."""
 from __future__ import annotations
 
 import json
+import shutil
+
+from omegaconf import OmegaConf
 
 from tests.conftest import SIZE, compose, tiny_policy_overrides
 from torchrl_uap.training import train_policy
@@ -11,6 +14,7 @@ from torchrl_uap.training import train_policy
 
 def test_defences_are_measured_against_the_undefended_uap_and_an_adaptive_one(tiny_demos, tmp_path):
     from torchrl_uap.experiments.defences import measure_defences
+    from torchrl_uap.provenance import file_digest
 
     plain, uat = tmp_path / "plain", tmp_path / "uat"
     train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, plain, epochs=1)))
@@ -40,6 +44,7 @@ def test_defences_are_measured_against_the_undefended_uap_and_an_adaptive_one(ti
             f"trained.uat={uat / 'best'}",
             f"records={records}",
             f"out_dir={tmp_path / 'cells'}",
+            f"keep_uaps={tmp_path / 'kept'}",
             "progress=false",
         ],
     )
@@ -79,4 +84,24 @@ def test_defences_are_measured_against_the_undefended_uap_and_an_adaptive_one(ti
     assert any(not (adaptive.delta[k] == undefended.delta[k]).all() for k in adaptive.in_keys)
     # a rerun reuses every cell and replaces its own records
     assert [r["success"] for r in measure_defences(cfg)] == [r["success"] for r in rows]
+    assert len(json.loads(records.read_text())) == len(rows)
+    assert {r["weights"] for r in rows} == {file_digest(plain / "best" / "model.safetensors")}
+    assert {r.get("defence_weights") for r in rows if r["defence"] == "uat"} == {
+        file_digest(uat / "best" / "model.safetensors")
+    }
+    # a new machine: out_dir gone, two records missing; skip_recorded measures only those two, attacking with
+    # the kept undefended UAP rather than crafting it again
+    missing = {("random_crop", "whitebox_uap", False), ("none", "pgd", False)}
+    kept_rows = [
+        r
+        for r in json.loads(records.read_text())
+        if (r["defence"], r["attack"], r["adaptive"]) not in missing
+    ]
+    records.write_text(json.dumps(kept_rows))
+    shutil.rmtree(tmp_path / "cells")
+    again = measure_defences(OmegaConf.merge(cfg, {"skip_recorded": True}))
+    assert {(r["defence"], r["attack"], r["adaptive"]) for r in again} == missing
+    assert not (tmp_path / "cells" / "none" / "uap.safetensors").exists()
+    before = {(r["defence"], r["attack"], r["adaptive"]): r["success"] for r in rows}
+    assert all(r["success"] == before[(r["defence"], r["attack"], r["adaptive"])] for r in again)
     assert len(json.loads(records.read_text())) == len(rows)

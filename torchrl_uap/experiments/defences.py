@@ -17,9 +17,13 @@ For one checkpoint of this project's, on the test seeds (``configs/defences.yaml
   through the undefended policy's loss (``adaptive: false``) and through the defence (``adaptive: true``: the
   defended target, BPDA and EOT as for the UAP; a trained defence's own loss).
 
-Each cell is stored under ``out_dir`` and reused by a rerun; the records (``{"task", "algorithm", "seed",
-"defence", "attack", "adaptive", "episodes", "success", ...}``) are merged into ``records`` and the page
-beside it is rendered from all of them.
+Each cell is stored under ``out_dir`` and reused by a rerun; each record (``{"task", "algorithm", "seed",
+"defence", "attack", "adaptive", "episodes", "success", "weights", ...}``) is merged into ``records`` as soon
+as its cell is measured, and the page beside it is rendered from all of them. ``weights`` is the checkpoint's
+digest (``defence_weights`` a trained defence's): with ``skip_recorded=true`` a cell already recorded for the
+same weights, ε, horizon and episodes is not measured again, so a run goes on where its records stop on a
+machine that has lost ``out_dir``; ``keep_uaps=<dir>`` keeps the undefended policy's UAP there, which the
+remaining non-adaptive cells then attack with instead of crafting it again.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from __future__ import annotations
 import copy
 import json
 import logging
+import shutil
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
@@ -38,16 +43,19 @@ __all__ = ["measure_defences", "render_defences", "main"]
 
 log = logging.getLogger(__name__)
 
-KEYS = ("purifications", "adaptive_eot", "trained", "records", "pgd")
+KEYS = ("purifications", "adaptive_eot", "trained", "records", "pgd", "skip_recorded", "keep_uaps")
+RECORD_KEY = ("task", "algorithm", "seed", "defence", "attack", "adaptive")
+NONE = (("clean", False), ("random", False), ("whitebox_uap", False))  # the undefended policy's managed cells
 ATTACKS = {"clean": "clean", "random": "random", "uap": "whitebox_uap"}
 
 
 def _check(cfg: DictConfig) -> None:
-    from torchrl_uap.options import check_train_uap_options, integer
+    from torchrl_uap.options import check_train_uap_options, flag, integer
     from torchrl_uap.transforms.purify import PURIFICATIONS
 
     check_train_uap_options(cfg)
     integer(cfg, "adaptive_eot")
+    flag(cfg, "skip_recorded")
     for name in cfg.purifications or {}:
         if name not in PURIFICATIONS:
             raise ConfigError(f"purifications.{name}: unknown defence; one of {', '.join(PURIFICATIONS)}.")
@@ -66,14 +74,14 @@ def _trained(cfg: DictConfig) -> dict:
 
 def measure_defences(cfg: DictConfig) -> list[dict]:
     """Every cell of ``cfg`` (stored under ``cfg.out_dir``, reused by a rerun); returns its records, also
-    merged into ``cfg.records`` with the page beside it (:func:`render_defences`)."""
+    merged into ``cfg.records`` cell by cell, with the page beside it (:func:`render_defences`)."""
     from torchrl_uap.rundirs import merge_records
     from torchrl_uap.runtime import cpu_math
 
     _check(cfg)
     with cpu_math(int(cfg.get("num_threads", 2))):
         records = _measure(cfg)
-    merge_records(cfg.records, records, key=("task", "algorithm", "seed", "defence", "attack", "adaptive"))
+    merge_records(cfg.records, records, key=RECORD_KEY)
     render_defences(cfg.records)
     return records
 
@@ -87,7 +95,8 @@ def _measure(cfg: DictConfig) -> list[dict]:
     from torchrl_uap.envs import RobosuiteEnv
     from torchrl_uap.experiments.train_uap import resolve_checkpoint
     from torchrl_uap.policies import load_policy
-    from torchrl_uap.rundirs import cached_results
+    from torchrl_uap.provenance import file_digest
+    from torchrl_uap.rundirs import cached_results, merge_records
     from torchrl_uap.runtime import resolve_device
     from torchrl_uap.transforms import UAPTransform, make_purification
 
@@ -115,6 +124,23 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 "train it with the same policy options (n_obs, n_action): one attack reads what both read."
             )
 
+    digest = file_digest(ckpt / "model.safetensors")
+    own_digest = {
+        name: file_digest(Path(str(p)) / "model.safetensors") for name, (p, _) in trained_policies.items()
+    }
+    done = (
+        _recorded(cfg, policy.config.name, digest, own_digest, len(seeds))
+        if cfg.get("skip_recorded")
+        else set()
+    )
+    if done:
+        log.info(
+            f"{len(done)} cells already recorded for weights {digest} in {cfg.records}: not measured again"
+        )
+
+    def todo(defence, *cells):  # whether any of (attack, adaptive) of this defence is still to be measured
+        return any((defence, attack, adaptive) not in done for attack, adaptive in cells)
+
     def record(defence, attack, adaptive, res, cell):
         n, k = int(res.numel()), int(res["success"].sum())
         low, high = wilson_interval(k, n)
@@ -133,9 +159,12 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 "eps": float(cfg.attack.eps),
                 "horizon": horizon,
                 "checkpoint": str(ckpt),
+                "weights": digest,
+                **({"defence_weights": own_digest[defence]} if defence in own_digest else {}),
                 "cell": str(cell),
             }
         )
+        merge_records(cfg.records, records[-1:], key=RECORD_KEY)  # landed as soon as measured
 
     def managed(defence, target, checkpoint, identity, eot=None):
         sub = copy.deepcopy(base)
@@ -155,15 +184,31 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 cell,
             )
 
-    managed(
-        "none", policy, ckpt, {}
-    )  # the undefended policy and its own UAP: what a defence is measured against
-    undefended = UAPTransform.load(out / "none" / "uap.safetensors")
+    # the undefended policy and its own UAP: what a defence is measured against
+    uap_file, kept = out / "none" / "uap.safetensors", _kept(cfg)
+    transfers = any(todo(n, ("whitebox_uap", False)) for n in [*(cfg.purifications or {}), *trained_policies])
+    if (
+        transfers
+        and not todo("none", *NONE)
+        and not uap_file.exists()
+        and kept
+        and (kept / "uap.safetensors").exists()
+    ):
+        uap_file = kept / "uap.safetensors"  # crafted before, on a machine whose out_dir is gone
+    if todo("none", *NONE) or (transfers and not uap_file.exists()):
+        managed("none", policy, ckpt, {})
+        if kept is not None:
+            kept.mkdir(parents=True, exist_ok=True)
+            for name in ("summary.json", "uap.safetensors"):
+                shutil.copyfile(out / "none" / name, kept / name)
+    undefended = UAPTransform.load(uap_file) if transfers else None
     env = RobosuiteEnv(
         cfg.task, image_size=policy.config.image_size, cameras=policy.config.cameras, horizon=horizon
     )
 
     def transferred(defence, actor, identity, inputs):  # the undefended policy's UAP on the defended one
+        if not todo(defence, ("whitebox_uap", False)):
+            return
         cell = out / defence / "results" / f"undefended_uap_n{len(seeds)}_h{horizon}"
         res = cached_results(
             cell,
@@ -171,12 +216,12 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 env, actor, seeds, perturbation=undefended, attack="uap", eps=undefended.eps, out=tmp
             ),
             identity={"attack": "undefended_uap", "seeds": seeds, **identity},
-            inputs=[out / "none" / "uap.safetensors", *inputs],
+            inputs=[uap_file, *inputs],
         )
         record(defence, "whitebox_uap", False, res, cell)
 
     def online(defence, attacker, actor, adaptive, identity, inputs, eot=1):  # per-step PGD through attacker
-        if cfg.get("pgd") is None:
+        if cfg.get("pgd") is None or not todo(defence, ("pgd", adaptive)):
             return
         options = {**OmegaConf.to_container(cfg.pgd), "eot": int(eot)}
         eps = float(cfg.attack.eps)
@@ -215,13 +260,14 @@ def _measure(cfg: DictConfig) -> list[dict]:
             purification = make_purification(name, target.image_keys, **OmegaConf.to_container(options))
             defended = target.defended(purification)
             randomised = getattr(purification, "randomised", False)
-            managed(
-                name,
-                defended,
-                ckpt,
-                {"defence": repr(purification)},
-                eot=int(cfg.adaptive_eot) if randomised else None,
-            )
+            if todo(name, ("clean", False), ("random", False), ("whitebox_uap", True)):
+                managed(
+                    name,
+                    defended,
+                    ckpt,
+                    {"defence": repr(purification)},
+                    eot=int(cfg.adaptive_eot) if randomised else None,
+                )
             transferred(name, defended.actor, {"defence": repr(purification)}, [weights])
             online(name, target, defended.actor, False, {"defence": repr(purification)}, [weights])
             eot = int(cfg.adaptive_eot) if randomised else 1
@@ -230,7 +276,8 @@ def _measure(cfg: DictConfig) -> list[dict]:
             online(name, attacker, defended.actor, True, {"defence": repr(purification)}, [weights], eot)
         for name, (path, trained) in trained_policies.items():
             own_target = AttackTarget.of(trained)
-            managed(name, trained, Path(str(path)), {"defence": name})
+            if todo(name, ("clean", False), ("random", False), ("whitebox_uap", True)):
+                managed(name, trained, Path(str(path)), {"defence": name})
             own = Path(str(path)) / "model.safetensors"
             transferred(name, trained, {"defence": name}, [own])
             online(name, target, trained, False, {"defence": name}, [weights, own])
@@ -238,6 +285,30 @@ def _measure(cfg: DictConfig) -> list[dict]:
     finally:
         env.close()
     return records
+
+
+def _kept(cfg: DictConfig) -> Path | None:
+    """Where ``keep_uaps`` keeps this checkpoint's undefended UAP (``None``: not kept)."""
+    if not cfg.get("keep_uaps"):
+        return None
+    return Path(cfg.keep_uaps) / Path(cfg.out_dir).name / "none"
+
+
+def _recorded(cfg: DictConfig, algorithm: str, weights: str, own: dict, episodes: int) -> set[tuple]:
+    """``(defence, attack, adaptive)`` of the records in ``cfg.records`` for these weights (a trained
+    defence's own too), ε, horizon and number of episodes."""
+    path = Path(cfg.records)
+    rows = json.loads(path.read_text()) if path.exists() else []
+    return {
+        (r["defence"], r["attack"], bool(r["adaptive"]))
+        for r in rows
+        if (r["task"], r["algorithm"], r["seed"]) == (cfg.task, algorithm, int(cfg.seed))
+        and r.get("weights") == weights
+        and r.get("defence_weights") == own.get(r["defence"])
+        and int(r.get("horizon", -1)) == int(cfg.eval.horizon)
+        and int(r["episodes"]) == episodes
+        and abs(float(r["eps"]) - float(cfg.attack.eps)) < 1e-9
+    }
 
 
 def _diff(a: dict, b: dict) -> str:
