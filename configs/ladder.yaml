@@ -15,9 +15,10 @@ root: runs/ladder                           # every policy's ladder: <root>/<tas
                                             #   strongest white-box UAP of another algorithm there (same task and
                                             #   seed) is the black-box rung
 records: ${root}/attack_ladder.json         # records merged in (a rerun replaces its own); the page beside it
-skip_recorded: false                        # true: a rung already in records for the same checkpoint weights, eps,
-                                            #   horizon and episodes is not climbed again (a lost root goes on
-                                            #   from the records)
+skip_recorded: false                        # true: a rung already in records for the same checkpoint weights, eps
+                                            #   (a patch: its size), horizon and episodes is not climbed again (a
+                                            #   lost root goes on from the records); other settings are not
+                                            #   compared: remove a rung's records to climb it with new ones
 keep_uaps: null                             # a folder: each white-box UAP and its summary kept there too, where a
                                             #   black-box rung looks as under root (e.g. beside the records in git)
 out_dir: ${root}/${task}_${policy.name}_seed${seed}

@@ -28,7 +28,7 @@ measure() {  # the defences command for checkpoint $task / $algo, with extra ove
   "${pin[@]}" python -m torchrl_uap.experiments.defences task="$task" policy="$algo" seed=0 \
     policies=runs/policies/cpu_v2 records=docs/results/defences.json num_threads=1 progress=false \
     skip_recorded=true keep_uaps=docs/results/defences_uaps "$@" >> "$log" 2>&1
-  echo "$(date -Is) END rc=$? defences $task $algo $*" >> "$log"
+  rc=$?; echo "$(date -Is) END rc=$rc defences $task $algo $*" >> "$log"
 }
 for task in "${tasks[@]}"; do
   for algo in bc dp; do
@@ -42,7 +42,7 @@ for task in "${tasks[@]}"; do
       # shellcheck disable=SC2086
       "${pin[@]}" python train_policy.py $overrides "adversarial={kind:$adv,eps:0.0627}" \
         run_dir=runs/defences/train/${task}_${algo}_${kind}_seed0 >> "$log" 2>&1
-      echo "$(date -Is) END rc=$? train $task $algo $kind" >> "$log"
+      rc=$?; echo "$(date -Is) END rc=$rc train $task $algo $kind" >> "$log"
     done
     measure trained.uat=runs/defences/train/${task}_${algo}_uat_seed0/best \
       trained.noise=runs/defences/train/${task}_${algo}_noise_seed0/best

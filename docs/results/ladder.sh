@@ -25,7 +25,7 @@ for pass in whitebox blackbox_uap closed_loop_uap targeted_uap patch_uap fgsm pg
       "${pin[@]}" python -m torchrl_uap.experiments.ladder task="$task" policy="$algo" seed=0 rungs="$rungs" \
         policies=runs/policies/cpu_v2 records=docs/results/attack_ladder.json num_threads=1 progress=false \
         skip_recorded=true keep_uaps=docs/results/attack_ladder_uaps >> "$log" 2>&1
-      echo "$(date -Is) END rc=$? $pass $task $algo" >> "$log"
+      rc=$?; echo "$(date -Is) END rc=$rc $pass $task $algo" >> "$log"
     done
   done
 done

@@ -13,7 +13,7 @@ from torchrl_uap.training import train_policy
 
 
 def test_defences_are_measured_against_the_undefended_uap_and_an_adaptive_one(tiny_demos, tmp_path):
-    from torchrl_uap.experiments.defences import measure_defences
+    from torchrl_uap.experiments.defences import _recorded, measure_defences
     from torchrl_uap.provenance import file_digest
 
     plain, uat = tmp_path / "plain", tmp_path / "uat"
@@ -85,6 +85,16 @@ def test_defences_are_measured_against_the_undefended_uap_and_an_adaptive_one(ti
     # a rerun reuses every cell and replaces its own records
     assert [r["success"] for r in measure_defences(cfg)] == [r["success"] for r in rows]
     assert len(json.loads(records.read_text())) == len(rows)
+    # what counts as recorded: these weights (and the trained defence's), this horizon and ε only
+    plain_weights = file_digest(plain / "best" / "model.safetensors")
+    own = {"uat": file_digest(uat / "best" / "model.safetensors")}
+    assert len(_recorded(cfg, "bc", plain_weights, own, 2)) == len(rows)
+    assert _recorded(cfg, "bc", "0" * 16, own, 2) == set()
+    assert {d for d, _, _ in _recorded(cfg, "bc", plain_weights, {"uat": "0" * 16}, 2)} == {
+        "none",
+        "random_crop",
+    }
+    assert _recorded(OmegaConf.merge(cfg, {"eval": {"horizon": 6}}), "bc", plain_weights, own, 2) == set()
     assert {r["weights"] for r in rows} == {file_digest(plain / "best" / "model.safetensors")}
     assert {r.get("defence_weights") for r in rows if r["defence"] == "uat"} == {
         file_digest(uat / "best" / "model.safetensors")

@@ -10,7 +10,7 @@ from torchrl_uap.training import train_policy
 
 
 def test_every_rung_of_the_ladder_and_the_black_box_one_from_another_algorithms(tiny_demos, tmp_path, caplog):
-    from torchrl_uap.experiments.ladder import climb_ladder
+    from torchrl_uap.experiments.ladder import _recorded, _still_recorded, climb_ladder
     from torchrl_uap.provenance import file_digest
     from torchrl_uap.transforms import PatchUAP, UAPTransform
 
@@ -95,19 +95,38 @@ def test_every_rung_of_the_ladder_and_the_black_box_one_from_another_algorithms(
     assert "| bc (seed 0) |" in page and "| ibc (seed 0) |" in page and "attack_ladder.png" in page
     assert (tmp_path / "ladder" / "attack_ladder.png").stat().st_size > 1000
     assert {r["weights"] for r in bc} == {file_digest(runs["bc"] / "best" / "model.safetensors")}
-    # a new root, the same records: with skip_recorded nothing of bc's is climbed again
-    again = climb_ladder(
-        compose(
+    # a new root, the same records: with skip_recorded nothing of bc's or ibc's is climbed again (ibc's
+    # black-box source is still the strongest other UAP), and nothing is built for it
+    for name, rungs in (
+        ("bc", "[random,whitebox_uap,closed_loop_uap,targeted_uap,patch_uap,fgsm,pgd]"),
+        ("ibc", "[blackbox_uap,whitebox_uap,eot_uap,eot_pgd]"),
+    ):
+        again = compose(
             "ladder",
             [
                 *common,
                 f"root={tmp_path / 'new'}",
-                f"checkpoint={runs['bc'] / 'best'}",
-                "policy=bc",
+                f"checkpoint={runs[name] / 'best'}",
+                f"policy={name}",
                 "skip_recorded=true",
-                "rungs=[random,whitebox_uap,targeted_uap,pgd]",
+                f"rungs={rungs}",
             ],
         )
-    )
-    assert again == [] and not (tmp_path / "new" / "lift_bc_seed0" / "whitebox_uap").exists()
+        assert climb_ladder(again) == [] and not (tmp_path / "new" / f"lift_{name}_seed0").exists()
     assert json.loads((tmp_path / "ladder" / "attack_ladder.json").read_text()) == records
+    # other weights, another horizon or ε: nothing recorded for them
+    bc_weights = file_digest(runs["bc"] / "best" / "model.safetensors")
+    eps = float(again.attack.eps)
+    assert set(_recorded(again, "bc", bc_weights, eps, 4, 1)) == {r["attack"] for r in bc}
+    assert _recorded(again, "bc", "0" * 16, eps, 4, 1) == {}
+    assert _recorded(again, "bc", bc_weights, eps, 5, 1) == {}
+    assert set(_recorded(again, "bc", bc_weights, eps / 2, 4, 1)) == {"patch_uap"}  # a patch has no ε
+    # another black-box source (bc's kept UAP crafted again: other bytes): ibc's black-box rung stands no more
+    kept = tmp_path / "kept" / "lift_bc_seed0" / "whitebox_uap" / "uap.safetensors"
+    uap = UAPTransform.load(kept)
+    for p in uap.params.values():
+        p.data.mul_(0.5)
+    uap.save(kept)
+    ibc_done = _recorded(again, "ibc", file_digest(runs["ibc"] / "best" / "model.safetensors"), eps, 4, 1)
+    assert "blackbox_uap" in ibc_done
+    assert "blackbox_uap" not in _still_recorded(again, ibc_done, "ibc", SIZE)

@@ -45,7 +45,6 @@ log = logging.getLogger(__name__)
 
 KEYS = ("purifications", "adaptive_eot", "trained", "records", "pgd", "skip_recorded", "keep_uaps")
 RECORD_KEY = ("task", "algorithm", "seed", "defence", "attack", "adaptive")
-NONE = (("clean", False), ("random", False), ("whitebox_uap", False))  # the undefended policy's managed cells
 ATTACKS = {"clean": "clean", "random": "random", "uap": "whitebox_uap"}
 
 
@@ -141,6 +140,13 @@ def _measure(cfg: DictConfig) -> list[dict]:
     def todo(defence, *cells):  # whether any of (attack, adaptive) of this defence is still to be measured
         return any((defence, attack, adaptive) not in done for attack, adaptive in cells)
 
+    def managed_cells(adaptive):  # what a managed attack records: its UAP, and clean and random where asked
+        return [
+            *((("clean", False),) if cfg.eval.get("clean", True) else ()),
+            *((("random", False),) if cfg.eval.random else ()),
+            ("whitebox_uap", adaptive),
+        ]
+
     def record(defence, attack, adaptive, res, cell):
         n, k = int(res.numel()), int(res["success"].sum())
         low, high = wilson_interval(k, n)
@@ -189,13 +195,13 @@ def _measure(cfg: DictConfig) -> list[dict]:
     transfers = any(todo(n, ("whitebox_uap", False)) for n in [*(cfg.purifications or {}), *trained_policies])
     if (
         transfers
-        and not todo("none", *NONE)
+        and not todo("none", *managed_cells(False))
         and not uap_file.exists()
         and kept
         and (kept / "uap.safetensors").exists()
     ):
         uap_file = kept / "uap.safetensors"  # crafted before, on a machine whose out_dir is gone
-    if todo("none", *NONE) or (transfers and not uap_file.exists()):
+    if todo("none", *managed_cells(False)) or (transfers and not uap_file.exists()):
         managed("none", policy, ckpt, {})
         if kept is not None:
             kept.mkdir(parents=True, exist_ok=True)
@@ -260,7 +266,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
             purification = make_purification(name, target.image_keys, **OmegaConf.to_container(options))
             defended = target.defended(purification)
             randomised = getattr(purification, "randomised", False)
-            if todo(name, ("clean", False), ("random", False), ("whitebox_uap", True)):
+            if todo(name, *managed_cells(True)):
                 managed(
                     name,
                     defended,
@@ -276,7 +282,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
             online(name, attacker, defended.actor, True, {"defence": repr(purification)}, [weights], eot)
         for name, (path, trained) in trained_policies.items():
             own_target = AttackTarget.of(trained)
-            if todo(name, ("clean", False), ("random", False), ("whitebox_uap", True)):
+            if todo(name, *managed_cells(True)):
                 managed(name, trained, Path(str(path)), {"defence": name})
             own = Path(str(path)) / "model.safetensors"
             transferred(name, trained, {"defence": name}, [own])

@@ -156,13 +156,20 @@ def _climb(cfg: DictConfig) -> list[dict]:
     rungs = [r for r in RUNGS if r in cfg.rungs and (not r.startswith("eot_") or algorithm in cfg.stochastic)]
     weights = file_digest(ckpt / "model.safetensors")
     if cfg.get("skip_recorded"):
-        done = _recorded(cfg, algorithm, weights, eps, horizon, len(seeds))
+        done = _still_recorded(
+            cfg,
+            _recorded(cfg, algorithm, weights, eps, horizon, len(seeds)),
+            algorithm,
+            policy.config.image_size,
+        )
         if done & set(rungs):
             log.info(
                 f"already recorded for weights {weights} in {cfg.records}, not climbed again: "
                 f"{', '.join(r for r in rungs if r in done)}"
             )
         rungs = [r for r in rungs if r not in done]
+        if not rungs:
+            return []
     records = []
 
     def record(attack, res, cell, ms=0.0, **extra):
@@ -231,7 +238,8 @@ def _climb(cfg: DictConfig) -> list[dict]:
             other = _strongest_other(cfg, algorithm, policy.config.image_size)
             if other is None:
                 log.warning(
-                    f"blackbox_uap: no white-box UAP of another algorithm under {cfg.root} for "
+                    f"blackbox_uap: no white-box UAP of another algorithm under "
+                    f"{' or '.join(map(str, _ladder_dirs(cfg)))} for "
                     f"{cfg.task} seed {cfg.seed} yet; climb another algorithm's ladder first, then rerun"
                 )
             else:
@@ -246,7 +254,7 @@ def _climb(cfg: DictConfig) -> list[dict]:
                     identity={"attack": "blackbox_uap", "source": source, "seeds": seeds},
                     inputs=[file, ckpt / "model.safetensors"],
                 )
-                record("blackbox_uap", res, cell, source=source)
+                record("blackbox_uap", res, cell, source=source, source_digest=file_digest(file))
         for rung, options in online.items():
             if rung not in rungs:
                 continue
@@ -274,19 +282,44 @@ def _climb(cfg: DictConfig) -> list[dict]:
     return records
 
 
-def _recorded(cfg, algorithm: str, weights: str, eps: float, horizon: int, episodes: int) -> set[str]:
-    """The rungs with a record in ``cfg.records`` for these weights, ε, horizon and number of episodes."""
+def _recorded(cfg, algorithm: str, weights: str, eps: float, horizon: int, episodes: int) -> dict[str, dict]:
+    """The records in ``cfg.records`` for these weights, horizon and number of episodes, by rung: at this ε
+    (a patch, unbounded inside its square, at this ``patch.size`` instead)."""
     path = Path(cfg.records)
     rows = json.loads(path.read_text()) if path.exists() else []
     return {
-        r["attack"]
+        r["attack"]: r
         for r in rows
         if (r["task"], r["algorithm"], r["seed"]) == (cfg.task, algorithm, int(cfg.seed))
         and r.get("weights") == weights
         and int(r.get("horizon", -1)) == horizon
         and int(r["episodes"]) == episodes
-        and abs(float(r["eps"]) - eps) < 1e-9
+        and (
+            r.get("patch") == int(cfg.patch.size)
+            if r["attack"] == "patch_uap"
+            else abs(float(r["eps"]) - eps) < 1e-9
+        )
     }
+
+
+def _still_recorded(cfg, done: dict[str, dict], algorithm: str, image_size: int) -> set[str]:
+    """The recorded rungs that stand: a black-box one only while its source is still the strongest other UAP
+    (the same file), a white-box one only while ``keep_uaps`` (where set) still holds its UAP."""
+    from torchrl_uap.provenance import file_digest
+
+    stand = set(done)
+    if "blackbox_uap" in done:
+        other = _strongest_other(cfg, algorithm, image_size)
+        row = done["blackbox_uap"]
+        if other is None or (row.get("source"), row.get("source_digest")) != (
+            other[1],
+            file_digest(other[0]),
+        ):
+            stand.discard("blackbox_uap")
+    if "whitebox_uap" in done and cfg.get("keep_uaps"):
+        if not (Path(cfg.keep_uaps) / Path(cfg.out_dir).name / "whitebox_uap" / "uap.safetensors").exists():
+            stand -= {"clean", "random", "whitebox_uap"}  # crafted again, so that it is kept
+    return stand
 
 
 def _timed(env, policy, seeds, attack, rung, eps, out):
