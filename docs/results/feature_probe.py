@@ -22,9 +22,10 @@ from pathlib import Path
 import h5py
 import numpy as np
 import torch
+from openloop_error import split_demos, split_names  # beside this script in docs/results/
 
 import torchrl_uap  # noqa: F401  (torch before any render)
-from torchrl_uap.data import default_demo_path, read_demo
+from torchrl_uap.data import default_demo_path
 from torchrl_uap.policies import load_policy
 
 
@@ -36,17 +37,9 @@ def image_features(policy, demo) -> torch.Tensor:
 
 def frames_of(f, split, n_demos, policies, phase):
     first = next(iter(policies.values()))
-    names = sorted((n.decode() for n in f["mask"][split][()]), key=lambda n: (len(n), n))[:n_demos]
     feats = {p: [] for p in policies}
     actions = []
-    for name in names:
-        demo = read_demo(
-            f["data"][name],
-            where=f"data/{name}",
-            cameras=first.config.cameras,
-            image_size=(first.config.image_size,) * 2,
-            with_next_pixels=False,
-        )
+    for _, demo in split_demos(f, split_names(f, split, n_demos), first):
         demo = demo[: max(1, int(phase * demo.shape[0]))]
         actions.append(demo["action"])
         with torch.no_grad():

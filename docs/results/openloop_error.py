@@ -64,6 +64,26 @@ def errors(policy, demo: TensorDict, frames: list[int]) -> tuple[np.ndarray, np.
     return ((pred.clamp(-1, 1) - target) ** 2).numpy(), mask.numpy()
 
 
+def split_names(f, split: str, limit: int | None = None) -> list[str]:
+    """The first ``limit`` demos of ``mask/<split>``, in name order (demo_2 before demo_10)."""
+    return sorted((n.decode() for n in f["mask"][split][()]), key=lambda n: (len(n), n))[:limit]
+
+
+def split_demos(f, names: list[str], policy):
+    """``(name, demo)`` for each of ``names``, read with ``policy``'s cameras and image size."""
+    for name in names:
+        yield (
+            name,
+            read_demo(
+                f["data"][name],
+                where=f"data/{name}",
+                cameras=policy.config.cameras,
+                image_size=(policy.config.image_size,) * 2,
+                with_next_pixels=False,
+            ),
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", required=True)
@@ -82,15 +102,8 @@ def main() -> None:
     counts_first = {p: np.zeros(PHASES) for p in policies}
     expert, expert_n = np.zeros((PHASES, 7)), np.zeros(PHASES)  # the expert's own RMS action: predicting zero
     with h5py.File(path, "r") as f:
-        names = sorted((n.decode() for n in f["mask"]["valid"][()]), key=lambda n: (len(n), n))
-        for name in names:
-            demo = read_demo(
-                f["data"][name],
-                where=f"data/{name}",
-                cameras=first.config.cameras,
-                image_size=(first.config.image_size,) * 2,
-                with_next_pixels=False,
-            )
+        names = split_names(f, "valid")
+        for name, demo in split_demos(f, names, first):
             n = demo.shape[0]
             frames = list(range(0, n, args.every))
             phase = np.minimum((np.array(frames) * PHASES) // n, PHASES - 1)
