@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import json
+import multiprocessing
 
 import pytest
 import torch
 from omegaconf import OmegaConf
 
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.rundirs import cached_results, claim_run_dir, is_complete, policy_overrides
+from torchrl_uap.rundirs import cached_results, claim_run_dir, is_complete, merge_records, policy_overrides
 from torchrl_uap.runtime import cpu_math, resolve_device
 from torchrl_uap.study.queue import training_in_progress
 
@@ -127,3 +128,24 @@ def test_a_cell_is_kept_when_its_study_root_moves_and_redone_when_an_input_chang
     inputs(new)[1].write_bytes(b"crafted again")
     assert not is_complete(moved, {"seeds": [0, 1]}, inputs(new))  # another UAP: computed again
     assert len(runs) == 1
+
+
+def _merge_many(path, worker: int, n: int) -> None:
+    for i in range(n):
+        merge_records(path, [{"worker": worker, "i": i}], key=("worker", "i"))
+
+
+def test_records_merged_by_processes_at_once_are_all_kept(tmp_path):
+    path = tmp_path / "records.json"
+    ctx = multiprocessing.get_context("fork")
+    workers = [ctx.Process(target=_merge_many, args=(path, w, 40)) for w in range(3)]
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join()
+    assert [w.exitcode for w in workers] == [0, 0, 0]
+    kept = {(r["worker"], r["i"]) for r in json.loads(path.read_text())}
+    assert kept == {(w, i) for w in range(3) for i in range(40)}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["records.json"]  # no lock or temporary file left
+    # a record with a stored key replaces it, in place of being added
+    assert len(merge_records(path, [{"worker": 0, "i": 0, "new": True}], key=("worker", "i"))) == 120

@@ -7,6 +7,7 @@ process holds a directory with a :class:`CellLock`.
 
 from __future__ import annotations
 
+import fcntl
 import json
 import logging
 import os
@@ -259,7 +260,9 @@ class CellLock:
 
 def merge_records(path: str | os.PathLike, records: list[dict], key: Sequence[str]) -> list[dict]:
     """Merge ``records`` into the JSON list at ``path`` (written atomically): a stored record with the same
-    ``key`` fields as a new one is replaced, every other one kept. Returns the whole list.
+    ``key`` fields as a new one is replaced, every other one kept. Returns the whole list. Processes merging
+    into the same file at once take turns (an exclusive ``flock`` on its directory), so none loses another's
+    records.
 
     >>> import tempfile, pathlib
     >>> path = pathlib.Path(tempfile.mkdtemp()) / "records.json"
@@ -270,9 +273,14 @@ def merge_records(path: str | os.PathLike, records: list[dict], key: Sequence[st
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     new = {tuple(r[k] for k in key) for r in records}
-    old = json.loads(path.read_text()) if path.exists() else []
-    merged = [r for r in old if tuple(r.get(k) for k in key) not in new] + list(records)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(merged, indent=1))
-    os.replace(tmp, path)
+    fd = os.open(path.parent, os.O_RDONLY)  # the directory's lock: no lock file left beside the records
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)  # released when closed, or when its process dies
+        old = json.loads(path.read_text()) if path.exists() else []
+        merged = [r for r in old if tuple(r.get(k) for k in key) not in new] + list(records)
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(merged, indent=1))
+        os.replace(tmp, path)
+    finally:
+        os.close(fd)
     return merged

@@ -4,9 +4,13 @@
 # policy and every purification, each against the UAP crafted on the undefended policy and against the adaptive one
 # crafted through it; then the two training-time defences, each with the protocol's own recipe for the algorithm
 # (configs/profile/cpu_v2.yaml): universal adversarial training (adversarial={kind:uap}) and its control, uniform
-# noise of the same eps (adversarial={kind:noise}), and their cells. Training runs resume; each record lands in
-# docs/results/defences.json as its cell completes, a recorded cell is not measured again (a new machine goes on from
-# the records) and the undefended UAP is kept in docs/results/defences_uaps/: rerun to go on.
+# noise of the same eps (adversarial={kind:noise}), and their cells. Training runs resume, on a new machine too: they
+# are carried in docs/results/defences_train/ (finished checkpoints, and unfinished runs' training state up to 24 MB),
+# restored from there at the start and exported after each run; before a machine stops, export the unfinished ones:
+#   python -m torchrl_uap.study.archive profile=cpu_v2 tasks=[lift] policies=runs/defences/train \
+#     root=runs/defences/carry archive=docs/results/defences_train carry_mb=24
+# Each record lands in docs/results/defences.json as its cell completes, a recorded cell is not measured again (a new
+# machine goes on from the records) and the undefended UAP is kept in docs/results/defences_uaps/: rerun to go on.
 # Usage: [CORE=0] docs/results/defences.sh [tasks, default: lift can]
 set -uo pipefail
 cd "$(dirname "$0")/../.."
@@ -23,6 +27,16 @@ from torchrl_uap.study.training import TrainJob
 job = TrainJob(compose('run', ['profile=cpu_v2', 'experiment=train', 'task=$1']), '$2', 0)
 print(' '.join(o for o in job.overrides if not o.startswith('run_dir=')))"
 }
+carry() {  # the training runs of task $1 in docs/results/defences_train: restore or export them ("$@" after $1)
+  python -m torchrl_uap.study.archive profile=cpu_v2 tasks="[$1]" policies=runs/defences/train \
+    root=runs/defences/carry archive=docs/results/defences_train "${@:2}" >> "$log" 2>&1
+}
+finished() {  # whether the training run $1 has its checkpoint and no epoch left to train
+  [ -f "$1/summary.json" ] && python -c "
+import sys
+from torchrl_uap.study.queue import training_in_progress
+sys.exit(training_in_progress('$1'))"
+}
 measure() {  # the defences command for checkpoint $task / $algo, with extra overrides "$@"
   echo "$(date -Is) START defences $task $algo $*" >> "$log"
   "${pin[@]}" python -m torchrl_uap.experiments.defences task="$task" policy="$algo" seed=0 \
@@ -31,6 +45,7 @@ measure() {  # the defences command for checkpoint $task / $algo, with extra ove
   rc=$?; echo "$(date -Is) END rc=$rc defences $task $algo $*" >> "$log"
 }
 for task in "${tasks[@]}"; do
+  [ -d "docs/results/defences_train/$task" ] && carry "$task" action=restore
   for algo in bc dp; do
     ckpt=runs/policies/cpu_v2/${task}_${algo}_small_cnn_seed0
     if [ ! -f "$ckpt/summary.json" ]; then echo "$(date -Is) SKIP $task $algo: $ckpt not trained" >> "$log"; continue; fi
@@ -38,11 +53,13 @@ for task in "${tasks[@]}"; do
     overrides=$(recipe "$task" "$algo")
     for kind in uat noise; do
       adv=uap; [ "$kind" = noise ] && adv=noise
+      run=runs/defences/train/${task}_${algo}_${kind}_seed0
+      if finished "$run"; then echo "$(date -Is) DONE train $task $algo $kind: $run" >> "$log"; continue; fi
       echo "$(date -Is) START train $task $algo $kind" >> "$log"
       # shellcheck disable=SC2086
-      "${pin[@]}" python train_policy.py $overrides "adversarial={kind:$adv,eps:0.0627}" \
-        run_dir=runs/defences/train/${task}_${algo}_${kind}_seed0 >> "$log" 2>&1
+      "${pin[@]}" python train_policy.py $overrides "adversarial={kind:$adv,eps:0.0627}" run_dir="$run" >> "$log" 2>&1
       rc=$?; echo "$(date -Is) END rc=$rc train $task $algo $kind" >> "$log"
+      carry "$task" carry_mb=24
     done
     measure trained.uat=runs/defences/train/${task}_${algo}_uat_seed0/best \
       trained.noise=runs/defences/train/${task}_${algo}_noise_seed0/best
