@@ -13,6 +13,9 @@ steps: null                # a budget in gradient steps instead of epochs (the s
                            #   of Lift's short demos has ~3.4x fewer steps than one of Can's); the last epoch may be partial
 batch_size: 64
 lr: 3.0e-4
+lr_schedule: null          # constant; or diffusers' schedules over the budget, e.g. {name: cosine, warmup_steps: 500}
+                           #   (diffusion_policy's: linear warm-up, then cosine to 0 at the last step); a resumed run
+                           #   goes on at the step it stopped at
 weight_decay: 1.0e-6
 adversarial: null          # a training-time defence: {kind: uap, eps: 0.0627} universal adversarial training (one
                            #   ascent step of a shared δ per batch, then the policy's step on the perturbed batch;

@@ -184,3 +184,37 @@ def test_adversarial_training_keeps_its_shared_delta_across_a_kill_and_noise_is_
                     [*tiny_policy_overrides(tiny_demos, tmp_path / "bad", epochs=1), f"adversarial={bad}"],
                 )
             )
+
+
+def test_a_learning_rate_schedule_spans_the_budget_and_resumes_where_it_stopped(
+    tiny_demos, tmp_path, monkeypatch
+):
+    import torchrl_uap.training_state as training_state
+    from torchrl_uap.rundirs import file_digest
+
+    def command(run, *extra):
+        return tiny_policy_overrides(tiny_demos, run, epochs=2) + ["num_threads=1", *extra]
+
+    schedule = "lr_schedule={name:cosine,warmup_steps:3}"
+    straight = train_policy(compose("train_policy", command(tmp_path / "a", schedule)))
+    rates = [r["lr"] for r in straight["history"]]
+    assert 0.0 < rates[0] < 3e-4 and rates[1] == pytest.approx(0.0, abs=1e-12)  # 0 at the budget's end
+
+    save = training_state.save_training_state
+
+    def killed_after_epoch_1(*args, **kwargs):
+        save(*args, **kwargs)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(training_state, "save_training_state", killed_after_epoch_1)
+    with pytest.raises(KeyboardInterrupt):
+        train_policy(compose("train_policy", command(tmp_path / "b", schedule)))
+    monkeypatch.setattr(training_state, "save_training_state", save)
+    resumed = train_policy(compose("train_policy", command(tmp_path / "b", schedule)))  # the same command
+    assert [r["lr"] for r in resumed["history"]] == rates
+    weights = [file_digest(tmp_path / run / "final" / "model.safetensors") for run in "ab"]
+    assert weights[0] == weights[1]
+    train_policy(compose("train_policy", command(tmp_path / "c")))
+    assert file_digest(tmp_path / "c" / "final" / "model.safetensors") != weights[0]  # the schedule acted
+    with pytest.raises(ConfigError, match="lr_schedule.name must be one of"):
+        train_policy(compose("train_policy", command(tmp_path / "d", "lr_schedule={name:cosin}")))

@@ -193,6 +193,17 @@ def check_train_policy_options(cfg: DictConfig) -> None:
     integer(cfg, "steps", optional=True)
     integer(cfg, "batch_size")
     number(cfg, "lr", example="0.0003")
+    if OmegaConf.select(cfg, "lr_schedule"):
+        from torchrl_uap.training import LR_SCHEDULES
+
+        if not isinstance(cfg.lr_schedule, DictConfig):
+            raise ConfigError(
+                f"lr_schedule={cfg.lr_schedule!r}: give a mapping, "
+                "e.g. lr_schedule={name:cosine,warmup_steps:500}."
+            )
+        choice(cfg, "lr_schedule.name", LR_SCHEDULES)
+        if "warmup_steps" in cfg.lr_schedule:
+            integer(cfg, "lr_schedule.warmup_steps", minimum=0, optional=True)
     number(cfg, "weight_decay", strict=False, example="0")
     integer(cfg, "eval.every")
     integer(cfg, "eval.every_steps", optional=True)

@@ -198,6 +198,45 @@ def _adversarial(cfg: DictConfig, loss_module, policy, pcfg):
     )
 
 
+LR_SCHEDULES = ("linear", "cosine", "cosine_with_restarts", "polynomial", "constant", "constant_with_warmup")
+
+
+def lr_schedule(optimizer, node, *, done: int, total: int):
+    """The learning-rate schedule ``node`` (``{name, warmup_steps}``, ``name`` one of :data:`LR_SCHEDULES`:
+    diffusers' ``get_scheduler``) over a budget of ``total`` gradient steps, placed after the ``done`` steps
+    already taken, so that a resumed run goes on at the rate it stopped at; ``None`` (a constant rate) when
+    ``node`` is empty. Step ``i`` (from 0) trains at ``lr × factor(i)``; call ``.step()`` after each.
+
+    Examples:
+        >>> import torch
+        >>> from omegaconf import OmegaConf
+        >>> node = OmegaConf.create({"name": "cosine", "warmup_steps": 2})
+        >>> opt = torch.optim.AdamW([torch.nn.Parameter(torch.zeros(1))], lr=1.0)
+        >>> sched, rates = lr_schedule(opt, node, done=0, total=6), []
+        >>> for _ in range(6):
+        ...     rates.append(round(opt.param_groups[0]["lr"], 3)); opt.step(); sched.step()
+        >>> rates
+        [0.0, 0.5, 1.0, 0.854, 0.5, 0.146]
+        >>> opt = torch.optim.AdamW([torch.nn.Parameter(torch.zeros(1))], lr=1.0)
+        >>> _ = lr_schedule(opt, node, done=4, total=6)  # resumed after 4 steps
+        >>> round(opt.param_groups[0]["lr"], 3)
+        0.5
+    """
+    if not node:
+        return None
+    from diffusers.optimization import get_scheduler
+
+    for group in optimizer.param_groups:  # a resumed optimizer keeps the rate its schedule started from
+        group.setdefault("initial_lr", group["lr"])
+    return get_scheduler(
+        str(node.name),
+        optimizer,
+        num_warmup_steps=int(node.get("warmup_steps") or 0),
+        num_training_steps=int(total),
+        last_epoch=int(done) - 1,
+    )
+
+
 def optimizer_step(loss_module, optimizer, policy, batch):
     """One gradient step of the training loop on ``batch``: ``(summed loss, the loss module's output)``.
 
@@ -308,6 +347,7 @@ def _train_policy(cfg: DictConfig) -> dict:
         epochs = max(int(cfg.epochs), start_epoch)
         total_steps = offset + (epochs - start_epoch) * steps_per_epoch
     every_steps = cfg.eval.get("every_steps")
+    schedule = lr_schedule(optimizer, cfg.get("lr_schedule"), done=offset, total=total_steps)
 
     def steps_done(
         n_epochs,
@@ -334,6 +374,8 @@ def _train_policy(cfg: DictConfig) -> dict:
             loss, out = optimizer_step(
                 loss_module, optimizer, policy, adversarial(batch) if adversarial is not None else batch
             )
+            if schedule is not None:
+                schedule.step()
             total += float(loss)
             count += 1
             for key, value in out.items():  # the loss's detached metrics, averaged over the epoch
@@ -347,6 +389,8 @@ def _train_policy(cfg: DictConfig) -> dict:
             "seconds": time.perf_counter() - t0,
             **{key: value / count for key, value in metrics.items()},
         }
+        if schedule is not None:
+            record["lr"] = optimizer.param_groups[0]["lr"]  # the rate of the next step
         if adversarial is not None and adversarial.kind == "uap":
             record["adversarial_linf"] = adversarial.uap.linf()
         if validates(epoch + 1):
