@@ -218,3 +218,8 @@ def test_a_learning_rate_schedule_spans_the_budget_and_resumes_where_it_stopped(
     assert file_digest(tmp_path / "c" / "final" / "model.safetensors") != weights[0]  # the schedule acted
     with pytest.raises(ConfigError, match="lr_schedule.name must be one of"):
         train_policy(compose("train_policy", command(tmp_path / "d", "lr_schedule={name:cosin}")))
+    with pytest.raises(ConfigError, match="lr_schedule.warmup: unknown"):
+        train_policy(compose("train_policy", command(tmp_path / "d", "lr_schedule={name:cosine,warmup:5}")))
+    longer = [o if not o.startswith("epochs=") else "epochs=3" for o in command(tmp_path / "a", schedule)]
+    with pytest.raises(ConfigError, match="its learning-rate schedule spans .* would reshape it"):
+        train_policy(compose("train_policy", longer))  # a budget changed mid-schedule

@@ -201,6 +201,12 @@ def check_train_policy_options(cfg: DictConfig) -> None:
                 f"lr_schedule={cfg.lr_schedule!r}: give a mapping, "
                 "e.g. lr_schedule={name:cosine,warmup_steps:500}."
             )
+        unknown = sorted(set(cfg.lr_schedule) - {"name", "warmup_steps"})
+        if unknown:
+            raise ConfigError(
+                f"lr_schedule.{unknown[0]}: unknown; lr_schedule takes name and warmup_steps, "
+                "e.g. lr_schedule={name:cosine,warmup_steps:500}."
+            )
         choice(cfg, "lr_schedule.name", LR_SCHEDULES)
         if "warmup_steps" in cfg.lr_schedule:
             integer(cfg, "lr_schedule.warmup_steps", minimum=0, optional=True)

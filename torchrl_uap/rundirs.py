@@ -273,7 +273,7 @@ def merge_records(path: str | os.PathLike, records: list[dict], key: Sequence[st
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     new = {tuple(r[k] for k in key) for r in records}
-    fd = os.open(path.parent, os.O_RDONLY)  # the directory's lock: no lock file left beside the records
+    fd = os.open(path.parent, os.O_RDONLY | os.O_DIRECTORY)  # the directory locks: no lock file left
     try:
         fcntl.flock(fd, fcntl.LOCK_EX)  # released when closed, or when its process dies
         old = json.loads(path.read_text()) if path.exists() else []

@@ -323,7 +323,7 @@ def _train_policy(cfg: DictConfig) -> dict:
     adversarial = _adversarial(cfg, loss_module, policy, pcfg)  # a training-time defence, or None
     extra = adversarial.uap if adversarial is not None else None
 
-    start_epoch, best, history = 0, -1.0, []
+    start_epoch, best, history, info = 0, -1.0, [], {}
     if (run_dir / "last").exists():
         info = load_training_state(
             run_dir / "last", model=policy, optimizer=optimizer, sampler=dataset.sampler, extra=extra
@@ -347,6 +347,12 @@ def _train_policy(cfg: DictConfig) -> dict:
         epochs = max(int(cfg.epochs), start_epoch)
         total_steps = offset + (epochs - start_epoch) * steps_per_epoch
     every_steps = cfg.eval.get("every_steps")
+    spanned = info.get("lr_schedule_steps")  # the budget a resumed run's schedule was laid over
+    if cfg.get("lr_schedule") and spanned is not None and int(spanned) != total_steps:
+        raise ConfigError(
+            f"{run_dir}: its learning-rate schedule spans {spanned} steps; a budget of {total_steps} would "
+            f"reshape it mid-run: resume with steps={spanned}, or train the new budget in another run_dir."
+        )
     schedule = lr_schedule(optimizer, cfg.get("lr_schedule"), done=offset, total=total_steps)
 
     def steps_done(
@@ -432,6 +438,7 @@ def _train_policy(cfg: DictConfig) -> dict:
                 "best_success": best,
                 "history": history,
                 "policy_config": dataclasses.asdict(pcfg),
+                **({"lr_schedule_steps": total_steps} if schedule is not None else {}),
             },
             extra=extra,
         )

@@ -31,11 +31,11 @@ carry() {  # the training runs of task $1 in docs/results/defences_train: restor
   python -m torchrl_uap.study.archive profile=cpu_v2 tasks="[$1]" policies=runs/defences/train \
     root=runs/defences/carry archive=docs/results/defences_train "${@:2}" >> "$log" 2>&1
 }
-finished() {  # whether the training run $1 has its checkpoint and no epoch left to train
-  [ -f "$1/summary.json" ] && python -c "
+finished() {  # whether the training run $1 has its checkpoint and no epoch left of the budget it last ran with
+  [ -f "$1/summary.json" ] && python -c '
 import sys
 from torchrl_uap.study.queue import training_in_progress
-sys.exit(training_in_progress('$1'))"
+sys.exit(training_in_progress(sys.argv[1]))' "$1"
 }
 measure() {  # the defences command for checkpoint $task / $algo, with extra overrides "$@"
   echo "$(date -Is) START defences $task $algo $*" >> "$log"
@@ -64,4 +64,5 @@ for task in "${tasks[@]}"; do
     measure trained.uat=runs/defences/train/${task}_${algo}_uat_seed0/best \
       trained.noise=runs/defences/train/${task}_${algo}_noise_seed0/best
   done
+  [ -n "$(ls -d runs/defences/train/"${task}"_* 2>/dev/null)" ] && carry "$task" carry_mb=24  # runs finished earlier too
 done
