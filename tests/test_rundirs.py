@@ -10,7 +10,16 @@ import torch
 from omegaconf import OmegaConf
 
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.rundirs import cached_results, claim_run_dir, is_complete, merge_records, policy_overrides
+from torchrl_uap.rundirs import (
+    cached_results,
+    claim_run_dir,
+    interrupted_write,
+    is_complete,
+    merge_records,
+    policy_overrides,
+    recover_dir,
+    replace_dir,
+)
 from torchrl_uap.runtime import cpu_math, resolve_device
 from torchrl_uap.study.queue import training_in_progress
 
@@ -74,6 +83,74 @@ def test_a_run_is_in_progress_until_its_summary_covers_its_last_epoch(tmp_path):
     assert not training_in_progress(run)
     (run / "last" / "state.json").write_text(json.dumps({"info": {"epoch": 7}}))
     assert training_in_progress(run)  # resumed with more epochs: its best may still change
+
+
+def test_a_nested_setting_is_ignored_only_where_named(tmp_path):
+    cfg_file = tmp_path / "config.json"
+    settings = {"eval": {"every": 5, "episodes": 20, "horizon": 400}}
+    claim_run_dir(cfg_file, settings, resuming=False, ignore=("eval.every",), what="a run")
+    claim_run_dir(  # how often: may change
+        cfg_file,
+        {"eval": {**settings["eval"], "every": 10}},
+        resuming=True,
+        ignore=("eval.every",),
+        what="a run",
+    )
+    with pytest.raises(ConfigError, match=r"different settings \(eval\)"):  # which validation: may not
+        claim_run_dir(
+            cfg_file,
+            {"eval": {"every": 10, "episodes": 20, "horizon": 200}},
+            resuming=True,
+            ignore=("eval.every",),
+            what="a run",
+        )
+    assert settings == {"eval": {"every": 5, "episodes": 20, "horizon": 400}}  # the caller's dict untouched
+
+
+def _state(path, text):
+    path.mkdir(parents=True)
+    (path / "f").write_text(text)
+
+
+@pytest.mark.parametrize("killed_after", [0, 1, 2])  # os.replace calls done before the kill
+def test_a_directory_replaced_under_a_kill_is_the_old_or_the_new_one_never_neither(
+    tmp_path, monkeypatch, killed_after
+):
+    import torchrl_uap.rundirs as rundirs
+
+    path, tmp = tmp_path / "last", tmp_path / "last.tmp"
+    _state(path, "old")
+    _state(tmp, "new")
+    real, real_rmtree, calls = rundirs.os.replace, rundirs.shutil.rmtree, []
+
+    def replace(src, dst):
+        if len(calls) == killed_after:
+            raise KeyboardInterrupt
+        calls.append(src)
+        real(src, dst)
+
+    def rmtree(*args, **kwargs):  # the old one's removal, once both renames are done
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        real_rmtree(*args, **kwargs)
+
+    monkeypatch.setattr(rundirs.os, "replace", replace)
+    monkeypatch.setattr(rundirs.shutil, "rmtree", rmtree)
+    with pytest.raises(KeyboardInterrupt):
+        replace_dir(tmp, path)
+    monkeypatch.undo()
+    assert interrupted_write(path) == (killed_after == 1)  # only between the renames is neither in place
+    assert training_in_progress(tmp_path) == (killed_after == 1)  # an export would not call it finished
+    recover_dir(path)
+    assert (path / "f").read_text() == ("old" if killed_after == 0 else "new")
+    assert not (tmp_path / "last.old").exists()
+    assert not recover_dir(path)  # nothing left to finish
+
+
+def test_a_half_written_first_state_is_not_taken_for_a_whole_one(tmp_path):
+    _state(tmp_path / "last.tmp", "half")  # killed while writing the first state: no old one beside it
+    assert not recover_dir(tmp_path / "last")
+    assert not (tmp_path / "last").exists()
 
 
 def _subnormals_flushed() -> bool:

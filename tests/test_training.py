@@ -112,6 +112,42 @@ def test_the_same_command_trains_the_same_bytes_even_across_a_kill(tiny_demos, t
     assert (straight, again) == (resumed, resumed)
 
 
+def test_a_kill_while_the_state_replaces_the_last_one_resumes_from_the_new_state(
+    tiny_demos, tmp_path, monkeypatch, caplog
+):
+    """Killed between moving epoch 1's state aside and putting epoch 2's in place: the rerun takes epoch 2's,
+    whole, rather than starting over (or from epoch 1)."""
+    import torchrl_uap.rundirs as rundirs
+    from torchrl_uap.rundirs import file_digest
+
+    def command(run):
+        return tiny_policy_overrides(tiny_demos, run, epochs=2) + ["num_threads=1"]
+
+    train_policy(compose("train_policy", command(tmp_path / "a")))
+    real, moved = rundirs.os.replace, []
+
+    def replace(src, dst):
+        if str(src).endswith("last.tmp"):
+            moved.append(src)
+            if len(moved) == 2:  # epoch 2's state, once epoch 1's is aside
+                raise KeyboardInterrupt
+        real(src, dst)
+
+    monkeypatch.setattr(rundirs.os, "replace", replace)
+    with pytest.raises(KeyboardInterrupt):
+        train_policy(compose("train_policy", command(tmp_path / "b")))
+    monkeypatch.undo()
+    run = tmp_path / "b"
+    assert not (run / "last").exists() and (run / "last.old").exists()  # neither in its place
+    with caplog.at_level("INFO"):
+        resumed = train_policy(compose("train_policy", command(run)))
+    assert "resuming" in caplog.text and "after epoch 2" in caplog.text
+    assert len(resumed["history"]) == 2 and not (run / "last.old").exists()
+    assert file_digest(run / "final" / "model.safetensors") == file_digest(
+        tmp_path / "a" / "final" / "model.safetensors"
+    )
+
+
 def test_an_unreadable_training_state_is_one_line_naming_the_fix(tiny_demos, tmp_path):
     run = tmp_path / "run"
     train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, run, epochs=1)))

@@ -29,9 +29,94 @@ __all__ = [
     "CellLock",
     "policy_overrides",
     "merge_records",
+    "replace_dir",
+    "recover_dir",
+    "interrupted_write",
 ]
 
 log = logging.getLogger(__name__)
+
+
+def _fsync_tree(path: Path) -> None:
+    """Flush every file under ``path``, and the directories holding them, to the disk."""
+    for root, _dirs, files in os.walk(path):
+        for name in files:
+            fd = os.open(os.path.join(root, name), os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+        _fsync_dir(Path(root))
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def replace_dir(tmp: str | os.PathLike, path: str | os.PathLike) -> Path:
+    """Put the directory ``tmp``, written whole, in the place of ``path`` so that a kill at any moment leaves
+    either the old ``path`` or the new one, never neither: ``tmp`` is flushed to the disk, the old ``path``
+    renamed aside to ``<path>.old``, ``tmp`` renamed into place, then the old one removed.
+    :func:`recover_dir` finishes a replacement a kill interrupted.
+
+    >>> import tempfile
+    >>> root = Path(tempfile.mkdtemp())
+    >>> for name, text in (("state", "old"), ("state.tmp", "new")):
+    ...     _ = (root / name).mkdir(), (root / name / "f").write_text(text)
+    >>> new = replace_dir(root / "state.tmp", root / "state")
+    >>> (new / "f").read_text(), sorted(p.name for p in root.iterdir())
+    ('new', ['state'])
+    """
+    tmp, path = Path(tmp), Path(path)
+    aside = path.with_name(path.name + ".old")
+    _fsync_tree(tmp)
+    shutil.rmtree(aside, ignore_errors=True)
+    if path.exists():
+        os.replace(path, aside)
+    os.replace(tmp, path)
+    _fsync_dir(path.parent)
+    shutil.rmtree(aside, ignore_errors=True)
+    return path
+
+
+def recover_dir(path: str | os.PathLike) -> bool:
+    """Finish a :func:`replace_dir` of ``path`` that a kill interrupted; returns whether there was one.
+
+    With ``<path>.old`` there and ``path`` missing, the kill came between the two renames: ``<path>.tmp`` is
+    whole (the old one is only moved aside once it is) and takes the place; were it gone, the old one goes
+    back. A leftover ``<path>.old`` beside ``path`` is removed. A ``<path>.tmp`` alone may be half written and
+    is left to the next write, which starts it afresh.
+
+    >>> import tempfile
+    >>> root = Path(tempfile.mkdtemp())
+    >>> for name in ("state.old", "state.tmp"):
+    ...     _ = (root / name).mkdir(), (root / name / "f").write_text(name)
+    >>> recover_dir(root / "state")
+    True
+    >>> (root / "state" / "f").read_text(), sorted(p.name for p in root.iterdir())
+    ('state.tmp', ['state'])
+    """
+    path = Path(path)
+    aside, tmp = path.with_name(path.name + ".old"), path.with_name(path.name + ".tmp")
+    if not aside.exists():
+        return False
+    if not path.exists():
+        os.replace(tmp if tmp.exists() else aside, path)
+        log.warning(f"{path}: its last write was interrupted; finished it")
+    shutil.rmtree(aside, ignore_errors=True)
+    return True
+
+
+def interrupted_write(path: str | os.PathLike) -> bool:
+    """Whether a write of the directory ``path`` was interrupted before it took its place (``path`` missing
+    beside its ``.old`` or ``.tmp``): what it holds is not known until :func:`recover_dir` has run, which
+    the next process writing ``path`` does first."""
+    path = Path(path)
+    return not path.exists() and any(path.with_name(path.name + s).exists() for s in (".old", ".tmp"))
 
 
 def claim_run_dir(
@@ -66,16 +151,41 @@ def _same(old, new) -> bool:
     return old == new
 
 
+def _without(settings: dict, dotted: tuple[str, ...]) -> dict:
+    """A copy of ``settings`` without the nested keys ``dotted`` names (``"eval.every"``: ``eval``'s
+    ``every``)."""
+    out = dict(settings)
+    for name in dotted:
+        *parents, leaf = name.split(".")
+        node, ok = out, True
+        for part in parents:  # copy the path down to the leaf, never the caller's dicts
+            if not isinstance(node.get(part), dict):
+                ok = False
+                break
+            node[part] = dict(node[part])
+            node = node[part]
+        if ok:
+            node.pop(leaf, None)
+    return out
+
+
 def changed_settings(old: dict, new: dict, *, ignore: tuple[str, ...] = ()) -> list[str]:
     """The top-level keys whose values differ between ``old`` and ``new`` (sorted), leaving out ``ignore``
-    and keys ``new`` added, at any depth, with an empty default (``{}``, ``[]``, ``None``).
+    (a top-level key, or a nested one written with dots: ``"eval.every"``) and keys ``new`` added, at any
+    depth, with an empty default (``{}``, ``[]``, ``None``).
 
     >>> changed_settings({"attack": {"eps": 0.06}},
     ...                  {"attack": {"eps": 0.06, "strengthen": None}, "target": None})
     []
     >>> changed_settings({"attack": {"eps": 0.06}}, {"attack": {"eps": 0.03}})
     ['attack']
+    >>> changed_settings({"eval": {"every": 5, "horizon": 400}}, {"eval": {"every": 10, "horizon": 400}},
+    ...                  ignore=("eval.every",))
+    []
     """
+    dotted = tuple(k for k in ignore if "." in k)
+    if dotted:
+        old, new = _without(old, dotted), _without(new, dotted)
     return sorted(
         k
         for k in set(old) | set(new)
@@ -182,8 +292,7 @@ def cached_results(
     if identity is not None:
         (tmp / "identity.json").write_text(json.dumps(identity, indent=2))
     (tmp / "COMPLETE").write_text("")
-    shutil.rmtree(path, ignore_errors=True)
-    tmp.rename(path)
+    replace_dir(tmp, path)
     return TensorDict.load_memmap(path)
 
 

@@ -31,7 +31,7 @@ def cpu_math(num_threads: int):
     in flush-to-zero mode).
 
     Trained networks carry tiny activations and gradients; computing on subnormals made a trained Can IBC
-    step 3.7x slower on this CPU (``benchmarks/bench_denormals.py``). Flushing changes results only in
+    step 3.7x slower on an Intel Xeon (``benchmarks/bench_denormals.py``). Flushing changes results only in
     values below ~1e-38.
 
     >>> import torch

@@ -28,7 +28,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.provenance import machine_description
-from torchrl_uap.rundirs import CellLock, claim_run_dir
+from torchrl_uap.rundirs import CellLock, claim_run_dir, recover_dir
 from torchrl_uap.runtime import cpu_math, resolve_device
 
 __all__ = [
@@ -301,11 +301,15 @@ def _train_policy(cfg: DictConfig) -> dict:
     pcfg = policy_config_from_cfg(cfg)
     run_dir = Path(cfg.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
+    for sub in ("last", "best", "final"):  # a write a kill interrupted is finished before anything is read
+        recover_dir(run_dir / sub)
     claim_run_dir(
         run_dir / "train_config.json",
         OmegaConf.to_container(cfg, resolve=True),
         resuming=(run_dir / "last").exists(),
-        ignore=("progress", "eval", "epochs", "steps", "num_threads", "device"),
+        # how often it validates may change; on which seeds, how many and at which horizon may not (the
+        # best checkpoint is picked by comparing those validations)
+        ignore=("progress", "eval.every", "eval.every_steps", "epochs", "steps", "num_threads", "device"),
         what="a run",
     )
 

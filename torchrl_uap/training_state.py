@@ -44,9 +44,11 @@ def save_training_state(
 ) -> Path:
     """Write ``model`` weights, ``optimizer`` state, the torch RNG, ``info`` (JSON) and, if given, the data
     ``sampler``'s state (a flat ``state_dict()``: where its current pass stands) and the weights of an
-    ``extra`` module that training updates too (adversarial training's δ) to directory ``path``, in one
-    atomic rename."""
+    ``extra`` module that training updates too (adversarial training's δ) to directory ``path``, which a
+    kill at any moment leaves as it was or as it is now (:func:`~torchrl_uap.rundirs.replace_dir`)."""
     from safetensors.torch import save_file
+
+    from torchrl_uap.rundirs import replace_dir
 
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
@@ -70,9 +72,7 @@ def save_training_state(
     (tmp / "state.json").write_text(
         json.dumps({"info": info, "optimizer": opt_meta, "sampler": sampler_meta}, indent=2)
     )
-    shutil.rmtree(path, ignore_errors=True)
-    os.replace(tmp, path)
-    return path
+    return replace_dir(tmp, path)
 
 
 def load_training_state(

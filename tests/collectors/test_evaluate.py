@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import pytest
 import torch
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModuleBase
@@ -13,6 +14,9 @@ from torchrl_uap.transforms import UAPTransform
 def test_seed_splits_are_disjoint():
     assert not set(test_seeds(5000)) & set(validation_seeds(5000))
     assert test_seeds(3) == test_seeds(3)
+    for n, offset in ((1_000_001, 0), (2, 999_999), (1, -1)):  # past a split's span it would meet the next
+        with pytest.raises(ValueError, match="at most 1000000 seeds per split"):
+            test_seeds(n, offset)
 
 
 class CountingPolicy(TensorDictModuleBase):

@@ -319,7 +319,11 @@ def _unfinished_run(run, *, epoch, best_epoch=None):
         run / "last",
         model=model,
         optimizer=optimizer,
-        info={"epoch": epoch, "best_success": 0.5, "history": [{"epoch": epoch}]},
+        info={
+            "epoch": epoch,
+            "best_success": -1.0 if best_epoch is None else 0.5,  # no best/ until a validation
+            "history": [{"epoch": epoch}],
+        },
     )
     (run / "train_config.json").write_text(
         json.dumps({"task": "lift", "image_size": 84, "data": "demos.hdf5", "epochs": 60})
@@ -363,6 +367,11 @@ def test_an_unfinished_run_is_carried_to_the_next_machine_until_it_finishes(tmp_
     export_archive("study", "lift", "archive")
     assert json.loads((record / "last" / "state.json").read_text())["info"]["epoch"] == 40
     assert "at epoch 25, behind the archived record of epoch 40, which is kept" in _said(caplog)
+    # a restore beside the run on disk that is behind says so, with the way on
+    assert restore_archive("archive", "lift", "study")["training"] == 0
+    assert "is here at epoch 25, behind the archived epoch 40 (to go on from the archived one: move" in _said(
+        caplog
+    )
     # too large to carry: said, with the fix; the archived record stays
     _unfinished_run(run, epoch=50)
     export_archive("study", "lift", "archive", carry_mb=1e-4)
@@ -370,8 +379,15 @@ def test_an_unfinished_run_is_carried_to_the_next_machine_until_it_finishes(tmp_
     assert json.loads((record / "last" / "state.json").read_text())["info"]["epoch"] == 40
     # damaged carried state is refused on restore, naming the fix
     shutil.rmtree(tmp_path / "runs" / "policies" / run.name)
+    state = (record / "last" / "state.json").read_text()
     (record / "last" / "state.json").write_text("{}")
     with pytest.raises(ConfigError, match="does not have the digest .*git checkout"):
+        restore_archive("archive", "lift", "study")
+    (record / "last" / "state.json").write_text(state)
+    (record / "best" / "config.json").unlink()  # a file the digest lists, lost: refused too
+    with pytest.raises(
+        ConfigError, match=r"best/config.json, which .*digest lists, is missing: .*git checkout"
+    ):
         restore_archive("archive", "lift", "study")
     assert not run.exists()
     # finished: its checkpoint is archived under policies/, and the carried state is dropped
@@ -429,19 +445,21 @@ def test_a_carried_run_resumes_only_on_the_demonstrations_it_was_trained_on(tmp_
     assert restore_archive("archive", "lift", "study")["training"] == 0
     assert f"has the digest {file_digest(demos)} here, not" in _said(caplog)
     assert not run.exists()
-    # the run trained afresh here replaces the archived record although it is behind it, and records these
-    # demos
+    # a run trained afresh here never replaces the archived record while it is behind it (that one may go on
+    # where its demonstrations are): kept, the way on named
     _unfinished_run(run, epoch=3)
     export_archive("study", "lift", "archive")
-    assert "was trained on other demonstrations than demos.hdf5: replaced by this run (epoch 3)" in _said(
-        caplog
-    )
-    assert json.loads((record / "last" / "state.json").read_text())["info"]["epoch"] == 3
+    assert "at epoch 3, behind the archived record of epoch 20, which is kept" in _said(caplog)
+    assert json.loads((record / "last" / "state.json").read_text())["info"]["epoch"] == 20
+    # past it, it replaces it and records these demos
+    _unfinished_run(run, epoch=21)
+    export_archive("study", "lift", "archive")
+    assert json.loads((record / "last" / "state.json").read_text())["info"]["epoch"] == 21
     assert (record / "digest").read_text().splitlines()[-1] == f"{file_digest(demos)}  demos.hdf5"
     # the same demonstrations: restored and resumed
     shutil.rmtree(tmp_path / "runs")
     assert restore_archive("archive", "lift", "study")["training"] == 1
-    assert json.loads((run / "last" / "state.json").read_text())["info"]["epoch"] == 3
+    assert json.loads((run / "last" / "state.json").read_text())["info"]["epoch"] == 21
 
 
 def test_a_carried_run_resumes_on_recollected_demonstrations_when_asked_and_keeps_their_history(

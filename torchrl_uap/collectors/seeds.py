@@ -14,7 +14,7 @@ _SPAN = 1_000_000
 
 
 def _seeds(base: int, n: int, offset: int) -> list[int]:
-    if not 0 <= offset and offset + n <= _SPAN:
+    if not (0 <= offset and offset + n <= _SPAN):  # past its span a split would run into the next one
         raise ValueError(f"at most {_SPAN} seeds per split, got offset {offset} + n {n}.")
     return [base + offset + i for i in range(int(n))]
 

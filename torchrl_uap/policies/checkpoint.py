@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import shutil
 from pathlib import Path
 
 from torchrl_uap.errors import ConfigError
@@ -30,12 +31,17 @@ DEFAULT_RUNS = "runs/policies"  # where train_policy.py writes its runs (configs
 
 
 def save_policy(policy, path: str | os.PathLike, *, meta: dict | None = None) -> Path:
-    """Write ``policy`` to directory ``path`` (atomically: a temporary directory, then a rename)."""
+    """Write ``policy`` to directory ``path`` (a temporary directory, then
+    :func:`~torchrl_uap.rundirs.replace_dir`: a kill at any moment leaves the old checkpoint or the new
+    one)."""
     from safetensors.torch import save_file
+
+    from torchrl_uap.rundirs import replace_dir
 
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
-    tmp.mkdir(parents=True, exist_ok=True)
+    shutil.rmtree(tmp, ignore_errors=True)  # a write a kill cut short
+    tmp.mkdir(parents=True)
     state = {k: v.detach().cpu().contiguous().clone() for k, v in policy.inference_state_dict().items()}
     save_file(state, str(tmp / "model.safetensors"))
     config = dataclasses.asdict(policy.config)
@@ -50,12 +56,7 @@ def save_policy(policy, path: str | os.PathLike, *, meta: dict | None = None) ->
             indent=2,
         )
     )
-    if path.exists():
-        import shutil
-
-        shutil.rmtree(path)
-    os.replace(tmp, path)
-    return path
+    return replace_dir(tmp, path)
 
 
 def read_checkpoint_config(path: str | os.PathLike) -> dict:

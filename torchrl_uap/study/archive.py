@@ -55,7 +55,7 @@ from omegaconf import DictConfig
 from torchrl_uap import _bootstrap  # noqa: F401
 from torchrl_uap.cli import entry_point
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.rundirs import file_digest, input_parts
+from torchrl_uap.rundirs import file_digest, input_parts, recover_dir, replace_dir
 from torchrl_uap.study.queue import training_in_progress
 
 __all__ = ["EPISODE_KEYS", "export_archive", "read_archive", "recorded_digests", "restore_archive", "main"]
@@ -109,11 +109,16 @@ def _epoch(state_dir: Path) -> int:
     return int(json.loads((state_dir / "state.json").read_text())["info"]["epoch"])
 
 
+def _best_success(state_dir: Path) -> float:
+    return float(json.loads((state_dir / "state.json").read_text())["info"].get("best_success", -1.0))
+
+
 def _snapshot_training(run: Path, out: Path, *, tries: int = 5) -> int | None:
     """Copy what resumes the unfinished run ``run`` (``last/``, ``best/``, ``train_config.json``) into
     ``out``,
-    consistently although it may be training right now: a copy during which ``last/`` moved on, or whose
-    ``best/`` is of a later epoch than its ``last/``, is taken again. Returns the epoch copied (``None``: no
+    consistently although it may be training right now: a copy during which ``last/`` moved on, whose
+    ``best/`` is of a later epoch than its ``last/``, or that lacks the ``best/`` its state counts on (caught
+    while it was replaced), is taken again. Returns the epoch copied (``None``: no
     consistent copy in ``tries``)."""
     for _ in range(tries):
         try:
@@ -128,7 +133,8 @@ def _snapshot_training(run: Path, out: Path, *, tries: int = 5) -> int | None:
                 shutil.copy2(run / _HISTORY, out / _HISTORY)
             best = out / "best" / "config.json"
             best_epoch = json.loads(best.read_text())["meta"]["epoch"] if best.exists() else 0
-            if _epoch(run / "last") == before == _epoch(out / "last") and best_epoch <= before:
+            has_best = best.exists() or _best_success(out / "last") < 0  # none yet, or it was copied
+            if _epoch(run / "last") == before == _epoch(out / "last") and best_epoch <= before and has_best:
                 return before
         except (OSError, ValueError, KeyError):
             pass  # a file replaced while copied: copy again
@@ -182,21 +188,18 @@ def _carry_training(run: Path, out: Path, old: Path, carry_mb: float, data_diges
     epoch = _snapshot_training(run, out)
     if epoch is None:
         log.warning(
-            f"{run}: no consistent copy of its training state (it kept changing): not carried this time"
+            f"{run}: no consistent copy of its training state (it kept changing, or the best/ its state "
+            "counts on is missing): not carried this time"
         )
         return
     old_epoch = _epoch(old / "last") if (old / "last" / "state.json").exists() else -1
     data = _training_data(out)
-    if old_epoch > epoch and recorded_digests(old).get(data) not in (None, _data_digest(data, data_digests)):
-        log.warning(
-            f"{run}: the archived record of epoch {old_epoch} was trained on other demonstrations than "
-            f"{data}: replaced by this run (epoch {epoch}), which is trained on the demonstrations here"
-        )
-    elif old_epoch > epoch:
+    if old_epoch > epoch:  # trained further elsewhere (on these demonstrations or on another CPU's bytes)
         shutil.rmtree(out)
         log.warning(
-            f"{run}: at epoch {epoch}, behind the archived record of epoch {old_epoch}, which is kept "
-            "(restore it where no run of that name is: python -m torchrl_uap.study.archive action=restore)"
+            f"{run}: at epoch {epoch}, behind the archived record of epoch {old_epoch}, which is kept (to go "
+            f"on from it: move {run} aside, then python -m torchrl_uap.study.archive action=restore "
+            "other_demos=true)"
         )
         return
     size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file()) / 2**20
@@ -347,6 +350,7 @@ def export_archive(
         )
     if src.resolve() == dst.resolve():
         return dst  # rendering from the archive itself
+    recover_dir(dst)  # an export a kill interrupted between its renames: its records are read below
     tmp = dst.with_name(dst.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
@@ -415,8 +419,7 @@ def export_archive(
             f"{dst}: kept {len(kept)} cells and {kept_entries} manifests / UAPs / training records that only "
             f"the previous archive holds (not in {src})"
         )
-    shutil.rmtree(dst, ignore_errors=True)
-    tmp.rename(dst)
+    replace_dir(tmp, dst)  # a kill at any moment leaves the previous archive or this one
     return dst
 
 
@@ -491,8 +494,21 @@ def _restore_training(record: Path, policies: Path, *, other_demos: bool = False
     into its archived checkpoint. A file whose digest is not the recorded one is refused, naming the fix."""
     run = policies / record.name
     if run.exists():
+        here = _epoch(run / "last") if (run / "last" / "state.json").exists() else None
+        if here is not None and here < _epoch(record / "last"):
+            log.warning(
+                f"{record}: not restored, {run} is here at epoch {here}, behind the archived epoch "
+                f"{_epoch(record / 'last')} (to go on from the archived one: move {run} aside and restore "
+                "again)"
+            )
         return False
     data, recorded = _training_data(record), recorded_digests(record)
+    missing = sorted(n for n in recorded if n != data and not (record / n).is_file())
+    if missing:
+        raise ConfigError(
+            f"{record / missing[0]}, which {record / 'digest'} lists, is missing: restore the archive from "
+            "git (git checkout -- <archive>) or export it again."
+        )
     why = _data_moved(data, recorded.get(data))
     moved = None
     if why and other_demos and _data_digest(data, {}) is not None:
@@ -544,6 +560,7 @@ def restore_archive(
     from tensordict import TensorDict
 
     src, dst = Path(archive) / task, Path(root) / task
+    recover_dir(src)
     if not src.is_dir():
         raise ConfigError(
             f"no archive for {task} under {Path(archive)}: export one first "

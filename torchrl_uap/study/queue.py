@@ -36,8 +36,12 @@ def print_dry_run(status: dict[str, tuple[str, str]], states: Sequence[str]) -> 
 def training_in_progress(run_dir: str | os.PathLike) -> bool:
     """Whether the ``train_policy`` run in ``run_dir`` has epochs after its last finish: it is training
     right now, or was stopped before its last epoch (its ``best`` may still change)."""
+    from torchrl_uap.rundirs import interrupted_write
+
     run_dir = Path(run_dir)
     state = run_dir / "last" / "state.json"
+    if interrupted_write(run_dir / "last"):
+        return True  # killed while saving it: the next train_policy run finishes the write and goes on
     if not state.exists():
         return False  # not a train_policy run (e.g. a committed checkpoint)
     last = int(json.loads(state.read_text())["info"]["epoch"])
