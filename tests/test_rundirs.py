@@ -112,45 +112,71 @@ def _state(path, text):
     (path / "f").write_text(text)
 
 
-@pytest.mark.parametrize("killed_after", [0, 1, 2])  # os.replace calls done before the kill
-def test_a_directory_replaced_under_a_kill_is_the_old_or_the_new_one_never_neither(
-    tmp_path, monkeypatch, killed_after
-):
+def _kill_replace_dir_after(monkeypatch, renames: int):
+    """Make :func:`replace_dir` stop, as a kill would, after ``renames`` of its three renames (``3``: while it
+    removes the old version)."""
     import torchrl_uap.rundirs as rundirs
 
-    path, tmp = tmp_path / "last", tmp_path / "last.tmp"
-    _state(path, "old")
-    _state(tmp, "new")
     real, real_rmtree, calls = rundirs.os.replace, rundirs.shutil.rmtree, []
 
     def replace(src, dst):
-        if len(calls) == killed_after:
+        if len(calls) == renames:
             raise KeyboardInterrupt
         calls.append(src)
         real(src, dst)
 
-    def rmtree(*args, **kwargs):  # the old one's removal, once both renames are done
-        if len(calls) == 2:
+    def rmtree(*args, **kwargs):
+        if len(calls) == 3:  # the old one's removal, once all three are done
             raise KeyboardInterrupt
         real_rmtree(*args, **kwargs)
 
     monkeypatch.setattr(rundirs.os, "replace", replace)
     monkeypatch.setattr(rundirs.shutil, "rmtree", rmtree)
+
+
+@pytest.mark.parametrize("killed_after", [0, 1, 2, 3])
+def test_a_directory_replaced_under_a_kill_is_the_old_or_the_new_one_never_neither(
+    tmp_path, monkeypatch, killed_after
+):
+    path, tmp = tmp_path / "last", tmp_path / "last.tmp"
+    _state(path, "old")
+    _state(tmp, "new")
+    _kill_replace_dir_after(monkeypatch, killed_after)
     with pytest.raises(KeyboardInterrupt):
         replace_dir(tmp, path)
     monkeypatch.undo()
-    assert interrupted_write(path) == (killed_after == 1)  # only between the renames is neither in place
-    assert training_in_progress(tmp_path) == (killed_after == 1)  # an export would not call it finished
-    recover_dir(path)
+    assert interrupted_write(path) == (killed_after in (1, 2))  # the new one waits beside or instead of it
+    assert training_in_progress(tmp_path) == (killed_after in (1, 2))  # an export would not call it finished
+    assert recover_dir(path) == (killed_after > 0)
     assert (path / "f").read_text() == ("old" if killed_after == 0 else "new")
-    assert not (tmp_path / "last.old").exists()
+    left = ["last", "last.tmp"] if killed_after == 0 else ["last"]  # a .tmp that never became .new stays
+    assert sorted(p.name for p in tmp_path.iterdir()) == left
     assert not recover_dir(path)  # nothing left to finish
 
 
-def test_a_half_written_first_state_is_not_taken_for_a_whole_one(tmp_path):
-    _state(tmp_path / "last.tmp", "half")  # killed while writing the first state: no old one beside it
-    assert not recover_dir(tmp_path / "last")
+def test_a_write_after_an_interrupted_one_never_loses_the_whole_version(tmp_path, monkeypatch):
+    path = tmp_path / "last"
+    _state(path, "epoch 1")
+    _state(tmp_path / "last.tmp", "epoch 2")
+    _kill_replace_dir_after(monkeypatch, 2)  # epoch 1 aside, epoch 2 not yet in place
+    with pytest.raises(KeyboardInterrupt):
+        replace_dir(tmp_path / "last.tmp", path)
+    monkeypatch.undo()
+    _state(tmp_path / "last.tmp", "half of epoch 3")  # the next write, without anyone recovering first ...
+    _kill_replace_dir_after(monkeypatch, 0)  # ... killed before its own version is whole
+    with pytest.raises(KeyboardInterrupt):
+        replace_dir(tmp_path / "last.tmp", path)
+    monkeypatch.undo()
+    recover_dir(path)
+    assert (path / "f").read_text() == "epoch 2"  # finished by the second write before it began
+
+
+def test_a_half_written_state_is_never_taken_for_a_whole_one(tmp_path):
+    _state(tmp_path / "last.tmp", "half")  # killed while writing the first state: nothing to finish
+    assert not recover_dir(tmp_path / "last") and not interrupted_write(tmp_path / "last")
     assert not (tmp_path / "last").exists()
+    _state(tmp_path / "last.old", "epoch 1")  # the old one aside with no whole new one beside it: it goes
+    assert recover_dir(tmp_path / "last") and (tmp_path / "last" / "f").read_text() == "epoch 1"  # back
 
 
 def _subnormals_flushed() -> bool:

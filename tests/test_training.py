@@ -127,7 +127,7 @@ def test_a_kill_while_the_state_replaces_the_last_one_resumes_from_the_new_state
     real, moved = rundirs.os.replace, []
 
     def replace(src, dst):
-        if str(src).endswith("last.tmp"):
+        if str(src).endswith("last.new"):
             moved.append(src)
             if len(moved) == 2:  # epoch 2's state, once epoch 1's is aside
                 raise KeyboardInterrupt
@@ -143,8 +143,9 @@ def test_a_kill_while_the_state_replaces_the_last_one_resumes_from_the_new_state
         resumed = train_policy(compose("train_policy", command(run)))
     assert "resuming" in caplog.text and "after epoch 2" in caplog.text
     assert len(resumed["history"]) == 2 and not (run / "last.old").exists()
-    assert file_digest(run / "final" / "model.safetensors") == file_digest(
-        tmp_path / "a" / "final" / "model.safetensors"
+    # epoch 2's state, not epoch 1's put back (``final`` was written before the kill either way)
+    assert file_digest(run / "last" / "state.safetensors") == file_digest(
+        tmp_path / "a" / "last" / "state.safetensors"
     )
 
 

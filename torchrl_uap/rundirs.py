@@ -32,6 +32,7 @@ __all__ = [
     "replace_dir",
     "recover_dir",
     "interrupted_write",
+    "is_replacement",
 ]
 
 log = logging.getLogger(__name__)
@@ -57,11 +58,18 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
+def _siblings(path: Path) -> tuple[Path, Path]:
+    """``<path>.new`` (a whole new version, renamed there once written) and ``<path>.old`` (the version it
+    replaces, moved aside)."""
+    return path.with_name(path.name + ".new"), path.with_name(path.name + ".old")
+
+
 def replace_dir(tmp: str | os.PathLike, path: str | os.PathLike) -> Path:
     """Put the directory ``tmp``, written whole, in the place of ``path`` so that a kill at any moment leaves
-    either the old ``path`` or the new one, never neither: ``tmp`` is flushed to the disk, the old ``path``
-    renamed aside to ``<path>.old``, ``tmp`` renamed into place, then the old one removed.
-    :func:`recover_dir` finishes a replacement a kill interrupted.
+    the old ``path`` or the new one whole, never neither: ``tmp`` is flushed to the disk and renamed to
+    ``<path>.new`` (so a ``.new`` is always whole), the old ``path`` renamed aside to ``<path>.old``, the
+    ``.new`` renamed into place, then the old one removed. A replacement a kill interrupted earlier is
+    finished first (:func:`recover_dir`).
 
     >>> import tempfile
     >>> root = Path(tempfile.mkdtemp())
@@ -72,51 +80,69 @@ def replace_dir(tmp: str | os.PathLike, path: str | os.PathLike) -> Path:
     ('new', ['state'])
     """
     tmp, path = Path(tmp), Path(path)
-    aside = path.with_name(path.name + ".old")
+    new, old = _siblings(path)
+    recover_dir(path)
     _fsync_tree(tmp)
-    shutil.rmtree(aside, ignore_errors=True)
+    os.replace(tmp, new)
+    shutil.rmtree(old, ignore_errors=True)
     if path.exists():
-        os.replace(path, aside)
-    os.replace(tmp, path)
+        os.replace(path, old)
+    os.replace(new, path)
     _fsync_dir(path.parent)
-    shutil.rmtree(aside, ignore_errors=True)
+    shutil.rmtree(old, ignore_errors=True)
     return path
 
 
 def recover_dir(path: str | os.PathLike) -> bool:
     """Finish a :func:`replace_dir` of ``path`` that a kill interrupted; returns whether there was one.
 
-    With ``<path>.old`` there and ``path`` missing, the kill came between the two renames: ``<path>.tmp`` is
-    whole (the old one is only moved aside once it is) and takes the place; were it gone, the old one goes
-    back. A leftover ``<path>.old`` beside ``path`` is removed. A ``<path>.tmp`` alone may be half written and
-    is left to the next write, which starts it afresh.
+    A ``<path>.new`` is whole (it is renamed there only once written) and takes the place of ``path``;
+    without one, a ``<path>.old`` goes back where ``path`` is missing and is removed where it is not. A
+    ``<path>.tmp`` may be half written: it is never taken, and the next write starts it afresh. Run it only
+    where no other process writes ``path`` (under the run's lock).
 
     >>> import tempfile
     >>> root = Path(tempfile.mkdtemp())
-    >>> for name in ("state.old", "state.tmp"):
+    >>> for name in ("state.old", "state.new", "state.tmp"):
     ...     _ = (root / name).mkdir(), (root / name / "f").write_text(name)
     >>> recover_dir(root / "state")
     True
     >>> (root / "state" / "f").read_text(), sorted(p.name for p in root.iterdir())
-    ('state.tmp', ['state'])
+    ('state.new', ['state', 'state.tmp'])
     """
     path = Path(path)
-    aside, tmp = path.with_name(path.name + ".old"), path.with_name(path.name + ".tmp")
-    if not aside.exists():
+    new, old = _siblings(path)
+    if new.exists():
+        shutil.rmtree(old, ignore_errors=True)
+        if path.exists():
+            os.replace(path, old)
+        os.replace(new, path)
+    elif old.exists() and not path.exists():
+        os.replace(old, path)
+    elif not old.exists():
         return False
-    if not path.exists():
-        os.replace(tmp if tmp.exists() else aside, path)
-        log.warning(f"{path}: its last write was interrupted; finished it")
-    shutil.rmtree(aside, ignore_errors=True)
+    shutil.rmtree(old, ignore_errors=True)
+    log.warning(f"{path}: its last replacement was interrupted; finished it")
     return True
 
 
 def interrupted_write(path: str | os.PathLike) -> bool:
-    """Whether a write of the directory ``path`` was interrupted before it took its place (``path`` missing
-    beside its ``.old`` or ``.tmp``): what it holds is not known until :func:`recover_dir` has run, which
+    """Whether a :func:`replace_dir` of ``path`` was interrupted (a ``<path>.new`` waits, or ``path`` is
+    missing beside its ``.old``): what ``path`` holds is not known until :func:`recover_dir` has run, which
     the next process writing ``path`` does first."""
     path = Path(path)
-    return not path.exists() and any(path.with_name(path.name + s).exists() for s in (".old", ".tmp"))
+    new, old = _siblings(path)
+    return new.exists() or (old.exists() and not path.exists())
+
+
+def is_replacement(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is one of the directories a write leaves beside the one it replaces (``.tmp``,
+    ``.new``, ``.old``), never a result of its own.
+
+    >>> is_replacement("cells/clean_seed0.old"), is_replacement("cells/clean_seed0")
+    (True, False)
+    """
+    return Path(path).suffix in (".tmp", ".new", ".old")
 
 
 def claim_run_dir(
@@ -124,7 +150,7 @@ def claim_run_dir(
 ) -> None:
     """Write ``settings`` to ``cfg_file``; if a run is being resumed there, refuse other settings.
 
-    Keys in ``ignore`` (progress bars, thread counts, evaluation budgets) may change between reruns;
+    Keys in ``ignore`` (progress bars, thread counts, how often a run validates) may change between reruns;
     an option added since the run began is no change while it keeps its empty default (``{}``, ``None``).
     """
     if cfg_file.exists() and resuming:
@@ -283,6 +309,7 @@ def cached_results(
 
     path = Path(path)
     identity = cell_identity(identity, inputs)
+    recover_dir(path)  # a cell whose replacement a kill interrupted is finished, then judged
     done = _load_complete(path, identity, inputs)
     if done is not None:
         return done

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from pathlib import Path
 
 import pytest
 import torch
@@ -396,6 +397,34 @@ def test_an_unfinished_run_is_carried_to_the_next_machine_until_it_finishes(tmp_
     export_archive("study", "lift", "archive")
     assert (tmp_path / "archive" / "lift" / "policies" / run.name / "model.safetensors").exists()
     assert not record.exists()
+
+
+def test_a_state_whose_best_is_missing_or_replaced_while_copied_is_not_carried(tmp_path, monkeypatch, caplog):
+    import torchrl_uap.study.archive as archive
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "demos.hdf5").write_bytes(b"the demonstrations")
+    run = tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0"
+    _unfinished_run(run, epoch=20, best_epoch=20)
+    assert archive._snapshot_training(run, tmp_path / "copy", tries=1) == 20
+    real = shutil.copytree
+
+    def copytree(src, dst, **kwargs):  # best/ replaced by the run's next validation while it is copied
+        out = real(src, dst, **kwargs)
+        if Path(src).name == "best":
+            real(src, src.with_name("best.new"))
+            shutil.rmtree(src)
+            (src.with_name("best.new")).rename(src)
+        return out
+
+    monkeypatch.setattr(archive.shutil, "copytree", copytree)
+    assert archive._snapshot_training(run, tmp_path / "copy", tries=1) is None
+    monkeypatch.undo()
+    monkeypatch.chdir(tmp_path)
+    shutil.rmtree(run / "best")  # its state counts a best it no longer has: not a state to resume from
+    assert archive._snapshot_training(run, tmp_path / "copy", tries=1) is None
+    archive.export_archive("study", "lift", "archive")
+    assert "or the best/ its state counts on is missing): not carried" in _said(caplog)
 
 
 def test_a_study_that_has_only_trained_exports_its_runs(tmp_path, monkeypatch):

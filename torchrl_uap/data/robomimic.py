@@ -470,6 +470,8 @@ class RobomimicDataset(TensorDictReplayBuffer):
         finally:
             f.close()
         (tmp / "COMPLETE").write_text(json.dumps({"demos": len(self.demo_names), "frames": total}))
+        # a cache, rebuilt from the file if a kill leaves none: no rundirs.replace_dir, whose one ``.new`` two
+        # processes building it at once (each its own ``.tmp<pid>``) would contend for
         shutil.rmtree(self.memmap_path, ignore_errors=True)
         os.replace(tmp, self.memmap_path)
         return TensorDict.load_memmap(self.memmap_path)

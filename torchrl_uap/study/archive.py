@@ -55,7 +55,7 @@ from omegaconf import DictConfig
 from torchrl_uap import _bootstrap  # noqa: F401
 from torchrl_uap.cli import entry_point
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.rundirs import file_digest, input_parts, recover_dir, replace_dir
+from torchrl_uap.rundirs import file_digest, input_parts, is_replacement, recover_dir, replace_dir
 from torchrl_uap.study.queue import training_in_progress
 
 __all__ = ["EPISODE_KEYS", "export_archive", "read_archive", "recorded_digests", "restore_archive", "main"]
@@ -109,6 +109,13 @@ def _epoch(state_dir: Path) -> int:
     return int(json.loads((state_dir / "state.json").read_text())["info"]["epoch"])
 
 
+def _inode(path: Path) -> int | None:
+    try:
+        return path.stat().st_ino
+    except OSError:
+        return None
+
+
 def _best_success(state_dir: Path) -> float:
     return float(json.loads((state_dir / "state.json").read_text())["info"].get("best_success", -1.0))
 
@@ -117,12 +124,13 @@ def _snapshot_training(run: Path, out: Path, *, tries: int = 5) -> int | None:
     """Copy what resumes the unfinished run ``run`` (``last/``, ``best/``, ``train_config.json``) into
     ``out``,
     consistently although it may be training right now: a copy during which ``last/`` moved on, whose
-    ``best/`` is of a later epoch than its ``last/``, or that lacks the ``best/`` its state counts on (caught
-    while it was replaced), is taken again. Returns the epoch copied (``None``: no
-    consistent copy in ``tries``)."""
+    ``best/`` is of a later epoch than its ``last/``, that lacks the ``best/`` its state counts on, or during
+    which ``best/`` was replaced (a replaced directory is a new inode) is taken again. Returns the epoch
+    copied (``None``: no consistent copy in ``tries``)."""
     for _ in range(tries):
         try:
             before = _epoch(run / "last")
+            best_inode = _inode(run / "best")
             shutil.rmtree(out, ignore_errors=True)
             out.mkdir(parents=True)
             for sub in ("last", "best"):
@@ -134,8 +142,10 @@ def _snapshot_training(run: Path, out: Path, *, tries: int = 5) -> int | None:
             best = out / "best" / "config.json"
             best_epoch = json.loads(best.read_text())["meta"]["epoch"] if best.exists() else 0
             has_best = best.exists() or _best_success(out / "last") < 0  # none yet, or it was copied
-            if _epoch(run / "last") == before == _epoch(out / "last") and best_epoch <= before and has_best:
-                return before
+            same_best = _inode(run / "best") == best_inode
+            if _epoch(run / "last") == before == _epoch(out / "last") and best_epoch <= before:
+                if has_best and same_best:
+                    return before
         except (OSError, ValueError, KeyError):
             pass  # a file replaced while copied: copy again
         time.sleep(1.0)
@@ -358,7 +368,10 @@ def export_archive(
         (tmp / "manifests").mkdir(exist_ok=True)
         shutil.copy2(manifest, tmp / "manifests" / manifest.name)
     cells = src / "cells"
-    records = [_cell_record(p) for p in sorted(cells.iterdir()) if p.is_dir()] if cells.is_dir() else []
+    cell_dirs = (
+        sorted(p for p in cells.iterdir() if p.is_dir() and not is_replacement(p)) if cells.is_dir() else []
+    )
+    records = [_cell_record(p) for p in cell_dirs]
     records = {r["name"]: r for r in records if r is not None}
     kept = {r["name"]: r for r in read_archive(archive, task) if r["name"] not in records}
     merged = {**kept, **records}

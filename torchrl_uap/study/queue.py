@@ -40,11 +40,12 @@ def training_in_progress(run_dir: str | os.PathLike) -> bool:
 
     run_dir = Path(run_dir)
     state = run_dir / "last" / "state.json"
-    if interrupted_write(run_dir / "last"):
-        return True  # killed while saving it: the next train_policy run finishes the write and goes on
-    if not state.exists():
-        return False  # not a train_policy run (e.g. a committed checkpoint)
-    last = int(json.loads(state.read_text())["info"]["epoch"])
+    if not state.exists():  # a train_policy run caught while (or killed while) replacing its state, or none
+        return interrupted_write(run_dir / "last")  # (a committed checkpoint, say)
+    try:
+        last = int(json.loads(state.read_text())["info"]["epoch"])
+    except OSError:
+        return True  # replaced while read: it is training right now
     try:
         finished = int(json.loads((run_dir / "summary.json").read_text())["epochs"])
     except (OSError, ValueError, KeyError):

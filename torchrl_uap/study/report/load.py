@@ -44,11 +44,14 @@ def load_cells(root: str | Path, task: str) -> dict[tuple, dict]:
     """
     from tensordict import TensorDict
 
+    from torchrl_uap.rundirs import is_replacement
     from torchrl_uap.study.archive import read_archive
 
     out = {}
     cells = Path(root) / task / "cells"
     for path in sorted(cells.iterdir()) if cells.is_dir() else []:
+        if is_replacement(path):  # a version a write leaves beside the cell it replaces
+            continue
         if not (path / "COMPLETE").exists() or not (path / "identity.json").exists():
             continue
         ident = json.loads((path / "identity.json").read_text())
