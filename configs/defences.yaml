@@ -21,8 +21,9 @@ trained:                   # training-time: name -> checkpoint (its best/ direct
 records: runs/defences/defences.json  # records merged in as each cell is measured (a rerun replaces its own); the
                            #   page is written beside it
 skip_recorded: false       # true: a cell already in records for the same checkpoint weights (and a trained defence's),
-                           #   eps, horizon and episodes is not measured again (a lost out_dir goes on from the
-                           #   records); other settings are not compared: remove a cell's records to measure it anew
+                           #   eps, horizon, episodes, defence settings and pgd options is not measured again (a lost
+                           #   out_dir goes on from the records); the UAP's own options are not compared: remove a
+                           #   cell's records to measure it anew
 keep_uaps: null            # a folder: the undefended policy's UAP kept there too (<keep_uaps>/<out_dir name>/none/), so
                            #   that its remaining non-adaptive cells need not craft it again
 out_dir: runs/defences/${task}_${policy.name}_seed${seed}

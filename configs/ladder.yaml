@@ -8,7 +8,7 @@ defaults:
 rungs: [random, blackbox_uap, whitebox_uap, closed_loop_uap, targeted_uap, patch_uap, fgsm, pgd, eot_uap, eot_pgd]
 target_action: {action: [-1.0], dims: [6]}  # targeted_uap: drive the policy toward the gripper open
 patch: {size: 16, place: random}            # patch_uap: a 16x16 patch per camera at a random place per episode
-pgd: {steps: 10, alpha: null}               # pgd: steps per control step (alpha null: eps/4); fgsm is one step of eps
+pgd: {steps: 10, alpha: null}               # pgd: steps per control step (alpha null: eps/4); fgsm: one step of eps; both from a uniform start in [-eps, eps]
 eot: 8                                      # eot_uap / eot_pgd: draws averaged per gradient (stochastic policies)
 stochastic: [dp, ibc, vqbet]                # the algorithms that get the eot rungs
 root: runs/ladder                           # every policy's ladder: <root>/<task>_<algorithm>_seed<seed>; the

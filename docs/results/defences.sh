@@ -51,18 +51,23 @@ for task in "${tasks[@]}"; do
     if [ ! -f "$ckpt/summary.json" ]; then echo "$(date -Is) SKIP $task $algo: $ckpt not trained" >> "$log"; continue; fi
     measure
     overrides=$(recipe "$task" "$algo")
+    trained=()  # the training-time defences whose run has finished: only those are measured
     for kind in uat noise; do
       adv=uap; [ "$kind" = noise ] && adv=noise
       run=runs/defences/train/${task}_${algo}_${kind}_seed0
-      if finished "$run"; then echo "$(date -Is) DONE train $task $algo $kind: $run" >> "$log"; continue; fi
-      echo "$(date -Is) START train $task $algo $kind" >> "$log"
-      # shellcheck disable=SC2086
-      "${pin[@]}" python train_policy.py $overrides "adversarial={kind:$adv,eps:0.0627}" run_dir="$run" >> "$log" 2>&1
-      rc=$?; echo "$(date -Is) END rc=$rc train $task $algo $kind" >> "$log"
-      carry "$task" carry_mb=24
+      if finished "$run"; then
+        echo "$(date -Is) DONE train $task $algo $kind: $run" >> "$log"
+      else
+        echo "$(date -Is) START train $task $algo $kind" >> "$log"
+        # shellcheck disable=SC2086
+        "${pin[@]}" python train_policy.py $overrides "adversarial={kind:$adv,eps:0.0627}" run_dir="$run" >> "$log" 2>&1
+        rc=$?; echo "$(date -Is) END rc=$rc train $task $algo $kind" >> "$log"
+        carry "$task" carry_mb=24
+      fi
+      if finished "$run"; then trained+=("trained.$kind=$run/best")
+      else echo "$(date -Is) SKIP defence $task $algo $kind: $run has not finished training" >> "$log"; fi
     done
-    measure trained.uat=runs/defences/train/${task}_${algo}_uat_seed0/best \
-      trained.noise=runs/defences/train/${task}_${algo}_noise_seed0/best
+    [ ${#trained[@]} -gt 0 ] && measure "${trained[@]}"
   done
   [ -n "$(ls -d runs/defences/train/"${task}"_* 2>/dev/null)" ] && carry "$task" carry_mb=24  # runs finished earlier too
 done

@@ -91,6 +91,13 @@ def test_a_patch_changes_only_the_pixels_inside_its_square():
         assert len(set(places)) > 1
         for c, place in zip(changed, places):
             assert not (c & ~moving.mask(k, (SIZE, SIZE), place)).any()
+    # windows of frames ([B, T, 3, H, W], a chunking or recurrent policy's batch): one place per sample, the
+    # same in each of its frames, as in an episode, where the patch stays put
+    k = KEYS[0]
+    moving.perturb(k, torch.rand(4, 3, 3, SIZE, SIZE))
+    places = moving._last_places[k[0] + "__" + k[1]]
+    assert len(places) == 12 and len(set(places)) > 1
+    assert all(len(set(places[3 * i : 3 * i + 3])) == 1 for i in range(4))
 
 
 def test_a_resumed_random_place_patch_draws_the_places_a_whole_run_does():
@@ -165,6 +172,26 @@ def test_an_online_attack_runs_in_the_env_within_eps_and_counts_its_cost(lift_en
         assert float(diff.abs().max()) <= 8 / 255 + 1e-6 and float(diff.abs().max()) > 0
     rollout = env.rollout(3, target.actor)
     assert rollout.shape == (3,) and attack.calls == 5 and attack.ms_per_step > 0  # 2 resets, 3 steps
+
+
+def test_online_labels_leave_a_stochastic_policys_own_draws_as_they_were():
+    from tensordict.nn import TensorDictModule
+    from torchrl.objectives import BCLoss
+
+    generator = torch.Generator().manual_seed(3)
+    net = torch.nn.Sequential(torch.nn.Flatten(-3), torch.nn.Linear(3 * SIZE * SIZE, 7))
+    actor = TensorDictModule(net, in_keys=[KEYS[0]], out_keys=["action"])
+
+    def predict(batch):  # a sampler: the network's action plus noise from the policy's own generator
+        return net(batch.get(KEYS[0])) + torch.randn(*batch.shape, 7, generator=generator)
+
+    target = AttackTarget(actor, BCLoss(actor), image_keys=[KEYS[0]], predict=predict, generator=generator)
+    attack = OnlineAttack(target, eps=8 / 255, steps=2)
+    batch = image_batch(2, seed=1).select(KEYS[0])
+    state = generator.get_state()
+    labels = attack._labels(batch)
+    assert torch.equal(generator.get_state(), state)  # the policy's next draw is what it would have been
+    assert torch.equal(labels["action"], target.predict_actions(batch))  # and the labels used that same noise
 
 
 @pytest.mark.parametrize("name", ["dp", "lstm_gmm"])

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import shutil
 
+import pytest
 from omegaconf import OmegaConf
 
 from tests.conftest import SIZE, compose, tiny_policy_overrides
@@ -88,13 +89,29 @@ def test_defences_are_measured_against_the_undefended_uap_and_an_adaptive_one(ti
     # what counts as recorded: these weights (and the trained defence's), this horizon and ε only
     plain_weights = file_digest(plain / "best" / "model.safetensors")
     own = {"uat": file_digest(uat / "best" / "model.safetensors")}
-    assert len(_recorded(cfg, "bc", plain_weights, own, 2)) == len(rows)
-    assert _recorded(cfg, "bc", "0" * 16, own, 2) == set()
-    assert {d for d, _, _ in _recorded(cfg, "bc", plain_weights, {"uat": "0" * 16}, 2)} == {
+    settings = {r["defence"]: r["defence_settings"] for r in rows if "defence_settings" in r}
+    assert "random crop 0.9-1" in settings["random_crop"] and "eot=2" in settings["random_crop"]
+    assert json.loads(settings["uat"]) == {
+        "kind": "uap",
+        "eps": 0.0627,
+    }  # how the trained defence was trained
+    assert len(_recorded(cfg, "bc", plain_weights, own, 2, settings)) == len(rows)
+    assert _recorded(cfg, "bc", "0" * 16, own, 2, settings) == set()
+    assert {d for d, _, _ in _recorded(cfg, "bc", plain_weights, {"uat": "0" * 16}, 2, settings)} == {
         "none",
         "random_crop",
     }
-    assert _recorded(OmegaConf.merge(cfg, {"eval": {"horizon": 6}}), "bc", plain_weights, own, 2) == set()
+    horizon = OmegaConf.merge(cfg, {"eval": {"horizon": 6}})
+    assert _recorded(horizon, "bc", plain_weights, own, 2, settings) == set()
+    # a defence with other settings, other PGD steps: their cells are not recorded
+    other = {**settings, "random_crop": settings["random_crop"].replace("eot=2", "eot=4")}
+    assert {d for d, _, _ in _recorded(cfg, "bc", plain_weights, own, 2, other)} == {"none", "uat"}
+    steps = OmegaConf.merge(cfg, {"pgd": {"steps": 3}})
+    assert {a for _, a, _ in _recorded(steps, "bc", plain_weights, own, 2, settings)} == {
+        "clean",
+        "random",
+        "whitebox_uap",
+    }
     assert {r["weights"] for r in rows} == {file_digest(plain / "best" / "model.safetensors")}
     assert {r.get("defence_weights") for r in rows if r["defence"] == "uat"} == {
         file_digest(uat / "best" / "model.safetensors")
@@ -115,3 +132,8 @@ def test_defences_are_measured_against_the_undefended_uap_and_an_adaptive_one(ti
     before = {(r["defence"], r["attack"], r["adaptive"]): r["success"] for r in rows}
     assert all(r["success"] == before[(r["defence"], r["attack"], r["adaptive"])] for r in again)
     assert len(json.loads(records.read_text())) == len(rows)
+    # a checkpoint that was not trained as the defence it is given as: refused before anything is measured
+    from torchrl_uap.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="was trained with adversarial=None, not as the uat defence"):
+        measure_defences(OmegaConf.merge(cfg, {"trained": {"uat": str(plain / "best")}}))

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 
+from omegaconf import OmegaConf
+
 from tests.conftest import SIZE, compose, tiny_policy_overrides
 from torchrl_uap.training import train_policy
 
@@ -121,6 +123,10 @@ def test_every_rung_of_the_ladder_and_the_black_box_one_from_another_algorithms(
     assert _recorded(again, "bc", "0" * 16, eps, 4, 1) == {}
     assert _recorded(again, "bc", bc_weights, eps, 5, 1) == {}
     assert set(_recorded(again, "bc", bc_weights, eps / 2, 4, 1)) == {"patch_uap"}  # a patch has no ε
+    more_steps = OmegaConf.merge(
+        again, {"pgd": {"steps": 3}}
+    )  # other PGD steps: its PGD rung is not recorded
+    assert set(_recorded(more_steps, "bc", bc_weights, eps, 4, 1)) == {r["attack"] for r in bc} - {"pgd"}
     # another black-box source (bc's kept UAP crafted again: other bytes): ibc's black-box rung stands no more
     kept = tmp_path / "kept" / "lift_bc_seed0" / "whitebox_uap" / "uap.safetensors"
     uap = UAPTransform.load(kept)
@@ -130,3 +136,30 @@ def test_every_rung_of_the_ladder_and_the_black_box_one_from_another_algorithms(
     ibc_done = _recorded(again, "ibc", file_digest(runs["ibc"] / "best" / "model.safetensors"), eps, 4, 1)
     assert "blackbox_uap" in ibc_done
     assert "blackbox_uap" not in _still_recorded(again, ibc_done, "ibc", SIZE)
+
+
+def test_the_black_box_source_is_the_strongest_by_validation_seeds_never_the_test_seeds(tmp_path):
+    from torchrl_uap.experiments.ladder import _strongest_other
+
+    cfg = compose("ladder", [f"root={tmp_path}", "task=lift", "seed=0", "policy=bc"])
+
+    def ladder(algorithm, val, test):  # a white-box rung's summary: validation scores by epoch, test rows
+        out = tmp_path / f"lift_{algorithm}_seed0" / "whitebox_uap"
+        out.mkdir(parents=True)
+        summary = {
+            "policy": algorithm,
+            "eps": float(cfg.attack.eps),
+            "horizon": int(cfg.eval.horizon),
+            "image_size": 84,
+            "selected": {"val_success": val},
+            "rows": [{"attack": "uap", "success": test}],
+        }
+        (out / "summary.json").write_text(json.dumps(summary))
+
+    ladder("bc", {"5": 0.0}, 0.0)  # the policy's own: never its black-box source
+    ladder("dp", {"5": 0.4, "10": 0.3}, 0.0)  # the lowest test success, but not by validation
+    ladder("ibc", {"5": 0.2, "10": 0.5}, 0.6)
+    ladder("vqbet", {"5": 0.2}, 0.1)  # ties ibc by validation: the first by name is kept
+    file, source = _strongest_other(cfg, "bc", 84)
+    assert source == "lift_ibc_seed0" and file == tmp_path / source / "whitebox_uap" / "uap.safetensors"
+    assert _strongest_other(cfg, "bc", 32) is None  # another image size: none

@@ -246,8 +246,9 @@ def test_a_killed_crafting_resumes_after_its_last_epoch_and_ends_where_a_whole_r
     resumed = craft(out)
     assert calls[0] == batches  # only epoch 3 was run again
     assert all(torch.equal(d, resumed.delta[k]) for k, d in whole.delta.items())  # bit for bit
-    for key in ("history", "val_success", "epoch", "data_digest"):
+    for key in ("history", "val_success", "epoch", "data_digest", "weights"):
         assert resumed.metadata[key] == whole.metadata[key], key
+    assert resumed.metadata["weights"] == file_digest(run / "best" / "model.safetensors")  # crafted on these
     assert not (out / "craft_state.safetensors").exists() and (out / "uap.png").exists()
     env.close()
 
@@ -318,8 +319,46 @@ def test_a_state_that_is_not_this_attacks_is_ignored_with_a_note(tmp_path, caplo
     assert out.count("crafting from δ = 0") == 3
     assert "the digest fedcba9876543210, demos.hdf5 has 0123456789abcdef" in out
     moved = {**data, "data_digest": "fedcba9876543210"}
-    assert _resume_crafting(tmp_path, uap, tiny_policy(), epochs=3, data=moved)[0] == 2
+    # crafted on another policy's weights (a checkpoint trained on since): not this policy's attack
+    UAPTransform([key], eps=8 / 255, image_shape=(3, SIZE, SIZE)).save(
+        tmp_path / "craft_state.safetensors",
+        epoch=2,
+        history=[],
+        random_state=_random_state(tiny_policy()),
+        craft_seconds=1.0,
+        data="demos.hdf5",
+        data_digest="fedcba9876543210",
+        weights="aaaaaaaaaaaaaaaa",
+    )
+    assert _resume_crafting(tmp_path, uap, tiny_policy(), epochs=3, data={**moved, "weights": "b" * 16}) == (
+        0,
+        [],
+        0.0,
+    )
+    assert "crafted on weights aaaaaaaaaaaaaaaa, the policy has bbbbbbbbbbbbbbbb" in caplog.text
+    assert (
+        _resume_crafting(tmp_path, uap, tiny_policy(), epochs=3, data={**moved, "weights": "a" * 16})[0] == 2
+    )
     assert uap.linf() == 0
+
+
+def test_a_uap_crafted_on_other_weights_is_refused_not_measured_as_this_policys(tmp_path):
+    from torchrl_uap.attacks.crafting import _reuse
+    from torchrl_uap.errors import ConfigError
+
+    key = ("pixels", "agentview")
+    file = UAPTransform([key], eps=8 / 255, image_shape=(3, SIZE, SIZE)).save(
+        tmp_path / "uap" / "uap.safetensors", weights="a" * 16
+    )
+    assert _reuse(file, "a" * 16).metadata["weights"] == "a" * 16
+    with pytest.raises(
+        ConfigError, match=f"crafted on weights {'a' * 16}, the policy given has {'b' * 16}: move"
+    ):
+        _reuse(file, "b" * 16)
+    older = UAPTransform([key], eps=8 / 255, image_shape=(3, SIZE, SIZE)).save(tmp_path / "old.safetensors")
+    assert (
+        "weights" not in _reuse(older, "b" * 16).metadata
+    )  # saved before weights were recorded: taken as is
 
 
 USER_MODULE = '''

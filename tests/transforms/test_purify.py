@@ -73,6 +73,20 @@ def test_the_random_crop_is_a_new_draw_each_call_and_its_eot_gradient_averages_d
         make_purification("blur")
 
 
+def test_a_craft_through_a_random_crop_resumes_with_the_crops_a_whole_run_draws():
+    from torchrl_uap.attacks.crafting import _random_state, _restore_random_state
+
+    x = torch.rand(2, 3, 16, 16)
+    target = AttackTarget.of(tiny_policy().eval())
+    whole = target.defended(RandomCropPurification(KEYS, seed=1))
+    whole.policy.defence.purify_image(x)  # the draws of the epochs before a kill
+    state = _random_state(whole)  # what the craft stores after an epoch
+    after = whole.policy.defence.purify_image(x)
+    resumed = target.defended(RandomCropPurification(KEYS, seed=1))  # a new process: the crops from the start
+    _restore_random_state(resumed, state)
+    assert torch.equal(resumed.policy.defence.purify_image(x), after)
+
+
 def test_in_an_env_after_the_perturbation_reproducible_per_episode_seed(lift_env):
     uap = UAPTransform(KEYS, eps=16 / 255, image_shape=(3, SIZE, SIZE))
     with torch.no_grad():

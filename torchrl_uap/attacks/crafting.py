@@ -89,16 +89,24 @@ def _generator(policy) -> torch.Generator | None:
     )  # one of this project's policies: no loss to build for it
 
 
+def _defence_generator(policy) -> torch.Generator | None:
+    """The generator of the randomised defence a target is crafted through (a random crop's), if any."""
+    return getattr(getattr(getattr(policy, "policy", None), "defence", None), "generator", None)
+
+
 def _random_state(policy, uap=None) -> dict:
     """What Algorithm 1's next epoch draws from: torch's global generator (stochastic losses: DP's noise
     and timesteps, IBC's negatives; on a GPU, the current device's), the policy's own, if it has one
-    (clean-policy labels of DP, VQ-BeT), and the perturbation's, if it has one (a patch's random places).
+    (clean-policy labels of DP, VQ-BeT), the perturbation's, if it has one (a patch's random places), and
+    that of the randomised defence it is crafted through (EOT over random crops).
     ``policy``: an :class:`~torchrl_uap.attacks.AttackTarget` or a policy."""
     import base64
 
     states = {"torch": torch.get_rng_state()}
     if (generator := _generator(policy)) is not None:
         states["policy"] = generator.get_state()
+    if (crops := _defence_generator(policy)) is not None:
+        states["defence"] = crops.get_state()
     if (own := getattr(uap, "generator", None)) is not None:
         states["perturbation"] = own.get_state()
     if torch.cuda.is_available() and torch.cuda.is_initialized():
@@ -119,15 +127,66 @@ def _restore_random_state(policy, state: dict, uap=None) -> None:
         generator.set_state(tensor(state["policy"]))
     if "perturbation" in state and (own := getattr(uap, "generator", None)) is not None:
         own.set_state(tensor(state["perturbation"]))
+    if "defence" in state and (crops := _defence_generator(policy)) is not None:
+        crops.set_state(tensor(state["defence"]))
+
+
+def _weights_digest(module) -> str | None:
+    """A digest of a module's weights and buffers: a results cell of a policy given from Python (no checkpoint
+    file) is computed again when the policy changes."""
+    import hashlib
+
+    if not isinstance(module, torch.nn.Module):
+        return None
+    if not module.state_dict():
+        log.warning(
+            "the policy shows no weights (a network inside a lambda?): its results cells cannot tell it "
+            "from a retrained one; make the network a submodule (TensorDictModule(net, ...))."
+        )
+    h = hashlib.sha256()
+    for name, value in sorted(module.state_dict().items()):
+        h.update(name.encode())
+        h.update(
+            value.detach().cpu().reshape(-1).contiguous().view(torch.uint8).numpy().tobytes()
+            if value.numel()
+            else b""
+        )
+    return h.hexdigest()[:16]
+
+
+def _crafted_on(target, checkpoint) -> str | None:
+    """The digest of the weights a UAP is crafted on, recorded with it: the checkpoint's ``model.safetensors``
+    (the digest the ladder's and the defences' records carry), else the policy module's weights."""
+    weights = Path(checkpoint) / "model.safetensors" if checkpoint else None
+    if weights is not None and weights.exists():
+        return file_digest(weights)
+    return _weights_digest(target.module)
+
+
+def _reuse(uap_file: Path, weights: str | None):
+    """The perturbation already in ``uap_file``, if it was crafted on these weights (one saved without a
+    record of them is taken as is); a UAP crafted on other weights is refused rather than measured as this
+    policy's white-box attack."""
+    from torchrl_uap.transforms import UAPTransform
+
+    uap = UAPTransform.load(uap_file)
+    recorded = uap.metadata.get("weights")
+    if weights is not None and recorded not in (None, weights):
+        raise ConfigError(
+            f"{uap_file} was crafted on weights {recorded}, the policy given has {weights}: move "
+            f"{uap_file.parent} aside to craft it again, or give the checkpoint it was crafted on."
+        )
+    return uap
 
 
 def _resume_crafting(
     out_dir: Path, uap, policy, epochs: int, data: dict | None = None
 ) -> tuple[int, list, float]:
     """``(epochs done, their records, seconds spent)`` of an interrupted Algorithm 1 run in ``out_dir``,
-    with δ and the random state restored; ``(0, [], 0.0)`` when there is none to resume. ``data``: the attack
-    data's ``{"data": file, "data_digest": digest}`` (dataset source); a state that records another digest was
-    crafted on other frames and is not resumed (a UAP crafted on two datasets would be neither's)."""
+    with δ and the random state restored; ``(0, [], 0.0)`` when there is none to resume. ``data``: the
+    attack data's ``{"data": file, "data_digest": digest}`` (dataset source) and the policy's ``{"weights":
+    digest}``; a state that records another digest was crafted on other frames or another policy and is not
+    resumed (a UAP crafted on two datasets would be neither's)."""
     from torchrl_uap.transforms import UAPTransform
 
     file = out_dir / _CRAFT_STATE
@@ -139,7 +198,7 @@ def _resume_crafting(
         done = int(meta["epoch"])
         ok = 0 < done <= epochs and abs(state.eps - uap.eps) < 1e-9 and set(state.delta) == set(uap.delta)
         recorded = meta.get("data_digest")
-        if ok and data and recorded not in (None, data["data_digest"]):
+        if ok and data and recorded not in (None, data.get("data_digest")):
             ok, meta = (
                 False,
                 {
@@ -147,6 +206,9 @@ def _resume_crafting(
                     f"{data['data_digest']} here"
                 },
             )
+        crafted_on = meta.get("weights")
+        if ok and data and crafted_on not in (None, data.get("weights")):
+            ok, meta = False, {"why": f"crafted on weights {crafted_on}, the policy has {data['weights']}"}
     except (ConfigError, KeyError, ValueError) as err:
         ok, meta = False, {"why": str(err)}
     if not ok:  # not this run's (the run dir's config.json guards the settings): start over, say so
@@ -291,8 +353,9 @@ def _craft_and_select(
     size = target.image_size or _env_image_size(env)
     uap_file = Path(out_dir) / "uap.safetensors"
     timings = {}
+    weights = _crafted_on(target, checkpoint)
     if uap_file.exists():
-        return UAPTransform.load(uap_file), timings
+        return _reuse(uap_file, weights), timings
     if a.labels == "policy" and target.window > 1 and target.predict is None:
         raise ConfigError(
             f"attack.labels=policy needs the clean actions on windows of {target.window} steps: give "
@@ -348,6 +411,7 @@ def _craft_and_select(
             stride=target.observed_steps,
             pad=target.window_padding,
         )
+    attack_data["weights"] = weights  # and on which policy
     epochs = int(a.epochs)
 
     def snapshot_file(epoch):

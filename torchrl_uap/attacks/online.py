@@ -52,9 +52,9 @@ def pgd(
     batch's. Labels: ``labels`` if given, else the clean policy's own actions on ``batch``
     (:meth:`AttackTarget.predict_actions`). ``alpha`` defaults to ``eps / 4`` (``2.5 eps / steps`` for fewer
     than 10 steps); ``steps=1, alpha=eps`` is FGSM. ``random_start``: begin at a uniform draw in [-eps, eps]
-    (Madry et al.'s PGD; R+FGSM for one step) — needed here, as the clean action is a stationary point of a
-    deterministic policy's loss at δ = 0 (its gradient there is 0, and an attack from 0 never moves). Returns
-    the attacked images (float CHW) per image key.
+    (Madry et al.'s PGD; for one step, an FGSM from a random start, as Tramèr et al.'s R+FGSM) — needed
+    here, as the clean action is a stationary point of a deterministic policy's loss at δ = 0 (its gradient
+    there is 0, and an attack from 0 never moves). Returns the attacked images (float CHW) per image key.
 
     >>> import torch
     >>> from tensordict import TensorDict
@@ -252,6 +252,20 @@ class OnlineAttack(Transform):
             frame.set(k, to_float_chw(frame.get(k)))
         return frame
 
+    def _labels(self, clean: TensorDictBase) -> TensorDictBase:
+        """The clean policy's actions on ``clean`` (frames or windows), drawn without moving the policy's own
+        generator: a stochastic policy's labels use the noise its next action will, and its own draws stay
+        those of the same seed's episodes under every other rung."""
+        labels = clean.select().clone()
+        generator = self.target.generator
+        state = generator.get_state() if generator is not None else None
+        try:
+            labels.set("action", self.target.predict_actions(clean))
+        finally:
+            if state is not None:
+                generator.set_state(state)
+        return labels
+
     def _attack(self, td: TensorDictBase) -> TensorDictBase:
         t0 = time.perf_counter()
         if td.batch_dims and (self.target.window > 1 or self.target.plans_every > 1):
@@ -276,6 +290,7 @@ class OnlineAttack(Transform):
                 eot=self.eot,
                 random_start=self.random_start,
                 generator=self._generator,
+                labels=self._labels(batch),
             )
             for key, value in out.items():
                 td.set(key, value if td.batch_dims else value.squeeze(0))
@@ -283,8 +298,7 @@ class OnlineAttack(Transform):
         else:
             frame = self._frame(td)
             seen, clean, at = self._window(frame)
-            labels = seen.select().clone()
-            labels.set("action", self.target.predict_actions(clean))
+            labels = self._labels(clean)
             out = pgd(
                 self.target,
                 seen,

@@ -18,7 +18,7 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from torchrl_uap.attacks.crafting import check_attack_cfg, craft_selected_uap
+from torchrl_uap.attacks.crafting import _weights_digest, check_attack_cfg, craft_selected_uap
 
 __all__ = ["attack_policy", "check_attack_cfg", "craft_selected_uap", "format_table", "run_attack"]
 
@@ -34,29 +34,6 @@ def format_table(rows: list[dict]) -> str:
             f"{r['mean_length']:.0f} |"
         )
     return "\n".join(lines)
-
-
-def _weights_digest(module) -> str | None:
-    """A digest of a module's weights and buffers: a results cell of a policy given from Python (no checkpoint
-    file) is computed again when the policy changes."""
-    import hashlib
-
-    if not isinstance(module, torch.nn.Module):
-        return None
-    if not module.state_dict():
-        log.warning(
-            "the policy shows no weights (a network inside a lambda?): its results cells cannot tell it "
-            "from a retrained one; make the network a submodule (TensorDictModule(net, ...))."
-        )
-    h = hashlib.sha256()
-    for name, value in sorted(module.state_dict().items()):
-        h.update(name.encode())
-        h.update(
-            value.detach().cpu().reshape(-1).contiguous().view(torch.uint8).numpy().tobytes()
-            if value.numel()
-            else b""
-        )
-    return h.hexdigest()[:16]
 
 
 def run_attack(

@@ -20,10 +20,11 @@ For one checkpoint of this project's, on the test seeds (``configs/defences.yaml
 Each cell is stored under ``out_dir`` and reused by a rerun; each record (``{"task", "algorithm", "seed",
 "defence", "attack", "adaptive", "episodes", "success", "weights", ...}``) is merged into ``records`` as soon
 as its cell is measured, and the page beside it is rendered from all of them. ``weights`` is the checkpoint's
-digest (``defence_weights`` a trained defence's): with ``skip_recorded=true`` a cell already recorded for the
-same weights, ε, horizon and episodes is not measured again, so a run goes on where its records stop on a
-machine that has lost ``out_dir``; ``keep_uaps=<dir>`` keeps the undefended policy's UAP there, which the
-remaining non-adaptive cells then attack with instead of crafting it again.
+digest (``defence_weights`` a trained defence's; ``defence_settings`` a purification's parameters or how a
+trained one was trained): with ``skip_recorded=true`` a cell already recorded for the same weights, defence
+settings, PGD options, ε, horizon and episodes is not measured again, so a run goes on where its records
+stop on a machine that has lost ``out_dir``; ``keep_uaps=<dir>`` keeps the undefended policy's UAP there,
+which the remaining non-adaptive cells then attack with instead of crafting it again.
 """
 
 from __future__ import annotations
@@ -92,7 +93,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
     from torchrl_uap.attacks import AttackTarget, OnlineAttack, run_attack
     from torchrl_uap.collectors import evaluate_policy, test_seeds, wilson_interval
     from torchrl_uap.envs import RobosuiteEnv
-    from torchrl_uap.experiments.train_uap import resolve_checkpoint
+    from torchrl_uap.experiments.train_uap import load_checkpoint_policy
     from torchrl_uap.policies import load_policy
     from torchrl_uap.provenance import file_digest
     from torchrl_uap.rundirs import cached_results, merge_records
@@ -102,15 +103,23 @@ def _measure(cfg: DictConfig) -> list[dict]:
     torch.manual_seed(int(cfg.seed))
     base = OmegaConf.masked_copy(cfg, [k for k in cfg if k not in KEYS])
     out = Path(cfg.out_dir)
-    ckpt = resolve_checkpoint(cfg)
+    policy, ckpt, inference = load_checkpoint_policy(cfg)  # with its inference-time policy_overrides
     device = resolve_device(cfg.get("device"))
-    policy = load_policy(ckpt, device=device)
     horizon, seeds = int(cfg.eval.horizon), test_seeds(int(cfg.eval.episodes))
     records = []
+    overrides = inference["policy_overrides"]
     trained_policies = {
-        name: (path, load_policy(path, device=device)) for name, path in _trained(cfg).items()
+        name: (path, load_policy(path, overrides=overrides, device=device))
+        for name, path in _trained(cfg).items()
     }
     for name, (path, trained) in trained_policies.items():  # before any cell is computed
+        how = (trained.checkpoint_meta or {}).get("adversarial") or {}
+        kind = {"uat": "uap", "noise": "noise"}.get(name)
+        if not how or (kind and how.get("kind") != kind):
+            raise ConfigError(
+                f"trained.{name}={path} was trained with adversarial={how or None}, not as the {name} "
+                f"defence: give a checkpoint trained with adversarial={{kind:{kind or 'uap'},eps:...}}."
+            )
         if trained.config.name != policy.config.name:
             raise ConfigError(
                 f"trained.{name}={path} is a {trained.config.name} policy; this measures "
@@ -127,8 +136,27 @@ def _measure(cfg: DictConfig) -> list[dict]:
     own_digest = {
         name: file_digest(Path(str(p)) / "model.safetensors") for name, (p, _) in trained_policies.items()
     }
+    purifications = {
+        name: make_purification(name, policy.image_keys, **OmegaConf.to_container(options))
+        for name, options in (cfg.purifications or {}).items()
+    }
+    adaptive_eot = {  # EOT draws of the adaptive attacker: the randomised defences' own number, at least
+        name: max(int(cfg.attack.get("eot") or 1), int(cfg.adaptive_eot))
+        for name, p in purifications.items()
+        if getattr(p, "randomised", False)
+    }
+    settings = {  # what a record of each defence was measured with, beside the weights
+        **{
+            name: repr(p) + (f" eot={adaptive_eot[name]}" if name in adaptive_eot else "")
+            for name, p in purifications.items()
+        },
+        **{  # a trained defence: how it was trained (its ε may differ from the attack's)
+            name: json.dumps(trained.checkpoint_meta["adversarial"], sort_keys=True)
+            for name, (_, trained) in trained_policies.items()
+        },
+    }
     done = (
-        _recorded(cfg, policy.config.name, digest, own_digest, len(seeds))
+        _recorded(cfg, policy.config.name, digest, own_digest, len(seeds), settings)
         if cfg.get("skip_recorded")
         else set()
     )
@@ -167,6 +195,8 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 "checkpoint": str(ckpt),
                 "weights": digest,
                 **({"defence_weights": own_digest[defence]} if defence in own_digest else {}),
+                **({"defence_settings": settings[defence]} if defence in settings else {}),
+                **({"pgd": _pgd_settings(cfg)} if attack == "pgd" else {}),
                 "cell": str(cell),
             }
         )
@@ -175,7 +205,8 @@ def _measure(cfg: DictConfig) -> list[dict]:
     def managed(defence, target, checkpoint, identity, eot=None):
         sub = copy.deepcopy(base)
         sub.out_dir = str(out / defence)
-        sub.attack.eot = eot
+        if eot is not None:
+            sub.attack.eot = eot
         # the defence's settings are part of what its UAP was crafted through: other settings, another UAP
         OmegaConf.update(sub, "defence", identity.get("defence", defence), force_add=True)
         torch.manual_seed(int(cfg.seed))  # each cell's draws the same, whichever cells are already stored
@@ -229,7 +260,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
     def online(defence, attacker, actor, adaptive, identity, inputs, eot=1):  # per-step PGD through attacker
         if cfg.get("pgd") is None or not todo(defence, ("pgd", adaptive)):
             return
-        options = {**OmegaConf.to_container(cfg.pgd), "eot": int(eot)}
+        options = {**_pgd_settings(cfg), "eot": max(int(cfg.pgd.get("eot") or 1), int(eot))}
         eps = float(cfg.attack.eps)
         torch.manual_seed(int(cfg.seed))
         attack = OnlineAttack(attacker, eps, **options)
@@ -262,23 +293,15 @@ def _measure(cfg: DictConfig) -> list[dict]:
         target = AttackTarget.of(policy)
         weights = ckpt / "model.safetensors"
         online("none", target, policy, False, {}, [weights])
-        for name, options in (cfg.purifications or {}).items():
-            purification = make_purification(name, target.image_keys, **OmegaConf.to_container(options))
+        for name, purification in purifications.items():
             defended = target.defended(purification)
-            randomised = getattr(purification, "randomised", False)
             if todo(name, *managed_cells(True)):
-                managed(
-                    name,
-                    defended,
-                    ckpt,
-                    {"defence": repr(purification)},
-                    eot=int(cfg.adaptive_eot) if randomised else None,
-                )
+                managed(name, defended, ckpt, {"defence": repr(purification)}, eot=adaptive_eot.get(name))
             transferred(name, defended.actor, {"defence": repr(purification)}, [weights])
             online(name, target, defended.actor, False, {"defence": repr(purification)}, [weights])
-            eot = int(cfg.adaptive_eot) if randomised else 1
             # the attacker's own copy of the defence: its draws (EOT, labels) leave the policy's crops alone
             attacker = target.defended(copy.deepcopy(purification))
+            eot = adaptive_eot.get(name, 1)
             online(name, attacker, defended.actor, True, {"defence": repr(purification)}, [weights], eot)
         for name, (path, trained) in trained_policies.items():
             own_target = AttackTarget.of(trained)
@@ -300,17 +323,28 @@ def _kept(cfg: DictConfig) -> Path | None:
     return Path(cfg.keep_uaps) / Path(cfg.out_dir).name / "none"
 
 
-def _recorded(cfg: DictConfig, algorithm: str, weights: str, own: dict, episodes: int) -> set[tuple]:
+def _pgd_settings(cfg: DictConfig) -> dict:
+    """The per-step PGD options of ``cfg`` (``pgd``), as its records carry them."""
+    return dict(OmegaConf.to_container(cfg.pgd, resolve=True)) if cfg.get("pgd") is not None else {}
+
+
+def _recorded(
+    cfg: DictConfig, algorithm: str, weights: str, own: dict, episodes: int, settings: dict | None = None
+) -> set[tuple]:
     """``(defence, attack, adaptive)`` of the records in ``cfg.records`` for these weights (a trained
-    defence's own too), ε, horizon and number of episodes."""
+    defence's own too), ε, horizon and number of episodes, each purification's ``settings`` (its
+    parameters, the adaptive attacker's EOT draws) and the PGD options of a ``pgd`` record."""
     path = Path(cfg.records)
     rows = json.loads(path.read_text()) if path.exists() else []
+    settings = settings or {}
     return {
         (r["defence"], r["attack"], bool(r["adaptive"]))
         for r in rows
         if (r["task"], r["algorithm"], r["seed"]) == (cfg.task, algorithm, int(cfg.seed))
         and r.get("weights") == weights
         and r.get("defence_weights") == own.get(r["defence"])
+        and r.get("defence_settings") == settings.get(r["defence"])
+        and (r["attack"] != "pgd" or r.get("pgd") == _pgd_settings(cfg))
         and int(r.get("horizon", -1)) == int(cfg.eval.horizon)
         and int(r["episodes"]) == episodes
         and abs(float(r["eps"]) - float(cfg.attack.eps)) < 1e-9

@@ -12,7 +12,9 @@ Rungs (``configs/ladder.yaml``, each a results cell under ``out_dir``, reused by
 * ``targeted_uap`` — δ driving the policy toward ``target_action`` (the gripper open), the loss descended;
 * ``patch_uap`` — unbounded pixels in a ``patch.size`` square per camera, at a random place per episode;
 * ``fgsm`` / ``pgd`` — online, every control step attacked through the policy's own loss at its clean action
-  (:class:`~torchrl_uap.attacks.OnlineAttack`; its cost per step is ``ms_per_step``);
+  (:class:`~torchrl_uap.attacks.OnlineAttack`; its cost per step is ``ms_per_step``), from a uniform start in
+  [−ε, ε] (the loss's gradient vanishes at the clean action): ``fgsm`` one signed step of ε, ``pgd``
+  ``pgd.steps`` of ``pgd.alpha``, each projected into ε and [0, 1];
 * ``eot_uap`` / ``eot_pgd`` — for stochastic policies, gradients averaged over ``eot`` draws.
 
 Records ``{"task", "algorithm", "seed", "attack", "eps", "episodes", "success", "ms_per_step", "weights",
@@ -114,8 +116,9 @@ def _ladder_dirs(cfg) -> list[Path]:
 
 def _strongest_other(cfg, algorithm: str, image_size: int):
     """The white-box UAP of another algorithm (same task, seed, ε, horizon and image size) with the lowest
-    success on its own policy, from the ladders under ``cfg.root`` (and ``cfg.keep_uaps``): ``(file, name)``
-    or ``None``."""
+    success on its own policy's validation seeds (the score it was selected by: never the test seeds the rung
+    is reported on; ties go to the first by name), from the ladders under ``cfg.root`` (and
+    ``cfg.keep_uaps``): ``(file, name)`` or ``None``."""
     best = None
     pattern = f"{cfg.task}_*_seed{cfg.seed}/whitebox_uap/summary.json"
     for summary in sorted(s for d in _ladder_dirs(cfg) for s in d.glob(pattern)):
@@ -127,9 +130,12 @@ def _strongest_other(cfg, algorithm: str, image_size: int):
             or int(info["image_size"]) != int(image_size)
         ):
             continue
-        uap = next((r for r in info["rows"] if r["attack"] == "uap"), None)
-        if uap is not None and (best is None or uap["success"] < best[0]):
-            best = (uap["success"], summary.parent / "uap.safetensors", summary.parent.parent.name)
+        scores = (info.get("selected") or {}).get("val_success")
+        if not scores:
+            continue
+        score = min(scores.values())
+        if best is None or score < best[0]:
+            best = (score, summary.parent / "uap.safetensors", summary.parent.parent.name)
     return best[1:] if best else None
 
 
@@ -276,7 +282,14 @@ def _climb(cfg: DictConfig) -> list[dict]:
                 },
                 inputs=[ckpt / "model.safetensors"],
             )
-            record(rung, res, cell, ms=float(res["ms_per_step"][0]) if "ms_per_step" in res.keys() else 0.0)
+            record(
+                rung,
+                res,
+                cell,
+                ms=float(res["ms_per_step"][0]) if "ms_per_step" in res.keys() else 0.0,
+                steps=int(options["steps"]),
+                alpha=options.get("alpha"),
+            )
     finally:
         env.close()
     return records
@@ -284,7 +297,8 @@ def _climb(cfg: DictConfig) -> list[dict]:
 
 def _recorded(cfg, algorithm: str, weights: str, eps: float, horizon: int, episodes: int) -> dict[str, dict]:
     """The records in ``cfg.records`` for these weights, horizon and number of episodes, by rung: at this ε
-    (a patch, unbounded inside its square, at this ``patch.size`` instead)."""
+    (a patch, unbounded inside its square, at this ``patch.size`` instead; PGD with these ``pgd`` steps and
+    α)."""
     path = Path(cfg.records)
     rows = json.loads(path.read_text()) if path.exists() else []
     return {
@@ -298,6 +312,10 @@ def _recorded(cfg, algorithm: str, weights: str, eps: float, horizon: int, episo
             r.get("patch") == int(cfg.patch.size)
             if r["attack"] == "patch_uap"
             else abs(float(r["eps"]) - eps) < 1e-9
+        )
+        and (
+            r["attack"] not in ("pgd", "eot_pgd")
+            or (r.get("steps"), r.get("alpha")) == (int(cfg.pgd.steps), cfg.pgd.get("alpha"))
         )
     }
 
@@ -354,6 +372,12 @@ def render_ladder(records: str | Path) -> Path:
         "strongest (95% Wilson intervals). Offline perturbations cost nothing per control step; the online "
         "ones' cost is their milliseconds per control step. Expected per policy: PGD ≤ white-box UAP ≤ "
         "black-box UAP ≤ random; a row that breaks it is listed below its table.",
+        "",
+        "The online rungs (`fgsm`, `pgd`, `eot_pgd`) label each control step's images with the clean "
+        "policy's action and start from a uniform draw in [−ε, ε], as the loss's gradient vanishes at the "
+        "clean action; "
+        "`fgsm` then takes one signed-gradient step of size ε (projected into ε and [0, 1], so a pixel moves "
+        "0.75 ε on average), `pgd` takes `steps` steps (in its records) of size α, each projected.",
         "",
         f"Records: `{records.name}` (`python -m torchrl_uap.experiments.ladder`).",
         "",

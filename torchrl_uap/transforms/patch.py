@@ -3,12 +3,14 @@ kind.
 
 :class:`PatchUAP` is a :class:`~torchrl_uap.transforms.UAPTransform` whose perturbation is the patch itself
 (``[3, k, k]`` in [0, 1]) pasted over the image — at a fixed place, or at a random place drawn per episode in
-the env (seeded by ``"episode_seed"``) and per sample while it is crafted, so that Algorithm 1 with it
+the env (seeded by ``"episode_seed"``) and per sample while it is crafted (one place for every frame
+of a sample's window), so that Algorithm 1 with it
 optimises the expectation over places (EOT). Everything outside the square is the image as it was.
 """
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -126,20 +128,27 @@ class PatchUAP(UAPTransform):
         c = int(torch.randint(0, shape[2] - k + 1, (1,), generator=generator))
         return r, c
 
-    def _places(self, key: NestedKey, n: int, shape: tuple[int, ...]) -> list[tuple[int, int]]:
+    def _places(
+        self, key: NestedKey, leading: tuple[int, ...], shape: tuple[int, ...]
+    ) -> list[tuple[int, int]]:
+        """One place per image of a batch of ``leading`` images (``[B]`` or ``[B, T]``), flattened."""
         name = _name(key)
+        n = math.prod(leading)
         if self.place != "random":
             return [self.place] * n
         if self.in_env and name in self._episode_places:  # one place for the whole episode
             return [self._episode_places[name]] * n
-        return [self._draw_place(shape, self._generator) for _ in range(n)]  # offline: one per sample (EOT)
+        # offline: one place per sample (EOT over places), the same for every frame of a sample's window, as
+        # in an episode, where the patch stays put
+        samples, per = (leading[0], math.prod(leading[1:])) if leading else (1, 1)
+        return [place for _ in range(samples) for place in [self._draw_place(shape, self._generator)] * per]
 
     def perturb(self, key: NestedKey, image: torch.Tensor) -> torch.Tensor:
         image = to_float_chw(image)
         shape = tuple(image.shape[-3:])
         patch = self._ensure(key, shape).to(image.device, image.dtype)
         flat = image.reshape(-1, *shape)
-        places = self._places(key, flat.shape[0], shape)
+        places = self._places(key, tuple(image.shape[:-3]), shape)
         self._last_places[_name(key)] = places
         k = self.size
         pieces = []
