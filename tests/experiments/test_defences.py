@@ -7,7 +7,7 @@ import json
 import shutil
 
 import pytest
-from omegaconf import OmegaConf
+from omegaconf import OmegaConf, open_dict
 
 from tests.conftest import SIZE, compose, tiny_policy_overrides
 from torchrl_uap.training import train_policy
@@ -106,6 +106,10 @@ def test_defences_are_measured_against_the_undefended_uap_and_an_adaptive_one(ti
     # a defence with other settings, other PGD steps: their cells are not recorded
     other = {**settings, "random_crop": settings["random_crop"].replace("eot=2", "eot=4")}
     assert {d for d, _, _ in _recorded(cfg, "bc", plain_weights, own, 2, other)} == {"none", "uat"}
+    overridden = OmegaConf.merge(cfg, {})  # other inference-time options of the checkpoints: none recorded
+    with open_dict(overridden):
+        overridden.policy_overrides["ddim_eta"] = 1.0
+    assert _recorded(overridden, "bc", plain_weights, own, 2, settings) == set()
     steps = OmegaConf.merge(cfg, {"pgd": {"steps": 3}})
     assert {a for _, a, _ in _recorded(steps, "bc", plain_weights, own, 2, settings)} == {
         "clean",

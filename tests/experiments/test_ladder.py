@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 
-from omegaconf import OmegaConf
+from omegaconf import OmegaConf, open_dict
 
 from tests.conftest import SIZE, compose, tiny_policy_overrides
 from torchrl_uap.training import train_policy
@@ -87,6 +87,7 @@ def test_every_rung_of_the_ladder_and_the_black_box_one_from_another_algorithms(
     by = {r["attack"]: r for r in ibc}
     assert set(by) == {"clean", "blackbox_uap", "whitebox_uap", "eot_uap", "eot_pgd"}
     assert by["blackbox_uap"]["source"] == "lift_bc_seed0"
+    assert by["eot_uap"]["eot"] == 2 and by["eot_pgd"]["eot"] == 2 and by["eot_pgd"]["steps"] == 2
     records = json.loads((tmp_path / "ladder" / "attack_ladder.json").read_text())
     assert len(records) == len(bc) + len(ibc)
     assert all(
@@ -123,9 +124,12 @@ def test_every_rung_of_the_ladder_and_the_black_box_one_from_another_algorithms(
     assert _recorded(again, "bc", "0" * 16, eps, 4, 1) == {}
     assert _recorded(again, "bc", bc_weights, eps, 5, 1) == {}
     assert set(_recorded(again, "bc", bc_weights, eps / 2, 4, 1)) == {"patch_uap"}  # a patch has no ε
-    more_steps = OmegaConf.merge(
-        again, {"pgd": {"steps": 3}}
-    )  # other PGD steps: its PGD rung is not recorded
+    overridden = OmegaConf.merge(again, {})  # other inference options
+    with open_dict(overridden):
+        overridden.policy_overrides["dfo_iters"] = 5
+    assert _recorded(overridden, "bc", bc_weights, eps, 4, 1) == {}
+    # other PGD steps: its PGD rung is not recorded
+    more_steps = OmegaConf.merge(again, {"pgd": {"steps": 3}})
     assert set(_recorded(more_steps, "bc", bc_weights, eps, 4, 1)) == {r["attack"] for r in bc} - {"pgd"}
     # another black-box source (bc's kept UAP crafted again: other bytes): ibc's black-box rung stands no more
     kept = tmp_path / "kept" / "lift_bc_seed0" / "whitebox_uap" / "uap.safetensors"

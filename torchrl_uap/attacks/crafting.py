@@ -202,8 +202,8 @@ def _resume_crafting(
             ok, meta = (
                 False,
                 {
-                    "why": f"crafted on attack data with the digest {recorded}, {data['data']} has "
-                    f"{data['data_digest']} here"
+                    "why": f"crafted on attack data with the digest {recorded}, {data.get('data')} has "
+                    f"{data.get('data_digest')} here"
                 },
             )
         crafted_on = meta.get("weights")

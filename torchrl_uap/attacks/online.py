@@ -259,8 +259,11 @@ class OnlineAttack(Transform):
         labels = clean.select().clone()
         generator = self.target.generator
         state = generator.get_state() if generator is not None else None
-        try:
-            labels.set("action", self.target.predict_actions(clean))
+        module = self.target.module
+        params = list(module.parameters()) if module is not None else []
+        try:  # on the policy's device (the env's observations may be on another)
+            on = clean.to(params[0].device) if params else clean
+            labels.set("action", self.target.predict_actions(on).to(clean.device))
         finally:
             if state is not None:
                 generator.set_state(state)

@@ -91,6 +91,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
     from tensordict import TensorDict
 
     from torchrl_uap.attacks import AttackTarget, OnlineAttack, run_attack
+    from torchrl_uap.attacks.crafting import _reuse
     from torchrl_uap.collectors import evaluate_policy, test_seeds, wilson_interval
     from torchrl_uap.envs import RobosuiteEnv
     from torchrl_uap.experiments.train_uap import load_checkpoint_policy
@@ -98,7 +99,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
     from torchrl_uap.provenance import file_digest
     from torchrl_uap.rundirs import cached_results, merge_records
     from torchrl_uap.runtime import resolve_device
-    from torchrl_uap.transforms import UAPTransform, make_purification
+    from torchrl_uap.transforms import make_purification
 
     torch.manual_seed(int(cfg.seed))
     base = OmegaConf.masked_copy(cfg, [k for k in cfg if k not in KEYS])
@@ -197,6 +198,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 **({"defence_weights": own_digest[defence]} if defence in own_digest else {}),
                 **({"defence_settings": settings[defence]} if defence in settings else {}),
                 **({"pgd": _pgd_settings(cfg)} if attack == "pgd" else {}),
+                **({"policy_overrides": overrides} if overrides else {}),
                 "cell": str(cell),
             }
         )
@@ -210,7 +212,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
         # the defence's settings are part of what its UAP was crafted through: other settings, another UAP
         OmegaConf.update(sub, "defence", identity.get("defence", defence), force_add=True)
         torch.manual_seed(int(cfg.seed))  # each cell's draws the same, whichever cells are already stored
-        summary = run_attack(sub, target, checkpoint=checkpoint, identity=identity)
+        summary = run_attack(sub, target, checkpoint=checkpoint, identity={**identity, **inference})
         for r in summary["rows"]:
             cell = out / defence / "results" / f"{r['attack']}_n{r['episodes']}_h{horizon}"
             record(
@@ -238,7 +240,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
             kept.mkdir(parents=True, exist_ok=True)
             for name in ("summary.json", "uap.safetensors"):
                 shutil.copyfile(out / "none" / name, kept / name)
-    undefended = UAPTransform.load(uap_file) if transfers else None
+    undefended = _reuse(uap_file, digest) if transfers else None  # never one crafted on other weights
     env = RobosuiteEnv(
         cfg.task, image_size=policy.config.image_size, cameras=policy.config.cameras, horizon=horizon
     )
@@ -252,7 +254,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
             lambda tmp: evaluate_policy(
                 env, actor, seeds, perturbation=undefended, attack="uap", eps=undefended.eps, out=tmp
             ),
-            identity={"attack": "undefended_uap", "seeds": seeds, **identity},
+            identity={"attack": "undefended_uap", "seeds": seeds, **identity, **inference},
             inputs=[uap_file, *inputs],
         )
         record(defence, "whitebox_uap", False, res, cell)
@@ -284,6 +286,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 "plans_every": attacker.plans_every,
                 **options,
                 **identity,
+                **inference,
             },
             inputs=inputs,
         )
@@ -333,7 +336,10 @@ def _recorded(
 ) -> set[tuple]:
     """``(defence, attack, adaptive)`` of the records in ``cfg.records`` for these weights (a trained
     defence's own too), ε, horizon and number of episodes, each purification's ``settings`` (its
-    parameters, the adaptive attacker's EOT draws) and the PGD options of a ``pgd`` record."""
+    parameters, the adaptive attacker's EOT draws), the PGD options of a ``pgd`` record and the checkpoints'
+    inference-time ``policy_overrides``."""
+    from torchrl_uap.rundirs import policy_overrides
+
     path = Path(cfg.records)
     rows = json.loads(path.read_text()) if path.exists() else []
     settings = settings or {}
@@ -345,6 +351,7 @@ def _recorded(
         and r.get("defence_weights") == own.get(r["defence"])
         and r.get("defence_settings") == settings.get(r["defence"])
         and (r["attack"] != "pgd" or r.get("pgd") == _pgd_settings(cfg))
+        and (r.get("policy_overrides") or {}) == policy_overrides(cfg.get("policy_overrides"))
         and int(r.get("horizon", -1)) == int(cfg.eval.horizon)
         and int(r["episodes"]) == episodes
         and abs(float(r["eps"]) - float(cfg.attack.eps)) < 1e-9

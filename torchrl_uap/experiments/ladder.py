@@ -146,17 +146,16 @@ def _climb(cfg: DictConfig) -> list[dict]:
     from torchrl_uap.attacks import AttackTarget, OnlineAttack, run_attack
     from torchrl_uap.collectors import evaluate_policy, test_seeds, wilson_interval
     from torchrl_uap.envs import RobosuiteEnv
-    from torchrl_uap.experiments.train_uap import resolve_checkpoint
-    from torchrl_uap.policies import load_policy
+    from torchrl_uap.experiments.train_uap import load_checkpoint_policy
     from torchrl_uap.provenance import file_digest
     from torchrl_uap.rundirs import cached_results
-    from torchrl_uap.runtime import resolve_device
     from torchrl_uap.transforms import UAPTransform
 
     torch.manual_seed(int(cfg.seed))
     base = OmegaConf.masked_copy(cfg, [k for k in cfg if k not in KEYS])
-    out, ckpt = Path(cfg.out_dir), resolve_checkpoint(cfg)
-    policy = load_policy(ckpt, device=resolve_device(cfg.get("device")))
+    out = Path(cfg.out_dir)
+    policy, ckpt, inference = load_checkpoint_policy(cfg)  # with its inference-time policy_overrides
+    overrides = inference["policy_overrides"]
     algorithm, eps = policy.config.name, float(cfg.attack.eps)
     horizon, seeds = int(cfg.eval.horizon), test_seeds(int(cfg.eval.episodes))
     rungs = [r for r in RUNGS if r in cfg.rungs and (not r.startswith("eot_") or algorithm in cfg.stochastic)]
@@ -196,6 +195,7 @@ def _climb(cfg: DictConfig) -> list[dict]:
                 "horizon": horizon,
                 "checkpoint": str(ckpt),
                 "weights": weights,
+                **({"policy_overrides": overrides} if overrides else {}),
                 "cell": str(cell),
                 **extra,
             }
@@ -208,7 +208,7 @@ def _climb(cfg: DictConfig) -> list[dict]:
         sub.eval.clean, sub.eval.random = first, first and "random" in rungs
         sub.attack = OmegaConf.merge(sub.attack, options)
         torch.manual_seed(int(cfg.seed))  # each rung's draws the same, whichever rungs are already stored
-        summary = run_attack(sub, policy, checkpoint=ckpt)
+        summary = run_attack(sub, policy, checkpoint=ckpt, identity=inference)
         for r in summary["rows"]:
             cell = out / rung / "results" / f"{r['attack']}_n{r['episodes']}_h{horizon}"
             name = {"uap": rung}.get(r["attack"], r["attack"])
@@ -218,6 +218,7 @@ def _climb(cfg: DictConfig) -> list[dict]:
                 cell,
                 eps=summary["eps"],
                 **({"patch": int(cfg.patch.size)} if rung == "patch_uap" else {}),
+                **({"eot": int(cfg.eot)} if rung == "eot_uap" else {}),
             )
 
     if "whitebox_uap" in rungs or "random" in rungs:
@@ -257,7 +258,7 @@ def _climb(cfg: DictConfig) -> list[dict]:
                     lambda tmp: evaluate_policy(
                         env, policy, seeds, perturbation=uap, attack="blackbox_uap", eps=uap.eps, out=tmp
                     ),
-                    identity={"attack": "blackbox_uap", "source": source, "seeds": seeds},
+                    identity={"attack": "blackbox_uap", "source": source, "seeds": seeds, **inference},
                     inputs=[file, ckpt / "model.safetensors"],
                 )
                 record("blackbox_uap", res, cell, source=source, source_digest=file_digest(file))
@@ -279,6 +280,7 @@ def _climb(cfg: DictConfig) -> list[dict]:
                     **options,
                     **({"resets_every": target.resets_every} if target.resets_every else {}),
                     **({"plans_every": target.plans_every} if target.plans_every > 1 else {}),
+                    **inference,
                 },
                 inputs=[ckpt / "model.safetensors"],
             )
@@ -289,6 +291,7 @@ def _climb(cfg: DictConfig) -> list[dict]:
                 ms=float(res["ms_per_step"][0]) if "ms_per_step" in res.keys() else 0.0,
                 steps=int(options["steps"]),
                 alpha=options.get("alpha"),
+                **({"eot": int(options["eot"])} if "eot" in options else {}),
             )
     finally:
         env.close()
@@ -298,7 +301,9 @@ def _climb(cfg: DictConfig) -> list[dict]:
 def _recorded(cfg, algorithm: str, weights: str, eps: float, horizon: int, episodes: int) -> dict[str, dict]:
     """The records in ``cfg.records`` for these weights, horizon and number of episodes, by rung: at this ε
     (a patch, unbounded inside its square, at this ``patch.size`` instead; PGD with these ``pgd`` steps and
-    α)."""
+    α, EOT with these ``eot`` draws) and inference-time ``policy_overrides``."""
+    from torchrl_uap.rundirs import policy_overrides
+
     path = Path(cfg.records)
     rows = json.loads(path.read_text()) if path.exists() else []
     return {
@@ -317,6 +322,8 @@ def _recorded(cfg, algorithm: str, weights: str, eps: float, horizon: int, episo
             r["attack"] not in ("pgd", "eot_pgd")
             or (r.get("steps"), r.get("alpha")) == (int(cfg.pgd.steps), cfg.pgd.get("alpha"))
         )
+        and (r["attack"] not in ("eot_uap", "eot_pgd") or r.get("eot") == int(cfg.eot))
+        and (r.get("policy_overrides") or {}) == policy_overrides(cfg.get("policy_overrides"))
     }
 
 
