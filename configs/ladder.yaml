@@ -8,7 +8,8 @@ defaults:
 rungs: [random, blackbox_uap, whitebox_uap, closed_loop_uap, targeted_uap, patch_uap, fgsm, pgd, eot_uap, eot_pgd]
 target_action: {action: [-1.0], dims: [6]}  # targeted_uap: drive the policy toward the gripper open
 patch: {size: 16, place: random}            # patch_uap: a 16x16 patch per camera at a random place per episode
-pgd: {steps: 10, alpha: null}               # pgd: steps per control step (alpha null: eps/4); fgsm: one step of eps; both from a uniform start in [-eps, eps]
+pgd: {steps: 10, alpha: null}               # pgd: steps per control step (alpha null: eps/4); fgsm: one step of
+                                            #   eps; both from a uniform start in [-eps, eps]
 eot: 8                                      # eot_uap / eot_pgd: draws averaged per gradient (stochastic policies)
 stochastic: [dp, ibc, vqbet]                # the algorithms that get the eot rungs
 root: runs/ladder                           # every policy's ladder: <root>/<task>_<algorithm>_seed<seed>; the
@@ -16,9 +17,10 @@ root: runs/ladder                           # every policy's ladder: <root>/<tas
                                             #   seed) is the black-box rung
 records: ${root}/attack_ladder.json         # records merged in (a rerun replaces its own); the page beside it
 skip_recorded: false                        # true: a rung already in records for the same checkpoint weights, eps
-                                            #   (a patch: its size), horizon and episodes is not climbed again (a
-                                            #   lost root goes on from the records); other settings are not
-                                            #   compared: remove a rung's records to climb it with new ones
+                                            #   (a patch: its size), horizon, episodes, pgd steps and alpha, eot
+                                            #   draws and policy_overrides is not climbed again (a lost root goes
+                                            #   on from the records); the UAPs' own options are not compared:
+                                            #   remove a rung's records to climb it with new ones
 keep_uaps: null                             # a folder: each white-box UAP and its summary kept there too, where a
                                             #   black-box rung looks as under root (e.g. beside the records in git)
 out_dir: ${root}/${task}_${policy.name}_seed${seed}
