@@ -21,7 +21,7 @@ train:                     # train_policy overrides per algorithm; validation ev
   lstm_gmm: [steps=20000, batch_size=16, eval.every_steps=2500, eval.episodes=20]    # search: the run's budget
   ibc: [steps=20000, batch_size=64, eval.every_steps=2500, eval.episodes=20]         # search: the run's budget
   dp: [steps=30000, batch_size=16, eval.every_steps=2500, eval.episodes=20]          # Lift curve: 0.95 from 20k, 1.00 at 30k
-  vqbet: [steps=20000, batch_size=16, eval.every_steps=2500, eval.episodes=20]       # search: the run's budget
+  vqbet: [steps=20000, batch_size=16, eval.every_steps=2500, eval.episodes=20]       # Lift curve: 1.00 from 7.5k on
 train_minutes:             # wall minutes per run of these budgets, validation included (one core each); a gradient
                            #   step costs the same on every task, so task_cost does not scale them
   bc: 150
