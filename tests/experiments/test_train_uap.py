@@ -305,31 +305,27 @@ def test_a_state_that_is_not_this_attacks_is_ignored_with_a_note(tmp_path, caplo
     # crafted on other attack data (demonstrations collected again, on another CPU): resuming would mix two
     # datasets
     data = {"data": "demos.hdf5", "data_digest": "0123456789abcdef"}
-    UAPTransform([key], eps=8 / 255, image_shape=(3, SIZE, SIZE)).save(
-        tmp_path / "craft_state.safetensors",
-        epoch=2,
-        history=[],
-        random_state=_random_state(tiny_policy()),
-        craft_seconds=1.0,
-        data="demos.hdf5",
-        data_digest="fedcba9876543210",
-    )
+
+    def state(**crafted_on):  # a state of epoch 2, crafted on fedcba… (and what else is given)
+        UAPTransform([key], eps=8 / 255, image_shape=(3, SIZE, SIZE)).save(
+            tmp_path / "craft_state.safetensors",
+            epoch=2,
+            history=[],
+            random_state=_random_state(tiny_policy()),
+            craft_seconds=1.0,
+            data="demos.hdf5",
+            data_digest="fedcba9876543210",
+            **crafted_on,
+        )
+
+    state()
     assert _resume_crafting(tmp_path, uap, tiny_policy(), epochs=3, data=data) == (0, [], 0.0)
     out = caplog.text  # warnings of torchrl_uap.attacks.crafting's logger
     assert out.count("crafting from δ = 0") == 3
     assert "the digest fedcba9876543210, demos.hdf5 has 0123456789abcdef" in out
     moved = {**data, "data_digest": "fedcba9876543210"}
     # crafted on another policy's weights (a checkpoint trained on since): not this policy's attack
-    UAPTransform([key], eps=8 / 255, image_shape=(3, SIZE, SIZE)).save(
-        tmp_path / "craft_state.safetensors",
-        epoch=2,
-        history=[],
-        random_state=_random_state(tiny_policy()),
-        craft_seconds=1.0,
-        data="demos.hdf5",
-        data_digest="fedcba9876543210",
-        weights="aaaaaaaaaaaaaaaa",
-    )
+    state(weights="a" * 16)
     assert _resume_crafting(tmp_path, uap, tiny_policy(), epochs=3, data={**moved, "weights": "b" * 16}) == (
         0,
         [],
