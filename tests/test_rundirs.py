@@ -233,6 +233,36 @@ def test_a_cell_is_kept_when_its_study_root_moves_and_redone_when_an_input_chang
     assert len(runs) == 1
 
 
+def test_a_cell_a_kill_interrupted_is_resumed_for_its_identity_and_begun_afresh_for_another(tmp_path):
+    from tensordict import TensorDict
+
+    found = []
+
+    def killed(out):  # half the work written, then the process dies
+        (out / "half").write_text("")
+        raise KeyboardInterrupt
+
+    def run(out):
+        found.append((out / "half").exists())
+        TensorDict({"success": torch.ones(2)}, batch_size=[2]).memmap_(out)
+
+    cell = tmp_path / "cells" / "clean_n2_h4"
+    for identity, step in (({"seeds": [0, 1]}, killed), ({"seeds": [0, 1]}, run)):
+        try:
+            cached_results(cell, step, identity=identity)
+        except KeyboardInterrupt:
+            pass
+    other = tmp_path / "cells" / "other_n2_h4"
+    for identity, step in (({"seeds": [0, 1]}, killed), ({"seeds": [2, 3]}, run)):
+        try:
+            cached_results(other, step, identity=identity)
+        except KeyboardInterrupt:
+            pass
+    assert found == [True, False]  # the same cell's half is given back; another identity's never
+    assert is_complete(cell, {"seeds": [0, 1]}) and (cell / "half").exists()  # the resumed one, published
+    assert not cell.with_name(cell.name + ".tmp").exists()
+
+
 def _merge_many(path, worker: int, n: int) -> None:
     for i in range(n):
         merge_records(path, [{"worker": worker, "i": i}], key=("worker", "i"))

@@ -317,7 +317,14 @@ def _transfer(
             res = cached_results(
                 out / "transfer" / src["name"] / f"n{len(seeds)}_h{horizon}",
                 lambda tmp, u=uap: evaluate_policy(
-                    env, target.actor, seeds, perturbation=u, attack="transfer", eps=u.eps, out=tmp
+                    env,
+                    target.actor,
+                    seeds,
+                    perturbation=u,
+                    attack="transfer",
+                    eps=u.eps,
+                    out=tmp,
+                    resume=True,
                 ),
                 identity={"attack": "transfer", "source": src["name"], "eps": uap.eps, "seeds": seeds, **who},
                 inputs=inputs,

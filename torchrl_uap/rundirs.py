@@ -300,7 +300,9 @@ def cached_results(
     """The results TensorDict at ``path`` if complete, else ``run(tmp)`` writes it and it is published.
 
     ``run`` memmaps its results into the temporary directory it is given; only a finished cell
-    is renamed into place (with a ``COMPLETE`` marker), so a kill never leaves half a cell.
+    is renamed into place (with a ``COMPLETE`` marker), so a kill never leaves half a cell. With an
+    ``identity``, the temporary directory a kill left is given to ``run`` again for the same identity (and
+    removed for another): ``evaluate_policy(..., out=tmp, resume=True)`` runs only the episodes it lacks.
     ``identity`` (JSON-able: seeds, horizon, …) and the digests of the ``inputs`` files (checkpoint
     weights, perturbation) are stored beside the results; a complete cell whose identity differs —
     the checkpoint was retrained, say — or that no longer loads is computed again, not reused.
@@ -314,13 +316,25 @@ def cached_results(
     if done is not None:
         return done
     tmp = path.with_name(path.name + ".tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
+    if identity is not None and _partial_of(tmp, identity):
+        log.info(f"{tmp}: a computation of this cell a kill interrupted: resuming it")
+    else:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if identity is not None:
+            tmp.mkdir(parents=True)
+            (tmp / "identity.json").write_text(json.dumps(identity, indent=2))
     run(tmp)
-    if identity is not None:
-        (tmp / "identity.json").write_text(json.dumps(identity, indent=2))
     (tmp / "COMPLETE").write_text("")
     replace_dir(tmp, path)
     return TensorDict.load_memmap(path)
+
+
+def _partial_of(tmp: Path, identity: dict) -> bool:
+    """Whether ``tmp`` is an unfinished computation of the cell ``identity`` names."""
+    try:
+        return _portable(json.loads((tmp / "identity.json").read_text())) == _portable(identity)
+    except (OSError, json.JSONDecodeError):
+        return False
 
 
 def is_complete(path: Path, identity: dict | None = None, inputs: Sequence[str | os.PathLike] = ()) -> bool:

@@ -194,6 +194,26 @@ def test_online_labels_leave_a_stochastic_policys_own_draws_as_they_were():
     assert torch.equal(labels["action"], target.predict_actions(batch))  # and the labels used that same noise
 
 
+def test_an_online_attack_on_a_stochastic_policy_depends_on_its_episodes_seed_only():
+    """Its random start and the loss's own draws (DP's noise and timesteps) are seeded by the episode: an
+    episode is attacked the same after another as alone (rungs noise-paired; a resumed cell is the whole)."""
+    from torchrl_uap.collectors import evaluate_episodes
+    from torchrl_uap.envs import RobosuiteEnv
+
+    policy = tiny_policy("dp").eval()
+    target = AttackTarget.of(policy)
+    env = RobosuiteEnv("lift", image_size=SIZE, horizon=3)
+    images = {}
+    for seeds in ([5, 6], [6]):
+        torch.manual_seed(len(seeds))  # whatever the global generator holds before
+        res = evaluate_episodes(
+            env, policy, seeds, transforms=[OnlineAttack(target, 8 / 255, steps=2)], keep_frames=2
+        )
+        images[len(seeds)] = res.get_non_tensor("frames")[-1]["pixels", "agentview"]
+    env.close()
+    assert torch.equal(images[2], images[1])
+
+
 @pytest.mark.parametrize("name", ["dp", "lstm_gmm"])
 def test_a_windowed_policy_is_attacked_online_on_its_history_with_only_the_current_step_changed(
     lift_env, name

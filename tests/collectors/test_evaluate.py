@@ -106,3 +106,46 @@ def test_an_exception_fails_only_its_episode_and_is_recorded(tmp_path):
     with pytest.raises(RuntimeError, match="every episode failed"):
         evaluate_policy(env, FailOnSeed(tiny_policy(), seed=22, step=0), [22])
     env.close()
+
+
+class KilledAtSeed(TensorDictModuleBase):
+    """A policy whose process is killed (``KeyboardInterrupt``: no episode catches it) in ``seed``'s
+    episode."""
+
+    def __init__(self, policy, seed):
+        super().__init__()
+        self.policy, self.seed = policy, seed
+        self.in_keys, self.out_keys = policy.in_keys, policy.out_keys
+
+    def forward(self, td):
+        if int(td["episode_seed"].reshape(-1)[0]) == self.seed:
+            raise KeyboardInterrupt
+        return self.policy(td)
+
+
+def test_a_killed_evaluation_runs_only_the_episodes_it_lacks_and_gives_the_uninterrupted_results(tmp_path):
+    from torchrl_uap.collectors import load_frames
+    from torchrl_uap.transforms import RandomPerturbation
+
+    env = CountingEnv("lift", image_size=SIZE, horizon=4)
+    policy, noise, seeds = tiny_policy(), RandomPerturbation(eps=8 / 255), [31, 32, 33]
+    whole = evaluate_policy(env, policy, seeds, perturbation=noise, out=tmp_path / "whole", keep_frames=2)
+    out = tmp_path / "cell"
+    with pytest.raises(KeyboardInterrupt):
+        evaluate_policy(
+            env, KilledAtSeed(policy, 33), seeds, perturbation=noise, out=out, keep_frames=2, resume=True
+        )
+    assert sorted(p.name for p in (out / "episodes").glob("*.json")) == ["0.json", "1.json"]
+    counting, env.steps = CountingPolicy(policy), 0
+    res = evaluate_policy(env, counting, seeds, perturbation=noise, out=out, keep_frames=2, resume=True)
+    assert counting.calls == env.steps < 2 * 4  # only seed 33's episode ran again
+    for key in ("seed", "success", "length", "return", "failed"):
+        assert torch.equal(res[key], whole[key]), key
+    kept, again = load_frames(tmp_path / "whole"), load_frames(out)  # the first two episodes' images, kept
+    assert list(again) == [31, 32] and all(
+        torch.equal(kept[s]["pixels", "agentview"], again[s]["pixels", "agentview"]) for s in again
+    )
+    assert not (out / "episodes").exists()  # the journal goes once the results are written
+    with pytest.raises(ValueError, match="needs out="):
+        evaluate_policy(env, policy, seeds, resume=True)
+    env.close()

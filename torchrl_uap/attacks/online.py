@@ -11,6 +11,7 @@ between the observation and the policy: ``TransformedEnv(env, OnlineAttack(targe
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Sequence
 
@@ -131,6 +132,26 @@ def pgd(
     return {k: (clean[k] + delta[k]).clamp(0.0, 1.0).detach().to(home) for k in keys}
 
 
+@contextlib.contextmanager
+def _global_draws(generator: torch.Generator, target: AttackTarget):
+    """The global generators (CPU, and the policy's CUDA device) seeded from ``generator`` inside, and as they
+    were after."""
+    params = list(target.module.parameters()) if target.module is not None else []
+    device = params[0].device if params else torch.device("cpu")
+    seed = int(torch.randint(2**62, (1,), generator=generator))
+    cuda = (
+        [device.index if device.index is not None else torch.cuda.current_device()]
+        if device.type == "cuda"
+        else []
+    )
+    with torch.random.fork_rng(devices=cuda):
+        torch.default_generator.manual_seed(seed)
+        for index in cuda:
+            with torch.cuda.device(index):
+                torch.cuda.manual_seed(seed)
+        yield
+
+
 class OnlineAttack(Transform):
     """Per-step FGSM / PGD (:func:`pgd`) as a TorchRL transform: every observation the env returns (reset and
     step) has its images attacked before the policy sees them. ``seconds`` / ``calls`` add up the attack's
@@ -154,6 +175,8 @@ class OnlineAttack(Transform):
         eps: L∞ budget in [0, 1] pixel space.
         steps, alpha, eot, random_start: as :func:`pgd`; ``steps=1`` with ``alpha=eps``: FGSM.
         in_keys: the image keys (default: the target's).
+        seed_key: the reset entry the attack's random draws are seeded from at each episode's start (written
+            by :class:`~torchrl_uap.transforms.EpisodeSeeds`): an episode's attack depends on its seed only.
     """
 
     def __init__(
@@ -166,6 +189,7 @@ class OnlineAttack(Transform):
         eot: int = 1,
         random_start: bool = True,
         in_keys: Sequence[NestedKey] | None = None,
+        seed_key: NestedKey = "episode_seed",
     ):
         if target.window > 1 and target.predict is None:  # its labels would step the live, stateful policy
             raise ConfigError(
@@ -178,7 +202,7 @@ class OnlineAttack(Transform):
         self.steps, self.alpha, self.eot, self.random_start = int(steps), alpha, int(eot), bool(random_start)
         # shared with its clones (a collector runs a clone); calls: observations seen, attacked: the attacked
         self._stats = {"seconds": 0.0, "calls": 0, "attacked": 0}
-        self._generator = torch.Generator().manual_seed(0)
+        self._generator, self.seed_key = torch.Generator().manual_seed(0), seed_key
         self._clean: list[
             TensorDictBase
         ] = []  # windowed targets: this episode's observations, clean and as seen
@@ -212,6 +236,7 @@ class OnlineAttack(Transform):
             eot=self.eot,
             random_start=self.random_start,
             in_keys=list(self.in_keys),
+            seed_key=self.seed_key,
         )
         other._stats, other._generator = self._stats, self._generator
         return other
@@ -269,6 +294,25 @@ class OnlineAttack(Transform):
                 generator.set_state(state)
         return labels
 
+    def _pgd(self, batch: TensorDictBase, labels: TensorDictBase, at=None) -> dict:
+        """:func:`pgd` on ``batch`` with this attack's settings: its random start from the attack's generator,
+        and a stochastic loss's draws (DP's noise and timesteps, IBC's negatives) from the global generator
+        seeded from it for this step and restored after — each step's attack a function of its episode's
+        seed."""
+        with _global_draws(self._generator, self.target):
+            return pgd(
+                self.target,
+                batch,
+                eps=self.eps,
+                steps=self.steps,
+                alpha=self.alpha,
+                eot=self.eot,
+                random_start=self.random_start,
+                generator=self._generator,
+                labels=labels,
+                at=at,
+            )
+
     def _attack(self, td: TensorDictBase) -> TensorDictBase:
         t0 = time.perf_counter()
         if td.batch_dims and (self.target.window > 1 or self.target.plans_every > 1):
@@ -284,36 +328,14 @@ class OnlineAttack(Transform):
                 self._seen.append(frame)
         elif self.target.window == 1:
             batch = td if td.batch_dims else td.unsqueeze(0)
-            out = pgd(
-                self.target,
-                batch.clone(False),
-                eps=self.eps,
-                steps=self.steps,
-                alpha=self.alpha,
-                eot=self.eot,
-                random_start=self.random_start,
-                generator=self._generator,
-                labels=self._labels(batch),
-            )
+            out = self._pgd(batch.clone(False), self._labels(batch))
             for key, value in out.items():
                 td.set(key, value if td.batch_dims else value.squeeze(0))
             self._stats["attacked"] += 1
         else:
             frame = self._frame(td)
             seen, clean, at = self._window(frame)
-            labels = self._labels(clean)
-            out = pgd(
-                self.target,
-                seen,
-                eps=self.eps,
-                steps=self.steps,
-                alpha=self.alpha,
-                eot=self.eot,
-                random_start=self.random_start,
-                generator=self._generator,
-                labels=labels,
-                at=at,
-            )
+            out = self._pgd(seen, self._labels(clean), at=at)
             attacked = frame.clone()
             for key, value in out.items():
                 attacked.set(key, value.squeeze(0))
@@ -334,6 +356,12 @@ class OnlineAttack(Transform):
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         self._clean, self._seen, self._steps = [], [], 0  # a new episode: no history
+        seed = tensordict_reset.get(self.seed_key, None)
+        if seed is not None:  # an episode's attack draws depend on its seed only (noise-paired, resumable)
+            self._generator.manual_seed(int(seed.reshape(-1)[0]) * 1_000_003 + 52_361)
+        reseed = getattr(self.target.policy, "rollout_generator", None)
+        if reseed is not None:  # what a sampler re-seeds at its first action (again, the same): labels use it
+            reseed(tensordict_reset)
         return self._attack(tensordict_reset)
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:

@@ -125,6 +125,7 @@ def run_attack(
                     attack=n,
                     eps=e,
                     out=tmp,
+                    resume=True,
                     progress=bool(cfg.progress),
                     keep_frames=k,
                 ),

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import logging
+import os
+import shutil
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -41,6 +44,7 @@ def evaluate_episodes(
     progress: bool = False,
     desc: str = "episodes",
     keep_frames: int = 0,
+    journal: str | Path | None = None,
 ) -> TensorDict:
     """Run one episode per seed and return per-episode results as a ``[len(seeds)]`` TensorDict.
 
@@ -55,57 +59,128 @@ def evaluate_episodes(
     ``{seed: message}``), a fresh collector resumes with the next seed, and only when *every*
     episode fails is the error raised (that is a bug, not bad luck).
 
+    With ``journal`` (a directory), each episode is written there the moment it ends, and a later call
+    with the same journal and seeds runs only the episodes it lacks: a killed evaluation resumes where
+    it stopped. Everything an episode draws is seeded by its own seed (the env, the policy's
+    :meth:`~torchrl_uap.policies.ImagePolicy.rollout_generator`, a random perturbation's draw), so a
+    resumed evaluation gives the results of an uninterrupted one.
+
     Result entries: ``seed``, ``success`` (any step successful), ``length`` (steps), ``return``
     (sum of rewards), ``seconds`` (wall time of the episode) and ``failed``. With ``keep_frames=k``
-    the first ``k`` episodes' images (as the policy saw them, uint8 HWC) are kept under the
-    non-tensor ``frames`` (a list of ``[T]`` TensorDicts) for videos.
+    the images of the first ``k`` episodes that ran (as the policy saw them, uint8 HWC) are kept under the
+    non-tensor ``frames`` (a list of ``[T]`` TensorDicts, in seed order) for videos.
     """
     from tqdm import tqdm
 
-    rows, errors, frames = [], {}, []
-    remaining = [int(s) for s in seeds]
+    seeds = [int(s) for s in seeds]
+    book = _Journal(journal, seeds, keep_frames) if journal is not None else None
+    rows, errors, frames = book.load() if book is not None else ([None] * len(seeds), {}, {})
+    remaining = [i for i, row in enumerate(rows) if row is None]
+    if book is not None and len(remaining) < len(seeds):
+        log.info(
+            f"{journal}: {len(seeds) - len(remaining)} of {len(seeds)} episodes already run; running the rest"
+        )
+
+    def finish(i, row, error=None, kept=None):
+        rows[i] = row
+        if error is not None:
+            errors[seeds[i]] = error
+        if kept is not None:
+            frames[i] = kept
+        if book is not None:
+            book.write(i, row, error, kept)
+        remaining.remove(i)
+        bar.update(1)
+
     t0 = time.perf_counter()
     with torch.no_grad(), tqdm(total=len(remaining), desc=desc, disable=not progress) as bar:
         while remaining:
             chain = [
                 t.clone() for t in transforms
             ]  # a transform has one parent env: fresh ones per collector
-            wrapped = TransformedEnv(env, Compose(EpisodeSeeds(remaining), InitTracker(), *chain))
+            order = [seeds[i] for i in remaining]
+            wrapped = TransformedEnv(env, Compose(EpisodeSeeds(order), InitTracker(), *chain))
             try:
                 for episode in iter_episodes(wrapped, policy, limit=len(remaining)):
                     now = time.perf_counter()
+                    i = remaining[0]
                     seed = int(episode["episode_seed"][0])
-                    if seed != remaining[0]:
-                        raise RuntimeError(f"episode seed {seed} out of order (expected {remaining[0]}).")
-                    rows.append(
-                        _row(
-                            seed,
-                            episode["next", "success"].any(),
-                            episode.shape[0],
-                            episode["next", "reward"].sum(),
-                            now - t0,
-                            failed=False,
-                        )
+                    if seed != seeds[i]:
+                        raise RuntimeError(f"episode seed {seed} out of order (expected {seeds[i]}).")
+                    row = _row(
+                        seed,
+                        episode["next", "success"].any(),
+                        episode.shape[0],
+                        episode["next", "reward"].sum(),
+                        now - t0,
+                        failed=False,
                     )
-                    if len(rows) <= keep_frames:
-                        frames.append(_frames(episode))
-                    remaining.pop(0)
+                    finish(i, row, kept=_frames(episode) if i < keep_frames else None)
                     t0 = now
-                    bar.update(1)
             except Exception as err:  # noqa: BLE001 - one bad episode must not lose the others
-                seed = remaining.pop(0)
-                errors[seed] = f"{type(err).__name__}: {err}"
-                rows.append(_row(seed, False, 0, 0.0, time.perf_counter() - t0, failed=True))
+                i = remaining[0]
+                message = f"{type(err).__name__}: {err}"
+                finish(i, _row(seeds[i], False, 0, 0.0, time.perf_counter() - t0, failed=True), message)
                 t0 = time.perf_counter()
-                bar.update(1)
-                if len(errors) == len(seeds):
-                    raise RuntimeError(f"every episode failed; the first: {errors[int(seeds[0])]}") from err
-                log.warning(f"episode seed {seed} failed and is counted as a failure: {errors[seed]}")
+                if all(bool(r["failed"]) for r in rows if r is not None) and not remaining:
+                    raise RuntimeError(f"every episode failed; the first: {errors[seeds[0]]}") from err
+                log.warning(f"episode seed {seeds[i]} failed and is counted as a failure: {message}")
     results = TensorDict.lazy_stack([TensorDict(r) for r in rows]).contiguous()
     results.set_non_tensor("errors", {str(k): v for k, v in errors.items()})
     if keep_frames:
-        results.set_non_tensor("frames", frames)
+        results.set_non_tensor("frames", [frames[i] for i in sorted(frames)])
     return results
+
+
+class _Journal:
+    """The episodes of one evaluation as they end: ``<i>.json`` (the result row of the ``i``-th seed, and its
+    error) and ``frames/<i>`` (its images, where kept), each written aside and renamed into place, so a
+    kill leaves every episode whole or absent."""
+
+    def __init__(self, root: str | Path, seeds: list[int], keep_frames: int):
+        self.root, self.seeds, self.keep_frames = Path(root), seeds, keep_frames
+        self.root.mkdir(parents=True, exist_ok=True)
+
+    def load(self) -> tuple[list[dict | None], dict[int, str], dict[int, TensorDict]]:
+        rows, errors, frames = [None] * len(self.seeds), {}, {}
+        for i, seed in enumerate(self.seeds):
+            try:
+                entry = json.loads((self.root / f"{i}.json").read_text())
+            except (OSError, json.JSONDecodeError):
+                continue
+            if entry.get("seed") != seed:  # another list of seeds: not this evaluation's episode
+                continue
+            if i < self.keep_frames and not entry["failed"]:
+                try:
+                    frames[i] = TensorDict.load_memmap(self.root / "frames" / str(i)).clone()
+                except Exception:  # noqa: BLE001 - images lost: the episode is run again
+                    continue
+            rows[i] = _row(
+                seed,
+                entry["success"],
+                entry["length"],
+                entry["return"],
+                entry["seconds"],
+                failed=entry["failed"],
+            )
+            if entry.get("error") is not None:
+                errors[seed] = entry["error"]
+        return rows, errors, frames
+
+    def write(self, i: int, row: dict, error: str | None, kept: TensorDict | None) -> None:
+        if kept is not None:
+            tmp = self.root / "frames" / f"{i}.tmp"
+            shutil.rmtree(tmp, ignore_errors=True)
+            kept.memmap(tmp)
+            shutil.rmtree(self.root / "frames" / str(i), ignore_errors=True)
+            os.replace(tmp, self.root / "frames" / str(i))
+        entry = {k: v.item() for k, v in row.items()} | {"error": error}
+        tmp = self.root / f"{i}.json.tmp"
+        with open(tmp, "w") as f:
+            json.dump(entry, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, self.root / f"{i}.json")
 
 
 def _row(seed, success, length, ret, seconds, *, failed) -> dict:
@@ -130,6 +205,7 @@ def evaluate_policy(
     out: str | Path | None = None,
     progress: bool = False,
     keep_frames: int = 0,
+    resume: bool = False,
 ) -> TensorDict:
     """Evaluate ``policy`` (optionally under ``perturbation``) and store the per-episode results.
 
@@ -140,6 +216,22 @@ def evaluate_policy(
     With ``out`` it is written to disk as a memory-mapped TensorDict the moment it is complete,
     and the images of the first ``keep_frames`` episodes beside it (``out/frames/<seed>``, uint8
     HWC, as the policy saw them: what videos are made from, see :func:`load_frames`).
+
+    With ``resume`` (and ``out``), episodes are kept as they end in ``out/episodes`` (removed once the
+    results are written) and an evaluation into the same ``out`` that a kill interrupted runs only those it
+    lacks (:func:`evaluate_episodes`). Only for an ``out`` that nothing else is evaluated into: a results
+    cell of :func:`~torchrl_uap.rundirs.cached_results`, whose unfinished directory is kept only for the
+    same identity.
+
+    >>> import tempfile
+    >>> from torchrl_uap.envs import RobosuiteEnv
+    >>> from torchrl_uap.policies import make_policy
+    >>> env = RobosuiteEnv("lift", image_size=32, horizon=3)
+    >>> policy = make_policy("bc", image_size=32)
+    >>> res = evaluate_policy(env, policy, [0, 1], out=tempfile.mkdtemp(), resume=True)
+    >>> res["seed"].tolist(), res["length"].tolist()
+    ([0, 1], [3, 3])
+    >>> env.close()
     """
     transforms = (
         [perturbation] if perturbation is not None else []
@@ -147,9 +239,19 @@ def evaluate_policy(
     was_training = getattr(policy, "training", False)
     if hasattr(policy, "eval"):
         policy.eval()
+    if resume and out is None:
+        raise ValueError("evaluate_policy(resume=True) needs out=<the directory it resumes in>.")
+    journal = Path(out) / "episodes" if resume else None
     try:
         results = evaluate_episodes(
-            env, policy, seeds, transforms=transforms, progress=progress, desc=attack, keep_frames=keep_frames
+            env,
+            policy,
+            seeds,
+            transforms=transforms,
+            progress=progress,
+            desc=attack,
+            keep_frames=keep_frames,
+            journal=journal,
         )
     finally:
         if was_training:
@@ -157,13 +259,18 @@ def evaluate_policy(
     frames = results.get_non_tensor("frames") if keep_frames else []
     if keep_frames:
         del results["frames"]
+    # the kept images belong to the first episodes that ran (a failed episode has none)
+    failed = results["failed"].tolist()
+    shown = [s for i, s in enumerate(results["seed"].tolist()[:keep_frames]) if not failed[i]]
     results["eps"] = torch.full((len(seeds),), float(eps), dtype=torch.float64)
     results.set_non_tensor("attack", attack)
     results.set_non_tensor("machine", machine_description())
     if out is not None:
         results.memmap(Path(out))
-        for seed, episode in zip(results["seed"].tolist(), frames):
+        for seed, episode in zip(shown, frames):
             episode.memmap(Path(out) / "frames" / str(seed))
+        if journal is not None:
+            shutil.rmtree(journal, ignore_errors=True)
     return results
 
 

@@ -252,7 +252,14 @@ def _measure(cfg: DictConfig) -> list[dict]:
         res = cached_results(
             cell,
             lambda tmp: evaluate_policy(
-                env, actor, seeds, perturbation=undefended, attack="uap", eps=undefended.eps, out=tmp
+                env,
+                actor,
+                seeds,
+                perturbation=undefended,
+                attack="uap",
+                eps=undefended.eps,
+                out=tmp,
+                resume=True,
             ),
             identity={"attack": "undefended_uap", "seeds": seeds, **identity, **inference},
             inputs=[uap_file, *inputs],
@@ -275,7 +282,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
         res = cached_results(
             cell,
             lambda tmp: evaluate_policy(
-                env, actor, seeds, perturbation=attack, attack="pgd", eps=eps, out=tmp
+                env, actor, seeds, perturbation=attack, attack="pgd", eps=eps, out=tmp, resume=True
             ),
             identity={
                 "attack": "pgd",

@@ -78,7 +78,7 @@ def _evaluate_seeds(cfg: DictConfig) -> dict:
         res = cached_results(
             cell,
             lambda tmp, p=policy: evaluate_policy(
-                env, p, seeds, attack="clean", out=tmp, progress=bool(cfg.progress)
+                env, p, seeds, attack="clean", out=tmp, resume=True, progress=bool(cfg.progress)
             ),
             identity={"attack": "clean", "seeds": seeds, "policy_overrides": overrides},  # seeds: the split
             inputs=[ckpt / "model.safetensors"],

@@ -256,7 +256,14 @@ def _climb(cfg: DictConfig) -> list[dict]:
                 res = cached_results(
                     cell,
                     lambda tmp: evaluate_policy(
-                        env, policy, seeds, perturbation=uap, attack="blackbox_uap", eps=uap.eps, out=tmp
+                        env,
+                        policy,
+                        seeds,
+                        perturbation=uap,
+                        attack="blackbox_uap",
+                        eps=uap.eps,
+                        out=tmp,
+                        resume=True,
                     ),
                     identity={"attack": "blackbox_uap", "source": source, "seeds": seeds, **inference},
                     inputs=[file, ckpt / "model.safetensors"],
@@ -348,12 +355,13 @@ def _still_recorded(cfg, done: dict[str, dict], algorithm: str, image_size: int)
 
 
 def _timed(env, policy, seeds, attack, rung, eps, out):
-    """An online rung's results, with the attack's own milliseconds per control step stored beside them."""
+    """An online rung's results, with the attack's own milliseconds per control step stored beside them (over
+    the episodes this call ran: a resumed cell's cost is measured on those it lacked)."""
     import torch
 
     from torchrl_uap.collectors import evaluate_policy
 
-    res = evaluate_policy(env, policy, seeds, perturbation=attack, attack=rung, eps=eps)
+    res = evaluate_policy(env, policy, seeds, perturbation=attack, attack=rung, eps=eps, out=out, resume=True)
     res["ms_per_step"] = torch.full((res.numel(),), attack.ms_per_step, dtype=torch.float64)
     res.memmap(Path(out))
     return res

@@ -369,6 +369,7 @@ class _Study(CellStore):
                     attack=cell.kind,
                     eps=cell.eps,
                     out=tmp,
+                    resume=True,
                     progress=bool(self.cfg.progress),
                     keep_frames=keep,
                 ),
