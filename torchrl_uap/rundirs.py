@@ -98,7 +98,8 @@ def recover_dir(path: str | os.PathLike) -> bool:
 
     A ``<path>.new`` is whole (it is renamed there only once written) and takes the place of ``path``;
     without one, a ``<path>.old`` goes back where ``path`` is missing and is removed where it is not. A
-    ``<path>.tmp`` may be half written: it is never taken, and the next write starts it afresh. Run it only
+    ``<path>.tmp`` may be half written: it is never taken for ``path`` (only :func:`cached_results` gives it
+    back to a computation of the same identity, which goes on where it stopped). Run it only
     where no other process writes ``path`` (under the run's lock).
 
     >>> import tempfile

@@ -1,4 +1,5 @@
-"""Process-wide compute settings of a run: CPU threads, subnormal floats, the device of networks.
+"""Process-wide compute settings of a run: CPU threads, subnormal floats, the device of networks, and the
+evaluation mode of networks for a block.
 
 Examples:
     >>> import torch
@@ -15,13 +16,42 @@ import contextlib
 
 from torchrl_uap.errors import ConfigError
 
-__all__ = ["cpu_math", "resolve_device"]
+__all__ = ["cpu_math", "evaluation_mode", "resolve_device"]
 
 
 def _flushing_denormals() -> bool:
     import torch
 
     return torch.tensor([1e-39]).mul(1.0).item() == 0.0  # 1e-39 is a float32 subnormal: zero when flushed
+
+
+@contextlib.contextmanager
+def evaluation_mode(*modules):
+    """Every given module and each of its submodules in evaluation mode inside the block; after it, each back
+    in the mode it had. (``module.train(was_training)`` would give a wrapper's mode to everything inside it: a
+    wrapper built in the default training mode around a policy in evaluation mode would leave the policy
+    training.) Anything that is not a ``torch.nn.Module`` is passed over.
+
+    >>> import torch
+    >>> inner = torch.nn.Linear(2, 2).eval()
+    >>> outer = torch.nn.Sequential(inner)  # a new wrapper: in training mode
+    >>> with evaluation_mode(outer, lambda x: x):
+    ...     outer.training, inner.training
+    (False, False)
+    >>> outer.training, inner.training
+    (True, False)
+    """
+    import torch
+
+    every = {id(m): m for module in modules if isinstance(module, torch.nn.Module) for m in module.modules()}
+    modes = {key: m.training for key, m in every.items()}
+    for m in every.values():
+        m.training = False
+    try:
+        yield
+    finally:
+        for key, m in every.items():
+            m.training = modes[key]
 
 
 @contextlib.contextmanager

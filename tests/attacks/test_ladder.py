@@ -194,14 +194,19 @@ def test_online_labels_leave_a_stochastic_policys_own_draws_as_they_were():
     assert torch.equal(labels["action"], target.predict_actions(batch))  # and the labels used that same noise
 
 
-def test_an_online_attack_on_a_stochastic_policy_depends_on_its_episodes_seed_only():
-    """Its random start and the loss's own draws (DP's noise and timesteps) are seeded by the episode: an
-    episode is attacked the same after another as alone (rungs noise-paired; a resumed cell is the whole)."""
+@pytest.mark.parametrize("defence", [None, "random_crop"])
+def test_an_online_attack_on_a_stochastic_policy_depends_on_its_episodes_seed_only(defence):
+    """Its random start, the loss's own draws (DP's noise and timesteps), the labels' and an adaptive
+    attacker's randomised defence's draws are seeded by the episode: an episode is attacked the same after
+    another as alone (rungs noise-paired; a resumed cell is the whole)."""
     from torchrl_uap.collectors import evaluate_episodes
     from torchrl_uap.envs import RobosuiteEnv
+    from torchrl_uap.transforms import make_purification
 
     policy = tiny_policy("dp").eval()
     target = AttackTarget.of(policy)
+    if defence is not None:
+        target = target.defended(make_purification(defence, in_keys=target.image_keys))
     env = RobosuiteEnv("lift", image_size=SIZE, horizon=3)
     images = {}
     for seeds in ([5, 6], [6]):

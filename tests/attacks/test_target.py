@@ -63,3 +63,22 @@ def test_the_weights_digest_takes_every_buffer_and_changes_with_the_weights():
     with torch.no_grad():
         net[0].weight.add_(1e-3)
     assert _weights_digest(net) != before
+
+
+def test_labels_and_attacks_through_a_defence_leave_the_policy_in_evaluation_mode():
+    """The defended target wraps the policy in a module built in training mode: restoring that wrapper's mode
+    must not put the policy inside into training (DP would sample with its live nets, crops would move)."""
+    from tests.conftest import image_batch, tiny_policy
+    from torchrl_uap.attacks import pgd
+    from torchrl_uap.transforms import make_purification
+
+    policy = tiny_policy().eval()
+    target = AttackTarget.of(policy)
+    defended = target.defended(make_purification("bit_depth", in_keys=target.image_keys))
+    batch = image_batch(2, seed=3)
+    defended.predict_actions(batch)
+    pgd(defended, batch, eps=8 / 255, steps=1)
+    assert not any(m.training for m in policy.modules())
+    policy.train()  # and a policy in training mode stays so
+    defended.predict_actions(batch)
+    assert all(m.training for m in policy.modules())

@@ -149,3 +149,24 @@ def test_a_killed_evaluation_runs_only_the_episodes_it_lacks_and_gives_the_unint
     with pytest.raises(ValueError, match="needs out="):
         evaluate_policy(env, policy, seeds, resume=True)
     env.close()
+
+
+def test_a_resumed_evaluation_runs_a_failed_episode_again_and_never_takes_all_failed_for_a_result(tmp_path):
+    env = RobosuiteEnv("lift", image_size=SIZE, horizon=3)
+    for _ in range(2):  # the rerun fails as the first did: nothing of the first is taken for a result
+        with pytest.raises(RuntimeError, match="every episode failed"):
+            evaluate_policy(
+                env, FailOnSeed(tiny_policy(), seed=22, step=0), [22], out=tmp_path / "r", resume=True
+            )
+    assert not list((tmp_path / "r" / "episodes").glob("*.json"))
+    policy = tiny_policy()
+    with pytest.raises(KeyboardInterrupt):  # 21 finished, 22 failed, then a kill in 23
+        evaluate_policy(
+            env, KilledAtSeed(FailOnSeed(policy, seed=22), 23), [21, 22, 23], out=tmp_path / "s", resume=True
+        )
+    assert sorted(p.name for p in (tmp_path / "s" / "episodes").glob("*.json")) == ["0.json"]
+    res = evaluate_policy(
+        env, policy, [21, 22, 23], out=tmp_path / "s", resume=True
+    )  # 22 works now: run again
+    assert res["failed"].tolist() == [False, False, False] and res["length"].tolist() == [3, 3, 3]
+    env.close()

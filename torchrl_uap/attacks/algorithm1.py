@@ -48,12 +48,10 @@ def policy_labels(policy, batch: TensorDictBase, action_key="action") -> TensorD
     if isinstance(policy, AttackTarget):
         actions = policy.predict_actions(batch)
     else:
-        was_training = policy.training
-        policy.eval()
-        try:
+        from torchrl_uap.runtime import evaluation_mode
+
+        with evaluation_mode(policy):
             actions = policy.predict(batch)
-        finally:
-            policy.train(was_training)
     batch.set(action_key, actions.detach())
     return batch
 

@@ -18,6 +18,7 @@ from torchrl.envs import Compose, EnvBase, InitTracker, RenameTransform, Transfo
 
 from torchrl_uap.collectors.episodes import iter_episodes
 from torchrl_uap.data.windows import window_index
+from torchrl_uap.runtime import evaluation_mode
 from torchrl_uap.transforms import EpisodeSeeds, UAPTransform
 
 __all__ = ["DatasetAttackData", "ClosedLoopAttackData", "window_index"]
@@ -146,13 +147,10 @@ class ClosedLoopAttackData:
             ),
         )
         frames = []
-        was_training = self.policy.training
-        self.policy.eval()
-        with torch.no_grad():
+        with torch.no_grad(), evaluation_mode(self.policy):
             for i, episode in enumerate(iter_episodes(wrapped, self.policy, limit=self.episodes_per_epoch)):
                 frames.append(episode.select(*clean_keys, "state", "object"))
                 frames[-1]["episode"] = torch.full(episode.shape, i, dtype=torch.long)
-        self.policy.train(was_training)
         data = torch.cat(frames)
         out = TensorDict({"state": data["state"], "episode": data["episode"]}, batch_size=data.batch_size)
         for clean, key in zip(clean_keys, image_keys):

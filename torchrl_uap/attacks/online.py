@@ -359,9 +359,7 @@ class OnlineAttack(Transform):
         seed = tensordict_reset.get(self.seed_key, None)
         if seed is not None:  # an episode's attack draws depend on its seed only (noise-paired, resumable)
             self._generator.manual_seed(int(seed.reshape(-1)[0]) * 1_000_003 + 52_361)
-        reseed = getattr(self.target.policy, "rollout_generator", None)
-        if reseed is not None:  # what a sampler re-seeds at its first action (again, the same): labels use it
-            reseed(tensordict_reset)
+        self.target.start_episode(tensordict_reset)  # a sampler's and a defence's draws: this episode's
         return self._attack(tensordict_reset)
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:

@@ -38,6 +38,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.objectives import LossModule
 
 from torchrl_uap.errors import ConfigError
+from torchrl_uap.runtime import evaluation_mode
 
 __all__ = ["AttackTarget", "ImageFormat"]
 
@@ -358,22 +359,35 @@ class AttackTarget:
     def module(self) -> torch.nn.Module | None:
         return self.policy if isinstance(self.policy, torch.nn.Module) else None
 
+    def start_episode(self, tensordict: TensorDictBase) -> None:
+        """An episode starts (``tensordict``: its reset, with ``"is_init"`` and ``"episode_seed"``): re-seed
+        now what the policy re-seeds at its first action — a sampler's rollout generator, a randomised
+        defence's draws (here the attacker's own copy) — so that an online attack's labels and EOT draws in
+        the episode depend on its seed only. Re-seeding again at the policy's first action gives the same
+        state."""
+        policy = self.policy
+        while isinstance(policy, (_Defended, _Actor)):
+            if isinstance(policy, _Defended):
+                start = getattr(policy.defence, "start_episode", None)
+                seed = tensordict.get("episode_seed", None)
+                if start is not None:
+                    start(int(seed.reshape(-1)[0]) if seed is not None else None)
+                policy = policy.actor
+            else:
+                policy = policy._target.policy
+        reseed = getattr(policy, "rollout_generator", None)
+        if reseed is not None:
+            reseed(tensordict)
+
     @torch.no_grad()
     def predict_actions(self, batch: TensorDictBase) -> torch.Tensor:
         """The clean policy's actions on ``batch`` (frames ``[B]`` or windows ``[B, T]``), in evaluation
         mode."""
-        module = self.module
-        was_training = module.training if module is not None else False
-        if module is not None:
-            module.eval()
-        try:
+        with evaluation_mode(self.module):
             if self.predict is not None:
                 return self.predict(_format(batch, self.image_keys, self.image_format))
             flat = _format(batch.reshape(-1).clone(False), self.image_keys, self.image_format)
             return self.policy(flat).get("action").reshape(*batch.shape, -1)
-        finally:
-            if module is not None:
-                module.train(was_training)
 
     def check(self, example: TensorDictBase, action_dim: int) -> None:
         """One-line errors for a target that cannot work on ``example`` (one env observation) before anything
@@ -399,16 +413,11 @@ class AttackTarget:
             )
         if any(k == "is_init" or k in own for k in getattr(self.policy, "in_keys", ())):
             return  # a recurrent module needs its closed-loop state to run: checked on its first step instead
-        module = self.module
-        was_training = module.training if module is not None else False
-        if module is not None:
-            module.eval()  # as in closed loop: no batch-norm statistics moved, batch-1 safe
-        try:
-            with torch.no_grad():
-                action = self.actor(example.clone()).get("action", None)
-        finally:
-            if module is not None:
-                module.train(was_training)
+        with (
+            torch.no_grad(),
+            evaluation_mode(self.module),
+        ):  # as in closed loop: no batch-norm statistics moved
+            action = self.actor(example.clone()).get("action", None)
         if action is None or tuple(action.shape) != (*example.shape, action_dim):
             shape = None if action is None else tuple(action.shape)
             raise ConfigError(

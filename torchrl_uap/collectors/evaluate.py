@@ -16,6 +16,7 @@ from torchrl.envs import Compose, EnvBase, InitTracker, Transform, TransformedEn
 
 from torchrl_uap.collectors.episodes import iter_episodes
 from torchrl_uap.provenance import machine_description
+from torchrl_uap.runtime import evaluation_mode
 from torchrl_uap.transforms import EpisodeSeeds
 
 __all__ = ["evaluate_episodes", "evaluate_policy", "summarize", "load_frames", "wilson_interval"]
@@ -87,8 +88,8 @@ def evaluate_episodes(
             errors[seeds[i]] = error
         if kept is not None:
             frames[i] = kept
-        if book is not None:
-            book.write(i, row, error, kept)
+        if book is not None and error is None:  # a failed episode is run again by a resumed evaluation
+            book.write(i, row, kept)
         remaining.remove(i)
         bar.update(1)
 
@@ -133,51 +134,44 @@ def evaluate_episodes(
 
 
 class _Journal:
-    """The episodes of one evaluation as they end: ``<i>.json`` (the result row of the ``i``-th seed, and its
-    error) and ``frames/<i>`` (its images, where kept), each written aside and renamed into place, so a
-    kill leaves every episode whole or absent."""
+    """The finished episodes of one evaluation as they end: ``<i>.json`` (the result row of the ``i``-th seed)
+    and ``frames/<i>`` (its images, where kept), each written aside and renamed into place, so a kill leaves
+    every episode whole or absent. A failed episode is not kept: a resumed evaluation runs it again."""
 
     def __init__(self, root: str | Path, seeds: list[int], keep_frames: int):
         self.root, self.seeds, self.keep_frames = Path(root), seeds, keep_frames
         self.root.mkdir(parents=True, exist_ok=True)
 
     def load(self) -> tuple[list[dict | None], dict[int, str], dict[int, TensorDict]]:
-        rows, errors, frames = [None] * len(self.seeds), {}, {}
+        rows, frames = [None] * len(self.seeds), {}
         for i, seed in enumerate(self.seeds):
             try:
                 entry = json.loads((self.root / f"{i}.json").read_text())
             except (OSError, json.JSONDecodeError):
                 continue
-            if entry.get("seed") != seed:  # another list of seeds: not this evaluation's episode
+            if entry.get("seed") != seed or entry.get("failed"):  # not this evaluation's finished episode
                 continue
-            if i < self.keep_frames and not entry["failed"]:
+            if i < self.keep_frames:
                 try:
                     frames[i] = TensorDict.load_memmap(self.root / "frames" / str(i)).clone()
                 except Exception:  # noqa: BLE001 - images lost: the episode is run again
                     continue
             rows[i] = _row(
-                seed,
-                entry["success"],
-                entry["length"],
-                entry["return"],
-                entry["seconds"],
-                failed=entry["failed"],
+                seed, entry["success"], entry["length"], entry["return"], entry["seconds"], failed=False
             )
-            if entry.get("error") is not None:
-                errors[seed] = entry["error"]
-        return rows, errors, frames
+        return rows, {}, frames
 
-    def write(self, i: int, row: dict, error: str | None, kept: TensorDict | None) -> None:
+    def write(self, i: int, row: dict, kept: TensorDict | None) -> None:
+        aside = f".{os.getpid()}.tmp"  # this process's: another's half-written file is never touched
         if kept is not None:
-            tmp = self.root / "frames" / f"{i}.tmp"
+            tmp = self.root / "frames" / f"{i}{aside}"
             shutil.rmtree(tmp, ignore_errors=True)
             kept.memmap(tmp)
             shutil.rmtree(self.root / "frames" / str(i), ignore_errors=True)
             os.replace(tmp, self.root / "frames" / str(i))
-        entry = {k: v.item() for k, v in row.items()} | {"error": error}
-        tmp = self.root / f"{i}.json.tmp"
+        tmp = self.root / f"{i}.json{aside}"
         with open(tmp, "w") as f:
-            json.dump(entry, f)
+            json.dump({k: v.item() for k, v in row.items()}, f)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, self.root / f"{i}.json")
@@ -236,13 +230,10 @@ def evaluate_policy(
     transforms = (
         [perturbation] if perturbation is not None else []
     )  # evaluate_episodes clones it per collector
-    was_training = getattr(policy, "training", False)
-    if hasattr(policy, "eval"):
-        policy.eval()
     if resume and out is None:
         raise ValueError("evaluate_policy(resume=True) needs out=<the directory it resumes in>.")
     journal = Path(out) / "episodes" if resume else None
-    try:
+    with evaluation_mode(policy):
         results = evaluate_episodes(
             env,
             policy,
@@ -253,9 +244,6 @@ def evaluate_policy(
             keep_frames=keep_frames,
             journal=journal,
         )
-    finally:
-        if was_training:
-            policy.train()
     frames = results.get_non_tensor("frames") if keep_frames else []
     if keep_frames:
         del results["frames"]

@@ -624,7 +624,7 @@ def restore_archive(
         for key in ("attack", "errors", "machine"):
             if key in record:
                 res.set_non_tensor(key, record[key])
-        tmp = path.with_name(path.name + ".tmp")
+        tmp = path.with_name(path.name + ".restore.tmp")  # not <cell>.tmp: a worker may be resuming there
         shutil.rmtree(tmp, ignore_errors=True)
         res.memmap(tmp)
         (tmp / "identity.json").write_text(json.dumps(record["identity"], indent=2))
