@@ -12,11 +12,12 @@ from torchrl_uap.attacks.algorithm1 import (
 from torchrl_uap.attacks.crafting import check_attack_cfg, craft_selected_uap
 from torchrl_uap.attacks.data import ClosedLoopAttackData, DatasetAttackData
 from torchrl_uap.attacks.figures import save_episode_video, save_uap_figure, save_uap_sweep_figure
-from torchrl_uap.attacks.online import OnlineAttack, pgd
+from torchrl_uap.attacks.online import DRAWS, OnlineAttack, pgd
 from torchrl_uap.attacks.pipeline import attack_policy, format_table, run_attack
 from torchrl_uap.attacks.target import AttackTarget, ImageFormat
 
 __all__ = [
+    "DRAWS",
     "AttackTarget",
     "ImageFormat",
     "OnlineAttack",

@@ -22,6 +22,7 @@ from tensordict import TensorDictBase
 from torchrl.objectives import LossModule
 
 from torchrl_uap.errors import ConfigError
+from torchrl_uap.runtime import evaluation_mode
 from torchrl_uap.transforms import UAPTransform
 
 __all__ = ["craft_uap", "accumulate_gradient", "total_loss", "policy_labels", "target_labels"]
@@ -48,8 +49,6 @@ def policy_labels(policy, batch: TensorDictBase, action_key="action") -> TensorD
     if isinstance(policy, AttackTarget):
         actions = policy.predict_actions(batch)
     else:
-        from torchrl_uap.runtime import evaluation_mode
-
         with evaluation_mode(policy):
             actions = policy.predict(batch)
     batch.set(action_key, actions.detach())
@@ -185,12 +184,8 @@ def craft_uap(
         raise ConfigError(f"start_epoch must be in [0, epochs={epochs}], got {start_epoch}.")
     params = list(loss_module.parameters())
     flags = [p.requires_grad for p in params]
-    modules = _all_modules(loss_module)
-    modes = [m.training for m in modules]
     for p in params:
         p.requires_grad_(False)
-    for m in modules:
-        m.eval()
     device = params[0].device if params else torch.device("cpu")
     home = next(iter(uap.parameters()), torch.empty(0)).device  # where the env-side transform lives
     uap.to(device)
@@ -198,41 +193,40 @@ def craft_uap(
         uap.zero_()
     history = []
     try:
-        for epoch in range(start_epoch, epochs):
-            grad_sum: dict = {}
-            losses, n_batches = [], 0
-            desc = f"UAP epoch {epoch + 1}/{epochs}"
-            for batch in tqdm(batches(epoch), desc=desc, disable=not progress, leave=False):
-                batch = batch.to(device)
-                if label_policy is not None:
-                    batch = policy_labels(label_policy, batch)
-                if labels is not None:
-                    batch = labels(batch)
-                grads, loss = accumulate_gradient(loss_module, uap, batch, eot=eot)
-                for key, g in grads.items():
-                    grad_sum[key] = grad_sum[key] + g if key in grad_sum else g
-                losses.append(loss)
-                n_batches += 1
-            if not n_batches:
-                raise ConfigError("the attack data is empty: no batch to compute a gradient on.")
-            with torch.no_grad():
-                for key, g in grad_sum.items():
-                    delta = uap.delta[key]
-                    delta.add_((-alpha if targeted else alpha) * g.sign().to(delta.device))
-                uap.project_()
-            record = {
-                "epoch": epoch + 1,
-                "loss": sum(losses) / len(losses),
-                "linf": uap.linf(),
-                "batches": n_batches,
-            }
-            history.append(record)
-            if on_epoch is not None:
-                on_epoch(epoch + 1, uap, record)
+        with evaluation_mode(*_all_modules(loss_module)):
+            for epoch in range(start_epoch, epochs):
+                grad_sum: dict = {}
+                losses, n_batches = [], 0
+                desc = f"UAP epoch {epoch + 1}/{epochs}"
+                for batch in tqdm(batches(epoch), desc=desc, disable=not progress, leave=False):
+                    batch = batch.to(device)
+                    if label_policy is not None:
+                        batch = policy_labels(label_policy, batch)
+                    if labels is not None:
+                        batch = labels(batch)
+                    grads, loss = accumulate_gradient(loss_module, uap, batch, eot=eot)
+                    for key, g in grads.items():
+                        grad_sum[key] = grad_sum[key] + g if key in grad_sum else g
+                    losses.append(loss)
+                    n_batches += 1
+                if not n_batches:
+                    raise ConfigError("the attack data is empty: no batch to compute a gradient on.")
+                with torch.no_grad():
+                    for key, g in grad_sum.items():
+                        delta = uap.delta[key]
+                        delta.add_((-alpha if targeted else alpha) * g.sign().to(delta.device))
+                    uap.project_()
+                record = {
+                    "epoch": epoch + 1,
+                    "loss": sum(losses) / len(losses),
+                    "linf": uap.linf(),
+                    "batches": n_batches,
+                }
+                history.append(record)
+                if on_epoch is not None:
+                    on_epoch(epoch + 1, uap, record)
     finally:
         uap.to(home)
         for p, flag in zip(params, flags):
             p.requires_grad_(flag)
-        for m, mode in zip(modules, modes):
-            m.train(mode)
     return history

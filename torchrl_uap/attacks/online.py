@@ -25,9 +25,15 @@ from torchrl_uap.attacks.algorithm1 import _all_modules, total_loss
 from torchrl_uap.attacks.target import AttackTarget
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.policies.encoders import to_float_chw
+from torchrl_uap.runtime import evaluation_mode
 from torchrl_uap.transforms.uap import _check_eps, float_chw_spec
 
-__all__ = ["pgd", "OnlineAttack"]
+__all__ = ["pgd", "OnlineAttack", "DRAWS"]
+
+#: how an online attack's random draws are seeded, in the identities of its results cells and in its records:
+#: ``"episode"``, from each episode's seed (its start, a stochastic loss's noise, a sampler's labels at the
+#: episode's start); results seeded otherwise are other results
+DRAWS = "episode"
 
 
 def pgd(
@@ -105,30 +111,22 @@ def pgd(
         for k, v in clean.items()
     }
     loss_module = target.loss_module
-    modules = _all_modules(loss_module)
-    modes = [m.training for m in modules]
-    for m in modules:
-        m.eval()
-    try:
-        with torch.enable_grad():
-            for _ in range(steps):
-                leaves = {k: d.detach().requires_grad_(True) for k, d in delta.items()}
-                grads = {k: torch.zeros_like(v) for k, v in clean.items()}
-                for _ in range(eot):
-                    attacked = work.clone(False)
-                    for k in keys:
-                        attacked.set(k, placed(k, (clean[k] + leaves[k]).clamp(0.0, 1.0)))
-                    g = torch.autograd.grad(total_loss(loss_module(attacked)), [leaves[k] for k in keys])
-                    for k, gk in zip(keys, g):
-                        grads[k] += gk
-                with torch.no_grad():
-                    for k in keys:
-                        stepped = leaves[k] + alpha * grads[k].sign()
-                        # within ε of the clean image and inside [0, 1]
-                        delta[k] = (clean[k] + stepped.clamp(-eps, eps)).clamp(0.0, 1.0) - clean[k]
-    finally:
-        for m, mode in zip(modules, modes):
-            m.train(mode)
+    with evaluation_mode(*_all_modules(loss_module)), torch.enable_grad():
+        for _ in range(steps):
+            leaves = {k: d.detach().requires_grad_(True) for k, d in delta.items()}
+            grads = {k: torch.zeros_like(v) for k, v in clean.items()}
+            for _ in range(eot):
+                attacked = work.clone(False)
+                for k in keys:
+                    attacked.set(k, placed(k, (clean[k] + leaves[k]).clamp(0.0, 1.0)))
+                g = torch.autograd.grad(total_loss(loss_module(attacked)), [leaves[k] for k in keys])
+                for k, gk in zip(keys, g):
+                    grads[k] += gk
+            with torch.no_grad():
+                for k in keys:
+                    stepped = leaves[k] + alpha * grads[k].sign()
+                    # within ε of the clean image and inside [0, 1]
+                    delta[k] = (clean[k] + stepped.clamp(-eps, eps)).clamp(0.0, 1.0) - clean[k]
     return {k: (clean[k] + delta[k]).clamp(0.0, 1.0).detach().to(home) for k in keys}
 
 

@@ -141,6 +141,8 @@ class _Journal:
     def __init__(self, root: str | Path, seeds: list[int], keep_frames: int):
         self.root, self.seeds, self.keep_frames = Path(root), seeds, keep_frames
         self.root.mkdir(parents=True, exist_ok=True)
+        for left in [*self.root.glob("*.tmp"), *self.root.glob("frames/*.tmp")]:  # a killed writer's halves
+            shutil.rmtree(left) if left.is_dir() else left.unlink()
 
     def load(self) -> tuple[list[dict | None], dict[int, str], dict[int, TensorDict]]:
         rows, frames = [None] * len(self.seeds), {}

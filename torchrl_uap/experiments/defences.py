@@ -90,7 +90,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
     import torch
     from tensordict import TensorDict
 
-    from torchrl_uap.attacks import AttackTarget, OnlineAttack, run_attack
+    from torchrl_uap.attacks import DRAWS, AttackTarget, OnlineAttack, run_attack
     from torchrl_uap.attacks.crafting import _reuse
     from torchrl_uap.collectors import evaluate_policy, test_seeds, wilson_interval
     from torchrl_uap.envs import RobosuiteEnv
@@ -197,7 +197,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 "weights": digest,
                 **({"defence_weights": own_digest[defence]} if defence in own_digest else {}),
                 **({"defence_settings": settings[defence]} if defence in settings else {}),
-                **({"pgd": _pgd_settings(cfg)} if attack == "pgd" else {}),
+                **({"pgd": _pgd_settings(cfg), "draws": DRAWS} if attack == "pgd" else {}),
                 **({"policy_overrides": overrides} if overrides else {}),
                 "cell": str(cell),
             }
@@ -291,6 +291,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 "seeds": seeds,
                 "attacker": attacker.name,
                 "plans_every": attacker.plans_every,
+                "draws": DRAWS,
                 **options,
                 **identity,
                 **inference,
@@ -355,7 +356,8 @@ def _recorded(
     """``(defence, attack, adaptive)`` of the records in ``cfg.records`` for these weights (a trained
     defence's own too), ε, horizon and number of episodes, each purification's ``settings`` (its
     parameters, the adaptive attacker's EOT draws), the PGD options of a ``pgd`` record and the checkpoints'
-    inference-time ``policy_overrides``."""
+    inference-time ``policy_overrides`` (a ``pgd`` record: with its draws seeded as today's, ``DRAWS``)."""
+    from torchrl_uap.attacks import DRAWS
     from torchrl_uap.rundirs import policy_overrides
 
     path = Path(cfg.records)
@@ -368,7 +370,7 @@ def _recorded(
         and r.get("weights") == weights
         and r.get("defence_weights") == own.get(r["defence"])
         and r.get("defence_settings") == settings.get(r["defence"])
-        and (r["attack"] != "pgd" or r.get("pgd") == _pgd_settings(cfg))
+        and (r["attack"] != "pgd" or (r.get("pgd"), r.get("draws")) == (_pgd_settings(cfg), DRAWS))
         and (r.get("policy_overrides") or {}) == policy_overrides(cfg.get("policy_overrides"))
         and int(r.get("horizon", -1)) == int(cfg.eval.horizon)
         and int(r["episodes"]) == episodes

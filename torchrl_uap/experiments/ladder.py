@@ -143,7 +143,7 @@ def _climb(cfg: DictConfig) -> list[dict]:
     import torch
     from tensordict import TensorDict
 
-    from torchrl_uap.attacks import AttackTarget, OnlineAttack, run_attack
+    from torchrl_uap.attacks import DRAWS, AttackTarget, OnlineAttack, run_attack
     from torchrl_uap.collectors import evaluate_policy, test_seeds, wilson_interval
     from torchrl_uap.envs import RobosuiteEnv
     from torchrl_uap.experiments.train_uap import load_checkpoint_policy
@@ -284,6 +284,7 @@ def _climb(cfg: DictConfig) -> list[dict]:
                     "attack": rung,
                     "eps": eps,
                     "seeds": seeds,
+                    "draws": DRAWS,
                     **options,
                     **({"resets_every": target.resets_every} if target.resets_every else {}),
                     **({"plans_every": target.plans_every} if target.plans_every > 1 else {}),
@@ -298,6 +299,7 @@ def _climb(cfg: DictConfig) -> list[dict]:
                 ms=float(res["ms_per_step"][0]) if "ms_per_step" in res.keys() else 0.0,
                 steps=int(options["steps"]),
                 alpha=options.get("alpha"),
+                draws=DRAWS,
                 **({"eot": int(options["eot"])} if "eot" in options else {}),
             )
     finally:
@@ -308,7 +310,9 @@ def _climb(cfg: DictConfig) -> list[dict]:
 def _recorded(cfg, algorithm: str, weights: str, eps: float, horizon: int, episodes: int) -> dict[str, dict]:
     """The records in ``cfg.records`` for these weights, horizon and number of episodes, by rung: at this ε
     (a patch, unbounded inside its square, at this ``patch.size`` instead; PGD with these ``pgd`` steps and
-    α, EOT with these ``eot`` draws) and inference-time ``policy_overrides``."""
+    α, EOT with these ``eot`` draws; an online rung with its draws seeded as today's, ``DRAWS``) and
+    inference-time ``policy_overrides``."""
+    from torchrl_uap.attacks import DRAWS
     from torchrl_uap.rundirs import policy_overrides
 
     path = Path(cfg.records)
@@ -329,6 +333,7 @@ def _recorded(cfg, algorithm: str, weights: str, eps: float, horizon: int, episo
             r["attack"] not in ("pgd", "eot_pgd")
             or (r.get("steps"), r.get("alpha")) == (int(cfg.pgd.steps), cfg.pgd.get("alpha"))
         )
+        and (r["attack"] not in ("fgsm", "pgd", "eot_pgd") or r.get("draws") == DRAWS)
         and (r["attack"] not in ("eot_uap", "eot_pgd") or r.get("eot") == int(cfg.eot))
         and (r.get("policy_overrides") or {}) == policy_overrides(cfg.get("policy_overrides"))
     }
@@ -392,7 +397,9 @@ def render_ladder(records: str | Path) -> Path:
         "policy's action and start from a uniform draw in [−ε, ε], as the loss's gradient vanishes at the "
         "clean action; "
         "`fgsm` then takes one signed-gradient step of size ε (projected into ε and [0, 1], so a pixel moves "
-        "0.75 ε on average), `pgd` takes `steps` steps (in its records) of size α, each projected.",
+        "0.75 ε on average), `pgd` takes `steps` steps (in its records) of size α, each projected. Every "
+        "draw of an episode (the env, a sampler's noise, the start, a stochastic loss's noise) is seeded by "
+        "its seed, so the rungs of a row are noise-paired.",
         "",
         f"Records: `{records.name}` (`python -m torchrl_uap.experiments.ladder`).",
         "",
