@@ -246,18 +246,13 @@ def test_a_cell_a_kill_interrupted_is_resumed_for_its_identity_and_begun_afresh_
         found.append((out / "half").exists())
         TensorDict({"success": torch.ones(2)}, batch_size=[2]).memmap_(out)
 
+    import contextlib
+
     cell = tmp_path / "cells" / "clean_n2_h4"
-    for identity, step in (({"seeds": [0, 1]}, killed), ({"seeds": [0, 1]}, run)):
-        try:
-            cached_results(cell, step, identity=identity)
-        except KeyboardInterrupt:
-            pass
-    other = tmp_path / "cells" / "other_n2_h4"
-    for identity, step in (({"seeds": [0, 1]}, killed), ({"seeds": [2, 3]}, run)):
-        try:
-            cached_results(other, step, identity=identity)
-        except KeyboardInterrupt:
-            pass
+    for name, again in ((cell.name, {"seeds": [0, 1]}), ("other_n2_h4", {"seeds": [2, 3]})):
+        for identity, step in (({"seeds": [0, 1]}, killed), (again, run)):
+            with contextlib.suppress(KeyboardInterrupt):
+                cached_results(tmp_path / "cells" / name, step, identity=identity)
     assert found == [True, False]  # the same cell's half is given back; another identity's never
     assert is_complete(cell, {"seeds": [0, 1]}) and (cell / "half").exists()  # the resumed one, published
     assert not cell.with_name(cell.name + ".tmp").exists()
