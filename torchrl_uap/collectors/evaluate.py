@@ -75,7 +75,8 @@ def evaluate_episodes(
 
     seeds = [int(s) for s in seeds]
     book = _Journal(journal, seeds, keep_frames) if journal is not None else None
-    rows, errors, frames = book.load() if book is not None else ([None] * len(seeds), {}, {})
+    rows, frames = book.load() if book is not None else ([None] * len(seeds), {})
+    errors: dict[int, str] = {}
     remaining = [i for i, row in enumerate(rows) if row is None]
     if book is not None and len(remaining) < len(seeds):
         log.info(
@@ -144,7 +145,8 @@ class _Journal:
         for left in [*self.root.glob("*.tmp"), *self.root.glob("frames/*.tmp")]:  # a killed writer's halves
             shutil.rmtree(left) if left.is_dir() else left.unlink()
 
-    def load(self) -> tuple[list[dict | None], dict[int, str], dict[int, TensorDict]]:
+    def load(self) -> tuple[list[dict | None], dict[int, TensorDict]]:
+        """The rows of the finished episodes (``None`` where one is missing) and their kept images."""
         rows, frames = [None] * len(self.seeds), {}
         for i, seed in enumerate(self.seeds):
             try:
@@ -161,7 +163,7 @@ class _Journal:
             rows[i] = _row(
                 seed, entry["success"], entry["length"], entry["return"], entry["seconds"], failed=False
             )
-        return rows, {}, frames
+        return rows, frames
 
     def write(self, i: int, row: dict, kept: TensorDict | None) -> None:
         aside = f".{os.getpid()}.tmp"  # this process's: another's half-written file is never touched
