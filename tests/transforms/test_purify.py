@@ -126,3 +126,19 @@ def test_a_defended_policy_is_attacked_through_its_defence():
     assert history[-1]["loss"] > history[0]["loss"] and uap.linf() > 0
     with pytest.raises(ConfigError, match="not the policy's cameras"):
         target.defended(BitDepthPurification([KEYS[0]]))
+
+
+def test_an_attackers_copy_of_a_random_crop_draws_other_crops_and_leaves_the_policys_alone():
+    from torchrl_uap.transforms import make_purification
+
+    policy_side = make_purification("random_crop")
+    attacker = policy_side.attacker_copy()
+    x = torch.rand(2, 3, SIZE, SIZE)
+    for p in (policy_side, attacker):
+        p.start_episode(7)
+    state = policy_side.generator.get_state()
+    drawn = attacker.purify_image(x)
+    assert torch.equal(policy_side.generator.get_state(), state)  # the attacker's draws are its own
+    assert not torch.equal(drawn, policy_side.purify_image(x))  # and not the policy's crops
+    jpeg = make_purification("jpeg")
+    assert torch.equal(jpeg.attacker_copy().purify_image(x), jpeg.purify_image(x))  # deterministic: the same

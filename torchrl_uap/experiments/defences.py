@@ -310,10 +310,8 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 managed(name, defended, ckpt, {"defence": repr(purification)}, eot=adaptive_eot.get(name))
             transferred(name, defended.actor, {"defence": repr(purification)}, [weights])
             online(name, target, defended.actor, False, {"defence": repr(purification)}, [weights])
-            # the attacker's own copy of the defence: its draws (EOT, labels) leave the policy's crops alone,
-            # and a randomised one draws from another stream than the policy's (it knows the defence, not its
-            # draws)
-            attacker = target.defended(_own_copy(purification))
+            # the attacker's own copy of the defence: its draws (EOT, labels) are not the policy's crops
+            attacker = target.defended(purification.attacker_copy())
             eot = adaptive_eot.get(name, 1)
             online(name, attacker, defended.actor, True, {"defence": repr(purification)}, [weights], eot)
         for name, (path, trained) in trained_policies.items():
@@ -327,15 +325,6 @@ def _measure(cfg: DictConfig) -> list[dict]:
     finally:
         env.close()
     return records
-
-
-def _own_copy(purification):
-    """The attacker's copy of a defence; a randomised one's seed moved on by one (another stream of draws)."""
-    own = copy.deepcopy(purification)
-    if getattr(own, "randomised", False) and hasattr(own, "seed") and hasattr(own, "generator"):
-        own.seed += 1
-        own.generator.manual_seed(own.seed)
-    return own
 
 
 def _kept(cfg: DictConfig) -> Path | None:

@@ -26,6 +26,7 @@ output is float CHW in [0, 1].
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 
 import torch
@@ -98,6 +99,12 @@ class Purification(Transform):
 
     def start_episode(self, seed: int | None) -> None:
         """Called at each episode start with its seed (a randomised defence redraws from it); nothing here."""
+
+    def attacker_copy(self) -> Purification:
+        """The same defence for an adaptive attacker to differentiate through: a copy, whose draws (a
+        randomised one's) never move the policy's own and are not the policy's (it knows the defence, not its
+        draws)."""
+        return copy.deepcopy(self)
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         seed = tensordict_reset.get("episode_seed", None)
@@ -250,6 +257,12 @@ class RandomCropPurification(Purification):
     def start_episode(self, seed: int | None) -> None:
         if seed is not None:
             self.generator.manual_seed(self.seed * 1_000_003 + seed)
+
+    def attacker_copy(self) -> RandomCropPurification:
+        own = copy.deepcopy(self)
+        own.seed += 1  # another stream of crops than the policy's
+        own.generator.manual_seed(own.seed)
+        return own
 
     def describe(self):
         return f"random crop {self.min_scale:g}-1 seed {self.seed}"
