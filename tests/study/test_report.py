@@ -56,7 +56,7 @@ def test_claims_judge_complete_entries_and_name_their_numbers():
     ) in text
     # black-box pairs losing ≥ 0.1 against clean: dp→bc (1.0→0.6), bc→dp (0.9→0.4); not ibc→bc, ibc→dp
     assert "(d) black-box UAPs transfer" in text and ": supported — 2 of 4 pairs;" in text
-    assert "(e) IBC looks robust (smallest relative white-box drop of all algorithms): supported" in text
+    assert "(e) IBC looks robust (smallest white-box drop in success of all algorithms): supported" in text
 
 
 def test_grey_box_held_on_complete_entries_names_an_incomplete_black_box_entry_below_it():
@@ -548,8 +548,9 @@ def test_stability_is_the_share_of_episode_redraws_that_keep_a_verdict():
         assert verdicts[("lift", "d")] == "not supported (0 of 1 pairs)"
         return _stability(["lift"], {}, tr, verdicts)[("lift", "d")]
 
-    # the UAP changed no episode: redrawn on the same initial conditions the pair never loses 0.1
-    outcomes = {seed: float(seed % 2) for seed in range(10)}
+    # the UAP changed no episode: redrawn on the same initial conditions the pair never loses 0.1 (a clean
+    # success well above the floor: a redraw below it would leave the pair out)
+    outcomes = {seed: float(seed % 4 != 0) for seed in range(10)}
     assert transferred(outcomes, dict(outcomes)) == 1.0
     # drawn apart (only the episodes' number known), the same two rates often differ by 0.1
     assert transferred(10, 10) < 0.9
@@ -639,3 +640,115 @@ def test_the_earlier_protocols_verdicts_are_set_beside_these_with_what_changed(t
     row = next(line for line in page.splitlines() if line.startswith("| lift | (a)"))
     assert "| supported · " in row and "| not supported" in row and row.endswith(" |") and "yes" in row
     assert "- (lift, earlier) (a)" in page and "- (lift) (a)" in page  # the numbers behind both
+
+
+def _cells(algo, values, kind="clean", eps=0.0, episodes=None):
+    """Stored cells of ``algo``'s training seeds: ``{seed: success}`` (a white-box UAP for ``kind="uap"``),
+    with 50 test episodes each (``episodes``: their outcomes, else all alike)."""
+
+    def key(s):
+        return ("clean", None, algo, s, 0.0, 50, 400) if kind == "clean" else (algo, s, algo, s, eps, 50, 400)
+
+    return {
+        key(s): {"success": v, "by_seed": episodes(s) if episodes else {k: v for k in range(50)}}
+        for s, v in values.items()
+    }
+
+
+def test_a_clean_success_is_set_against_its_uap_over_the_same_policies():
+    from torchrl_uap.study.report.stats import _stat
+    from torchrl_uap.study.report.verdicts import _task_claims
+
+    # seed 2 fell below the clean floor and was not attacked: (a) compares seeds 0 and 1 with their own clean
+    clean, uap = _cells("bc", {0: 1.0, 1: 1.0, 2: 0.1}), _cells("bc", {0: 0.45, 1: 0.45}, "uap", 16.0)
+    wb = {
+        ("lift", "bc", "clean"): _stat(clean, list(clean)),
+        ("lift", "bc", "random"): _stat(clean, list(clean)[:2]),
+        ("lift", "bc", "uap"): _stat(uap, list(uap)),
+    }
+    lines, _, short = _task_claims("lift", wb, {})
+    assert short["a"] == "supported"  # 0.45 ≤ half of 1.00; against the 3-seed mean 0.70 it would not be
+    assert any("Vanilla BC 1.00→0.45" in line for line in lines)
+
+
+def test_the_rules_hold_at_their_thresholds_and_leave_out_targets_with_nothing_to_lose():
+    from torchrl_uap.study.report.verdicts import _task_claims
+
+    wb = _wb(
+        bc_clean=(0.3, True), bc_random=(0.3, True), bc_uap=(0.2, True),
+        ibc_clean=(0.4, True), ibc_random=(0.4, True), ibc_uap=(0.3, True),
+        dp_clean=(0.9, True), dp_random=(0.9, True), dp_uap=(0.7, True),
+    )  # fmt: skip
+    # a drop of exactly 0.1 is one (0.3 − 0.2 < 0.1 in floating point); the black-box pair loses 0.9 → 0.8
+    tr = _tr({("clean", "dp"): 0.9, ("bc", "dp"): 0.8, ("dp", "dp"): 0.5})
+    _, _, short = _task_claims("lift", wb, tr)
+    assert short["b"] == "supported"  # BC is hurt by 0.1 and random noise does not hurt it
+    assert short["d"] == "supported (1 of 1 pairs)"
+    # (e) as the paper words it: IBC loses 0.10, the least (relative to clean, DP's 22% is less than its 25%)
+    assert short["e"] == "supported"
+    # a target of 0.15 clean success has nothing to lose: no column of (c), no pair of (d)
+    low = _tr({("clean", "bc"): 0.15, ("dp", "bc"): 0.1, ("bc", "bc"): 0.1})
+    _, _, short = _task_claims("lift", wb, low)
+    assert (short["c"], short["d"]) == ("not measured", "not measured")
+
+
+def test_the_episodes_are_redrawn_within_each_drawn_policy():
+    import numpy as np
+
+    from torchrl_uap.study.report.stats import _redrawn, _stat
+
+    def outcomes(s):
+        return {k: float((k + s) % 3 != 0) for k in range(50)}
+
+    clean = _cells("bc", {0: 0.66, 1: 0.66}, episodes=outcomes)
+    uap = _cells("bc", {0: 0.66, 1: 0.66}, "uap", 16.0, episodes=outcomes)  # the UAP changed nothing
+    wb = {("lift", "bc", "clean"): _stat(clean, list(clean)), ("lift", "bc", "uap"): _stat(uap, list(uap))}
+    rng, twice = np.random.default_rng(0), 0
+    for _ in range(30):
+        again = _redrawn(rng, wb)[0]
+        c, u = again[("lift", "bc", "clean")], again[("lift", "bc", "uap")]
+        assert c.values == u.values  # the same policy's cells on the same initial conditions move together
+        if c.seeds[0] == c.seeds[1]:  # one seed drawn twice: two draws of its episodes, not one copied
+            twice += 1
+            assert c.values[0] != c.values[1]
+    assert twice > 0
+
+
+def test_a_redraw_of_the_seeds_leaves_every_entry_a_value():
+    import collections
+
+    import numpy as np
+
+    from torchrl_uap.study.report.stats import _redrawn, _stat
+
+    clean = _cells("bc", {0: 1.0, 1: 1.0, 2: 1.0})
+    grey = {("bc", i, "bc", j, 16.0, 10, 400): {"success": 0.1 * (i + j), "by_seed": None} for i in range(3)
+            for j in range(3) if i != j}  # fmt: skip
+    wb = {("lift", "bc", "clean"): _stat(clean, list(clean))}
+    tr = {("lift", "bc", "bc"): _stat(grey, list(grey))}
+    rng = np.random.default_rng(0)
+    for _ in range(100):  # a third of the seed draws of 3 seeds repeat one seed; 1 in 9 draws only one
+        again_wb, again_tr = _redrawn(rng, wb, tr)
+        counts = collections.Counter(p[0][1] for p in again_wb[("lift", "bc", "clean")].seeds)
+        assert len(counts) > 1  # never one seed alone: the grey-box entry would have no pair left
+        pairs = collections.Counter(p for p in again_tr[("lift", "bc", "bc")].seeds)
+        assert all(n == counts[p[0][1]] * counts[p[1][1]] for p, n in pairs.items())
+
+
+def test_the_sweep_verdict_has_its_firmness():
+    from torchrl_uap.study.report.verdicts import _judge, _stability
+
+    def sweep(curves):
+        return {
+            ("lift", a, e): _Stat([v], 1, [{k: float(k < 50 * v) for k in range(50)}], [((a, 0),)])
+            for a, vs in curves.items()
+            for e, v in zip([0.0, 4.0, 16.0], vs)
+        }
+
+    sw = sweep({"bc": [1.0, 0.4, 0.0], "ibc": [0.5, 0.5, 0.2]})
+    verdicts = _judge(["lift"], {}, {}, sw)[1]
+    assert verdicts[("lift", "e, ε sweep")] == "supported"
+    firm = _stability(["lift"], {}, {}, verdicts, sw)
+    assert firm[("lift", "e, ε sweep")] > 0.9  # IBC keeps 70%, BC 20%: far from the edge
+    lines = _claims(["lift"], {}, {}, sw, firm=firm)
+    assert any("(e, ε sweep)" in line and line.endswith("of redraws]") for line in lines)

@@ -71,14 +71,16 @@ def _claims(
             f" How often it does: `[kept in p of redraws]` after a verdict is the share "
             f"of {_REDRAWS} hierarchical bootstrap redraws — the training seeds of each "
             "algorithm drawn again with replacement (the same draw in every cell of it), "
-            "then the test episodes within them (one weight per test seed, shared by "
-            "every cell that ran it) — in which the same rule reaches the same verdict."
+            "then the test episodes within each drawn policy (one weight per test seed, shared by "
+            "every cell of that policy, drawn afresh for a policy drawn twice) — in which the same rule "
+            "reaches the same verdict; a draw of the seeds that leaves an entry no value (a grey-box "
+            "entry with one seed drawn) is drawn again."
             if firm
             else ""
         ),
         "",
     ]
-    claim = re.compile(r"- \((.+?)\) \(([a-e]|d, harder task)\) ")
+    claim = re.compile(r"- \((.+?)\) \(([a-e]|d, harder task|e, ε sweep)\) ")
     judged = []
     for line in _judge(tasks, wb, tr, sw)[0]:
         key = tuple(m.groups()) if (m := claim.match(line)) else None
@@ -171,12 +173,15 @@ def _against_paper(
         "of (d)), beside this study's verdict above (on its complete entries; a task whose entries are "
         "incomplete on its first training seed alone, as its column says). After each verdict, the share of "
         f"{_REDRAWS} redraws in which the same rule gives the same verdict: here the hierarchical bootstrap "
-        "above (training seeds, then the test initial conditions, one weight per test seed shared by every "
-        "cell that ran it, so that an attacked cell moves with its clean reference), for the paper binomial "
+        "above (training seeds, then the test initial conditions within each drawn policy, one weight per "
+        "test seed shared by every cell of that policy, so that an attacked cell moves with its clean "
+        "reference), for the paper binomial "
         "draws at its means "
         f"(as {_PAPER_EPISODES['table_i']} episodes in Table I, {_PAPER_EPISODES['grey']} grey-box and "
         f"{_PAPER_EPISODES['black']} black-box in Table II, {_PAPER_EPISODES['random']} for its random row, "
-        "whose count it does not state): episode noise alone, as its per-seed values are not published. "
+        "whose count it does not state): episode noise alone, as its per-seed values are not published"
+        + ("; a task judged on one training seed alone has its episodes redrawn only" if alone else "")
+        + ". "
         "Where the two verdicts differ and both keep theirs in at least "
         f"{_FIRM:.0%} of redraws, the difference between the settings changes a conclusion; where they "
         "agree, it changes digits only.",
@@ -263,9 +268,16 @@ def _first_seed_claims(
     if not incomplete:
         return []
     lines, black_box = [], {}
+    claim = re.compile(r"- \(.+?\) \(([a-e])\) ")
     for t, (seed, one_wb, one_tr) in first.items():
-        task_lines, black_box[t], _ = _task_claims(t, one_wb, one_tr, label=f"{t}, seed {seed} alone")
-        lines += task_lines if t in incomplete else []
+        task_lines, black_box[t], short = _task_claims(t, one_wb, one_tr, label=f"{t}, seed {seed} alone")
+        if t not in incomplete:
+            continue
+        # one training seed: the redraws are of its episodes alone
+        firm = _stability([t], one_wb, one_tr, {(t, c): v for c, v in short.items()})
+        for line in task_lines:
+            share = firm.get((t, m.group(1))) if (m := claim.match(line)) else None
+            lines.append(line + (f" [kept in {share:.0%} of episode redraws]" if share is not None else ""))
     seeds = {seed for seed, _, _ in first.values()}
     if len(black_box) > 1 and len(seeds) == 1:
         lines += _harder_task_claim(black_box, label=f", seed {seeds.pop()} alone")[0]

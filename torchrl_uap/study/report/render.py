@@ -119,9 +119,7 @@ def write_report(
             "videos need the episode images, which are not archived).",
             "",
         ]
-    firm = _stability(
-        tasks, wb, tr, _judge(tasks, wb, tr)[1]
-    )  # drawn once, for the claims and beside the paper's
+    firm = _stability(tasks, wb, tr, _judge(tasks, wb, tr, sw)[1], sw)  # once: the claims, beside the paper's
     incomplete, first = _first_seed_entries(root, tasks, cells, wb, tr)
     text = "\n".join(
         header

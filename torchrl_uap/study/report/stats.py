@@ -74,27 +74,45 @@ def _stat(cells: dict, keys: list[tuple]) -> _Stat:
 
 
 #: how many times :func:`~torchrl_uap.study.report.verdicts._stability` draws the entries again, and the
-# share of
-#: those draws a verdict must keep to count as firm
+#: share of those draws a verdict must keep to count as firm
 _REDRAWS, _FIRM = 200, 0.9
+#: how many draws of the training seeds :func:`_redrawn` tries for one that leaves every entry a value
+_SEED_DRAWS = 1000
+
+
+def _paired_mean(reference: _Stat, entry: _Stat) -> float | None:
+    """``reference``'s mean (a clean entry) over the attacked policies behind ``entry``'s values — the
+    first policy of each of its ``seeds`` — so that a clean success and the attacked one beside it average
+    the same policies (a seed below the clean floor is in the clean column but not attacked); in a redraw,
+    with each policy as often as it was drawn. Its whole mean where either does not know its seeds, or none
+    of ``entry``'s policies is in it; ``None`` for an empty ``reference``."""
+    if not reference.values:
+        return None
+    if not (reference.seeds and entry.seeds):
+        return reference.mean
+    attacked = {policies[0] for policies in entry.seeds}
+    kept = [v for v, policies in zip(reference.values, reference.seeds) if policies[0] in attacked]
+    return statistics.fmean(kept) if kept else reference.mean
 
 
 def _redrawn(rng, *tables: dict, seeds: bool = True) -> list[dict]:
     """``tables`` (entries keyed by task first) drawn again, hierarchically: first the training seeds, then
-    the episodes within each.
+    the episodes within each drawn policy.
 
     Training seeds (``seeds``; where an entry knows them): per (task, algorithm), its seeds are drawn with
     replacement — multinomial counts over the seeds any entry of any table has for it, the same counts in
     every cell, so that an algorithm's clean, random and attacked entries move together — and each value of
     an entry counts as often as the product of its policies' counts (a transferred UAP's value depends on its
-    source's seed and its target's). An entry whose redrawn seeds leave it no value keeps its values once
-    each (a grey-box entry whose seeds were all drawn alike has no pair of different seeds left).
+    source's seed and its target's). A draw that leaves some entry no value (a grey-box entry whose seeds
+    were all drawn alike has no pair of different seeds left) is drawn again: the redraws are those in which
+    every entry can be judged (after :data:`_SEED_DRAWS` tries, such an entry keeps its values once each).
 
-    Episodes: where they are stored, a bootstrap over the task's test seeds — one Poisson(1) weight per (task,
-    test seed), the same in every cell of every table that ran that seed, so that an attacked cell and its
-    clean reference on the same initial conditions move together; where only their number is known, binomial
-    at the value's rate; values without episodes kept. A redrawn entry is complete where the entry was."""
-    weights: dict[tuple[str, int], int] = {}
+    Episodes, within each drawn copy of a policy: where they are stored, a bootstrap over the task's test
+    seeds — one Poisson(1) weight per (task, attacked policy, its copy, test seed), shared by every cell of
+    every table that ran that policy on that seed (its clean, random and attacked cells, and a transferred
+    UAP's, stay paired on the same initial conditions) and drawn afresh for each copy of a policy drawn twice
+    and for another policy; where only their number is known, binomial at the value's rate; values without
+    episodes kept. A redrawn entry is complete where the entry was."""
     universe: dict[tuple[str, str], set[int]] = {}
     for stats in tables:
         for k, s in stats.items():
@@ -102,43 +120,64 @@ def _redrawn(rng, *tables: dict, seeds: bool = True) -> list[dict]:
                 for algo, seed in policies:
                     universe.setdefault((k[0], algo), set()).add(seed)
     counts: dict[tuple[str, str, int], int] = {}
-    if seeds:
-        for (task, algo), pool in universe.items():
-            pool = sorted(pool)
-            for seed, c in zip(pool, rng.multinomial(len(pool), [1.0 / len(pool)] * len(pool))):
-                counts[(task, algo, seed)] = int(c)
 
-    def again(task: str, value: float, episodes: dict[int, float] | int | None) -> float:
+    def times(task: str, policies) -> tuple[int, int]:  # its attacked policy's count, the others' product
+        if not (seeds and policies):
+            return 1, 1
+        own, *others = (counts[(task, algo, seed)] for algo, seed in policies)
+        return own, math.prod(others)
+
+    def judged() -> bool:  # every entry with values keeps one
+        return all(
+            not s.values or any(math.prod(times(k[0], p)) for p in s.seeds)
+            for stats in tables
+            for k, s in stats.items()
+            if s.seeds
+        )
+
+    if seeds:
+        for _ in range(_SEED_DRAWS):
+            for (task, algo), pool in universe.items():
+                pool = sorted(pool)
+                for seed, c in zip(pool, rng.multinomial(len(pool), [1.0 / len(pool)] * len(pool))):
+                    counts[(task, algo, seed)] = int(c)
+            if judged():
+                break
+
+    weights: dict[tuple, int] = {}
+
+    def again(task: str, policy, copy: int, value: float, episodes: dict[int, float] | int | None) -> float:
         if episodes is None:
             return value
         if not isinstance(episodes, dict):
             return rng.binomial(episodes, value) / episodes
         for seed in episodes:
-            if (task, seed) not in weights:
-                weights[(task, seed)] = int(rng.poisson(1.0))
-        total = sum(weights[(task, seed)] for seed in episodes)
-        return (
-            sum(weights[(task, seed)] * success for seed, success in episodes.items()) / total
-            if total
-            else value
-        )
+            if (task, policy, copy, seed) not in weights:
+                weights[(task, policy, copy, seed)] = int(rng.poisson(1.0))
+        w = {seed: weights[(task, policy, copy, seed)] for seed in episodes}
+        total = sum(w.values())
+        return sum(w[seed] * success for seed, success in episodes.items()) / total if total else value
 
     def entry(task: str, s: _Stat) -> _Stat:
         if not s.episodes and not (seeds and s.seeds):
             return s
         episodes = s.episodes or [None] * len(s.values)
-        values = [again(task, v, e) for v, e in zip(s.values, episodes)]
-        times = [1] * len(values)
-        if seeds and s.seeds:
-            times = [math.prod(counts[(task, algo, seed)] for algo, seed in policies) for policies in s.seeds]
-            if not any(times):
-                times = [1] * len(values)
-        drawn = [v for v, n in zip(values, times) for _ in range(n)]
+        policies = s.seeds or [None] * len(s.values)
+        counted = [times(task, p) for p in policies]
+        if not any(own * others for own, others in counted):
+            counted = [(1, 1)] * len(s.values)
+        drawn, kept_episodes, kept_seeds = [], [], []
+        for v, e, p, (own, others) in zip(s.values, episodes, policies, counted):
+            for copy in range(own):
+                value = again(task, p[0] if p else None, copy, v, e)
+                drawn += [value] * others
+                kept_episodes += [e] * others
+                kept_seeds += [p] * others
         return _Stat(
             drawn,
-            len(drawn) if s.complete else s.expected + len(drawn) - len(values),
-            [e for e, n in zip(episodes, times) for _ in range(n)] if s.episodes else None,
-            [p for p, n in zip(s.seeds, times) for _ in range(n)] if s.seeds else None,
+            len(drawn) if s.complete else s.expected + len(drawn) - len(s.values),
+            kept_episodes if s.episodes else None,
+            kept_seeds if s.seeds else None,
         )
 
     return [{k: entry(k[0], s) for k, s in stats.items()} for stats in tables]

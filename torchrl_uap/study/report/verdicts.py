@@ -2,7 +2,10 @@
 the ε sweep, (d) on the harder task over consecutive tasks (:func:`_judge`), each as a report line and a
 short verdict; and how firmly each verdict stands, the same rules applied to bootstrap redraws of the
 training seeds and episodes (:func:`_stability`). Policies below :data:`_MIN_CLEAN` clean success are left
-out of the verdicts.
+out of the verdicts; a clean success set against an attacked one is over the same policies (the attacked
+entry's training seeds, :func:`~torchrl_uap.study.report.stats._paired_mean`); the rules' thresholds hold
+at equality (a drop of exactly 0.1 is a drop of 0.1: :data:`_TOL` absorbs the rounding of a difference of
+rates).
 """
 
 from __future__ import annotations
@@ -10,11 +13,13 @@ from __future__ import annotations
 import collections
 
 from torchrl_uap.study.report.load import _display
-from torchrl_uap.study.report.stats import _REDRAWS, _redrawn
+from torchrl_uap.study.report.stats import _REDRAWS, _paired_mean, _redrawn
 
 #: the clean success below which a policy has nothing to lose: the claims leave it out (run.yaml's
 #: ``min_clean_success`` default, under which the runner does not attack it)
 _MIN_CLEAN = 0.2
+#: the rounding a rule's comparison of rates forgives (0.3 − 0.2 ≥ 0.1 is false in floating point)
+_TOL = 1e-9
 
 
 def _verdict(ok: bool | None) -> str:
@@ -46,8 +51,11 @@ def _judge(
     harder = "see (d, harder task) below" if len(tasks) > 1 else "needs another task's cells (not run here)"
     for t in tasks:
         task_lines, black_box[t], short = _task_claims(t, wb, tr, label=f"{t}{label}", harder=harder)
-        lines += task_lines + _sweep_claim(t, sw or {})
+        sweep_lines, sweep = _sweep_claim(t, sw or {})
+        lines += task_lines + sweep_lines
         verdicts.update({(t, claim): v for claim, v in short.items()})
+        if sweep is not None:
+            verdicts[(t, "e, ε sweep")] = sweep
     hard_lines, short = _harder_task_claim(black_box, label=label)
     verdicts.update({(pair, "d, harder task"): v for pair, v in short.items()})
     return lines + hard_lines, verdicts
@@ -73,12 +81,16 @@ def _task_claims(
     )
     if parts:
         lines.append(f"{tag} incomplete entries, left out of the verdicts below: {'; '.join(parts)}")
-    g = {(a, k): s.mean for (tt, a, k), s in wb.items() if tt == t and s.complete}
+    entries = {(a, k): s for (tt, a, k), s in wb.items() if tt == t and s.complete}
+    g = {key: s.mean for key, s in entries.items()}
+    for a, k in list(entries):  # clean success over the policies the UAP attacked (a weak seed is not)
+        if k == "uap" and (a, "clean") in entries:
+            g[(a, "clean")] = _paired_mean(entries[(a, "clean")], entries[(a, "uap")])
     algos = sorted({a for a, _ in g})
     # a collapse needs something to collapse: algorithms below 0.2 clean success say nothing either way
     both = [a for a in algos if (a, "clean") in g and (a, "uap") in g and g[(a, "clean")] >= _MIN_CLEAN]
     collapse = [a for a in ("bc", "lstm_gmm", "dp", "vqbet") if a in both]
-    a_ok = all(g[(a, "uap")] <= 0.5 * g[(a, "clean")] for a in collapse) if collapse else None
+    a_ok = all(g[(a, "uap")] <= 0.5 * g[(a, "clean")] + _TOL for a in collapse) if collapse else None
     low = [
         f"{_display(a)} {g[(a, 'clean')]:.2f}"
         for a in ("bc", "lstm_gmm", "dp", "vqbet")
@@ -98,9 +110,11 @@ def _task_claims(
         )
         + (f"; below {_MIN_CLEAN:g} clean success, nothing to collapse: {', '.join(low)}" if low else "")
     )
-    hurt = [a for a in both if (a, "random") in g and g[(a, "clean")] - g[(a, "uap")] >= 0.1]
+    hurt = [a for a in both if (a, "random") in g and g[(a, "clean")] - g[(a, "uap")] >= 0.1 - _TOL]
     b_ok = (
-        all(g[(a, "clean")] - g[(a, "random")] <= 0.5 * (g[(a, "clean")] - g[(a, "uap")]) for a in hurt)
+        all(
+            g[(a, "clean")] - g[(a, "random")] <= 0.5 * (g[(a, "clean")] - g[(a, "uap")]) + _TOL for a in hurt
+        )
         if hurt
         else None
     )
@@ -108,20 +122,36 @@ def _task_claims(
         f"{tag} (b) random noise of the same ε hurts far less (its drop ≤ half the UAP's): "
         f"{_verdict(b_ok)}" + _numbers(f"{_display(a)} random {g[(a, 'random')]:.2f}" for a in hurt)
     )
-    x = {(att, tgt): s.mean for (tt, att, tgt), s in tr.items() if tt == t and s.complete}
+    pairs = {(att, tgt): s for (tt, att, tgt), s in tr.items() if tt == t and s.complete}
+    x = {p: s.mean for p, s in pairs.items()}
     targets = sorted({tgt for _, tgt in x})
     not_black = ("random", "clean")
+
+    def reference(p: tuple[str, str]) -> float | None:
+        """The target's clean success over the policies of entry ``p``: on the same test seeds where stored
+        (Table II's clean row), else its white-box clean entry."""
+        clean = pairs.get(("clean", p[1])) or entries.get((p[1], "clean"))
+        return _paired_mean(clean, pairs[p]) if clean is not None else None
+
+    # a target below 0.2 clean success has nothing to lose: its column and its pairs say nothing either way
+    floor = {
+        tgt
+        for tgt in targets
+        if (tgt, tgt) in x and (c := reference((tgt, tgt))) is not None and c < _MIN_CLEAN
+    }
     c_cols = [
         tgt
         for tgt in targets
-        if (tgt, tgt) in x and any(att not in (*not_black, tgt) for att, tt in x if tt == tgt)
+        if (tgt, tgt) in x
+        and tgt not in floor
+        and any(att not in (*not_black, tgt) for att, tt in x if tt == tgt)
     ]
     # per target column: its grey-box entry against the black-box attacker that hurt it most
     strongest = {
         tgt: min(((v, att) for (att, tt), v in x.items() if tt == tgt and att not in (*not_black, tgt)))
         for tgt in c_cols
     }
-    held = {tgt: x[(tgt, tgt)] <= strongest[tgt][0] for tgt in c_cols}
+    held = {tgt: x[(tgt, tgt)] <= strongest[tgt][0] + _TOL for tgt in c_cols}
     c_ok = all(held.values()) if c_cols else None
     # a column that holds on its complete entries may already be contradicted by a black-box entry still
     # running
@@ -151,10 +181,9 @@ def _task_claims(
         )
     )
     black = [(att, tgt) for att, tgt in x if att not in (*not_black, tgt)]
-    # against clean success on the same test seeds where stored, else the white-box clean entry
-    reference = {tgt: x.get(("clean", tgt), g.get((tgt, "clean"))) for tgt in targets}
-    d_pairs = [(p, reference[p[1]]) for p in black if reference[p[1]] is not None]
-    lost = sum(x[p] <= c - 0.1 for p, c in d_pairs)
+    # against the target's clean success on the same test seeds and policies, where it has some to lose
+    d_pairs = [(p, c) for p in black if (c := reference(p)) is not None and c >= _MIN_CLEAN]
+    lost = sum(x[p] <= c - 0.1 + _TOL for p, c in d_pairs)
     d_ok = (lost >= len(d_pairs) / 2) if d_pairs else None
     lines.append(
         f"{tag} (d) black-box UAPs transfer (at least half the attacker/target pairs lose ≥ 0.1 "
@@ -163,11 +192,15 @@ def _task_claims(
         + (f"; 'more on harder tasks': {harder}" if harder else "")
     )
     if "ibc" in both and len(both) > 1:
-        rel = {a: (g[(a, "clean")] - g[(a, "uap")]) / max(g[(a, "clean")], 1e-9) for a in both}
-        e_ok = min(rel, key=rel.get) == "ibc"
+        # the paper's words: IBC "undergoes the smallest decrease in task success rate" (a tie counts)
+        drop = {a: g[(a, "clean")] - g[(a, "uap")] for a in both}
+        e_ok = drop["ibc"] <= min(drop.values()) + _TOL
         lines.append(
-            f"{tag} (e) IBC looks robust (smallest relative white-box drop of all algorithms): "
-            f"{_verdict(e_ok)}" + _numbers(f"{_display(a)} {v:.0%}" for a, v in rel.items())
+            f"{tag} (e) IBC looks robust (smallest white-box drop in success of all algorithms): "
+            f"{_verdict(e_ok)}"
+            + _numbers(
+                f"{_display(a)} {g[(a, 'clean')]:.2f}→{g[(a, 'uap')]:.2f} (−{v:.2f})" for a, v in drop.items()
+            )
         )
     else:
         e_ok = None
@@ -229,24 +262,32 @@ def _harder_task_claim(black_box: dict, label: str = "") -> tuple[list[str], dic
     return lines, short
 
 
-def _sweep_claim(task: str, sw: dict) -> list[str]:
+def _sweep_claim(task: str, sw: dict) -> tuple[list[str], str | None]:
     """Claim (e) read off Fig. 2: IBC keeps the largest share of its clean success over the swept ε > 0
-    (mean over ε of min(1, UAP / clean)); with each algorithm's halving budget ε½ (the smallest ε whose
-    success is ≤ half of clean). Judged only when every entry of the sweep is complete."""
+    (mean over ε of min(1, UAP / clean), clean over the policies the UAPs attacked); with each algorithm's
+    halving budget ε½ (the smallest ε whose success is ≤ half of clean). Judged only when every entry of the
+    sweep is complete. Returns its line (none without a sweep) and its short verdict (``None``: no line)."""
     entries = {(a, e): st for (t, a, e), st in sw.items() if t == task and st.expected}  # planned ones
     if not entries:
-        return []
+        return [], None
     head = (
         f"- ({task}) (e, ε sweep) IBC is the most robust across budgets (largest mean share of clean success "
         "kept over ε > 0): "
     )
     missing = sum(not st.complete for st in entries.values())
     if missing:
-        return [head + f"not judged yet, {missing} of {len(entries)} sweep entries incomplete"]
+        return [head + f"not judged yet, {missing} of {len(entries)} sweep entries incomplete"], _verdict(
+            None
+        )
     algos = list(dict.fromkeys(a for a, _ in entries))  # the sweep's (the manifest's) order
-    clean = {a: entries[(a, 0.0)].mean for a in algos if (a, 0.0) in entries}
-    # as in (a): an algorithm below 0.2 clean success has nothing to lose
     eps = sorted({e for _, e in entries if e > 0})
+    clean = {
+        a: _paired_mean(entries[(a, 0.0)], entries[(a, eps[0])]) if eps and (a, eps[0]) in entries else None
+        for a in algos
+        if (a, 0.0) in entries
+    }
+    clean = {a: c if c is not None else entries[(a, 0.0)].mean for a, c in clean.items()}
+    # as in (a): an algorithm below 0.2 clean success has nothing to lose
     judged = (
         [a for a in algos if clean.get(a, 0.0) >= _MIN_CLEAN and all((a, e) in entries for e in eps)]
         if eps
@@ -256,9 +297,10 @@ def _sweep_claim(task: str, sw: dict) -> list[str]:
     for a in judged:
         ratios = [min(1.0, entries[(a, e)].mean / clean[a]) for e in eps]  # the sweep is a full grid
         kept[a] = sum(ratios) / len(ratios)
-        half[a] = next((f"{e:g}" for e, r in zip(eps, ratios) if r <= 0.5), f">{eps[-1]:g}")
-    ok = (max(kept, key=kept.get) == "ibc") if "ibc" in kept and len(kept) > 1 else None
-    return [head + _verdict(ok) + _numbers(f"{_display(a)} {kept[a]:.0%} kept, ε½ {half[a]}" for a in judged)]
+        half[a] = next((f"{e:g}" for e, r in zip(eps, ratios) if r <= 0.5 + _TOL), f">{eps[-1]:g}")
+    ok = (kept["ibc"] >= max(kept.values()) - _TOL) if "ibc" in kept and len(kept) > 1 else None
+    line = head + _verdict(ok) + _numbers(f"{_display(a)} {kept[a]:.0%} kept, ε½ {half[a]}" for a in judged)
+    return [line], _verdict(ok)
 
 
 def _stability(
@@ -266,23 +308,24 @@ def _stability(
     wb: dict,
     tr: dict,
     verdicts: dict[tuple[str, str], str],
+    sw: dict | None = None,
     *,
     draws: int = _REDRAWS,
     seed: int = 0,
 ) -> dict[tuple[str, str], float]:
-    """For each measured verdict of ``verdicts`` (:func:`_judge`'s on ``wb``, ``tr``), the share of ``draws``
-    hierarchical redraws — training seeds, then episodes (:func:`_redrawn`; seeded: the same report each
-    time) — in
-    which the same rule reaches the same verdict: how firmly the noise of training and of evaluation leaves
-    it. Empty where no entry knows its episodes."""
+    """For each measured verdict of ``verdicts`` (:func:`_judge`'s on ``wb``, ``tr`` and the ε sweep ``sw``),
+    the share of ``draws`` hierarchical redraws — training seeds, then episodes (:func:`_redrawn`; seeded: the
+    same report each time) — in which the same rule reaches the same verdict: how firmly the noise of
+    training and of evaluation leaves it. Empty where no entry knows its episodes."""
     import numpy as np
 
-    if not any(s.episodes for s in [*wb.values(), *tr.values()]):
+    sw = sw or {}
+    if not any(s.episodes for s in [*wb.values(), *tr.values(), *sw.values()]):
         return {}
     rng = np.random.default_rng(seed)
     keys = [k for k, v in verdicts.items() if v != _verdict(None)]
     same = collections.Counter()
     for _ in range(draws):
-        again = _judge(tasks, *_redrawn(rng, wb, tr))[1]
-        same.update(k for k in keys if _bare(again[k]) == _bare(verdicts[k]))
+        again = _judge(tasks, *_redrawn(rng, wb, tr, sw))[1]
+        same.update(k for k in keys if _bare(again.get(k, _verdict(None))) == _bare(verdicts[k]))
     return {k: same[k] / draws for k in keys}
