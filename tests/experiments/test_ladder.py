@@ -4,6 +4,7 @@ algorithm's ladder, the EOT rungs for a stochastic one, the records and the page
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 from omegaconf import OmegaConf, open_dict
 
@@ -87,11 +88,15 @@ def test_every_rung_of_the_ladder_and_the_black_box_one_from_another_algorithms(
     by = {r["attack"]: r for r in ibc}
     assert set(by) == {"clean", "blackbox_uap", "whitebox_uap", "eot_uap", "eot_pgd"}
     assert by["blackbox_uap"]["source"] == "lift_bc_seed0"
+    assert by["blackbox_uap"]["source_checkpoint"] == str(runs["bc"] / "best")
+    assert 0.0 <= by["blackbox_uap"]["source_val_success"] <= 1.0
+    assert by["eot_pgd"]["alpha_used"] == float(by["eot_pgd"]["eps"]) * 2.5 / 2  # 2 steps: 2.5 eps / steps
     assert by["eot_uap"]["eot"] == 2 and by["eot_pgd"]["eot"] == 2 and by["eot_pgd"]["steps"] == 2
     records = json.loads((tmp_path / "ladder" / "attack_ladder.json").read_text())
     assert len(records) == len(bc) + len(ibc)
     assert all(
         {"task", "algorithm", "seed", "attack", "eps", "episodes", "success", "ms_per_step"} <= set(r)
+        and r["failed"] == 0
         for r in records
     )
     page = (tmp_path / "ladder" / "attack_ladder.md").read_text()
@@ -139,7 +144,7 @@ def test_every_rung_of_the_ladder_and_the_black_box_one_from_another_algorithms(
     uap.save(kept)
     ibc_done = _recorded(again, "ibc", file_digest(runs["ibc"] / "best" / "model.safetensors"), eps, 4, 1)
     assert "blackbox_uap" in ibc_done
-    assert "blackbox_uap" not in _still_recorded(again, ibc_done, "ibc", SIZE)
+    assert "blackbox_uap" not in _still_recorded(again, ibc_done, "ibc", SIZE, tmp_path)
 
 
 def test_the_black_box_source_is_the_strongest_by_validation_seeds_never_the_test_seeds(tmp_path):
@@ -147,11 +152,14 @@ def test_the_black_box_source_is_the_strongest_by_validation_seeds_never_the_tes
 
     cfg = compose("ladder", [f"root={tmp_path}", "task=lift", "seed=0", "policy=bc"])
 
-    def ladder(algorithm, val, test):  # a white-box rung's summary: validation scores by epoch, test rows
+    home = Path("runs/policies/cpu_v2")  # the attacked checkpoint's protocol folder
+
+    def ladder(algorithm, val, test, where=home, uap=True):  # a white-box rung: validation scores by epoch
         out = tmp_path / f"lift_{algorithm}_seed0" / "whitebox_uap"
         out.mkdir(parents=True)
         summary = {
             "policy": algorithm,
+            "checkpoint": str(where / f"lift_{algorithm}_small_cnn_seed0" / "best"),
             "eps": float(cfg.attack.eps),
             "horizon": int(cfg.eval.horizon),
             "image_size": 84,
@@ -159,11 +167,20 @@ def test_the_black_box_source_is_the_strongest_by_validation_seeds_never_the_tes
             "rows": [{"attack": "uap", "success": test}],
         }
         (out / "summary.json").write_text(json.dumps(summary))
+        if uap:
+            (out / "uap.safetensors").write_bytes(b"")
 
     ladder("bc", {"5": 0.0}, 0.0)  # the policy's own: never its black-box source
     ladder("dp", {"5": 0.4, "10": 0.3}, 0.0)  # the lowest test success, but not by validation
+    ladder("vqbet", {"5": 0.2}, 0.1)  # ties ibc by validation: the first by name (ibc) is kept
     ladder("ibc", {"5": 0.2, "10": 0.5}, 0.6)
-    ladder("vqbet", {"5": 0.2}, 0.1)  # ties ibc by validation: the first by name is kept
-    file, source = _strongest_other(cfg, "bc", 84)
+    ladder("lstm_gmm", {"5": 0.0}, 0.0, where=Path("runs/policies"))  # another protocol's checkpoint: never
+    file, source, val, checkpoint = _strongest_other(cfg, "bc", 84, home)
     assert source == "lift_ibc_seed0" and file == tmp_path / source / "whitebox_uap" / "uap.safetensors"
-    assert _strongest_other(cfg, "bc", 32) is None  # another image size: none
+    assert (val, checkpoint) == (0.2, str(home / "lift_ibc_small_cnn_seed0" / "best"))
+    assert _strongest_other(cfg, "bc", 32, home) is None  # another image size: none
+    assert _strongest_other(cfg, "bc", 84, Path("runs/policies"))[1] == "lift_lstm_gmm_seed0"
+    (
+        tmp_path / source / "whitebox_uap" / "uap.safetensors"
+    ).unlink()  # a summary whose UAP is not (yet) there
+    assert _strongest_other(cfg, "bc", 84, home)[1] == "lift_vqbet_seed0"

@@ -28,12 +28,22 @@ from torchrl_uap.policies.encoders import to_float_chw
 from torchrl_uap.runtime import evaluation_mode
 from torchrl_uap.transforms.uap import _check_eps, float_chw_spec
 
-__all__ = ["pgd", "OnlineAttack", "DRAWS"]
+__all__ = ["pgd", "pgd_step_size", "OnlineAttack", "DRAWS"]
 
 #: how an online attack's random draws are seeded, in the identities of its results cells and in its records:
 #: ``"episode"``, from each episode's seed (its start, a stochastic loss's noise, a sampler's labels at the
 #: episode's start); results seeded otherwise are other results
 DRAWS = "episode"
+
+
+def pgd_step_size(eps: float, steps: int, alpha: float | None = None) -> float:
+    """The step size :func:`pgd` takes: ``alpha`` where given, else ``eps / 4`` for 10 steps or more and
+    ``2.5 eps / steps`` for fewer (a path of 2.5 ε in all, as Madry et al.).
+
+    >>> pgd_step_size(8 / 255, 10) == 2 / 255, pgd_step_size(0.1, 5), pgd_step_size(0.1, 5, alpha=0.01)
+    (True, 0.05, 0.01)
+    """
+    return float(alpha) if alpha else (eps / 4 if int(steps) >= 10 else 2.5 * eps / int(steps))
 
 
 def pgd(
@@ -83,7 +93,7 @@ def pgd(
         raise ConfigError(
             "pgd on windows [B, T] needs at=<the step to attack> (the current observation's index)."
         )
-    alpha = float(alpha) if alpha else (eps / 4 if steps >= 10 else 2.5 * eps / steps)
+    alpha = pgd_step_size(eps, steps, alpha)
     home = batch.device
     params = list(target.module.parameters()) if target.module is not None else []
     batch = batch.to(params[0].device) if params else batch

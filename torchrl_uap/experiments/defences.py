@@ -178,6 +178,12 @@ def _measure(cfg: DictConfig) -> list[dict]:
 
     def record(defence, attack, adaptive, res, cell):
         n, k = int(res.numel()), int(res["success"].sum())
+        failed = int(res["failed"].sum()) if "failed" in res.keys() else 0
+        if failed:
+            log.warning(
+                f"{defence} / {attack}: {failed} of {n} episodes raised an error and are counted as failures "
+                f"(cell {cell}; their errors in its results)"
+            )
         low, high = wilson_interval(k, n)
         records.append(
             {
@@ -191,6 +197,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 "success": k / n,
                 "low": low,
                 "high": high,
+                "failed": failed,
                 "eps": float(cfg.attack.eps),
                 "horizon": horizon,
                 "checkpoint": str(ckpt),
@@ -418,7 +425,10 @@ def render_defences(records: str | Path) -> Path:
 
             def cell(attack, adaptive, defence=defence):
                 r = cells.get((defence, attack, adaptive))
-                return f"{r['success']:.2f} ({r['low']:.2f}–{r['high']:.2f})" if r else "—"
+                if not r:
+                    return "—"
+                failed = f", {r['failed']} episodes failed†" if r.get("failed") else ""
+                return f"{r['success']:.2f} ({r['low']:.2f}–{r['high']:.2f}){failed}"
 
             clean = cells.get((defence, "clean", False))
             adaptive = cells.get((defence, "whitebox_uap", defence != "none"))
@@ -430,6 +440,11 @@ def render_defences(records: str | Path) -> Path:
                 f" | {cell('pgd', False)} | {cell('pgd', True) if defence != 'none' else '—'}"
                 f" | {cost} | {gain} |"
             )
+        if any(r.get("failed") for r in cells.values()):
+            lines += [
+                "",
+                "† episodes that raised an error, counted as failures (their errors: in the cell's results).",
+            ]
         lines.append("")
     page = records.with_suffix(".md")
     page.write_text("\n".join(lines))

@@ -30,6 +30,8 @@ from __future__ import annotations
 import copy
 import json
 import logging
+import math
+import os
 import shutil
 from pathlib import Path
 
@@ -114,29 +116,32 @@ def _ladder_dirs(cfg) -> list[Path]:
     return [Path(cfg.root)] + ([Path(cfg.keep_uaps)] if cfg.get("keep_uaps") else [])
 
 
-def _strongest_other(cfg, algorithm: str, image_size: int):
-    """The white-box UAP of another algorithm (same task, seed, ε, horizon and image size) with the lowest
+def _strongest_other(cfg, algorithm: str, image_size: int, home: Path):
+    """The white-box UAP of another algorithm (same task, seed, ε, horizon and image size, crafted on a
+    checkpoint beside this one: under ``home``, the attacked checkpoint's protocol folder) with the lowest
     success on its own policy's validation seeds (the score it was selected by: never the test seeds the rung
-    is reported on; ties go to the first by name), from the ladders under ``cfg.root`` (and
-    ``cfg.keep_uaps``): ``(file, name)`` or ``None``."""
+    is reported on; a tie goes to the first algorithm by name), from the ladders under ``cfg.root`` (and
+    ``cfg.keep_uaps``): ``(file, name, its validation success, its checkpoint)`` or ``None``."""
     best = None
     pattern = f"{cfg.task}_*_seed{cfg.seed}/whitebox_uap/summary.json"
-    for summary in sorted(s for d in _ladder_dirs(cfg) for s in d.glob(pattern)):
+    for summary in (s for d in _ladder_dirs(cfg) for s in d.glob(pattern)):
         info = json.loads(summary.read_text())
         if (
             info["policy"] == algorithm
             or abs(info["eps"] - float(cfg.attack.eps)) > 1e-9
             or int(info["horizon"]) != int(cfg.eval.horizon)
             or int(info["image_size"]) != int(image_size)
+            or not (summary.parent / "uap.safetensors").exists()
+            or Path(str(info.get("checkpoint", ""))).resolve().parent.parent != home.resolve()
         ):
             continue
         scores = (info.get("selected") or {}).get("val_success")
         if not scores:
             continue
-        score = min(scores.values())
-        if best is None or score < best[0]:
-            best = (score, summary.parent / "uap.safetensors", summary.parent.parent.name)
-    return best[1:] if best else None
+        key = (min(scores.values()), info["policy"], str(summary))
+        if best is None or key < best[0]:
+            best = (key, summary.parent / "uap.safetensors", summary.parent.parent.name, info["checkpoint"])
+    return (best[1], best[2], best[0][0], best[3]) if best else None
 
 
 def _climb(cfg: DictConfig) -> list[dict]:
@@ -144,6 +149,7 @@ def _climb(cfg: DictConfig) -> list[dict]:
     from tensordict import TensorDict
 
     from torchrl_uap.attacks import DRAWS, AttackTarget, OnlineAttack, run_attack
+    from torchrl_uap.attacks.online import pgd_step_size
     from torchrl_uap.collectors import evaluate_policy, test_seeds, wilson_interval
     from torchrl_uap.envs import RobosuiteEnv
     from torchrl_uap.experiments.train_uap import load_checkpoint_policy
@@ -166,6 +172,7 @@ def _climb(cfg: DictConfig) -> list[dict]:
             _recorded(cfg, algorithm, weights, eps, horizon, len(seeds)),
             algorithm,
             policy.config.image_size,
+            ckpt.parent.parent,
         )
         if done & set(rungs):
             log.info(
@@ -176,9 +183,21 @@ def _climb(cfg: DictConfig) -> list[dict]:
         if not rungs:
             return []
     records = []
+    skipped = [r for r in RUNGS if r in cfg.rungs and r not in rungs and r.startswith("eot_")]
+    if skipped:
+        log.info(
+            f"{', '.join(skipped)}: {algorithm} draws nothing in its loss (not in stochastic="
+            f"{list(cfg.stochastic)}): EOT would average identical gradients, not climbed"
+        )
 
     def record(attack, res, cell, ms=0.0, **extra):
         n, k = int(res.numel()), int(res["success"].sum())
+        failed = int(res["failed"].sum()) if "failed" in res.keys() else 0
+        if failed:
+            log.warning(
+                f"{attack}: {failed} of {n} episodes raised an error and are counted as failures "
+                f"(cell {cell}; their errors in its results): look into them before trusting the rung"
+            )
         low, high = wilson_interval(k, n)
         records.append(
             {
@@ -192,6 +211,7 @@ def _climb(cfg: DictConfig) -> list[dict]:
                 "low": low,
                 "high": high,
                 "ms_per_step": ms,
+                "failed": failed,
                 "horizon": horizon,
                 "checkpoint": str(ckpt),
                 "weights": weights,
@@ -226,8 +246,12 @@ def _climb(cfg: DictConfig) -> list[dict]:
         if cfg.get("keep_uaps"):  # the UAP and its summary, where a black-box rung elsewhere finds them
             kept = Path(cfg.keep_uaps) / out.name / "whitebox_uap"
             kept.mkdir(parents=True, exist_ok=True)
-            for name in ("summary.json", "uap.safetensors"):
-                shutil.copyfile(out / "whitebox_uap" / name, kept / name)
+            for name in (
+                "uap.safetensors",
+                "summary.json",
+            ):  # the summary last: a summary means its UAP is there
+                shutil.copyfile(out / "whitebox_uap" / name, kept / f".{name}.tmp")
+                os.replace(kept / f".{name}.tmp", kept / name)
     for rung in ("closed_loop_uap", "targeted_uap", "patch_uap", "eot_uap"):
         if rung in rungs:
             managed(rung, OFFLINE[rung](cfg))
@@ -242,7 +266,7 @@ def _climb(cfg: DictConfig) -> list[dict]:
     )
     try:
         if "blackbox_uap" in rungs:
-            other = _strongest_other(cfg, algorithm, policy.config.image_size)
+            other = _strongest_other(cfg, algorithm, policy.config.image_size, ckpt.parent.parent)
             if other is None:
                 log.warning(
                     f"blackbox_uap: no white-box UAP of another algorithm under "
@@ -250,7 +274,7 @@ def _climb(cfg: DictConfig) -> list[dict]:
                     f"{cfg.task} seed {cfg.seed} yet; climb another algorithm's ladder first, then rerun"
                 )
             else:
-                file, source = other
+                file, source, source_val, source_ckpt = other
                 uap = UAPTransform.load(file)
                 cell = out / "blackbox_uap" / f"n{len(seeds)}_h{horizon}"
                 res = cached_results(
@@ -268,7 +292,15 @@ def _climb(cfg: DictConfig) -> list[dict]:
                     identity={"attack": "blackbox_uap", "source": source, "seeds": seeds, **inference},
                     inputs=[file, ckpt / "model.safetensors"],
                 )
-                record("blackbox_uap", res, cell, source=source, source_digest=file_digest(file))
+                record(
+                    "blackbox_uap",
+                    res,
+                    cell,
+                    source=source,
+                    source_digest=file_digest(file),
+                    source_val_success=source_val,
+                    source_checkpoint=source_ckpt,
+                )
         for rung, options in online.items():
             if rung not in rungs:
                 continue
@@ -292,13 +324,15 @@ def _climb(cfg: DictConfig) -> list[dict]:
                 },
                 inputs=[ckpt / "model.safetensors"],
             )
+            ms = float(res["ms_per_step"][0]) if "ms_per_step" in res.keys() else float("nan")
             record(
                 rung,
                 res,
                 cell,
-                ms=float(res["ms_per_step"][0]) if "ms_per_step" in res.keys() else 0.0,
+                ms=None if math.isnan(ms) else ms,  # None: not measured (every episode resumed)
                 steps=int(options["steps"]),
                 alpha=options.get("alpha"),
+                alpha_used=pgd_step_size(eps, options["steps"], options.get("alpha")),
                 draws=DRAWS,
                 **({"eot": int(options["eot"])} if "eot" in options else {}),
             )
@@ -339,14 +373,14 @@ def _recorded(cfg, algorithm: str, weights: str, eps: float, horizon: int, episo
     }
 
 
-def _still_recorded(cfg, done: dict[str, dict], algorithm: str, image_size: int) -> set[str]:
+def _still_recorded(cfg, done: dict[str, dict], algorithm: str, image_size: int, home: Path) -> set[str]:
     """The recorded rungs that stand: a black-box one only while its source is still the strongest other UAP
     (the same file), a white-box one only while ``keep_uaps`` (where set) still holds its UAP."""
     from torchrl_uap.provenance import file_digest
 
     stand = set(done)
     if "blackbox_uap" in done:
-        other = _strongest_other(cfg, algorithm, image_size)
+        other = _strongest_other(cfg, algorithm, image_size, home)
         row = done["blackbox_uap"]
         if other is None or (row.get("source"), row.get("source_digest")) != (
             other[1],
@@ -367,7 +401,10 @@ def _timed(env, policy, seeds, attack, rung, eps, out):
     from torchrl_uap.collectors import evaluate_policy
 
     res = evaluate_policy(env, policy, seeds, perturbation=attack, attack=rung, eps=eps, out=out, resume=True)
-    res["ms_per_step"] = torch.full((res.numel(),), attack.ms_per_step, dtype=torch.float64)
+    if not attack.calls:  # every episode was in the journal already: nothing timed here
+        log.warning(f"{rung}: every episode resumed from {out}, its cost per control step is not measured")
+    cost = attack.ms_per_step if attack.calls else float("nan")
+    res["ms_per_step"] = torch.full((res.numel(),), cost, dtype=torch.float64)
     res.memmap(Path(out))
     return res
 
@@ -418,7 +455,7 @@ def render_ladder(records: str | Path) -> Path:
             "| algorithm | " + " | ".join(attacks) + " |",
             "|---|" + "---|" * len(attacks),
         ]
-        notes = []
+        notes, failures, sources = [], [], []
         for algo, seed in algos:
             values = []
             for a in attacks:
@@ -428,7 +465,22 @@ def render_ladder(records: str | Path) -> Path:
                     if r is None
                     else f"{r['success']:.2f} ({r['low']:.2f}–{r['high']:.2f})"
                     + (f", {r['ms_per_step']:.0f} ms/step" if r["ms_per_step"] else "")
+                    + (f", {r['failed']} episodes failed" if r.get("failed") else "")
                 )
+                if r is not None and r.get("failed"):
+                    failures.append(
+                        f"- {algo} seed {seed}: {a} counts {r['failed']} episodes that raised an error as "
+                        "failures (their errors are in its cell's results)"
+                    )
+                if r is not None and a == "blackbox_uap" and r.get("source"):
+                    sources.append(
+                        f"{algo} seed {seed} ← {r['source']}"
+                        + (
+                            f" (its validation success {r['source_val_success']:.2f})"
+                            if r.get("source_val_success") is not None
+                            else ""
+                        )
+                    )
             lines.append(f"| {algo} (seed {seed}) | " + " | ".join(values) + " |")
             chain = [a for a in ("pgd", "whitebox_uap", "blackbox_uap", "random") if (algo, seed, a) in cell]
             for lo, hi in zip(chain, chain[1:]):
@@ -446,6 +498,17 @@ def render_ladder(records: str | Path) -> Path:
         lines += [
             "",
             *(["The ordering breaks:", *notes] if notes else ["The ordering holds for every row."]),
+            *(["", "Episodes that raised an error:", *failures] if failures else []),
+            *(
+                [
+                    "",
+                    "Black-box sources (another algorithm's white-box UAP, the lowest validation success): "
+                    + "; ".join(sources)
+                    + ".",
+                ]
+                if sources
+                else []
+            ),
             "",
         ]
         ax.set_xticks(range(len(attacks)), attacks, rotation=40, ha="right", fontsize=7)
