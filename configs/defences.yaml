@@ -26,6 +26,12 @@ skip_recorded: false       # true: a cell already in records for the same checkp
                            #   cell's records to measure it anew
 keep_uaps: null            # a folder: the undefended policy's UAP kept there too (<keep_uaps>/<out_dir name>/none/), so
                            #   that its remaining non-adaptive cells need not craft it again
+ladder: null               # the attack ladder's records (e.g. docs/results/attack_ladder.json): the undefended row's
+                           #   clean, random, white-box UAP and PGD cells it measured alike (same weights, eps,
+                           #   horizon, episodes, overrides; PGD options and draws; the UAP's recipe) are taken from
+                           #   there (from_ladder in their records), not measured twice
+ladder_uaps: null          # the ladder's kept UAPs (its keep_uaps, e.g. docs/results/attack_ladder_uaps): the
+                           #   white-box UAP is taken only with its file, which the non-adaptive cells attack with
 out_dir: runs/defences/${task}_${policy.name}_seed${seed}
 eval:
   horizon: 400

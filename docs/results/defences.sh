@@ -11,6 +11,8 @@
 #     root=runs/defences/carry archive=docs/results/defences_train carry_mb=24
 # Each record lands in docs/results/defences.json as its cell completes, a recorded cell is not measured again (a new
 # machine goes on from the records) and the undefended UAP is kept in docs/results/defences_uaps/: rerun to go on.
+# The undefended row (clean, random, white-box UAP, PGD) is the attack ladder's where docs/results/ladder.sh has
+# measured it alike (docs/results/attack_ladder.json): climb the ladder first and it is not measured twice.
 # Usage: [CORE=0] docs/results/defences.sh [tasks, default: lift can]
 set -uo pipefail
 cd "$(dirname "$0")/../.."
@@ -41,7 +43,8 @@ measure() {  # the defences command for checkpoint $task / $algo, with extra ove
   echo "$(date -Is) START defences $task $algo $*" >> "$log"
   "${pin[@]}" python -m torchrl_uap.experiments.defences task="$task" policy="$algo" seed=0 \
     policies=runs/policies/cpu_v2 records=docs/results/defences.json num_threads=1 progress=false \
-    skip_recorded=true keep_uaps=docs/results/defences_uaps "$@" >> "$log" 2>&1
+    skip_recorded=true keep_uaps=docs/results/defences_uaps ladder=docs/results/attack_ladder.json \
+    ladder_uaps=docs/results/attack_ladder_uaps "$@" >> "$log" 2>&1
   rc=$?; echo "$(date -Is) END rc=$rc defences $task $algo $*" >> "$log"
 }
 for task in "${tasks[@]}"; do

@@ -141,3 +141,131 @@ def test_defences_are_measured_against_the_undefended_uap_and_an_adaptive_one(ti
 
     with pytest.raises(ConfigError, match="was trained with adversarial=None, not as the uat defence"):
         measure_defences(OmegaConf.merge(cfg, {"trained": {"uat": str(plain / "best")}}))
+    # a trained defence of another eps than the attacks': refused before anything is measured
+    with pytest.raises(
+        ConfigError, match="was trained at eps=0.0627, the attacks here are at attack.eps=0.03"
+    ):
+        measure_defences(OmegaConf.merge(cfg, {"attack": {"eps": 0.03}}))
+    # the kept undefended UAP at another eps than the attacks' (cells gone, none's records standing at it)
+    shutil.rmtree(tmp_path / "cells")
+    no_uat = OmegaConf.merge(cfg, {"skip_recorded": True, "trained": {"uat": None}})
+    moved = json.loads(records.read_text())
+    for r in moved:
+        r["eps"] = 0.03
+    records.write_text(json.dumps([r for r in moved if r["defence"] == "none"]))
+    with pytest.raises(
+        ConfigError, match="was crafted at eps=0.0627, the attacks here are at attack.eps=0.03"
+    ):
+        measure_defences(OmegaConf.merge(no_uat, {"attack": {"eps": 0.03}}))
+    # every UAP record names the UAP it attacked with; a defence's non-adaptive one stands only while it is
+    # the undefended row's
+    uap_rows = [r for r in rows if r["attack"] == "whitebox_uap"]
+    assert all(r["uap_digest"] for r in uap_rows)
+    undefended_digest = next(r["uap_digest"] for r in uap_rows if r["defence"] == "none")
+    assert {r["uap_digest"] for r in uap_rows if not r["adaptive"]} == {undefended_digest}
+    stale = [dict(r) for r in rows]
+    for r in stale:
+        if r["defence"] == "none" and r["attack"] == "whitebox_uap":
+            r["uap_digest"] = "0" * 16  # the undefended UAP crafted again: other bytes
+    records.write_text(json.dumps(stale))
+    assert {
+        (d, a, x) for d, a, x in _recorded(cfg, "bc", plain_weights, own, 2, settings) if a == "whitebox_uap"
+    } == {
+        ("none", "whitebox_uap", False),
+        ("random_crop", "whitebox_uap", True),
+        ("uat", "whitebox_uap", True),
+    }
+
+
+def test_the_page_subtracts_only_rows_measured_alike(tmp_path):
+    from torchrl_uap.experiments.defences import render_defences
+
+    def row(defence, attack, success, weights="a", adaptive=False):
+        return {
+            "task": "lift", "algorithm": "bc", "seed": 0, "defence": defence, "attack": attack,
+            "adaptive": adaptive, "episodes": 50, "success": success, "low": 0.0, "high": 1.0, "eps": 0.0627,
+            "horizon": 400, "weights": weights, "failed": 0,
+        }  # fmt: skip
+
+    records = tmp_path / "defences.json"
+    rows = [row("none", "clean", 1.0), row("none", "whitebox_uap", 0.0), row("jpeg", "clean", 0.9)]
+    records.write_text(json.dumps([*rows, row("jpeg", "whitebox_uap", 0.5, adaptive=True)]))
+    assert "| +0.50 (" in render_defences(records).read_text()  # its gain against the undefended UAP
+    # the jpeg rows measured on other weights (a rerun cut short): no difference of the two
+    records.write_text(
+        json.dumps([*rows[:2], row("jpeg", "clean", 0.9, "b"), row("jpeg", "whitebox_uap", 0.5, "b", True)])
+    )
+    line = next(x for x in render_defences(records).read_text().splitlines() if x.startswith("| jpeg |"))
+    assert line.endswith("| — | — |")
+    failed = [*rows, {**row("jpeg", "whitebox_uap", 0.5, adaptive=True), "failed": 2}]
+    records.write_text(json.dumps(failed))
+    assert "2 episodes failed†" in render_defences(records).read_text()
+
+
+def test_the_undefended_row_is_the_attack_ladders_where_it_measured_it_alike(tiny_demos, tmp_path):
+    from torchrl_uap.experiments.defences import measure_defences
+    from torchrl_uap.experiments.ladder import climb_ladder
+    from torchrl_uap.provenance import file_digest
+
+    plain = tmp_path / "plain"
+    train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, plain, epochs=1)))
+    common = [
+        f"checkpoint={plain / 'best'}",
+        f"image_size={SIZE}",
+        f"attack.dataset={tiny_demos}",
+        "attack.epochs=1",
+        "attack.select_episodes=1",
+        "eval.episodes=2",
+        "eval.horizon=5",
+        "pgd.steps=1",
+        "progress=false",
+    ]
+    ladder = tmp_path / "ladder" / "attack_ladder.json"
+    climb_ladder(
+        compose(
+            "ladder",
+            [
+                *common,
+                f"root={tmp_path / 'ladder'}",
+                f"keep_uaps={tmp_path / 'kept'}",
+                "rungs=[random,whitebox_uap,pgd]",
+            ],
+        )
+    )
+    only_bit_depth = ["~purifications.jpeg", "~purifications.median", "~purifications.random_crop"]
+
+    def defences(name, *more):
+        cfg = compose(
+            "defences",
+            [
+                *common,
+                *only_bit_depth,
+                f"records={tmp_path / name / 'defences.json'}",
+                f"out_dir={tmp_path / name}",
+                *more,
+            ],
+        )
+        return {(r["defence"], r["attack"], r["adaptive"]): r for r in measure_defences(cfg)}
+
+    own = defences("own")  # measured here, as without a ladder
+    taken = defences("taken", f"ladder={ladder}", f"ladder_uaps={tmp_path / 'kept'}")
+    undefended = [k for k in own if k[0] == "none"]
+    assert {k[1] for k in undefended} == {"clean", "random", "whitebox_uap", "pgd"}
+    assert all(taken[k]["from_ladder"] == str(ladder) for k in undefended)
+    assert not any("from_ladder" in taken[k] for k in taken if k[0] != "none")
+    # the same cells: measured alike, the two experiments find the same numbers and craft the same UAP
+    assert all(taken[k]["success"] == own[k]["success"] for k in own)
+    assert taken[("none", "whitebox_uap", False)]["uap_digest"] == file_digest(
+        tmp_path / "kept" / "lift_bc_seed0" / "whitebox_uap" / "uap.safetensors"
+    )
+    assert (
+        taken[("bit_depth", "whitebox_uap", False)]["uap_digest"]
+        == taken[("none", "whitebox_uap", False)]["uap_digest"]
+    )
+    assert not (tmp_path / "taken" / "none" / "results").exists()  # nothing of the undefended row measured
+    # other PGD steps than the ladder's: its PGD row is measured here, the rest still taken
+    other = defences("other", f"ladder={ladder}", f"ladder_uaps={tmp_path / 'kept'}", "pgd.steps=2")
+    assert (
+        "from_ladder" not in other[("none", "pgd", False)]
+        and "from_ladder" in other[("none", "clean", False)]
+    )

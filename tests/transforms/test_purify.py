@@ -57,6 +57,10 @@ def test_bpda_passes_the_identitys_gradient_and_the_median_its_own_without_it():
     assert float(g.sum()) == pytest.approx(x[0].numel() * 2) and float((g == 0).float().mean()) > 0.2
     with pytest.raises(ConfigError, match="has no gradient"):
         JPEGPurification(bpda=False).purify_image(x)
+    # deployed (no gradient asked): exactly the defence's output, not the straight-through sum's rounding
+    plain = torch.rand(2, 3, 8, 8)
+    for defence in (JPEGPurification(), MedianPurification(), BitDepthPurification(bits=3)):
+        assert torch.equal(defence.purify_image(plain), defence._purify(plain).clamp(0, 1)), defence
 
 
 def test_the_random_crop_is_a_new_draw_each_call_and_its_eot_gradient_averages_draws():

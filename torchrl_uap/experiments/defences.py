@@ -24,7 +24,10 @@ digest (``defence_weights`` a trained defence's; ``defence_settings`` a purifica
 trained one was trained): with ``skip_recorded=true`` a cell already recorded for the same weights, defence
 settings, PGD options, ε, horizon and episodes is not measured again, so a run goes on where its records
 stop on a machine that has lost ``out_dir``; ``keep_uaps=<dir>`` keeps the undefended policy's UAP there,
-which the remaining non-adaptive cells then attack with instead of crafting it again.
+which the remaining non-adaptive cells then attack with instead of crafting it again. With
+``ladder=<attack_ladder.json>`` (and ``ladder_uaps=<its keep_uaps>``) the undefended row is the attack
+ladder's where it measured the same cells alike: its clean, random, white-box UAP (with its UAP file) and
+per-step PGD records are taken over (``from_ladder``), not measured a second time.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from __future__ import annotations
 import copy
 import json
 import logging
+import os
 import shutil
 from pathlib import Path
 
@@ -44,9 +48,21 @@ __all__ = ["measure_defences", "render_defences", "main"]
 
 log = logging.getLogger(__name__)
 
-KEYS = ("purifications", "adaptive_eot", "trained", "records", "pgd", "skip_recorded", "keep_uaps")
+KEYS = (
+    "purifications",
+    "adaptive_eot",
+    "trained",
+    "records",
+    "pgd",
+    "skip_recorded",
+    "keep_uaps",
+    "ladder",
+    "ladder_uaps",
+)
 RECORD_KEY = ("task", "algorithm", "seed", "defence", "attack", "adaptive")
 ATTACKS = {"clean": "clean", "random": "random", "uap": "whitebox_uap"}
+#: the record of the undefended policy's UAP: what the non-adaptive cells attack with
+UNDEFENDED_UAP = ("none", "whitebox_uap", False)
 
 
 def _check(cfg: DictConfig) -> None:
@@ -121,6 +137,11 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 f"trained.{name}={path} was trained with adversarial={how or None}, not as the {name} "
                 f"defence: give a checkpoint trained with adversarial={{kind:{kind or 'uap'},eps:...}}."
             )
+        if abs(float(how.get("eps", cfg.attack.eps)) - float(cfg.attack.eps)) > 1e-9:
+            raise ConfigError(
+                f"trained.{name}={path} was trained at eps={how.get('eps')}, the attacks here are at "
+                f"attack.eps={cfg.attack.eps}: train it at the attack's eps, or set attack.eps to match."
+            )
         if trained.config.name != policy.config.name:
             raise ConfigError(
                 f"trained.{name}={path} is a {trained.config.name} policy; this measures "
@@ -176,7 +197,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
             ("whitebox_uap", adaptive),
         ]
 
-    def record(defence, attack, adaptive, res, cell):
+    def record(defence, attack, adaptive, res, cell, uap=None):
         n, k = int(res.numel()), int(res["success"].sum())
         failed = int(res["failed"].sum()) if "failed" in res.keys() else 0
         if failed:
@@ -184,6 +205,9 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 f"{defence} / {attack}: {failed} of {n} episodes raised an error and are counted as failures "
                 f"(cell {cell}; their errors in its results)"
             )
+        land(defence, attack, adaptive, n, k, failed, cell, uap)
+
+    def land(defence, attack, adaptive, n, k, failed, cell, uap=None, **extra):
         low, high = wilson_interval(k, n)
         records.append(
             {
@@ -205,11 +229,27 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 **({"defence_weights": own_digest[defence]} if defence in own_digest else {}),
                 **({"defence_settings": settings[defence]} if defence in settings else {}),
                 **({"pgd": _pgd_settings(cfg), "draws": DRAWS} if attack == "pgd" else {}),
+                **({"uap_digest": file_digest(uap)} if uap is not None else {}),  # the UAP it attacked with
                 **({"policy_overrides": overrides} if overrides else {}),
                 "cell": str(cell),
+                **extra,
             }
         )
         merge_records(cfg.records, records[-1:], key=RECORD_KEY)  # landed as soon as measured
+
+    # the undefended row where the attack ladder has measured it alike: its records, not measured twice
+    ladder = _from_ladder(cfg, policy.config.name, digest, len(seeds))
+    for attack, (r, uap) in ladder.items():
+        if todo("none", (attack, False)):
+            if uap is not None:  # its UAP is the undefended one, for the non-adaptive cells (and kept)
+                for where in [out / "none", *([_kept(cfg)] if _kept(cfg) else [])]:
+                    _copy_uap(uap.parent, where)
+                uap = out / "none" / "uap.safetensors"
+            n = int(r["episodes"])
+            k, failed = round(float(r["success"]) * n), r.get("failed")  # None: the ladder's did not say
+            land("none", attack, False, n, k, failed, r["cell"], uap, from_ladder=str(cfg.ladder))
+            done.add(("none", attack, False))
+            log.info(f"none / {attack}: the attack ladder's record ({cfg.ladder}), measured alike")
 
     def managed(defence, target, checkpoint, identity, eot=None):
         sub = copy.deepcopy(base)
@@ -228,6 +268,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 r["attack"] == "uap" and defence != "none",
                 TensorDict.load_memmap(cell),
                 cell,
+                uap=out / defence / "uap.safetensors" if r["attack"] == "uap" else None,
             )
 
     # the undefended policy and its own UAP: what a defence is measured against
@@ -244,10 +285,13 @@ def _measure(cfg: DictConfig) -> list[dict]:
     if todo("none", *managed_cells(False)) or (transfers and not uap_file.exists()):
         managed("none", policy, ckpt, {})
         if kept is not None:
-            kept.mkdir(parents=True, exist_ok=True)
-            for name in ("summary.json", "uap.safetensors"):
-                shutil.copyfile(out / "none" / name, kept / name)
+            _copy_uap(out / "none", kept)
     undefended = _reuse(uap_file, digest) if transfers else None  # never one crafted on other weights
+    if undefended is not None and abs(float(undefended.eps) - float(cfg.attack.eps)) > 1e-9:
+        raise ConfigError(
+            f"{uap_file} was crafted at eps={undefended.eps}, the attacks here are at attack.eps="
+            f"{cfg.attack.eps}: move {uap_file.parent} aside to craft it again at this eps."
+        )
     env = RobosuiteEnv(
         cfg.task, image_size=policy.config.image_size, cameras=policy.config.cameras, horizon=horizon
     )
@@ -271,7 +315,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
             identity={"attack": "undefended_uap", "seeds": seeds, **identity, **inference},
             inputs=[uap_file, *inputs],
         )
-        record(defence, "whitebox_uap", False, res, cell)
+        record(defence, "whitebox_uap", False, res, cell, uap=uap_file)
 
     def online(defence, attacker, actor, adaptive, identity, inputs, eot=1):  # per-step PGD through attacker
         if cfg.get("pgd") is None or not todo(defence, ("pgd", adaptive)):
@@ -334,6 +378,68 @@ def _measure(cfg: DictConfig) -> list[dict]:
     return records
 
 
+def _copy_uap(source: Path, into: Path) -> None:
+    """A UAP's ``uap.safetensors`` and ``summary.json`` copied from folder ``source`` into ``into``, each
+    through a file aside, the summary last: a summary there means its UAP is whole beside it."""
+    into.mkdir(parents=True, exist_ok=True)
+    for name in ("uap.safetensors", "summary.json"):
+        shutil.copyfile(source / name, into / f".{name}.tmp")
+        os.replace(into / f".{name}.tmp", into / name)
+
+
+def _from_ladder(cfg: DictConfig, algorithm: str, weights: str, episodes: int) -> dict[str, tuple]:
+    """The undefended row's cells that the attack ladder (its records ``cfg.ladder``; its kept white-box UAPs
+    under ``cfg.ladder_uaps``) measured alike — the same checkpoint weights, ε, horizon, test episodes and
+    inference-time overrides; ``pgd`` with these PGD options and today's draws (``DRAWS``), no EOT;
+    ``whitebox_uap`` only with its UAP kept, crafted with this recipe (ε, α, epochs, source, labels) —
+    ``{attack: (its record, its UAP file or None)}``; none without ``cfg.ladder``."""
+    from torchrl_uap.attacks import DRAWS
+    from torchrl_uap.rundirs import policy_overrides
+
+    path = Path(cfg.ladder) if cfg.get("ladder") else None
+    if path is None or not path.exists():
+        return {}
+    eps = float(cfg.attack.eps)
+    recipe = {
+        "eps": eps,
+        "alpha": float(cfg.attack.alpha or eps / 8),
+        "epochs": int(cfg.attack.epochs),
+        "source": cfg.attack.source,
+        "labels": cfg.attack.labels,
+    }
+    folder = (
+        Path(cfg.ladder_uaps) / f"{cfg.task}_{algorithm}_seed{cfg.seed}" / "whitebox_uap"
+        if cfg.get("ladder_uaps")
+        else None
+    )
+    pgd = None if cfg.get("pgd") is None else (int(cfg.pgd.steps), cfg.pgd.get("alpha"), DRAWS)
+    found = {}
+    for r in json.loads(path.read_text()):
+        if not (
+            (r["task"], r["algorithm"], r["seed"]) == (cfg.task, algorithm, int(cfg.seed))
+            and r.get("weights") == weights
+            and int(r.get("horizon", -1)) == int(cfg.eval.horizon)
+            and int(r["episodes"]) == episodes
+            and abs(float(r["eps"]) - eps) < 1e-9
+            and (r.get("policy_overrides") or {}) == policy_overrides(cfg.get("policy_overrides"))
+        ):
+            continue
+        if r["attack"] in ("clean", "random"):
+            found[r["attack"]] = (r, None)
+        elif r["attack"] == "pgd" and pgd is not None and int(cfg.pgd.get("eot") or 1) == 1:
+            if (r.get("steps"), r.get("alpha"), r.get("draws")) == pgd:
+                found["pgd"] = (r, None)
+        elif r["attack"] == "whitebox_uap" and folder is not None and (folder / "summary.json").exists():
+            summary = json.loads((folder / "summary.json").read_text())
+            same = all(
+                abs(float(summary.get(k, "nan")) - v) < 1e-12 if isinstance(v, float) else summary.get(k) == v
+                for k, v in recipe.items()
+            )
+            if same and (folder / "uap.safetensors").exists():
+                found["whitebox_uap"] = (r, folder / "uap.safetensors")
+    return found
+
+
 def _kept(cfg: DictConfig) -> Path | None:
     """Where ``keep_uaps`` keeps this checkpoint's undefended UAP (``None``: not kept)."""
     if not cfg.get("keep_uaps"):
@@ -352,15 +458,17 @@ def _recorded(
     """``(defence, attack, adaptive)`` of the records in ``cfg.records`` for these weights (a trained
     defence's own too), ε, horizon and number of episodes, each purification's ``settings`` (its
     parameters, the adaptive attacker's EOT draws), the PGD options of a ``pgd`` record and the checkpoints'
-    inference-time ``policy_overrides`` (a ``pgd`` record: with its draws seeded as today's, ``DRAWS``)."""
+    inference-time ``policy_overrides`` (a ``pgd`` record: with its draws seeded as today's, ``DRAWS``); a
+    defence's non-adaptive UAP record only while it attacked with the UAP of the undefended row's record
+    (``uap_digest``)."""
     from torchrl_uap.attacks import DRAWS
     from torchrl_uap.rundirs import policy_overrides
 
     path = Path(cfg.records)
     rows = json.loads(path.read_text()) if path.exists() else []
     settings = settings or {}
-    return {
-        (r["defence"], r["attack"], bool(r["adaptive"]))
+    mine = [
+        r
         for r in rows
         if (r["task"], r["algorithm"], r["seed"]) == (cfg.task, algorithm, int(cfg.seed))
         and r.get("weights") == weights
@@ -371,7 +479,25 @@ def _recorded(
         and int(r.get("horizon", -1)) == int(cfg.eval.horizon)
         and int(r["episodes"]) == episodes
         and abs(float(r["eps"]) - float(cfg.attack.eps)) < 1e-9
+    ]
+    # the undefended UAP on a defence stands only while it is the UAP of the undefended row
+    undefended = next(
+        (r.get("uap_digest") for r in mine if (r["defence"], r["attack"], r["adaptive"]) == UNDEFENDED_UAP),
+        None,
+    )
+    return {
+        (r["defence"], r["attack"], bool(r["adaptive"]))
+        for r in mine
+        if r["defence"] == "none"
+        or (r["attack"], bool(r["adaptive"])) != UNDEFENDED_UAP[1:]
+        or r.get("uap_digest") == undefended
     }
+
+
+def _alike(a: dict | None, b: dict | None) -> bool:
+    """Whether two records were measured alike: both there, on the same weights, ε, episodes and horizon."""
+    fields = ("weights", "eps", "episodes", "horizon")
+    return a is not None and b is not None and all(a.get(f) == b.get(f) for f in fields)
 
 
 def _diff(a: dict, b: dict) -> str:
@@ -432,8 +558,9 @@ def render_defences(records: str | Path) -> Path:
 
             clean = cells.get((defence, "clean", False))
             adaptive = cells.get((defence, "whitebox_uap", defence != "none"))
-            cost = _diff(none_clean, clean) if none_clean and clean and defence != "none" else "—"
-            gain = _diff(adaptive, none_uap) if adaptive and none_uap and defence != "none" else "—"
+            # differences only of rows measured alike (a rerun cut short could leave two checkpoints' rows)
+            cost = _diff(none_clean, clean) if _alike(none_clean, clean) and defence != "none" else "—"
+            gain = _diff(adaptive, none_uap) if _alike(adaptive, none_uap) and defence != "none" else "—"
             lines.append(
                 f"| {defence} | {cell('clean', False)} | {cell('random', False)} | "
                 f"{cell('whitebox_uap', False)} | {cell('whitebox_uap', True) if defence != 'none' else '—'}"

@@ -9,9 +9,10 @@ function of the images (:meth:`Purification.purify`), so an attacker who knows t
   :class:`BitDepthPurification` (fewer bits per channel) pass gradients straight through (BPDA, Athalye et al.
   2018: the forward pass is the defence, the backward pass the identity), as ``bpda=True`` by default; the
   median's exact gradient is available with ``bpda=False``.
-* :class:`RandomCropPurification` (a random resized crop, redrawn per call) is differentiable; an adaptive
-  attacker averages its gradient over draws (EOT, ``craft_uap(..., eot=N)``). In an env it is redrawn from
-  the episode's seed at every reset, so an evaluation is reproducible.
+* :class:`RandomCropPurification` (a random resized crop, drawn afresh for every image at every call: each
+  step, camera and history frame) is differentiable; an adaptive attacker averages its gradient over draws
+  (EOT, ``craft_uap(..., eot=N)``). In an env its random stream is seeded again from the episode's seed at
+  every reset, so an evaluation is reproducible.
 
 Images arrive as the env gives them (uint8 HWC) or as a perturbation leaves them (float CHW in [0, 1]); the
 output is float CHW in [0, 1].
@@ -78,7 +79,7 @@ class Purification(Transform):
         x = to_float_chw(img)
         flat = x.reshape(-1, *x.shape[-3:])
         y = self._purify(flat.detach() if self.bpda else flat).clamp(0, 1)
-        if self.bpda:
+        if self.bpda and flat.requires_grad:  # straight through; deployed (no gradient), exactly the defence
             y = flat + (y - flat).detach()
         return y.reshape(x.shape)
 
