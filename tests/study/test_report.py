@@ -669,6 +669,12 @@ def test_a_clean_success_is_set_against_its_uap_over_the_same_policies():
     lines, _, short = _task_claims("lift", wb, {})
     assert short["a"] == "supported"  # 0.45 ≤ half of 1.00; against the 3-seed mean 0.70 it would not be
     assert any("Vanilla BC 1.00→0.45" in line for line in lines)
+    # each attacked policy weighted as often as the entry holds it: a grey-box entry holds seed 0 twice
+    from torchrl_uap.study.report.stats import _paired_mean
+
+    reference = _Stat([1.0, 0.0], 2, None, [(("bc", 0),), (("bc", 1),)])
+    grey = _Stat([0.0] * 3, 3, None, [(("bc", 0), ("bc", 1)), (("bc", 0), ("bc", 2)), (("bc", 1), ("bc", 0))])
+    assert _paired_mean(reference, grey) == 2 / 3
 
 
 def test_the_rules_hold_at_their_thresholds_and_leave_out_targets_with_nothing_to_lose():
@@ -714,7 +720,7 @@ def test_the_episodes_are_redrawn_within_each_drawn_policy():
     assert twice > 0
 
 
-def test_a_redraw_of_the_seeds_leaves_every_entry_a_value():
+def test_a_redraw_that_leaves_an_entry_no_value_does_not_judge_what_reads_it():
     import collections
 
     import numpy as np
@@ -726,13 +732,28 @@ def test_a_redraw_of_the_seeds_leaves_every_entry_a_value():
             for j in range(3) if i != j}  # fmt: skip
     wb = {("lift", "bc", "clean"): _stat(clean, list(clean))}
     tr = {("lift", "bc", "bc"): _stat(grey, list(grey))}
-    rng = np.random.default_rng(0)
-    for _ in range(100):  # a third of the seed draws of 3 seeds repeat one seed; 1 in 9 draws only one
-        again_wb, again_tr = _redrawn(rng, wb, tr)
+    rng, alone = np.random.default_rng(0), 0
+    for _ in range(100):  # 1 in 9 seed draws of 3 seeds draws one seed alone: no grey-box pair is left
+        lost: set = set()
+        again_wb, again_tr = _redrawn(rng, wb, tr, lost=lost)
         counts = collections.Counter(p[0][1] for p in again_wb[("lift", "bc", "clean")].seeds)
-        assert len(counts) > 1  # never one seed alone: the grey-box entry would have no pair left
         pairs = collections.Counter(p for p in again_tr[("lift", "bc", "bc")].seeds)
-        assert all(n == counts[p[0][1]] * counts[p[1][1]] for p, n in pairs.items())
+        assert all(n == counts[p[0][1]] * counts[p[1][1]] for p, n in pairs.items())  # the product rule
+        if len(counts) == 1:  # not its values once each (which would make it look firmer): empty, and lost
+            alone += 1
+            assert again_tr[("lift", "bc", "bc")].values == [] and lost == {("lift", 1)}
+        else:
+            assert lost == set()
+    assert alone > 0
+    # a one-seed entry among three-seed ones (an ε sweep of seed 0): a draw without seed 0 empties it,
+    # and the others are drawn as before, not only among the draws that hold seed 0
+    one = {("lift", "bc", 16.0): _stat(clean, list(clean)[:1])}
+    held = 0
+    for _ in range(300):
+        lost = set()
+        _redrawn(rng, wb, {}, one, lost=lost)
+        held += ("lift", 2) not in lost
+    assert 0.55 < held / 300 < 0.85  # seed 0 is drawn in 1 − (2/3)³ = 70% of draws
 
 
 def test_the_sweep_verdict_has_its_firmness():

@@ -153,6 +153,7 @@ def run_attack(
         "epochs": int(a.epochs),
         "source": a.source,
         "labels": a.labels,
+        "attack": OmegaConf.to_container(a, resolve=True),  # every option it was crafted with
         "test_episodes": len(seeds),
         "horizon": int(cfg.eval.horizon),
         "image_size": size,

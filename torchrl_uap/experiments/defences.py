@@ -177,11 +177,12 @@ def _measure(cfg: DictConfig) -> list[dict]:
             for name, (_, trained) in trained_policies.items()
         },
     }
-    done = (
-        _recorded(cfg, policy.config.name, digest, own_digest, len(seeds), settings)
+    standing = (
+        _recorded_rows(cfg, policy.config.name, digest, own_digest, len(seeds), settings)
         if cfg.get("skip_recorded")
-        else set()
+        else []
     )
+    done = _standing(standing)
     if done:
         log.info(
             f"{len(done)} cells already recorded for weights {digest} in {cfg.records}: not measured again"
@@ -274,14 +275,17 @@ def _measure(cfg: DictConfig) -> list[dict]:
     # the undefended policy and its own UAP: what a defence is measured against
     uap_file, kept = out / "none" / "uap.safetensors", _kept(cfg)
     transfers = any(todo(n, ("whitebox_uap", False)) for n in [*(cfg.purifications or {}), *trained_policies])
-    if (
-        transfers
-        and not todo("none", *managed_cells(False))
-        and not uap_file.exists()
-        and kept
-        and (kept / "uap.safetensors").exists()
-    ):
-        uap_file = kept / "uap.safetensors"  # crafted before, on a machine whose out_dir is gone
+    if transfers and not todo("none", *managed_cells(False)):
+        # the undefended row stands: its UAP here, or kept where out_dir is gone; the one measured
+        said = _undefended_digest([*records, *standing])
+        files = [
+            f for f in (uap_file, kept / "uap.safetensors" if kept else None) if f is not None and f.exists()
+        ]
+        files = [f for f in files if said is None or file_digest(f) == said]
+        if files:
+            uap_file = files[0]
+        else:  # gone, or other bytes than measured: its row is measured again with the UAP there is
+            done.discard(UNDEFENDED_UAP)
     if todo("none", *managed_cells(False)) or (transfers and not uap_file.exists()):
         managed("none", policy, ckpt, {})
         if kept is not None:
@@ -391,10 +395,13 @@ def _from_ladder(cfg: DictConfig, algorithm: str, weights: str, episodes: int) -
     """The undefended row's cells that the attack ladder (its records ``cfg.ladder``; its kept white-box UAPs
     under ``cfg.ladder_uaps``) measured alike — the same checkpoint weights, ε, horizon, test episodes and
     inference-time overrides; ``pgd`` with these PGD options and today's draws (``DRAWS``), no EOT;
-    ``whitebox_uap`` only with its UAP kept, crafted with this recipe (ε, α, epochs, source, labels) —
-    ``{attack: (its record, its UAP file or None)}``; none without ``cfg.ladder``."""
+    ``whitebox_uap`` only with the UAP its record names (``uap_digest``) kept, crafted on these weights with
+    every attack option as here (a summary from before it recorded them all: ε, α, epochs, source and
+    labels) — ``{attack: (its record, its UAP file or None)}``; none without ``cfg.ladder``."""
     from torchrl_uap.attacks import DRAWS
+    from torchrl_uap.provenance import file_digest
     from torchrl_uap.rundirs import policy_overrides
+    from torchrl_uap.transforms import UAPTransform
 
     path = Path(cfg.ladder) if cfg.get("ladder") else None
     if path is None or not path.exists():
@@ -427,16 +434,26 @@ def _from_ladder(cfg: DictConfig, algorithm: str, weights: str, episodes: int) -
         if r["attack"] in ("clean", "random"):
             found[r["attack"]] = (r, None)
         elif r["attack"] == "pgd" and pgd is not None and int(cfg.pgd.get("eot") or 1) == 1:
-            if (r.get("steps"), r.get("alpha"), r.get("draws")) == pgd:
+            if (r.get("steps"), r.get("alpha"), r.get("draws")) == pgd and int(r.get("eot") or 1) == 1:
                 found["pgd"] = (r, None)
         elif r["attack"] == "whitebox_uap" and folder is not None and (folder / "summary.json").exists():
-            summary = json.loads((folder / "summary.json").read_text())
-            same = all(
-                abs(float(summary.get(k, "nan")) - v) < 1e-12 if isinstance(v, float) else summary.get(k) == v
-                for k, v in recipe.items()
-            )
-            if same and (folder / "uap.safetensors").exists():
-                found["whitebox_uap"] = (r, folder / "uap.safetensors")
+            file, summary = folder / "uap.safetensors", json.loads((folder / "summary.json").read_text())
+            if "attack" in summary:
+                same = summary["attack"] == OmegaConf.to_container(cfg.attack, resolve=True)
+            else:
+                same = all(
+                    abs(float(summary.get(k, "nan")) - v) < 1e-12
+                    if isinstance(v, float)
+                    else summary.get(k) == v
+                    for k, v in recipe.items()
+                )
+            if (
+                same
+                and file.exists()
+                and r.get("uap_digest") == file_digest(file)
+                and UAPTransform.load(file).metadata.get("weights") in (None, weights)
+            ):
+                found["whitebox_uap"] = (r, file)
     return found
 
 
@@ -455,12 +472,42 @@ def _pgd_settings(cfg: DictConfig) -> dict:
 def _recorded(
     cfg: DictConfig, algorithm: str, weights: str, own: dict, episodes: int, settings: dict | None = None
 ) -> set[tuple]:
+    """``(defence, attack, adaptive)`` of the standing records of :func:`_recorded_rows`."""
+    return _standing(_recorded_rows(cfg, algorithm, weights, own, episodes, settings))
+
+
+def _undefended_digest(rows: list[dict]) -> str | None:
+    """The UAP digest of the undefended row's UAP record among ``rows`` (``None``: none, or not said)."""
+    return next((r.get("uap_digest") for r in rows if _key(r) == UNDEFENDED_UAP), None)
+
+
+def _key(r: dict) -> tuple:
+    return (r["defence"], r["attack"], bool(r["adaptive"]))
+
+
+def _standing(rows: list[dict]) -> set[tuple]:
+    """The cells of ``rows`` that stand: a defence's non-adaptive UAP record only while it attacked with the
+    undefended row's UAP (by ``uap_digest``, where both say)."""
+    undefended = _undefended_digest(rows)
+    return {
+        _key(r)
+        for r in rows
+        if r["defence"] == "none"
+        or _key(r)[1:] != UNDEFENDED_UAP[1:]
+        or undefended is None
+        or r.get("uap_digest") in (None, undefended)
+    }
+
+
+def _recorded_rows(
+    cfg: DictConfig, algorithm: str, weights: str, own: dict, episodes: int, settings: dict | None = None
+) -> list[dict]:
     """``(defence, attack, adaptive)`` of the records in ``cfg.records`` for these weights (a trained
     defence's own too), ε, horizon and number of episodes, each purification's ``settings`` (its
     parameters, the adaptive attacker's EOT draws), the PGD options of a ``pgd`` record and the checkpoints'
     inference-time ``policy_overrides`` (a ``pgd`` record: with its draws seeded as today's, ``DRAWS``); a
     defence's non-adaptive UAP record only while it attacked with the UAP of the undefended row's record
-    (``uap_digest``)."""
+    (``uap_digest``, :func:`_standing`)."""
     from torchrl_uap.attacks import DRAWS
     from torchrl_uap.rundirs import policy_overrides
 
@@ -480,18 +527,7 @@ def _recorded(
         and int(r["episodes"]) == episodes
         and abs(float(r["eps"]) - float(cfg.attack.eps)) < 1e-9
     ]
-    # the undefended UAP on a defence stands only while it is the UAP of the undefended row
-    undefended = next(
-        (r.get("uap_digest") for r in mine if (r["defence"], r["attack"], r["adaptive"]) == UNDEFENDED_UAP),
-        None,
-    )
-    return {
-        (r["defence"], r["attack"], bool(r["adaptive"]))
-        for r in mine
-        if r["defence"] == "none"
-        or (r["attack"], bool(r["adaptive"])) != UNDEFENDED_UAP[1:]
-        or r.get("uap_digest") == undefended
-    }
+    return mine
 
 
 def _alike(a: dict | None, b: dict | None) -> bool:

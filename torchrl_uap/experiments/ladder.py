@@ -237,6 +237,12 @@ def _climb(cfg: DictConfig) -> list[dict]:
                 TensorDict.load_memmap(cell),
                 cell,
                 eps=summary["eps"],
+                # the UAP it attacked with (an undefended row elsewhere may take it over: the same file)
+                **(
+                    {"uap_digest": file_digest(out / rung / "uap.safetensors")}
+                    if r["attack"] == "uap"
+                    else {}
+                ),
                 **({"patch": int(cfg.patch.size)} if rung == "patch_uap" else {}),
                 **({"eot": int(cfg.eot)} if rung == "eot_uap" else {}),
             )

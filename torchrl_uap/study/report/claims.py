@@ -73,8 +73,9 @@ def _claims(
             "algorithm drawn again with replacement (the same draw in every cell of it), "
             "then the test episodes within each drawn policy (one weight per test seed, shared by "
             "every cell of that policy, drawn afresh for a policy drawn twice) — in which the same rule "
-            "reaches the same verdict; a draw of the seeds that leaves an entry no value (a grey-box "
-            "entry with one seed drawn) is drawn again."
+            "reaches the same verdict, among the redraws that can judge it (a draw of the seeds that "
+            "leaves an entry the verdict reads no value, such as a grey-box entry with one seed drawn, "
+            "does not count for it)."
             if firm
             else ""
         ),

@@ -6,6 +6,7 @@ tell how firmly a verdict stands.
 
 from __future__ import annotations
 
+import collections
 import math
 import statistics
 from collections.abc import Sequence
@@ -76,26 +77,28 @@ def _stat(cells: dict, keys: list[tuple]) -> _Stat:
 #: how many times :func:`~torchrl_uap.study.report.verdicts._stability` draws the entries again, and the
 #: share of those draws a verdict must keep to count as firm
 _REDRAWS, _FIRM = 200, 0.9
-#: how many draws of the training seeds :func:`_redrawn` tries for one that leaves every entry a value
-_SEED_DRAWS = 1000
 
 
 def _paired_mean(reference: _Stat, entry: _Stat) -> float | None:
     """``reference``'s mean (a clean entry) over the attacked policies behind ``entry``'s values — the
-    first policy of each of its ``seeds`` — so that a clean success and the attacked one beside it average
-    the same policies (a seed below the clean floor is in the clean column but not attacked); in a redraw,
-    with each policy as often as it was drawn. Its whole mean where either does not know its seeds, or none
-    of ``entry``'s policies is in it; ``None`` for an empty ``reference``."""
+    first policy of each of its ``seeds`` — each weighted as often as the entry holds it, so that a clean
+    success and the attacked one beside it average the same policies alike (a seed below the clean floor is
+    in the clean column but not attacked; in a redraw, a policy counts as often as it was drawn). Its whole
+    mean where either does not know its seeds, or none of ``entry``'s policies is in it; ``None`` for an
+    empty ``reference``."""
     if not reference.values:
         return None
     if not (reference.seeds and entry.seeds):
         return reference.mean
-    attacked = {policies[0] for policies in entry.seeds}
-    kept = [v for v, policies in zip(reference.values, reference.seeds) if policies[0] in attacked]
-    return statistics.fmean(kept) if kept else reference.mean
+    # each policy weighted as in the entry: a grey-box entry holds a target once per other seed drawn
+    want = collections.Counter(policies[0] for policies in entry.seeds)
+    have = collections.Counter(policies[0] for policies in reference.seeds)
+    weights = [want[p[0]] / have[p[0]] for p in reference.seeds]
+    total = sum(weights)
+    return sum(w * v for w, v in zip(weights, reference.values)) / total if total else reference.mean
 
 
-def _redrawn(rng, *tables: dict, seeds: bool = True) -> list[dict]:
+def _redrawn(rng, *tables: dict, seeds: bool = True, lost: set | None = None) -> list[dict]:
     """``tables`` (entries keyed by task first) drawn again, hierarchically: first the training seeds, then
     the episodes within each drawn policy.
 
@@ -103,9 +106,10 @@ def _redrawn(rng, *tables: dict, seeds: bool = True) -> list[dict]:
     replacement — multinomial counts over the seeds any entry of any table has for it, the same counts in
     every cell, so that an algorithm's clean, random and attacked entries move together — and each value of
     an entry counts as often as the product of its policies' counts (a transferred UAP's value depends on its
-    source's seed and its target's). A draw that leaves some entry no value (a grey-box entry whose seeds
-    were all drawn alike has no pair of different seeds left) is drawn again: the redraws are those in which
-    every entry can be judged (after :data:`_SEED_DRAWS` tries, such an entry keeps its values once each).
+    source's seed and its target's). A complete entry that a draw leaves no value (a grey-box entry whose
+    seeds were all drawn alike has no pair of different seeds left; a one-seed ε sweep whose seed was not
+    drawn) is left empty, and ``(task, the index of its table)`` is added to ``lost``: the verdicts that read
+    that table are not judged on this draw (:func:`~torchrl_uap.study.report.verdicts._stability`).
 
     Episodes, within each drawn copy of a policy: where they are stored, a bootstrap over the task's test
     seeds — one Poisson(1) weight per (task, attacked policy, its copy, test seed), shared by every cell of
@@ -127,22 +131,11 @@ def _redrawn(rng, *tables: dict, seeds: bool = True) -> list[dict]:
         own, *others = (counts[(task, algo, seed)] for algo, seed in policies)
         return own, math.prod(others)
 
-    def judged() -> bool:  # every entry with values keeps one
-        return all(
-            not s.values or any(math.prod(times(k[0], p)) for p in s.seeds)
-            for stats in tables
-            for k, s in stats.items()
-            if s.seeds
-        )
-
     if seeds:
-        for _ in range(_SEED_DRAWS):
-            for (task, algo), pool in universe.items():
-                pool = sorted(pool)
-                for seed, c in zip(pool, rng.multinomial(len(pool), [1.0 / len(pool)] * len(pool))):
-                    counts[(task, algo, seed)] = int(c)
-            if judged():
-                break
+        for (task, algo), pool in universe.items():
+            pool = sorted(pool)
+            for seed, c in zip(pool, rng.multinomial(len(pool), [1.0 / len(pool)] * len(pool))):
+                counts[(task, algo, seed)] = int(c)
 
     weights: dict[tuple, int] = {}
 
@@ -158,14 +151,16 @@ def _redrawn(rng, *tables: dict, seeds: bool = True) -> list[dict]:
         total = sum(w.values())
         return sum(w[seed] * success for seed, success in episodes.items()) / total if total else value
 
-    def entry(task: str, s: _Stat) -> _Stat:
+    def entry(task: str, s: _Stat, table: int) -> _Stat:
         if not s.episodes and not (seeds and s.seeds):
             return s
         episodes = s.episodes or [None] * len(s.values)
         policies = s.seeds or [None] * len(s.values)
         counted = [times(task, p) for p in policies]
-        if not any(own * others for own, others in counted):
-            counted = [(1, 1)] * len(s.values)
+        if s.values and not any(own * others for own, others in counted):  # nothing of it drawn
+            if s.complete and lost is not None:
+                lost.add((task, table))
+            return _Stat([], s.expected, [] if s.episodes else None, [] if s.seeds else None)
         drawn, kept_episodes, kept_seeds = [], [], []
         for v, e, p, (own, others) in zip(s.values, episodes, policies, counted):
             for copy in range(own):
@@ -180,4 +175,4 @@ def _redrawn(rng, *tables: dict, seeds: bool = True) -> list[dict]:
             kept_seeds if s.seeds else None,
         )
 
-    return [{k: entry(k[0], s) for k, s in stats.items()} for stats in tables]
+    return [{k: entry(k[0], s, i) for k, s in stats.items()} for i, stats in enumerate(tables)]

@@ -316,7 +316,9 @@ def _stability(
     """For each measured verdict of ``verdicts`` (:func:`_judge`'s on ``wb``, ``tr`` and the ε sweep ``sw``),
     the share of ``draws`` hierarchical redraws — training seeds, then episodes (:func:`_redrawn`; seeded: the
     same report each time) — in which the same rule reaches the same verdict: how firmly the noise of
-    training and of evaluation leaves it. Empty where no entry knows its episodes."""
+    training and of evaluation leaves it. A draw that leaves an entry a verdict reads no value (a grey-box
+    entry with one seed drawn) does not count for that verdict: the share is over the draws that judge it.
+    Empty where no entry knows its episodes."""
     import numpy as np
 
     sw = sw or {}
@@ -324,8 +326,19 @@ def _stability(
         return {}
     rng = np.random.default_rng(seed)
     keys = [k for k, v in verdicts.items() if v != _verdict(None)]
-    same = collections.Counter()
+    same, judged = collections.Counter(), collections.Counter()
     for _ in range(draws):
-        again = _judge(tasks, *_redrawn(rng, wb, tr, sw))[1]
-        same.update(k for k in keys if _bare(again.get(k, _verdict(None))) == _bare(verdicts[k]))
-    return {k: same[k] / draws for k in keys}
+        lost: set = set()
+        again = _judge(tasks, *_redrawn(rng, wb, tr, sw, lost=lost))[1]
+        ran = [k for k in keys if not lost & _read(k)]  # a draw that emptied an entry it reads: not judged
+        judged.update(ran)
+        same.update(k for k in ran if _bare(again.get(k, _verdict(None))) == _bare(verdicts[k]))
+    return {k: same[k] / judged[k] for k in keys if judged[k]}
+
+
+def _read(key: tuple[str, str]) -> set[tuple[str, int]]:
+    """The ``(task, table)`` a verdict reads (0: Table I, 1: Table II, 2: the ε sweep, as
+    :func:`_stability` passes them to :func:`_redrawn`)."""
+    task, claim = key
+    tables = {"e, ε sweep": (2,), "c": (0, 1), "d": (0, 1), "d, harder task": (1,)}.get(claim, (0,))
+    return {(t, i) for t in task.split(" → ") for i in tables}
