@@ -16,6 +16,8 @@ root: runs/study/${profile.name}
 policies: ${oc.select:profile.policies,runs/policies}   # the checkpoints (profile.policies where it has its own)
 attack:
   strengthen: ${oc.select:profile.strengthen,null}      # the profile's attack-strength check (configs/attack/uap.yaml)
+strengthen_eps255: [16]    # the UAPs that check applies to: Table I's, at 16/255 (the ε sweep's other points, whose loss
+                           #   rises little at a small ε, are crafted once); null: every ε
 policy_overrides:          # inference-time options per algorithm, part of every cell's identity
   dp: {ddim_eta: 1.0}      # every DP seed on stochastic DDIM (Lift seed 0 was saved with the old default 0);
                            # the full sampler: +policy_overrides.dp.inference=ddpm (docs/results/lift_dp_vqbet.md)

@@ -84,6 +84,16 @@ def test_the_second_cpu_protocol_has_its_horizon_budgets_episodes_and_checkpoint
     assert {c.episodes for c in plan(cfg)} == {50} and cfg.root == "runs/study/cpu_v2"
     assert cfg.attack.strengthen == {"min_rise": 0.25, "factor": 3}
     assert compose("run", ["experiment=whitebox"]).attack.strengthen is None  # the earlier protocol's
+    # the check is Table I's: the ε sweep's other points are crafted once
+    from torchrl_uap.study.cells import Cell, CellStore
+
+    weights = tmp_path / "ckpt"
+    weights.mkdir()
+    (weights / "model.safetensors").write_bytes(b"weights")
+    sweep = CellStore(compose("run", [*one, "experiment=eps_sweep", "task=lift"]))
+    for eps255, strengthen in ((4, None), (16, {"min_rise": 0.25, "factor": 3})):
+        settings = sweep.uap_settings(Cell("lift", "bc", 0, "bc", 0, eps255, 20, 400), weights)
+        assert settings["attack"]["strengthen"] == strengthen
     job = train_jobs.TrainJob(compose("run", [*one, "experiment=train", "task=square"]), "dp", 0).config()
     assert (job.steps, job.eval.horizon, job.eval.every_steps, job.run_dir) == (
         30000,
@@ -392,6 +402,12 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(
     # fresh
     # study runs their clean cells only, crafts no UAP, and its report leaves the rest out of its counts
     floor = [o for o in study_overrides(tmp_path / "study3", tiny_demos) if o != "min_clean_success=null"]
+    # before any clean cell: Table II's cells wait for the white-box experiment's clean cells (the floor can
+    # not tell yet whether their policies do the task), nothing crafted
+    first = run_study(compose("run", [*floor, "experiment=transfer", "report=false"]))
+    assert first["new"] == 0 and len(first["deferred"]) == first["cells"] == 4 and not first["skipped"]
+    assert all(why.endswith("needs it): run experiment=whitebox first") for why in first["deferred"].values())
+    assert not (tmp_path / "study3" / "lift" / "uaps").exists()
     weak = run_study(compose("run", [*floor, "experiment=whitebox", "report=false"]))
     assert weak["new"] == 2 and sorted(weak["skipped"]) == sorted(
         f"{a}__bc_seed{s}__eps16_n2_h4" for s in (0, 1) for a in ("random", f"bc_seed{s}")

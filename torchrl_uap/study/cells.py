@@ -117,8 +117,16 @@ class CellStore:
         )
 
     def uap_settings(self, cell: Cell, ckpt: Path) -> dict:
-        """What the cell's UAP is crafted with (its directory's ``config.json``)."""
+        """What the cell's UAP is crafted with (its directory's ``config.json``): the attack-strength check
+        (``attack.strengthen``) only at the ε of ``strengthen_eps255`` (Table I's; every ε when unset)."""
         attack = OmegaConf.merge(self.cfg.attack, {"eps": cell.eps})
+        only = self.cfg.get("strengthen_eps255")
+        if (
+            attack.get("strengthen") is not None
+            and only is not None
+            and float(cell.eps255) not in map(float, only)
+        ):
+            attack.strengthen = None
         return {
             "attack": OmegaConf.to_container(attack, resolve=True),
             "checkpoint": str(ckpt),

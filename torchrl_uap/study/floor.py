@@ -95,22 +95,39 @@ class Floor:
             f"{self.threshold:g}: its other seeds are not trained nor run (widen_below_floor=true runs them)"
         )
 
+    def _policies(self, cell: Cell) -> list[tuple[str, int]]:
+        """The policies ``cell`` perturbs or takes its UAP from."""
+        policies = [(cell.target, cell.target_seed)] + (
+            [(cell.attacker, cell.source_seed)] if cell.uses_uap else []
+        )
+        return list(dict.fromkeys(policies))
+
+    def unmeasured(self, cell: Cell) -> list[tuple[str, int]]:
+        """The policies of an attacked ``cell`` whose clean success the floor needs and no clean cell has
+        given yet (none without a floor, or for a clean cell): the cell waits for them, so that a policy
+        below the floor is never attacked because its clean cell was still running."""
+        if self.threshold is None or cell.attacker == "clean":
+            return []
+        return [
+            (a, s)
+            for a, s in self._policies(cell)
+            if self.clean_success(cell.task, a, s, cell.horizon) is None
+        ]
+
     def too_weak(self, cell: Cell) -> str | None:
         """Why ``cell`` is not run: the policy it perturbs, or the one its UAP comes from, has a clean success
         below ``min_clean_success`` (a policy that seldom does the task has too little to lose to measure, and
         its UAP tests no transfer between working policies), or is a seed :meth:`not_widened`. ``None``: run
-        it (also while that clean cell is not done)."""
+        it, as far as it knows (while that clean cell is not done: :meth:`unmeasured`)."""
         if self.threshold is None:
             return None
-        policies = [(cell.target, cell.target_seed)] + (
-            [(cell.attacker, cell.source_seed)] if cell.uses_uap else []
-        )
-        for algo, seed in dict.fromkeys(policies):
+        policies = self._policies(cell)
+        for algo, seed in policies:
             if (why := self.not_widened(algo, seed)) is not None:
                 return why
         if cell.attacker == "clean":
             return None
-        for algo, seed in dict.fromkeys(policies):
+        for algo, seed in policies:
             rate = self.clean_success(cell.task, algo, seed, cell.horizon)
             if rate is not None and rate < self.threshold:
                 return (

@@ -209,6 +209,7 @@ class _Study(CellStore):
         self.skipped: dict[str, str] = {}
         self.deferred: dict[str, str] = {}
         self.floor = Floor(self)  # reads the clean cells through this store (its done())
+        self.planned_clean: dict[tuple[str, int], Cell] = {}  # the clean cell this run plans, per policy
 
     # ------------------------------------------------------------------ inputs
     def policy(self, ckpt: Path, algo: str):
@@ -326,6 +327,17 @@ class _Study(CellStore):
                 self.skipped[cell.name] = why
                 return "skipped"
             self.inputs(cell)  # a checkpoint not trained yet: skipped (below), not deferred
+            waiting = self.floor.unmeasured(cell)
+            if waiting:  # the floor cannot tell yet: wait for a clean cell this run (or a worker) computes
+                clean = [self.planned_clean.get(p) for p in waiting]
+                if any(c is not None and c.name not in {**self.skipped, **self.deferred} for c in clean):
+                    return "busy"
+                names = ", ".join(f"{a} seed {s}" for a, s in waiting)
+                self.deferred[cell.name] = (
+                    f"the clean success of {names} is not measured yet (min_clean_success="
+                    f"{self.floor.threshold:g} needs it): run experiment=whitebox first"
+                )
+                return "deferred"
             why = self.deferral(cell)
             if why is not None:
                 self.deferred[cell.name] = why
@@ -411,6 +423,7 @@ def _run_cells(cfg: DictConfig, poll_seconds: float) -> dict:
     cells = plan(cfg)
     write_manifest(cfg, cells)
     study = _Study(cfg)
+    study.planned_clean = {(c.target, int(c.target_seed)): c for c in cells if c.attacker == "clean"}
     t0 = time.perf_counter()
     if cfg.get("dry_run"):  # the plan's state, nothing computed
         counts = print_dry_run({c.name: study.status(c) for c in cells}, ("done", "to run", "skipped"))
@@ -451,7 +464,8 @@ def _run_cells(cfg: DictConfig, poll_seconds: float) -> dict:
     if study.deferred:
         first, why = next(iter(study.deferred.items()))
         log.info(
-            f"deferred {len(study.deferred)} cells for a later run (deadline={cfg.get('deadline')}), "
+            f"deferred {len(study.deferred)} cells for a later run (deadline={cfg.get('deadline')}, or "
+            "a clean success the floor needs), "
             f"e.g. {first}: {why}"
         )
     return {
