@@ -41,6 +41,19 @@ __all__ = [
     "RunBusyError",
 ]
 
+#: the settings a run may change between reruns of its run_dir (how often it validates, its budget, threads,
+#: device, progress bars); on which seeds, how many and at which horizon it validates may not — the best
+#: checkpoint is picked by comparing those validations — nor anything it trains with
+RESUMABLE_SETTINGS = (
+    "progress",
+    "eval.every",
+    "eval.every_steps",
+    "epochs",
+    "steps",
+    "num_threads",
+    "device",
+)
+
 log = logging.getLogger(__name__)
 
 
@@ -307,9 +320,7 @@ def _train_policy(cfg: DictConfig) -> dict:
         run_dir / "train_config.json",
         OmegaConf.to_container(cfg, resolve=True),
         resuming=(run_dir / "last").exists(),
-        # how often it validates may change; on which seeds, how many and at which horizon may not (the
-        # best checkpoint is picked by comparing those validations)
-        ignore=("progress", "eval.every", "eval.every_steps", "epochs", "steps", "num_threads", "device"),
+        ignore=RESUMABLE_SETTINGS,
         what="a run",
     )
 

@@ -13,6 +13,19 @@ from tests.conftest import SIZE, compose, tiny_policy_overrides
 from torchrl_uap.training import train_policy
 
 
+def _at_test_size(checkpoint, demos) -> list[str]:
+    """The attack of ``checkpoint`` at test size: one epoch on ``demos``, two 5-step episodes."""
+    return [
+        f"checkpoint={checkpoint}",
+        f"image_size={SIZE}",
+        f"attack.dataset={demos}",
+        "attack.epochs=1",
+        "attack.select_episodes=1",
+        "eval.episodes=2",
+        "eval.horizon=5",
+    ]
+
+
 def test_defences_are_measured_against_the_undefended_uap_and_an_adaptive_one(tiny_demos, tmp_path):
     from torchrl_uap.experiments.defences import _recorded, measure_defences
     from torchrl_uap.provenance import file_digest
@@ -29,13 +42,7 @@ def test_defences_are_measured_against_the_undefended_uap_and_an_adaptive_one(ti
     cfg = compose(
         "defences",
         [
-            f"checkpoint={plain / 'best'}",
-            f"image_size={SIZE}",
-            f"attack.dataset={tiny_demos}",
-            "attack.epochs=1",
-            "attack.select_episodes=1",
-            "eval.episodes=2",
-            "eval.horizon=5",
+            *_at_test_size(plain / "best", tiny_demos),
             "~purifications.jpeg",
             "~purifications.median",
             "~purifications.bit_depth",
@@ -191,6 +198,15 @@ def test_the_page_subtracts_only_rows_measured_alike(tmp_path):
     rows = [row("none", "clean", 1.0), row("none", "whitebox_uap", 0.0), row("jpeg", "clean", 0.9)]
     records.write_text(json.dumps([*rows, row("jpeg", "whitebox_uap", 0.5, adaptive=True)]))
     assert "| +0.50 (" in render_defences(records).read_text()  # its gain against the undefended UAP
+    # the undefended UAP on the defended policy does more than the one crafted through the defence: the
+    # defence's worst case is the transferred one
+    records.write_text(
+        json.dumps([*rows, row("jpeg", "whitebox_uap", 0.5, adaptive=True), row("jpeg", "whitebox_uap", 0.1)])
+    )
+    page = render_defences(records).read_text()
+    line = next(x for x in page.splitlines() if x.startswith("| jpeg |"))
+    assert line.split(" | ")[-2].startswith("+0.50 (") and line.split(" | ")[-1].startswith("+0.10 (")
+    assert "did less than the undefended policy's: jpeg (0.50 adaptive, 0.10 not)" in page
     # the jpeg rows measured on other weights (a rerun cut short): no difference of the two
     records.write_text(
         json.dumps([*rows[:2], row("jpeg", "clean", 0.9, "b"), row("jpeg", "whitebox_uap", 0.5, "b", True)])
@@ -209,17 +225,7 @@ def test_the_undefended_row_is_the_attack_ladders_where_it_measured_it_alike(tin
 
     plain = tmp_path / "plain"
     train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, plain, epochs=1)))
-    common = [
-        f"checkpoint={plain / 'best'}",
-        f"image_size={SIZE}",
-        f"attack.dataset={tiny_demos}",
-        "attack.epochs=1",
-        "attack.select_episodes=1",
-        "eval.episodes=2",
-        "eval.horizon=5",
-        "pgd.steps=1",
-        "progress=false",
-    ]
+    common = [*_at_test_size(plain / "best", tiny_demos), "pgd.steps=1", "progress=false"]
     ladder = tmp_path / "ladder" / "attack_ladder.json"
     climb_ladder(
         compose(

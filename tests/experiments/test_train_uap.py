@@ -279,8 +279,14 @@ def test_a_weak_uap_is_crafted_again_with_more_epochs_and_the_stronger_kept(tiny
     weak = craft(tmp_path / "weak", 100.0)  # every rise is below 10000%: always crafted again
     info = weak.metadata["strengthened"]
     assert set(info["tries"]) == {"first", "stronger"} and info["tries"]["stronger"]["epochs"] == 2
-    scores = {k: v["val_success"] for k, v in info["tries"].items()}
+    # kept by a head-to-head on validation seeds neither try was selected on, not by each try's own minimum
+    from torchrl_uap.collectors import validation_seeds
+
+    scores = {k: v["head_to_head"] for k, v in info["tries"].items()}
     assert info["kept"] == min(scores, key=lambda k: (scores[k], k != "first"))
+    assert all("val_success" in v for v in info["tries"].values())
+    stored = json.loads((tmp_path / "weak" / "stronger" / "head_to_head.json").read_text())
+    assert stored["seeds"] == validation_seeds(2, offset=2) and stored["success"] == scores["stronger"]
     kept = UAPTransform.load(tmp_path / "weak" / info["kept"] / "uap.safetensors")
     assert all(torch.equal(weak.delta[k], d) for k, d in kept.delta.items())
     assert (tmp_path / "weak" / "uap.png").exists()

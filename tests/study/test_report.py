@@ -773,3 +773,34 @@ def test_the_sweep_verdict_has_its_firmness():
     assert firm[("lift", "e, ε sweep")] > 0.9  # IBC keeps 70%, BC 20%: far from the edge
     lines = _claims(["lift"], {}, {}, sw, firm=firm)
     assert any("(e, ε sweep)" in line and line.endswith("of redraws]") for line in lines)
+
+
+def test_the_crafting_table_shows_both_tries_of_a_strength_check_and_their_time():
+    from torchrl_uap.attacks.crafting import crafting_seconds
+    from torchrl_uap.study.report.tables import _strength
+
+    tries = {
+        "first": {"epochs": 10, "loss_rise": 0.12, "val_success": 0.4, "head_to_head": 0.5, "seconds": 600.0},
+        "stronger": {
+            "epochs": 30,
+            "loss_rise": 0.4,
+            "val_success": 0.1,
+            "head_to_head": 0.2,
+            "seconds": 1800.0,
+        },
+    }
+    meta = {
+        "craft_seconds": 1700.0,
+        "select_seconds": 100.0,
+        "strengthened": {"kept": "stronger", "min_rise": 0.25, "tries": tries},
+    }
+    assert _strength(meta) == "first 10 ep, +12%, 0.50 · stronger 30 ep, +40%, 0.20 → stronger"
+    assert crafting_seconds(meta) == 2400.0  # both tries, not the kept one's alone
+    once = {
+        "strengthened": {
+            "kept": "first",
+            "min_rise": 0.25,
+            "tries": {"first": {**tries["first"], "loss_rise": 0.3}},
+        }
+    }
+    assert _strength(once) == "rose +30% ≥ 25%: once" and _strength({}) == "–"

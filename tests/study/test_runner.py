@@ -8,8 +8,10 @@ import os
 import re
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
+from omegaconf import OmegaConf
 
 import torchrl_uap.study.training as train_jobs
 from tests.conftest import REPO, SIZE, compose, tiny_policy_overrides
@@ -351,7 +353,7 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(
     # how each of Table I's UAPs was crafted (its loss over the attack epochs, the kept snapshot) beside its
     # effect
     crafted = re.findall(
-        r"^\| Vanilla BC \| (\d) \| (\S+) → (\S+) \| ([+-]\d+)% \| \d+ \(\d\.\d\d\) \| \d+ min "
+        r"^\| Vanilla BC \| (\d) \| (\S+) → (\S+) \| ([+-]\d+)% \| \d+ \(\d\.\d\d\) \| – \| \d+ min "
         r"\| (\d\.\d\d) → (\d\.\d\d) \| (\w+) \|$",
         text,
         re.M,
@@ -798,6 +800,26 @@ def test_a_training_job_with_a_step_budget_is_finished_by_its_steps_not_its_epoc
     assert train_jobs.TrainJob.finished(cfg)
     assert not train_jobs.TrainJob.finished(compose("train_policy", [f"run_dir={run}", "steps=30000"]))
     assert not train_jobs.TrainJob.finished(compose("train_policy", [f"run_dir={run}"]))  # 44 of 60 epochs
+
+
+def test_a_checkpoint_of_another_recipe_is_refused_before_anything_is_trained(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    cfg = compose(
+        "run", ["profile=cpu_v2", "experiment=train", "task=lift", "algorithms=[bc]", "train_seeds=[0]"]
+    )
+    job = train_jobs.TrainJob(cfg, "bc", 0).config()
+    run = Path(job.run_dir)
+    run.mkdir(parents=True)
+    (run / "summary.json").write_text(json.dumps({"epochs": 169, "steps": 20000}))
+    settings = OmegaConf.to_container(job, resolve=True)
+    (run / "train_config.json").write_text(json.dumps({**settings, "num_threads": 2, "steps": 10000}))
+    assert train_jobs.TrainJob.changed(job) == []  # threads and the budget may change between reruns
+    (run / "train_config.json").write_text(json.dumps({**settings, "batch_size": 256}))
+    assert train_jobs.TrainJob.changed(job) == ["batch_size"]
+    with pytest.raises(
+        ConfigError, match=r"was trained with other settings \(batch_size\) than profile.train.bc"
+    ):
+        train_jobs.run_training(cfg)
 
 
 def test_a_study_on_the_second_protocol_runs_on_its_own_checkpoints_and_reports_beside_the_earlier(

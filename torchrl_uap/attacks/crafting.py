@@ -257,8 +257,9 @@ def craft_selected_uap(
 
     Attack strength checked, not assumed: with ``a.strengthen`` (``{min_rise: 0.25, factor: 3}``) a UAP whose
     attack loss rose less than ``min_rise`` over its epochs is crafted again with ``factor`` times the epochs
-    (in ``out_dir/stronger``, the first in ``out_dir/first``), and the one with the lower validation success
-    is kept (the first on a tie); the kept file records both (``strengthened``).
+    (in ``out_dir/stronger``, the first in ``out_dir/first``); each try's selected snapshot is then measured
+    on validation seeds neither was selected on (:func:`_head_to_head`), and the one with the lower success
+    there is kept (the first on a tie); the kept file records both (``strengthened``).
     """
     from torchrl_uap.transforms import UAPTransform
 
@@ -294,6 +295,8 @@ def craft_selected_uap(
             "the epochs"
         )
         again = OmegaConf.merge(a, {"epochs": int(a.epochs) * factor, "strengthen": None})
+        # its draws (a stochastic loss's) from the seed, as the first try's: the same on a rerun after a kill
+        torch.manual_seed(int(seed))
         tries["stronger"], more = _craft_and_select(
             policy,
             env,
@@ -306,7 +309,9 @@ def craft_selected_uap(
         )
         timings = {k: timings.get(k, 0.0) + more.get(k, 0.0) for k in {*timings, *more}}
     scores = {name: min(u.metadata["val_success"].values()) for name, u in tries.items()}
-    kept = min(scores, key=lambda name: (scores[name], name != "first"))
+    fresh = _head_to_head(policy, env, a, tries, Path(out_dir)) if len(tries) > 1 else {}
+    judged = fresh or scores
+    kept = min(judged, key=lambda name: (judged[name], name != "first"))
     record = {}
     for name, u in tries.items():
         history = u.metadata.get("history") or []
@@ -314,7 +319,11 @@ def craft_selected_uap(
             "epochs": len(history),
             "loss_rise": _loss_rise(history),
             "val_success": scores[name],
+            **({"head_to_head": fresh[name]} if fresh else {}),
             "epoch": u.metadata.get("epoch"),
+            # its crafting and selection (the kept file's own craft_seconds are the kept try's only)
+            "seconds": float(u.metadata.get("craft_seconds", 0.0))
+            + float(u.metadata.get("select_seconds", 0.0)),
         }
     chosen = tries[kept]
     chosen.save(
@@ -322,6 +331,45 @@ def craft_selected_uap(
     )
     shutil.copyfile(Path(out_dir) / kept / "uap.png", Path(out_dir) / "uap.png")
     return UAPTransform.load(uap_file), timings
+
+
+def crafting_seconds(metadata: dict) -> float:
+    """The crafting and selection seconds a UAP file's ``metadata`` records: both tries' where the strength
+    check crafted it again (the file's own ``craft_seconds`` are the kept try's).
+
+    >>> crafting_seconds({"craft_seconds": 60.0, "select_seconds": 30.0})
+    90.0
+    >>> crafting_seconds({"craft_seconds": 60.0, "strengthened": {"tries": {"first": {"seconds": 90.0},
+    ...                   "stronger": {"seconds": 250.0}}}})
+    340.0
+    """
+    tries = (metadata.get("strengthened") or {}).get("tries") or {}
+    if tries and all("seconds" in t for t in tries.values()):
+        return sum(float(t["seconds"]) for t in tries.values())
+    return float(metadata.get("craft_seconds", 0.0)) + float(metadata.get("select_seconds", 0.0))
+
+
+def _head_to_head(policy, env, a: DictConfig, tries: dict, out_dir: Path) -> dict[str, float]:
+    """Success of each try's selected UAP on validation seeds that neither was selected on (the block after
+    its ``select_episodes``): each try's own score is the lowest of its snapshots on the same seeds, and the
+    longer try has more snapshots, so comparing those would favour it by selection alone. Each result is
+    stored in ``out_dir/<try>/head_to_head.json`` as it ends (a rerun reuses it)."""
+    from torchrl_uap.attacks.target import AttackTarget
+    from torchrl_uap.collectors import evaluate_policy, validation_seeds
+
+    n = int(a.select_episodes)
+    seeds = validation_seeds(n, offset=n)
+    actor, out = AttackTarget.of(policy).actor, {}
+    for name, uap in tries.items():
+        stored = out_dir / name / "head_to_head.json"
+        if stored.exists() and json.loads(stored.read_text()).get("seeds") == seeds:
+            out[name] = float(json.loads(stored.read_text())["success"])
+            continue
+        res = evaluate_policy(env, actor, seeds, perturbation=uap, attack=f"uap {name}", eps=uap.eps)
+        out[name] = float(res["success"].float().mean())
+        stored.write_text(json.dumps({"seeds": seeds, "success": out[name]}))
+        log.info(json.dumps({"head_to_head": name, "val_success": out[name]}))
+    return out
 
 
 def _craft_and_select(

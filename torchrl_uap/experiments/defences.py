@@ -566,8 +566,11 @@ def render_defences(records: str | Path) -> Path:
         "crafted the same two ways (the attack ladder's `pgd`: each observation attacked through the loss). "
         "Success with its 95% "
         "Wilson interval. *Clean cost*: clean success lost to the defence; *adaptive gain*: adaptive UAP "
-        "success minus the undefended policy's UAP success (with Newcombe's 95% interval). A defence whose "
-        "gain vanishes under the adaptive attack does not defend.",
+        "success minus the undefended policy's UAP success (with Newcombe's 95% interval); *gain, strongest "
+        "UAP*: the same for the lower of the two UAPs' success — an attacker who knows the defence also has "
+        "the undefended policy's UAP, so where crafting through the defence does worse (its BPDA gradients "
+        "poorer than the undefended policy's), the defence's worst case is the transferred UAP. A defence "
+        "whose gain vanishes under the strongest attack does not defend.",
         "",
         f"Records: `{records.name}` (`python -m torchrl_uap.experiments.defences`).",
         "",
@@ -580,9 +583,10 @@ def render_defences(records: str | Path) -> Path:
             f"{first['episodes']} episodes, horizon {first['horizon']}",
             "",
             "| defence | clean | random | UAP, non-adaptive | UAP, adaptive | PGD, non-adaptive "
-            "| PGD, adaptive | clean cost | adaptive gain |",
-            "|---|---|---|---|---|---|---|---|---|",
+            "| PGD, adaptive | clean cost | adaptive gain | gain, strongest UAP |",
+            "|---|---|---|---|---|---|---|---|---|---|",
         ]
+        weaker = []  # defences whose adaptive UAP did less than the undefended one
         for defence in dict.fromkeys(d for d, _, _ in cells):
 
             def cell(attack, adaptive, defence=defence):
@@ -597,12 +601,28 @@ def render_defences(records: str | Path) -> Path:
             # differences only of rows measured alike (a rerun cut short could leave two checkpoints' rows)
             cost = _diff(none_clean, clean) if _alike(none_clean, clean) and defence != "none" else "—"
             gain = _diff(adaptive, none_uap) if _alike(adaptive, none_uap) and defence != "none" else "—"
+            both = [
+                r
+                for r in (adaptive, cells.get((defence, "whitebox_uap", False)))
+                if defence != "none" and _alike(r, none_uap)
+            ]
+            strongest = min(both, key=lambda r: r["success"]) if both else None
+            worst = _diff(strongest, none_uap) if strongest is not None else "—"
+            if len(both) == 2 and both[0]["success"] > both[1]["success"]:
+                weaker.append(f"{defence} ({both[0]['success']:.2f} adaptive, {both[1]['success']:.2f} not)")
             lines.append(
                 f"| {defence} | {cell('clean', False)} | {cell('random', False)} | "
                 f"{cell('whitebox_uap', False)} | {cell('whitebox_uap', True) if defence != 'none' else '—'}"
                 f" | {cell('pgd', False)} | {cell('pgd', True) if defence != 'none' else '—'}"
-                f" | {cost} | {gain} |"
+                f" | {cost} | {gain} | {worst} |"
             )
+        if weaker:
+            lines += [
+                "",
+                "The UAP crafted through the defence did less than the undefended policy's: "
+                + "; ".join(weaker)
+                + ". Their worst case is the transferred UAP (the last column).",
+            ]
         if any(r.get("failed") for r in cells.values()):
             lines += [
                 "",

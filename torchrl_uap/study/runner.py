@@ -175,12 +175,13 @@ def write_manifest(cfg: DictConfig, cells: Sequence[Cell]) -> Path:
 def uap_seconds(root: str | Path, task: str, pattern: str = "*") -> list[float]:
     """Crafting + selection seconds of every finished UAP of ``task`` whose directory matches ``pattern``
     (e.g. ``bc_small_cnn_seed*``), from the files' metadata."""
+    from torchrl_uap.attacks.crafting import crafting_seconds
     from torchrl_uap.transforms import UAPTransform
 
     out = []
     for file in sorted((Path(root) / task / "uaps").glob(f"{pattern}/uap.safetensors")):
         meta = UAPTransform.load(file).metadata
-        out.append(float(meta.get("craft_seconds", 0.0)) + float(meta.get("select_seconds", 0.0)))
+        out.append(crafting_seconds(meta))
     return out
 
 

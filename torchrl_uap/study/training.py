@@ -95,6 +95,23 @@ class TrainJob:
             return False
 
     @staticmethod
+    def changed(cfg: DictConfig) -> list[str]:
+        """The settings the run in ``cfg.run_dir`` was trained with that ``cfg`` changes (what a rerun may
+        change, :data:`~torchrl_uap.training.RESUMABLE_SETTINGS`, aside): a finished checkpoint of another
+        recipe is not this job's."""
+        from torchrl_uap.rundirs import changed_settings
+        from torchrl_uap.training import RESUMABLE_SETTINGS
+
+        stored = Path(cfg.run_dir) / "train_config.json"
+        if not stored.exists():
+            return []
+        return changed_settings(
+            json.loads(stored.read_text()),
+            OmegaConf.to_container(cfg, resolve=True),
+            ignore=RESUMABLE_SETTINGS,
+        )
+
+    @staticmethod
     def status(cfg: DictConfig) -> tuple[str, str]:
         """``("done" | "to run", why)`` for a dry run; ``why`` says where an unfinished run stands."""
         if TrainJob.finished(cfg):
@@ -204,6 +221,13 @@ def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
     for name, why in left_out.items():
         log.warning(f"skipped {name}: {why}")
     pending = [job for job in jobs if job.name not in left_out]
+    for job in pending:  # before anything is trained: a run of another recipe is not resumed nor kept as done
+        if changed := TrainJob.changed(job.config()):
+            raise ConfigError(
+                f"{job.config().run_dir} was trained with other settings ({', '.join(changed)}) than "
+                f"profile.train.{job.algo} gives now: move it aside to train {job.name} anew with this "
+                "recipe, or restore the recipe it was trained with."
+            )
     while pending and not limit_reached(limit, trained):
         busy = []
         for job in pending:

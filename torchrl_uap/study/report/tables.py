@@ -186,6 +186,7 @@ def _uap_rows(root: Path, tasks: list[str], cells: dict) -> list[str]:
     """Per task, how each of Table I's UAPs was crafted — its attack loss over Algorithm 1's epochs, the kept
     snapshot and its validation success, the time — beside what it did (clean → UAP on the test seeds): a UAP
     whose loss barely rose is a weak attack, which its cell alone cannot tell from a robust policy."""
+    from torchrl_uap.attacks.crafting import crafting_seconds
     from torchrl_uap.study.cells import uap_dir
     from torchrl_uap.transforms import UAPTransform
 
@@ -211,9 +212,7 @@ def _uap_rows(root: Path, tasks: list[str], cells: dict) -> list[str]:
                 trend = f"{losses[0]:.4g} → {losses[-1]:.4g}" if losses else "–"
                 kept = meta.get("epoch", "–")
                 val = (meta.get("val_success") or {}).get(str(kept))
-                minutes = (
-                    float(meta.get("craft_seconds", 0.0)) + float(meta.get("select_seconds", 0.0))
-                ) / 60
+                minutes = crafting_seconds(meta) / 60
                 clean, uap = (
                     cells[t].get(k) for k in (("clean", None, a, s, 0.0, n, h), (a, s, a, s, e, n, h))
                 )
@@ -221,26 +220,47 @@ def _uap_rows(root: Path, tasks: list[str], cells: dict) -> list[str]:
                 data = str(meta.get("data_digest") or "–")[:8]
                 rows.append(
                     f"| {_display(a)} | {s} | {trend} | {rise} | {kept}"
-                    f"{'' if val is None else f' ({float(val):.2f})'} | {minutes:.0f} min | {effect} "
-                    f"| {data} |"
+                    f"{'' if val is None else f' ({float(val):.2f})'} | {_strength(meta)} "
+                    f"| {minutes:.0f} min | {effect} | {data} |"
                 )
         if rows:
             lines += [
                 f"### How Table I's UAPs were crafted — {t}",
                 "",
                 "| BC policy | seed | attack loss, first → last epoch | its rise | kept epoch (validation "
-                "success) | crafting + selection | clean → UAP | attack data |",
-                "|---|---|---|---|---|---|---|---|",
+                "success) | strength check | crafting + selection | clean → UAP | attack data |",
+                "|---|---|---|---|---|---|---|---|---|",
                 *rows,
                 "",
                 f"- {t}: ε = {e:g}/255; the loss is the algorithm's attack loss over Algorithm 1's epochs "
                 "(each UAP's `history`), its rise (last − first) / |first|; the kept epoch is the snapshot "
                 "with the lowest success on the validation seeds; clean → UAP: that policy seed's Table I "
-                "cells; attack data: the SHA-256 (first 8 digits) of the demonstrations it was crafted on (– "
-                "where the UAP does not record it)",
+                "cells; strength check: where the loss rose less than the check's threshold, both tries "
+                "(epochs, loss rise, success on validation seeds neither was selected on) and which was "
+                "kept, the loss and epoch columns being the kept one's (– where no check ran); crafting + "
+                "selection: both tries' where there were two; attack data: the SHA-256 (first 8 digits) of "
+                "the demonstrations it was crafted on (– where the UAP does not record it)",
                 "",
             ]
     return lines
+
+
+def _strength(meta: dict) -> str:
+    """The strength check of a UAP's file, for its table row: each try and the kept one."""
+    check = meta.get("strengthened")
+    if not check:
+        return "–"
+    tries = check.get("tries") or {}
+    if set(tries) == {"first"}:
+        rise = tries["first"].get("loss_rise")
+        return f"rose {rise:+.0%} ≥ {float(check['min_rise']):.0%}: once" if rise is not None else "once"
+
+    def one(name: str, t: dict) -> str:
+        rise = "–" if t.get("loss_rise") is None else f"{t['loss_rise']:+.0%}"
+        score = t.get("head_to_head", t.get("val_success"))
+        return f"{name} {t.get('epochs')} ep, {rise}, {score:.2f}"
+
+    return " · ".join(one(n, t) for n, t in tries.items()) + f" → {check.get('kept')}"
 
 
 # ---------------------------------------------------------------------------- Fig. 2
