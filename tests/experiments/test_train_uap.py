@@ -286,7 +286,7 @@ def test_a_weak_uap_is_crafted_again_with_more_epochs_and_the_stronger_kept(tiny
     assert info["kept"] == min(scores, key=lambda k: (scores[k], k != "first"))
     assert all("val_success" in v for v in info["tries"].values())
     stored = json.loads((tmp_path / "weak" / "stronger" / "head_to_head.json").read_text())
-    assert stored["seeds"] == validation_seeds(2, offset=2) and stored["success"] == scores["stronger"]
+    assert stored["seeds"] == validation_seeds(4, offset=1000) and stored["success"] == scores["stronger"]
     kept = UAPTransform.load(tmp_path / "weak" / info["kept"] / "uap.safetensors")
     assert all(torch.equal(weak.delta[k], d) for k, d in kept.delta.items())
     assert (tmp_path / "weak" / "uap.png").exists()

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import shutil
 import time
 from pathlib import Path
@@ -329,7 +330,8 @@ def craft_selected_uap(
     chosen.save(
         uap_file, **chosen.metadata, strengthened={"kept": kept, "min_rise": min_rise, "tries": record}
     )
-    shutil.copyfile(Path(out_dir) / kept / "uap.png", Path(out_dir) / "uap.png")
+    if (Path(out_dir) / kept / "uap.png").exists():  # a kill before a try's figure leaves none
+        shutil.copyfile(Path(out_dir) / kept / "uap.png", Path(out_dir) / "uap.png")
     return UAPTransform.load(uap_file), timings
 
 
@@ -349,25 +351,36 @@ def crafting_seconds(metadata: dict) -> float:
     return float(metadata.get("craft_seconds", 0.0)) + float(metadata.get("select_seconds", 0.0))
 
 
+#: where the head-to-head of a strength check's two tries draws its validation seeds: past those the policy's
+#: checkpoint and each try's snapshot were selected on (the first tens), so neither selection favours a try
+HEAD_TO_HEAD_OFFSET = 1000
+
+
 def _head_to_head(policy, env, a: DictConfig, tries: dict, out_dir: Path) -> dict[str, float]:
-    """Success of each try's selected UAP on validation seeds that neither was selected on (the block after
-    its ``select_episodes``): each try's own score is the lowest of its snapshots on the same seeds, and the
-    longer try has more snapshots, so comparing those would favour it by selection alone. Each result is
-    stored in ``out_dir/<try>/head_to_head.json`` as it ends (a rerun reuses it)."""
+    """Success of each try's selected UAP on ``2 × select_episodes`` validation seeds that neither it nor
+    the checkpoint was selected on (from :data:`HEAD_TO_HEAD_OFFSET`): each try's own score is the lowest of
+    its snapshots on the same seeds, and the longer try has more snapshots, so comparing those would favour it
+    by selection alone. Each result is stored in ``out_dir/<try>/head_to_head.json`` as it ends, with the
+    UAP's digest (a rerun reuses it)."""
     from torchrl_uap.attacks.target import AttackTarget
     from torchrl_uap.collectors import evaluate_policy, validation_seeds
 
-    n = int(a.select_episodes)
-    seeds = validation_seeds(n, offset=n)
+    seeds = validation_seeds(2 * int(a.select_episodes), offset=HEAD_TO_HEAD_OFFSET)
     actor, out = AttackTarget.of(policy).actor, {}
     for name, uap in tries.items():
-        stored = out_dir / name / "head_to_head.json"
-        if stored.exists() and json.loads(stored.read_text()).get("seeds") == seeds:
-            out[name] = float(json.loads(stored.read_text())["success"])
+        stored, digest = out_dir / name / "head_to_head.json", file_digest(out_dir / name / "uap.safetensors")
+        try:
+            kept = json.loads(stored.read_text())
+        except (OSError, ValueError):
+            kept = {}
+        if (kept.get("seeds"), kept.get("uap_digest")) == (seeds, digest):
+            out[name] = float(kept["success"])
             continue
         res = evaluate_policy(env, actor, seeds, perturbation=uap, attack=f"uap {name}", eps=uap.eps)
         out[name] = float(res["success"].float().mean())
-        stored.write_text(json.dumps({"seeds": seeds, "success": out[name]}))
+        aside = stored.with_suffix(".json.tmp")
+        aside.write_text(json.dumps({"seeds": seeds, "uap_digest": digest, "success": out[name]}))
+        os.replace(aside, stored)
         log.info(json.dumps({"head_to_head": name, "val_success": out[name]}))
     return out
 

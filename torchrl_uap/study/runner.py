@@ -310,6 +310,9 @@ class _Study(CellStore):
             self.inputs(cell)
         except ConfigError as err:
             return "skipped", str(err)
+        waiting = self.floor.unmeasured(cell)
+        if waiting:  # as run() does: after the clean cells the floor needs
+            return "to run", "after the clean cells of " + ", ".join(f"{a} seed {s}" for a, s in waiting)
         return "to run", ""
 
     def run(self, cell: Cell) -> str:
