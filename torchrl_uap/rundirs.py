@@ -162,7 +162,9 @@ def claim_run_dir(
                 "pick another directory or delete it to start over."
             )
     cfg_file.parent.mkdir(parents=True, exist_ok=True)
-    cfg_file.write_text(json.dumps(settings, indent=2))
+    aside = cfg_file.with_name(f".{cfg_file.name}.{os.getpid()}.tmp")  # another process reads it whole or not
+    aside.write_text(json.dumps(settings, indent=2))
+    os.replace(aside, cfg_file)
 
 
 def _same(old, new) -> bool:

@@ -803,4 +803,7 @@ def test_the_crafting_table_shows_both_tries_of_a_strength_check_and_their_time(
             "tries": {"first": {**tries["first"], "loss_rise": 0.3}},
         }
     }
-    assert _strength(once) == "rose +30% ≥ 25%: once" and _strength({}) == "–"
+    assert _strength(once) == "rose 30% ≥ 25%: once" and _strength({}) == "–"
+    targeted = {"strengthened": {**once["strengthened"], "targeted": True}}
+    targeted["strengthened"]["tries"] = {"first": {**tries["first"], "loss_rise": -0.3}}
+    assert _strength(targeted) == "fell 30% ≥ 25%: once"  # a targeted UAP descends its loss

@@ -328,7 +328,14 @@ def craft_selected_uap(
         }
     chosen = tries[kept]
     chosen.save(
-        uap_file, **chosen.metadata, strengthened={"kept": kept, "min_rise": min_rise, "tries": record}
+        uap_file,
+        **chosen.metadata,
+        strengthened={
+            "kept": kept,
+            "min_rise": min_rise,
+            "targeted": bool(a.get("targeted")),
+            "tries": record,
+        },
     )
     if (Path(out_dir) / kept / "uap.png").exists():  # a kill before a try's figure leaves none
         shutil.copyfile(Path(out_dir) / kept / "uap.png", Path(out_dir) / "uap.png")

@@ -251,12 +251,16 @@ def _strength(meta: dict) -> str:
     if not check:
         return "–"
     tries = check.get("tries") or {}
+    sign = -1.0 if check.get("targeted") else 1.0  # a targeted UAP's strength: how far its loss fell
     if set(tries) == {"first"}:
         rise = tries["first"].get("loss_rise")
-        return f"rose {rise:+.0%} ≥ {float(check['min_rise']):.0%}: once" if rise is not None else "once"
+        moved = "fell" if check.get("targeted") else "rose"
+        return (
+            f"{moved} {abs(rise):.0%} ≥ {float(check['min_rise']):.0%}: once" if rise is not None else "once"
+        )
 
     def one(name: str, t: dict) -> str:
-        rise = "–" if t.get("loss_rise") is None else f"{t['loss_rise']:+.0%}"
+        rise = "–" if t.get("loss_rise") is None else f"{sign * t['loss_rise']:+.0%}"
         score = t.get("head_to_head", t.get("val_success"))
         return f"{name} {t.get('epochs')} ep, {rise}, {score:.2f}"
 
