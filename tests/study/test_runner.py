@@ -299,6 +299,9 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(
     assert expected_uap_seconds(root, "lift", "bc", "small_cnn", 99) == sum(spent) / len(spent)
     assert expected_uap_seconds(root, "lift", "dp", "small_cnn", 20) == 1200.0
     assert expected_uap_seconds(root, "lift", "dp", "small_cnn", None) == 0.0
+    at16 = uap_seconds(root, "lift", "bc_small_cnn_seed*_eps16")  # at one ε first, where it has some
+    assert at16 and expected_uap_seconds(root, "lift", "bc", "small_cnn", 99, 16.0) == sum(at16) / len(at16)
+    assert expected_uap_seconds(root, "lift", "bc", "small_cnn", 99, 3.0) == sum(spent) / len(spent)
     assert [estimate_minutes(four_profile, "craft_minutes", t, "dp") for t in ("lift", "can", "lift2")] == [
         20,
         68,

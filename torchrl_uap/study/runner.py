@@ -186,12 +186,19 @@ def uap_seconds(root: str | Path, task: str, pattern: str = "*") -> list[float]:
 
 
 def expected_uap_seconds(
-    root: str | Path, task: str, algo: str, encoder: str, fallback_minutes: float | None = None
+    root: str | Path,
+    task: str,
+    algo: str,
+    encoder: str,
+    fallback_minutes: float | None = None,
+    eps255: float | None = None,
 ) -> float:
-    """Seconds a new UAP of ``algo`` is expected to take (crafting + selection): the mean of its UAPs finished
-    so far (any seed and ε), else ``fallback_minutes`` (the profile's ``craft_minutes`` for the task:
-    :func:`~torchrl_uap.rundirs.estimate_minutes`), else 0 (start it)."""
-    spent = uap_seconds(root, task, f"{algo}_{encoder}_seed*")
+    """Seconds a new UAP of ``algo`` is expected to take (crafting + selection, both tries of a strength
+    check): the mean of its UAPs finished so far at ``eps255`` where there are some (Table I's, checked, cost
+    more than the sweep's, crafted once), else at any seed and ε, else ``fallback_minutes`` (the profile's
+    ``craft_minutes`` for the task: :func:`~torchrl_uap.rundirs.estimate_minutes`), else 0 (start it)."""
+    same = uap_seconds(root, task, f"{algo}_{encoder}_seed*_eps{eps255:g}") if eps255 is not None else []
+    spent = same or uap_seconds(root, task, f"{algo}_{encoder}_seed*")
     if spent:
         return sum(spent) / len(spent)
     return 60.0 * float(fallback_minutes or 0.0)
@@ -290,7 +297,9 @@ class _Study(CellStore):
             return f"the deadline {deadline} has passed"
         if cell.uses_uap and not self.uap_file(cell).exists():
             fallback = estimate_minutes(self.cfg.profile, "craft_minutes", cell.task, cell.attacker)
-            need = expected_uap_seconds(self.root, cell.task, cell.attacker, self.encoder, fallback)
+            need = expected_uap_seconds(
+                self.root, cell.task, cell.attacker, self.encoder, fallback, float(cell.eps255)
+            )
             if need > left:
                 return (
                     f"its UAP would take ~{need / 60:.0f} min to craft, {left / 60:.0f} min are left before "
