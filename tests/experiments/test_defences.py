@@ -240,14 +240,14 @@ def test_the_undefended_row_is_the_attack_ladders_where_it_measured_it_alike(tin
     )
     only_bit_depth = ["~purifications.jpeg", "~purifications.median", "~purifications.random_crop"]
 
-    def defences(name, *more):
+    def defences(name, *more, cells=None):
         cfg = compose(
             "defences",
             [
                 *common,
                 *only_bit_depth,
                 f"records={tmp_path / name / 'defences.json'}",
-                f"out_dir={tmp_path / name}",
+                f"out_dir={tmp_path / (cells or name)}",
                 *more,
             ],
         )
@@ -270,7 +270,10 @@ def test_the_undefended_row_is_the_attack_ladders_where_it_measured_it_alike(tin
     )
     assert not (tmp_path / "taken" / "none" / "results").exists()  # nothing of the undefended row measured
     # other PGD steps than the ladder's: its PGD row is measured here, the rest still taken
-    other = defences("other", f"ladder={ladder}", f"ladder_uaps={tmp_path / 'kept'}", "pgd.steps=2")
+    # (the cells of the run before reused: only the PGD cells are new)
+    other = defences(
+        "other", f"ladder={ladder}", f"ladder_uaps={tmp_path / 'kept'}", "pgd.steps=2", cells="taken"
+    )
     assert (
         "from_ladder" not in other[("none", "pgd", False)]
         and "from_ladder" in other[("none", "clean", False)]
