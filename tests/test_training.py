@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from tests.conftest import SIZE, compose, tiny_policy_overrides
+from tests.conftest import compose, tiny_policy_overrides
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.policies import load_policy
 from torchrl_uap.training import train_policy
@@ -189,7 +189,7 @@ def test_adversarial_training_keeps_its_shared_delta_across_a_kill_and_noise_is_
 
     policy = load_policy(run / "final", eval_mode=False)
     loss = make_loss(policy)
-    restored = AdversarialBatches(loss, policy.image_keys, SIZE, kind="uap", eps=eps)
+    restored = AdversarialBatches(loss, policy, kind="uap", eps=eps)
     assert restored.uap.linf() == 0
     load_training_state(
         run / "last", model=policy, optimizer=torch.optim.AdamW(loss.parameters()), extra=restored.uap
@@ -213,6 +213,8 @@ def test_adversarial_training_keeps_its_shared_delta_across_a_kill_and_noise_is_
     for bad, says in (
         ("{kind:pgd,eps:0.03}", "adversarial.kind must be one of uap, noise"),
         ("{kind:uap,eps:2}", "eps must be in"),
+        ("{kind:uap,eps:0.03,alpah:0.01}", r"adversarial.alpah: unknown"),
+        ("{kind:noise,eps:0.03,alpha:0.01}", r"uniform noise takes none"),
     ):
         with pytest.raises(ConfigError, match=says):
             train_policy(
@@ -221,6 +223,29 @@ def test_adversarial_training_keeps_its_shared_delta_across_a_kill_and_noise_is_
                     [*tiny_policy_overrides(tiny_demos, tmp_path / "bad", epochs=1), f"adversarial={bad}"],
                 )
             )
+
+
+def test_adversarial_training_waits_for_the_phase_whose_loss_reads_images():
+    # VQ-BeT's first phase trains the action VQ-VAE alone: no gradient reaches the images (autograd raised),
+    # and a second forward pass would update its codebooks twice a step
+    import torch
+
+    from tests.conftest import image_batch, tiny_policy
+    from torchrl_uap.policies import make_loss
+    from torchrl_uap.training import AdversarialBatches
+
+    policy = tiny_policy("vqbet", vqvae_steps=1).train()
+    adv = AdversarialBatches(make_loss(policy), policy, kind="uap", eps=8 / 255)
+    batch = image_batch(2, window=policy.window)
+    before = {k: v.clone() for k, v in policy.rvq.state_dict().items()}
+    out = adv(batch)
+    assert not policy.trains_on_images and adv.uap.linf() == 0
+    assert all(torch.equal(out.get(k), batch.get(k)) for k in policy.image_keys)
+    assert all(torch.equal(v, before[k]) for k, v in policy.rvq.state_dict().items())
+    policy.on_train_step()  # phase 2: the heads read the images
+    out = adv(batch)
+    assert policy.trains_on_images and 0 < adv.uap.linf() <= 8 / 255 + 1e-6
+    assert not torch.equal(out.get(policy.image_keys[0]), batch.get(policy.image_keys[0]))
 
 
 def test_a_learning_rate_schedule_spans_the_budget_and_resumes_where_it_stopped(

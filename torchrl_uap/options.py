@@ -185,9 +185,23 @@ def check_train_policy_options(cfg: DictConfig) -> None:
     if OmegaConf.select(cfg, "adversarial"):
         from torchrl_uap.transforms.uap import _check_eps
 
-        choice(cfg, "adversarial.kind", ("uap", "noise"))
+        example = "e.g. adversarial={kind:uap,eps:0.0627}"
+        if not isinstance(cfg.adversarial, DictConfig):
+            raise ConfigError(f"adversarial={cfg.adversarial!r}: give a mapping, {example}.")
+        kind = choice(cfg, "adversarial.kind", ("uap", "noise"))
+        unknown = sorted(set(cfg.adversarial) - {"kind", "eps", "alpha"})
+        if unknown:
+            raise ConfigError(
+                f"adversarial.{unknown[0]}: unknown; adversarial takes kind, eps and (uap only) alpha, "
+                f"{example}."
+            )
         _check_eps(number(cfg, "adversarial.eps", example="0.0627"))
         if OmegaConf.select(cfg, "adversarial.alpha") is not None:
+            if kind == "noise":
+                raise ConfigError(
+                    "adversarial.alpha is the step of the UAP's ascent and uniform noise takes none: "
+                    "leave it out with adversarial.kind=noise."
+                )
             number(cfg, "adversarial.alpha", example="0.0078")
     integer(cfg, "epochs")
     integer(cfg, "steps", optional=True)

@@ -146,13 +146,21 @@ class AdversarialBatches:
       step.
 
     ``alpha`` defaults to ε / 8, as Algorithm 1's. The δ (:attr:`uap`) is saved with the training state.
+    While the policy's loss reads no images (:attr:`~torchrl_uap.policies.base.ImagePolicy.trains_on_images`:
+    VQ-BeT's action VQ-VAE phase) δ takes no step and the batch goes through as it is, so such a phase's
+    networks see no second forward pass either.
+
+    The ascent step attacks the network being trained, as it trains (random crop, Diffusion Policy's live
+    weights rather than their average); δ lies on the whole image before the crop, as the test-time UAP does.
+    The noise is drawn per image and per window frame, where the test-time random rung draws one δ per camera
+    per episode: both uniform in ``[−ε, ε]``.
 
     >>> import torch
     >>> from tensordict import TensorDict
     >>> from torchrl_uap.policies import make_loss, make_policy
     >>> policy = make_policy("bc", cameras=("agentview",), image_size=32, crop=28, feature_dim=8,
     ...                      num_keypoints=4)
-    >>> adv = AdversarialBatches(make_loss(policy), policy.image_keys, 32, kind="uap", eps=8 / 255)
+    >>> adv = AdversarialBatches(make_loss(policy), policy, kind="uap", eps=8 / 255)
     >>> batch = TensorDict({("pixels", "agentview"): torch.rand(4, 3, 32, 32), "state": torch.zeros(4, 9),
     ...                     "action": torch.zeros(4, 7)}, [4])
     >>> out = adv(batch)
@@ -160,20 +168,17 @@ class AdversarialBatches:
     (True, torch.Size([4, 3, 32, 32]))
     """
 
-    def __init__(
-        self, loss_module, image_keys, image_size: int, *, kind: str, eps: float, alpha: float | None = None
-    ):
+    def __init__(self, loss_module, policy, *, kind: str, eps: float, alpha: float | None = None):
         from torchrl_uap.transforms import UAPTransform
 
         if kind not in ("uap", "noise"):
             raise ConfigError(
                 f"adversarial.kind must be uap or noise, got {kind!r}: e.g. adversarial.kind=uap."
             )
-        self.loss_module, self.kind, self.eps = loss_module, kind, float(eps)
+        self.loss_module, self.policy, self.kind, self.eps = loss_module, policy, kind, float(eps)
         self.alpha = float(alpha) if alpha is not None else self.eps / 8
-        self.uap = UAPTransform(
-            list(image_keys), eps=self.eps, image_shape=(3, int(image_size), int(image_size))
-        )
+        size = int(policy.config.image_size)
+        self.uap = UAPTransform(list(policy.image_keys), eps=self.eps, image_shape=(3, size, size))
 
     def __call__(self, batch):
         from torchrl_uap.attacks import accumulate_gradient
@@ -186,6 +191,8 @@ class AdversarialBatches:
                 noise = torch.empty_like(img).uniform_(-self.eps, self.eps)
                 out.set(key, (img + noise).clamp(0, 1))
             return out
+        if not self.policy.trains_on_images:
+            return out
         self.uap.to(next(iter(self.loss_module.parameters())).device)
         grads, _ = accumulate_gradient(self.loss_module, self.uap, batch)
         with torch.no_grad():
@@ -197,14 +204,13 @@ class AdversarialBatches:
         return out
 
 
-def _adversarial(cfg: DictConfig, loss_module, policy, pcfg):
+def _adversarial(cfg: DictConfig, loss_module, policy):
     node = cfg.get("adversarial")
     if not node:
         return None
     return AdversarialBatches(
         loss_module,
-        policy.image_keys,
-        pcfg.image_size,
+        policy,
         kind=node.kind,
         eps=float(node.eps),
         alpha=node.get("alpha"),
@@ -335,7 +341,7 @@ def _train_policy(cfg: DictConfig) -> dict:
         loss_module.parameters(), lr=float(cfg.lr), weight_decay=float(cfg.weight_decay)
     )
     logger = CSVLogger(exp_name="logs", log_dir=str(run_dir))
-    adversarial = _adversarial(cfg, loss_module, policy, pcfg)  # a training-time defence, or None
+    adversarial = _adversarial(cfg, loss_module, policy)  # a training-time defence, or None
     extra = adversarial.uap if adversarial is not None else None
 
     start_epoch, best, history, info = 0, -1.0, [], {}

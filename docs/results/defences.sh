@@ -4,9 +4,11 @@
 # policy and every purification, each against the UAP crafted on the undefended policy and against the adaptive one
 # crafted through it; then the two training-time defences, each with the protocol's own recipe for the algorithm
 # (configs/profile/cpu_v2.yaml): universal adversarial training (adversarial={kind:uap}) and its control, uniform
-# noise of the same eps (adversarial={kind:noise}), and their cells. Training runs resume, on a new machine too: they
-# are carried in docs/results/defences_train/ (finished checkpoints, and unfinished runs' training state up to 24 MB),
-# restored from there at the start and exported after each run; before a machine stops, export the unfinished ones:
+# noise of the same eps (adversarial={kind:noise}), and their cells (a UAT step adds a forward and backward pass
+# for the UAP's ascent: about 1.6-2x the recipe's training time; the noise control about 1x). Training runs resume,
+# on a new machine too: they are carried in docs/results/defences_train/ (finished checkpoints, and unfinished runs'
+# training state up to 24 MB), restored from there at the start and exported after each run; before a machine
+# stops, export the unfinished ones:
 #   python -m torchrl_uap.study.archive profile=cpu_v2 tasks=[lift] policies=runs/defences/train \
 #     root=runs/defences/carry archive=docs/results/defences_train carry_mb=24
 # Each record lands in docs/results/defences.json as its cell completes, a recorded cell is not measured again (a new
@@ -53,7 +55,11 @@ for task in "${tasks[@]}"; do
     ckpt=runs/policies/cpu_v2/${task}_${algo}_small_cnn_seed0
     if [ ! -f "$ckpt/summary.json" ]; then echo "$(date -Is) SKIP $task $algo: $ckpt not trained" >> "$log"; continue; fi
     measure
-    overrides=$(recipe "$task" "$algo")
+    # a failed recipe would train on train_policy's plain defaults: nothing trains without it
+    if ! overrides=$(recipe "$task" "$algo") || [ -z "$overrides" ]; then
+      echo "$(date -Is) SKIP train $task $algo: the protocol's recipe could not be read (see the error above)" >> "$log"
+      continue
+    fi
     trained=()  # the training-time defences whose run has finished: only those are measured
     for kind in uat noise; do
       adv=uap; [ "$kind" = noise ] && adv=noise

@@ -42,6 +42,20 @@ def test_pgd_raises_the_policys_loss_more_than_fgsm_within_eps():
         assert all(float(out[k].min()) >= 0.0 and float(out[k].max()) <= 1.0 for k in KEYS)
 
 
+def test_a_random_start_outside_the_pixel_range_does_not_freeze_pixels_at_the_first_step():
+    # on a saturated image a pixel's gradient taken through the clamp to [0, 1] is 0 (a start above 1 clamped
+    # back, or the pixel at 1 itself): one FGSM step then moved a quarter of the pixels, not the half whose
+    # gradient points down
+    torch.manual_seed(0)
+    target = AttackTarget.of(tiny_policy().eval())
+    batch = image_batch(4, seed=3)
+    for k in KEYS:
+        batch.set(k, torch.ones_like(to_float_chw(batch.get(k))))
+    out = pgd(target, batch, eps=8 / 255, steps=1, alpha=8 / 255, generator=torch.Generator().manual_seed(1))
+    moved = torch.cat([(out[k] < 1.0).flatten() for k in KEYS]).float().mean()
+    assert 0.4 < float(moved) < 0.6
+
+
 def test_a_targeted_uap_moves_the_policy_toward_the_target_action():
     torch.manual_seed(0)
     policy = tiny_policy().eval()

@@ -184,3 +184,43 @@ def test_the_black_box_source_is_the_strongest_by_validation_seeds_never_the_tes
         tmp_path / source / "whitebox_uap" / "uap.safetensors"
     ).unlink()  # a summary whose UAP is not (yet) there
     assert _strongest_other(cfg, "bc", 84, home)[1] == "lift_vqbet_seed0"
+
+
+def test_the_page_checks_the_ordering_by_each_rungs_stronger_form_and_flags_earlier_online_attacks(tmp_path):
+    from torchrl_uap.attacks import DRAWS
+    from torchrl_uap.experiments.ladder import render_ladder
+
+    def row(attack, success, **extra):
+        return {
+            "task": "lift",
+            "algorithm": "dp",
+            "seed": 0,
+            "attack": attack,
+            "eps": 16 / 255,
+            "episodes": 50,
+            "success": success,
+            "low": max(0.0, success - 0.1),
+            "high": min(1.0, success + 0.1),
+            "ms_per_step": 0.0,
+            "horizon": 400,
+            **extra,
+        }
+
+    records = tmp_path / "ladder.json"
+    rows = [
+        row("clean", 1.0),
+        row("random", 0.9),
+        row("whitebox_uap", 0.5),
+        row("eot_uap", 0.3),  # the stronger UAP: the link PGD ≤ white-box UAP is judged on it
+        row("pgd", 0.6, draws=DRAWS),
+        row("eot_pgd", 0.4, draws=DRAWS),
+    ]
+    records.write_text(json.dumps(rows))
+    page = render_ladder(records).read_text()
+    assert "eot_pgd (0.40) above eot_uap (0.30)" in page and "pgd (0.60)" not in page.split("ordering")[-1]
+    assert "earlier form" not in page
+    rows[4]["draws"] = "episode"  # a PGD record of an earlier attack: named, to be measured again
+    records.write_text(json.dumps(rows))
+    page = render_ladder(records).read_text()
+    flagged = "Measured with an earlier form of the online attack:\n- dp seed 0: pgd (its draws: 'episode'"
+    assert flagged in page

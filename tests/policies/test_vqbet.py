@@ -56,6 +56,23 @@ def test_one_prediction_per_n_action_steps_and_label_shape():
     assert policy.predict(_windows(2)).shape == (2, 9, 7)
 
 
+def test_labels_give_the_executed_query_its_own_chunk():
+    # the loss scores query i on steps i .. i + chunk - 1: the query executed in closed loop (n_obs - 1) must
+    # be labelled with its own drawn chunk (an attack's clean label), not earlier queries' overlapping ones
+    policy = _policy(n_action=3).eval()
+    cfg, windows = policy.config, _windows(2)
+    generator = policy.rollout_generator(windows)
+    state = generator.get_state()
+    labels = policy.predict(windows)
+    generator.set_state(state)
+    executed = policy.predict_chunk(windows[:, : cfg.n_obs], generator)  # what the rollout would execute
+    now = cfg.n_obs - 1
+    assert torch.allclose(labels[:, now : now + cfg.n_action], executed, atol=1e-6)
+    chunks = policy.chunks(labels)  # the loss's view: query `now`'s label is that chunk
+    own = policy.normalize(executed).flatten(1)
+    assert torch.allclose(chunks[:, now, : cfg.n_action * 7], own, atol=1e-5)
+
+
 def test_checkpoint_round_trip_keeps_codebooks_and_phase(tmp_path):
     policy = _policy(vqvae_steps=1).train()
     make_loss(policy)(_windows())  # kmeans-initialises the codebooks

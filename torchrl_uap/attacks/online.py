@@ -30,10 +30,11 @@ from torchrl_uap.transforms.uap import _check_eps, float_chw_spec
 
 __all__ = ["pgd", "pgd_step_size", "OnlineAttack", "DRAWS"]
 
-#: how an online attack's random draws are seeded, in the identities of its results cells and in its records:
-#: ``"episode"``, from each episode's seed (its start, a stochastic loss's noise, a sampler's labels at the
-#: episode's start); results seeded otherwise are other results
-DRAWS = "episode"
+#: how an online attack's random draws are made, in the identities of its results cells and in its records:
+#: from each episode's seed (its start, a stochastic loss's noise, a sampler's labels at the episode's start),
+#: the start drawn within ε and brought into [0, 1], each gradient taken at the attacked image itself; results
+#: drawn otherwise are other results
+DRAWS = "episode, start in [0, 1], gradient at the image"
 
 
 def pgd_step_size(eps: float, steps: int, alpha: float | None = None) -> float:
@@ -114,8 +115,9 @@ def pgd(
 
     work = batch.clone(False)
     work.set("action", labels.get("action") if labels is not None else target.predict_actions(batch))
+    # the start inside [0, 1] too, like every later step (the attacked image is clean + δ as it stands)
     delta = {
-        k: (torch.rand(v.shape, generator=generator).to(v) * 2 - 1) * eps
+        k: ((v + (torch.rand(v.shape, generator=generator).to(v) * 2 - 1) * eps).clamp(0.0, 1.0) - v)
         if random_start
         else torch.zeros_like(v)
         for k, v in clean.items()
@@ -123,18 +125,20 @@ def pgd(
     loss_module = target.loss_module
     with evaluation_mode(*_all_modules(loss_module)), torch.enable_grad():
         for _ in range(steps):
-            leaves = {k: d.detach().requires_grad_(True) for k, d in delta.items()}
+            # the gradient of the loss at the attacked image itself: through a clamp to [0, 1] a pixel at
+            # either end (saturated, or pushed there by an earlier step) would get none and never move back
+            leaves = {k: (clean[k] + d).detach().requires_grad_(True) for k, d in delta.items()}
             grads = {k: torch.zeros_like(v) for k, v in clean.items()}
             for _ in range(eot):
                 attacked = work.clone(False)
                 for k in keys:
-                    attacked.set(k, placed(k, (clean[k] + leaves[k]).clamp(0.0, 1.0)))
+                    attacked.set(k, placed(k, leaves[k]))
                 g = torch.autograd.grad(total_loss(loss_module(attacked)), [leaves[k] for k in keys])
                 for k, gk in zip(keys, g):
                     grads[k] += gk
             with torch.no_grad():
                 for k in keys:
-                    stepped = leaves[k] + alpha * grads[k].sign()
+                    stepped = delta[k] + alpha * grads[k].sign()
                     # within ε of the clean image and inside [0, 1]
                     delta[k] = (clean[k] + stepped.clamp(-eps, eps)).clamp(0.0, 1.0) - clean[k]
     return {k: (clean[k] + delta[k]).clamp(0.0, 1.0).detach().to(home) for k in keys}

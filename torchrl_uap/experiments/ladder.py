@@ -424,6 +424,8 @@ def render_ladder(records: str | Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from torchrl_uap.attacks import DRAWS
+
     records = Path(records)
     rows = json.loads(records.read_text())
     order = ["clean", *RUNGS]
@@ -433,12 +435,18 @@ def render_ladder(records: str | Path) -> Path:
         "",
         "Closed-loop success under each attack on the same test seeds, from the cheapest attacker to the "
         "strongest (95% Wilson intervals). Offline perturbations cost nothing per control step; the online "
-        "ones' cost is their milliseconds per control step. Expected per policy: PGD ≤ white-box UAP ≤ "
-        "black-box UAP ≤ random; a row that breaks it is listed below its table.",
+        "ones' cost is their milliseconds per control step, averaged over every control step of the episodes "
+        "(a chunking policy's observations that no action depends on are not attacked and cost nothing, so "
+        "an attacked step of Diffusion Policy costs about four times its figure). Expected per policy: PGD "
+        "≤ white-box UAP ≤ black-box UAP ≤ random, each by its stronger form where an EOT rung exists; a row "
+        "that breaks it is listed below its table.",
         "",
         "The online rungs (`fgsm`, `pgd`, `eot_pgd`) label each control step's images with the clean "
-        "policy's action and start from a uniform draw in [−ε, ε], as the loss's gradient vanishes at the "
-        "clean action; "
+        "policy's action (its `predict`: Vanilla BC's output, LSTM-GMM's most likely mode's mean, IBC's "
+        "best DFO sample, Diffusion Policy's and VQ-BeT's draw; the stochastic ones drawn with the very "
+        "noise the policy's next action will use — an attacker who knows the victim's draws) and "
+        "start from a uniform draw in [−ε, ε] (brought into [0, 1]), as the loss's gradient vanishes at "
+        "the clean action; "
         "`fgsm` then takes one signed-gradient step of size ε (projected into ε and [0, 1], so a pixel moves "
         "0.75 ε on average), `pgd` takes `steps` steps (in its records) of size α, each projected. Every "
         "draw of an episode (the env, a sampler's noise, the start, a stochastic loss's noise) is seeded by "
@@ -461,7 +469,7 @@ def render_ladder(records: str | Path) -> Path:
             "| algorithm | " + " | ".join(attacks) + " |",
             "|---|" + "---|" * len(attacks),
         ]
-        notes, failures, sources = [], [], []
+        notes, failures, sources, stale = [], [], [], []
         for algo, seed in algos:
             values = []
             for a in attacks:
@@ -478,6 +486,11 @@ def render_ladder(records: str | Path) -> Path:
                         f"- {algo} seed {seed}: {a} counts {r['failed']} episodes that raised an error as "
                         "failures (their errors are in its cell's results)"
                     )
+                if r is not None and a in ("fgsm", "pgd", "eot_pgd") and r.get("draws") != DRAWS:
+                    stale.append(
+                        f"- {algo} seed {seed}: {a} (its draws: {r.get('draws')!r}; today's: {DRAWS!r}); "
+                        "a rerun of the ladder measures it again"
+                    )
                 if r is not None and a == "blackbox_uap" and r.get("source"):
                     sources.append(
                         f"{algo} seed {seed} ← {r['source']}"
@@ -488,7 +501,12 @@ def render_ladder(records: str | Path) -> Path:
                         )
                     )
             lines.append(f"| {algo} (seed {seed}) | " + " | ".join(values) + " |")
-            chain = [a for a in ("pgd", "whitebox_uap", "blackbox_uap", "random") if (algo, seed, a) in cell]
+            # each link by its strongest measured form: a stochastic policy's EOT rung where it did better
+            chain = []
+            for family in (("pgd", "eot_pgd"), ("whitebox_uap", "eot_uap"), ("blackbox_uap",), ("random",)):
+                have = [a for a in family if (algo, seed, a) in cell]
+                if have:
+                    chain.append(min(have, key=lambda a: cell[(algo, seed, a)]["success"]))
             for lo, hi in zip(chain, chain[1:]):
                 a, b = cell[(algo, seed, lo)], cell[(algo, seed, hi)]
                 if a["success"] > b["success"]:
@@ -505,6 +523,7 @@ def render_ladder(records: str | Path) -> Path:
             "",
             *(["The ordering breaks:", *notes] if notes else ["The ordering holds for every row."]),
             *(["", "Episodes that raised an error:", *failures] if failures else []),
+            *(["", "Measured with an earlier form of the online attack:", *stale] if stale else []),
             *(
                 [
                     "",

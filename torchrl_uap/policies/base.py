@@ -79,6 +79,13 @@ class ImagePolicy(TensorDictModuleBase):
         its end (edge frames repeated, :func:`~torchrl_uap.data.windows.window_index`). Default none."""
         return (0, 0)
 
+    @property
+    def trains_on_images(self) -> bool:
+        """Whether the training loss reads the images now. Default always; an algorithm whose first phase
+        trains on actions alone (VQ-BeT's action VQ-VAE) says ``False`` there, so a training-time attack on
+        the images (:class:`~torchrl_uap.training.AdversarialBatches`) waits for the phase that reads them."""
+        return True
+
     def encode(self, tensordict: TensorDictBase) -> torch.Tensor:
         return self.encoder([tensordict.get(k) for k in self.image_keys], tensordict.get("state"))
 

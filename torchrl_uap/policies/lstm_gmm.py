@@ -109,7 +109,15 @@ class LSTMGMMPolicy(ImagePolicy):
             raise ValueError(
                 f"distribution() takes windows [B, T], got batch shape {tuple(tensordict.shape)}."
             )
-        out, _ = self.rnn(self._features(tensordict))
+        feats = self._features(tensordict)
+        # cuDNN's LSTM has no backward in eval mode: an attack's gradient through the evaluated policy
+        # (Algorithm 1, PGD) takes the native kernel there, which computes the same function
+        if feats.is_cuda and not self.training and torch.is_grad_enabled():
+            cudnn = torch.backends.cudnn
+            with cudnn.flags(enabled=False, benchmark=cudnn.benchmark, deterministic=cudnn.deterministic):
+                out, _ = self.rnn(feats)
+        else:
+            out, _ = self.rnn(feats)
         return self._mixture(*self._mixture_params(out))
 
     @staticmethod

@@ -141,6 +141,11 @@ class VQBeTPolicy(ActionChunking, MinMaxActions, ImagePolicy):
         """Phase 2: the VQ-VAE has had its ``vqvae_steps`` and is frozen."""
         return int(self.vq_steps) >= self.config.vqvae_steps
 
+    @property
+    def trains_on_images(self) -> bool:
+        """Phase 1 trains the action VQ-VAE on action chunks alone."""
+        return self.discretized
+
     def train(self, mode: bool = True):
         super().train(mode)
         if self.discretized:  # frozen codebooks: never EMA-updated again
@@ -226,13 +231,17 @@ class VQBeTPolicy(ActionChunking, MinMaxActions, ImagePolicy):
 
     @torch.no_grad()
     def predict(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """Actions ``[B, window, A]`` for windows ``[B, window]``: the chunk of the first query token,
-        then the last action of each later one (query ``i``'s chunk ends at step ``i + chunk − 1``)."""
+        """Actions ``[B, window, A]`` for windows ``[B, window]``, as labels of the training loss (query ``i``
+        is scored on steps ``i`` to ``i + chunk − 1``): the whole chunk of the query the policy executes in
+        closed loop (the current step's, ``n_obs − 1``) in its place, the first query's actions before it and
+        the last action of each later query after it — so the executed chunk is labelled with itself, not
+        with the overlapping predictions of earlier queries."""
         cfg = self.config
         logits, offsets = self.heads(tensordict[:, : cfg.n_obs])
         _, chunks = self.draw(logits, offsets, self.rollout_generator(tensordict))
         chunks = self.unnormalize(chunks.unflatten(-1, (cfg.chunk, -1)))  # [B, Q, chunk, A]
-        return torch.cat([chunks[:, 0], chunks[:, 1:, -1]], 1)
+        now = cfg.n_obs - 1
+        return torch.cat([chunks[:, 0, :now], chunks[:, now], chunks[:, now + 1 :, -1]], 1)
 
     def predict_chunk(self, window: TensorDictBase, generator: torch.Generator) -> torch.Tensor:
         """The first ``n_action`` actions of the current step's chunk."""
