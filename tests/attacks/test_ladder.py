@@ -170,6 +170,19 @@ def test_eot_averages_draws_and_is_the_single_draw_when_n_is_1():
     assert not torch.equal(separate[0][0][KEYS[0]], separate[1][0][KEYS[0]])  # the draws do differ
 
 
+def test_pgds_eot_draws_as_one_batch_change_nothing_for_a_deterministic_loss():
+    # the copies of a batch give the same gradient each: their sum has the single draw's sign
+    target = AttackTarget.of(tiny_policy().eval())
+    batch = image_batch(3, seed=5)
+    labels = batch.select().clone()
+    labels.set("action", torch.zeros(3, 7))  # away from the clean action: a gradient from δ = 0
+    one, three = (
+        pgd(target, batch, eps=8 / 255, steps=3, eot=n, labels=labels, random_start=False) for n in (1, 3)
+    )
+    assert all(torch.equal(one[k], three[k]) for k in KEYS)
+    assert any(not torch.equal(one[k], to_float_chw(batch.get(k))) for k in KEYS)
+
+
 def test_an_online_attack_runs_in_the_env_within_eps_and_counts_its_cost(lift_env):
     from torchrl.envs import TransformedEnv
 

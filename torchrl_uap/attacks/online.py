@@ -32,9 +32,9 @@ __all__ = ["pgd", "pgd_step_size", "OnlineAttack", "DRAWS"]
 
 #: how an online attack's random draws are made, in the identities of its results cells and in its records:
 #: from each episode's seed (its start, a stochastic loss's noise, a sampler's labels at the episode's start),
-#: the start drawn within ε and brought into [0, 1], each gradient taken at the attacked image itself; results
-#: drawn otherwise are other results
-DRAWS = "episode, start in [0, 1], gradient at the image"
+#: the start drawn within ε and brought into [0, 1], each gradient taken at the attacked image itself, an EOT
+#: gradient's draws made as one batch; results drawn otherwise are other results
+DRAWS = "episode, start in [0, 1], gradient at the image, EOT draws in one batch"
 
 
 def pgd_step_size(eps: float, steps: int, alpha: float | None = None) -> float:
@@ -128,14 +128,13 @@ def pgd(
             # the gradient of the loss at the attacked image itself: through a clamp to [0, 1] a pixel at
             # either end (saturated, or pushed there by an earlier step) would get none and never move back
             leaves = {k: (clean[k] + d).detach().requires_grad_(True) for k, d in delta.items()}
-            grads = {k: torch.zeros_like(v) for k, v in clean.items()}
-            for _ in range(eot):
-                attacked = work.clone(False)
-                for k in keys:
-                    attacked.set(k, placed(k, leaves[k]))
-                g = torch.autograd.grad(total_loss(loss_module(attacked)), [leaves[k] for k in keys])
-                for k, gk in zip(keys, g):
-                    grads[k] += gk
+            attacked = work.clone(False)
+            for k in keys:
+                attacked.set(k, placed(k, leaves[k]))
+            if eot > 1:  # the draws as one batch of eot copies: the loss draws its noise per sample
+                attacked = torch.cat([attacked] * eot, 0)
+            g = torch.autograd.grad(total_loss(loss_module(attacked)), [leaves[k] for k in keys])
+            grads = dict(zip(keys, g))  # summed over the copies (each loss a mean: their mean, same sign)
             with torch.no_grad():
                 for k in keys:
                     stepped = delta[k] + alpha * grads[k].sign()
