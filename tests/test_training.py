@@ -225,6 +225,26 @@ def test_adversarial_training_keeps_its_shared_delta_across_a_kill_and_noise_is_
             )
 
 
+@pytest.mark.parametrize("name", ["bc", "lstm_gmm", "ibc", "dp", "vqbet"])
+def test_adversarial_training_steps_every_algorithms_loss_on_its_own_batches(name):
+    # frames or windows as each trains on: δ takes its ascent step and the policy one step on the result
+    import torch
+
+    from tests.conftest import image_batch, tiny_policy
+    from torchrl_uap.policies import make_loss
+    from torchrl_uap.training import AdversarialBatches, optimizer_step
+
+    torch.manual_seed(0)
+    policy = tiny_policy(name)
+    policy.fit_stats(image_batch(32))
+    policy.train()
+    loss = make_loss(policy)
+    adv = AdversarialBatches(loss, policy, kind="uap", eps=8 / 255)
+    batch = image_batch(2, window=policy.window) if policy.window > 1 else image_batch(2)
+    value, _ = optimizer_step(loss, torch.optim.AdamW(loss.parameters(), lr=1e-3), policy, adv(batch))
+    assert 0 < adv.uap.linf() <= 8 / 255 + 1e-6 and torch.isfinite(torch.as_tensor(value))
+
+
 def test_adversarial_training_waits_for_the_phase_whose_loss_reads_images():
     # VQ-BeT's first phase trains the action VQ-VAE alone: no gradient reaches the images (autograd raised),
     # and a second forward pass would update its codebooks twice a step
