@@ -59,6 +59,7 @@ def pgd(
     labels: TensorDictBase | None = None,
     generator: torch.Generator | None = None,
     at: int | Sequence[int] | None = None,
+    trace: list | None = None,
 ) -> dict[NestedKey, torch.Tensor]:
     """Projected gradient ascent of the target's loss on ``batch``'s images, within ``[-eps, eps]`` and
     [0, 1].
@@ -73,6 +74,9 @@ def pgd(
     (Madry et al.'s PGD; for one step, an FGSM from a random start, as Tramèr et al.'s R+FGSM) — needed
     here, as the clean action is a stationary point of a deterministic policy's loss at δ = 0 (its gradient
     there is 0, and an attack from 0 never moves). Returns the attacked images (float CHW) per image key.
+    ``trace``: a list to which ``(loss at the start, loss at the end, seconds the end's loss took)`` is
+    appended (the end's loss one more forward pass, with fresh draws of a stochastic loss, not part of the
+    attack): how far the steps climbed beyond where they began.
 
     >>> import torch
     >>> from tensordict import TensorDict
@@ -122,24 +126,35 @@ def pgd(
         else torch.zeros_like(v)
         for k, v in clean.items()
     }
+
+    def inputs(images):  # the loss's batch: an EOT gradient's draws as one batch of eot copies (per sample)
+        attacked = work.clone(False)
+        for k in keys:
+            attacked.set(k, placed(k, images[k]))
+        return torch.cat([attacked] * eot, 0) if eot > 1 else attacked
+
     loss_module = target.loss_module
+    first = None
     with evaluation_mode(*_all_modules(loss_module)), torch.enable_grad():
         for _ in range(steps):
             # the gradient of the loss at the attacked image itself: through a clamp to [0, 1] a pixel at
             # either end (saturated, or pushed there by an earlier step) would get none and never move back
             leaves = {k: (clean[k] + d).detach().requires_grad_(True) for k, d in delta.items()}
-            attacked = work.clone(False)
-            for k in keys:
-                attacked.set(k, placed(k, leaves[k]))
-            if eot > 1:  # the draws as one batch of eot copies: the loss draws its noise per sample
-                attacked = torch.cat([attacked] * eot, 0)
-            g = torch.autograd.grad(total_loss(loss_module(attacked)), [leaves[k] for k in keys])
+            loss = total_loss(loss_module(inputs(leaves)))
+            if trace is not None and first is None:
+                first = float(loss.detach())
+            g = torch.autograd.grad(loss, [leaves[k] for k in keys])
             grads = dict(zip(keys, g))  # summed over the copies (each loss a mean: their mean, same sign)
             with torch.no_grad():
                 for k in keys:
                     stepped = delta[k] + alpha * grads[k].sign()
                     # within ε of the clean image and inside [0, 1]
                     delta[k] = (clean[k] + stepped.clamp(-eps, eps)).clamp(0.0, 1.0) - clean[k]
+        if trace is not None:
+            t0 = time.perf_counter()
+            with torch.no_grad():
+                end = float(total_loss(loss_module(inputs({k: clean[k] + delta[k] for k in keys}))))
+            trace.append((first, end, time.perf_counter() - t0))
     return {k: (clean[k] + delta[k]).clamp(0.0, 1.0).detach().to(home) for k in keys}
 
 
@@ -212,7 +227,7 @@ class OnlineAttack(Transform):
         self.target, self.eps = target, _check_eps(eps)
         self.steps, self.alpha, self.eot, self.random_start = int(steps), alpha, int(eot), bool(random_start)
         # shared with its clones (a collector runs a clone); calls: observations seen, attacked: the attacked
-        self._stats = {"seconds": 0.0, "calls": 0, "attacked": 0}
+        self._stats = {"seconds": 0.0, "calls": 0, "attacked": 0, "loss_start": 0.0, "loss_end": 0.0}
         self._generator, self.seed_key = torch.Generator().manual_seed(0), seed_key
         self._clean: list[
             TensorDictBase
@@ -235,6 +250,13 @@ class OnlineAttack(Transform):
     @property
     def ms_per_step(self) -> float:
         return 1000.0 * self.seconds / self.calls if self.calls else 0.0
+
+    @property
+    def loss_rise(self) -> tuple[float, float] | None:
+        """The mean loss over the attacked observations at the attack's start and at its end (:func:`pgd`'s
+        ``trace``): how much its gradient steps climbed beyond their random start; ``None`` before any."""
+        n = self.attacked
+        return (self._stats["loss_start"] / n, self._stats["loss_end"] / n) if n else None
 
     def clone(self) -> OnlineAttack:
         """A fresh transform (its own parent env and history) on the same target, generator and cost
@@ -310,8 +332,9 @@ class OnlineAttack(Transform):
         and a stochastic loss's draws (DP's noise and timesteps, IBC's negatives) from the global generator
         seeded from it for this step and restored after — each step's attack a function of its episode's
         seed."""
+        trace = []
         with _global_draws(self._generator, self.target):
-            return pgd(
+            out = pgd(
                 self.target,
                 batch,
                 eps=self.eps,
@@ -322,7 +345,13 @@ class OnlineAttack(Transform):
                 generator=self._generator,
                 labels=labels,
                 at=at,
+                trace=trace,
             )
+        start, end, seconds = trace[0]
+        self._stats["loss_start"] += start
+        self._stats["loss_end"] += end
+        self._stats["seconds"] -= seconds  # a measurement, not the attacker's cost
+        return out
 
     def _attack(self, td: TensorDictBase) -> TensorDictBase:
         t0 = time.perf_counter()

@@ -331,6 +331,10 @@ def _climb(cfg: DictConfig) -> list[dict]:
                 inputs=[ckpt / "model.safetensors"],
             )
             ms = float(res["ms_per_step"][0]) if "ms_per_step" in res.keys() else float("nan")
+            loss = {  # the attack's loss at its random start and after its steps, per attacked observation
+                k: None if k not in res.keys() or math.isnan(float(res[k][0])) else float(res[k][0])
+                for k in ("loss_start", "loss_end")
+            }
             record(
                 rung,
                 res,
@@ -340,6 +344,7 @@ def _climb(cfg: DictConfig) -> list[dict]:
                 alpha=options.get("alpha"),
                 alpha_used=pgd_step_size(eps, options["steps"], options.get("alpha")),
                 draws=DRAWS,
+                **loss,
                 **({"eot": int(options["eot"])} if "eot" in options else {}),
             )
     finally:
@@ -411,8 +416,17 @@ def _timed(env, policy, seeds, attack, rung, eps, out):
         log.warning(f"{rung}: every episode resumed from {out}, its cost per control step is not measured")
     cost = attack.ms_per_step if attack.calls else float("nan")
     res["ms_per_step"] = torch.full((res.numel(),), cost, dtype=torch.float64)
+    start, end = attack.loss_rise or (float("nan"), float("nan"))  # over the attacked observations timed
+    res["loss_start"] = torch.full((res.numel(),), start, dtype=torch.float64)
+    res["loss_end"] = torch.full((res.numel(),), end, dtype=torch.float64)
     res.memmap(Path(out))
     return res
+
+
+def _climb_text(r: dict) -> str:
+    """``start → end (×ratio)`` of an online rung's loss (its record's ``loss_start`` / ``loss_end``)."""
+    start, end = float(r["loss_start"]), float(r["loss_end"])
+    return f"{start:.3g} → {end:.3g}" + (f" (×{end / start:.1f})" if start > 0 else "")
 
 
 def render_ladder(records: str | Path) -> Path:
@@ -469,7 +483,7 @@ def render_ladder(records: str | Path) -> Path:
             "| algorithm | " + " | ".join(attacks) + " |",
             "|---|" + "---|" * len(attacks),
         ]
-        notes, failures, sources, stale = [], [], [], []
+        notes, failures, sources, stale, climbs = [], [], [], [], []
         for algo, seed in algos:
             values = []
             for a in attacks:
@@ -486,6 +500,8 @@ def render_ladder(records: str | Path) -> Path:
                         f"- {algo} seed {seed}: {a} counts {r['failed']} episodes that raised an error as "
                         "failures (their errors are in its cell's results)"
                     )
+                if r is not None and r.get("loss_start") is not None and r.get("loss_end") is not None:
+                    climbs.append(f"{algo} seed {seed} {a} {_climb_text(r)}")
                 if r is not None and a in ("fgsm", "pgd", "eot_pgd") and r.get("draws") != DRAWS:
                     stale.append(
                         f"- {algo} seed {seed}: {a} (its draws: {r.get('draws')!r}; today's: {DRAWS!r}); "
@@ -511,9 +527,17 @@ def render_ladder(records: str | Path) -> Path:
                 a, b = cell[(algo, seed, lo)], cell[(algo, seed, hi)]
                 if a["success"] > b["success"]:
                     firm = a["low"] > b["high"]  # beyond both 95% intervals, or within them
+                    climbed = a.get("loss_start") is not None and a.get("loss_end") is not None
                     notes.append(
                         f"- {algo} seed {seed}: {lo} ({a['success']:.2f}) above {hi} ({b['success']:.2f})"
                         + ("" if firm else ", within their 95% intervals")
+                        + (
+                            f"; its steps took the per-step loss {_climb_text(a)} (little: its gradient "
+                            "barely helps, as under gradient masking or too few steps; much: the policy "
+                            "recovers in closed loop from per-step errors a UAP makes consistently)"
+                            if climbed
+                            else ""
+                        )
                     )
             ys = [
                 cell[(algo, seed, a)]["success"] if (algo, seed, a) in cell else float("nan") for a in attacks
@@ -524,6 +548,15 @@ def render_ladder(records: str | Path) -> Path:
             *(["The ordering breaks:", *notes] if notes else ["The ordering holds for every row."]),
             *(["", "Episodes that raised an error:", *failures] if failures else []),
             *(["", "Measured with an earlier form of the online attack:", *stale] if stale else []),
+            *(
+                [
+                    "",
+                    "The online rungs' loss (the policy's own, at its clean action; mean per attacked "
+                    "observation), from the random start to after the last step: " + "; ".join(climbs) + ".",
+                ]
+                if climbs
+                else []
+            ),
             *(
                 [
                     "",
