@@ -56,8 +56,8 @@ for task in "${tasks[@]}"; do
     if [ ! -f "$ckpt/summary.json" ]; then echo "$(date -Is) SKIP $task $algo: $ckpt not trained" >> "$log"; continue; fi
     measure
     # a failed recipe would train on train_policy's plain defaults: nothing trains without it
-    if ! overrides=$(recipe "$task" "$algo") || [ -z "$overrides" ]; then
-      echo "$(date -Is) SKIP train $task $algo: the protocol's recipe could not be read (see the error above)" >> "$log"
+    if ! overrides=$(recipe "$task" "$algo" 2>> "$log") || [ -z "$overrides" ]; then
+      echo "$(date -Is) SKIP train $task $algo: the protocol's recipe could not be read (its error above)" >> "$log"
       continue
     fi
     trained=()  # the training-time defences whose run has finished: only those are measured

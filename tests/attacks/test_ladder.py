@@ -177,6 +177,7 @@ def test_eot_averages_draws_and_is_the_single_draw_when_n_is_1():
 
 def test_pgds_eot_draws_as_one_batch_change_nothing_for_a_deterministic_loss():
     # the copies of a batch give the same gradient each: their sum has the single draw's sign
+    torch.manual_seed(0)
     target = AttackTarget.of(tiny_policy().eval())
     batch = image_batch(3, seed=5)
     labels = batch.select().clone()
@@ -186,6 +187,31 @@ def test_pgds_eot_draws_as_one_batch_change_nothing_for_a_deterministic_loss():
     )
     assert all(torch.equal(one[k], three[k]) for k in KEYS)
     assert any(not torch.equal(one[k], to_float_chw(batch.get(k))) for k in KEYS)
+
+
+def test_pgds_loss_trace_leaves_a_randomised_defences_draws_as_they_were():
+    # the final loss is a measurement: the crops the attack draws next are those it would draw without it
+    from torchrl_uap.transforms.purify import RandomCropPurification
+
+    torch.manual_seed(0)
+    target = AttackTarget.of(tiny_policy().eval()).defended(RandomCropPurification(KEYS, seed=1))
+    crops = target.policy.defence.generator
+    batch = image_batch(2, seed=4)
+    after = []
+    for trace in (None, []):
+        crops.manual_seed(1)
+        torch.manual_seed(1)
+        pgd(
+            target,
+            batch,
+            eps=8 / 255,
+            steps=2,
+            eot=2,
+            trace=trace,
+            generator=torch.Generator().manual_seed(2),
+        )
+        after.append((crops.get_state(), torch.get_rng_state()))
+    assert torch.equal(after[0][0], after[1][0]) and torch.equal(after[0][1], after[1][1])
 
 
 def test_an_online_attack_runs_in_the_env_within_eps_and_counts_its_cost(lift_env):

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import pytest
 import torch
 
 from tests.conftest import closed_loop, image_batch, tiny_policy
@@ -56,20 +57,28 @@ def test_one_prediction_per_n_action_steps_and_label_shape():
     assert policy.predict(_windows(2)).shape == (2, 9, 7)
 
 
-def test_labels_give_the_executed_query_its_own_chunk():
+@pytest.mark.parametrize("sizes", [{"n_action": 3}, {"n_obs": 4, "chunk": 2, "n_action": 2}])
+def test_labels_give_the_executed_query_its_own_chunk(sizes):
     # the loss scores query i on steps i .. i + chunk - 1: the query executed in closed loop (n_obs - 1) must
     # be labelled with its own drawn chunk (an attack's clean label), not earlier queries' overlapping ones
-    policy = _policy(n_action=3).eval()
-    cfg, windows = policy.config, _windows(2)
+    policy = _policy(**sizes).eval()
+    cfg = policy.config
+    windows = image_batch(2, window=policy.window, seed=0)
     generator = policy.rollout_generator(windows)
     state = generator.get_state()
     labels = policy.predict(windows)
+    assert labels.shape == (
+        2,
+        policy.window,
+        7,
+    )  # a label for every step of the window (n_obs - 1 > chunk too)
     generator.set_state(state)
     executed = policy.predict_chunk(windows[:, : cfg.n_obs], generator)  # what the rollout would execute
     now = cfg.n_obs - 1
     assert torch.allclose(labels[:, now : now + cfg.n_action], executed, atol=1e-6)
     chunks = policy.chunks(labels)  # the loss's view: query `now`'s label is that chunk
     own = policy.normalize(executed).flatten(1)
+    assert chunks.shape[1] == cfg.n_obs + cfg.n_pred_tokens - 1  # one label chunk per query
     assert torch.allclose(chunks[:, now, : cfg.n_action * 7], own, atol=1e-5)
 
 

@@ -75,8 +75,9 @@ def pgd(
     here, as the clean action is a stationary point of a deterministic policy's loss at δ = 0 (its gradient
     there is 0, and an attack from 0 never moves). Returns the attacked images (float CHW) per image key.
     ``trace``: a list to which ``(loss at the start, loss at the end, seconds the end's loss took)`` is
-    appended (the end's loss one more forward pass, with fresh draws of a stochastic loss, not part of the
-    attack): how far the steps climbed beyond where they began.
+    appended (the end's loss one more forward pass, with fresh draws of a stochastic loss; not part of the
+    attack: the target's own generators are put back after it): how far the steps climbed beyond where they
+    began.
 
     >>> import torch
     >>> from tensordict import TensorDict
@@ -150,10 +151,16 @@ def pgd(
                     stepped = delta[k] + alpha * grads[k].sign()
                     # within ε of the clean image and inside [0, 1]
                     delta[k] = (clean[k] + stepped.clamp(-eps, eps)).clamp(0.0, 1.0) - clean[k]
-        if trace is not None:
+        if trace is not None:  # a measurement: its time is returned, its draws undone
+            if loss.is_cuda:  # the attack's own queued work is the attack's time
+                torch.cuda.synchronize(loss.device)
+            from torchrl_uap.attacks.crafting import _random_state, _restore_random_state
+
             t0 = time.perf_counter()
+            draws = _random_state(target)  # a randomised defence's, the policy's and torch's generators
             with torch.no_grad():
                 end = float(total_loss(loss_module(inputs({k: clean[k] + delta[k] for k in keys}))))
+            _restore_random_state(target, draws)
             trace.append((first, end, time.perf_counter() - t0))
     return {k: (clean[k] + delta[k]).clamp(0.0, 1.0).detach().to(home) for k in keys}
 

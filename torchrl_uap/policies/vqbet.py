@@ -233,15 +233,15 @@ class VQBeTPolicy(ActionChunking, MinMaxActions, ImagePolicy):
     def predict(self, tensordict: TensorDictBase) -> torch.Tensor:
         """Actions ``[B, window, A]`` for windows ``[B, window]``, as labels of the training loss (query ``i``
         is scored on steps ``i`` to ``i + chunk − 1``): the whole chunk of the query the policy executes in
-        closed loop (the current step's, ``n_obs − 1``) in its place, the first query's actions before it and
-        the last action of each later query after it — so the executed chunk is labelled with itself, not
-        with the overlapping predictions of earlier queries."""
+        closed loop (the current step's, ``n_obs − 1``) in its place, the first action of each earlier query
+        before it and the last action of each later query after it — so the executed chunk is labelled with
+        itself, not with the overlapping predictions of earlier queries."""
         cfg = self.config
         logits, offsets = self.heads(tensordict[:, : cfg.n_obs])
         _, chunks = self.draw(logits, offsets, self.rollout_generator(tensordict))
         chunks = self.unnormalize(chunks.unflatten(-1, (cfg.chunk, -1)))  # [B, Q, chunk, A]
         now = cfg.n_obs - 1
-        return torch.cat([chunks[:, 0, :now], chunks[:, now], chunks[:, now + 1 :, -1]], 1)
+        return torch.cat([chunks[:, :now, 0], chunks[:, now], chunks[:, now + 1 :, -1]], 1)
 
     def predict_chunk(self, window: TensorDictBase, generator: torch.Generator) -> torch.Tensor:
         """The first ``n_action`` actions of the current step's chunk."""
