@@ -199,8 +199,10 @@ class OnlineAttack(Transform):
     LSTM-GMM, BC-RNN) on what its hidden state holds in closed loop: the observations since its last reset
     (as seen), then the current one, attacked through the loss at that step. A chunking one
     (``target.plans_every > 1``: DP and VQ-BeT execute ``n_action`` actions per inference) only where it
-    reads: the ``observed_steps`` observations that end at each of its planning steps; the others, which no
-    action depends on, pass as they are (Diffusion Policy's 2 of every 8: a quarter of the gradient steps).
+    reads: the ``observed_steps`` observations that end at each of its planning steps, each attacked in the
+    place it will have in that plan's window (the observations after it, not seen yet, stood in for by it,
+    clean); the others, which no action depends on, pass as they are (Diffusion Policy's 2 of every 8: a
+    quarter of the gradient steps).
     ``attacked`` counts the observations attacked, ``calls`` all of them.
 
     Args:
@@ -291,16 +293,21 @@ class OnlineAttack(Transform):
             past_seen, past_clean = self._seen[len(self._seen) - k :], self._clean[len(self._clean) - k :]
             seen, clean = torch.stack([*past_seen, frame]), torch.stack([*past_clean, frame])
             return seen.unsqueeze(0), clean.unsqueeze(0), [k]
-        obs, horizon = t.observed_steps, t.window
-        past_clean = self._clean[-(obs - 1) :] if obs > 1 else []
-        past_seen = self._seen[-(obs - 1) :] if obs > 1 else []
-        pad = obs - 1 - len(past_seen)
+        obs, horizon, k = t.observed_steps, t.window, t.plans_every
+        # the place this observation will have in the window of the plan that reads it: a chunking policy
+        # plans `ahead` steps later (Diffusion Policy reads its step 7 as the first of the window it plans on
+        # at step 8), and the observations between, not seen yet, are stood in for by this one, clean
+        ahead = (-self._steps) % k if k > 1 else 0
+        slot = obs - 1 - ahead
+        past_clean = self._clean[-slot:] if slot > 0 else []
+        past_seen = self._seen[-slot:] if slot > 0 else []
+        pad = slot - len(past_seen)
         first_seen, first_clean = (past_seen[0], past_clean[0]) if past_seen else (None, None)
-        seen = [first_seen] * pad + past_seen + [frame] if past_seen else [frame] * obs
-        clean = [first_clean] * pad + past_clean + [frame] if past_clean else [frame] * obs
-        current = list(range(obs)) if not past_seen else [obs - 1]
-        seen, clean = seen + [frame] * (horizon - obs), clean + [frame] * (horizon - obs)  # future steps
-        return torch.stack(seen).unsqueeze(0), torch.stack(clean).unsqueeze(0), current
+        seen = [first_seen] * pad + past_seen + [frame] if past_seen else [frame] * (slot + 1)
+        clean = [first_clean] * pad + past_clean + [frame] if past_clean else [frame] * (slot + 1)
+        current = list(range(slot + 1)) if not past_seen else [slot]
+        later = [frame] * (ahead + horizon - obs)  # steps not seen yet, inside the observed part and after it
+        return torch.stack(seen + later).unsqueeze(0), torch.stack(clean + later).unsqueeze(0), current
 
     def _reads(self) -> bool:
         """Whether the policy will read this episode step's observation: one of the ``observed_steps`` that
