@@ -5,7 +5,7 @@
 # crafted through it; then the two training-time defences, each with the protocol's own recipe for the algorithm
 # (configs/profile/cpu_v2.yaml): universal adversarial training (adversarial={kind:uap}) and its control, uniform
 # noise of the same eps (adversarial={kind:noise}), and their cells (a UAT step adds a forward and backward pass
-# for the UAP's ascent: about 1.6-2x the recipe's training time; the noise control about 1x). Training runs resume,
+# for the UAP's ascent to the policy's; the noise control adds none). Training runs resume,
 # on a new machine too: they are carried in docs/results/defences_train/ (finished checkpoints, and unfinished runs'
 # training state up to 24 MB), restored from there at the start and exported after each run; before a machine
 # stops, export the unfinished ones:
