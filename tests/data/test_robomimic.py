@@ -228,6 +228,9 @@ def test_reader_errors_are_clear(tmp_path):
     with pytest.raises(DatasetFormatError, match="does not exist") as e:
         RobomimicDataset(tmp_path / "missing.hdf5")
     _one_line(e)
+    with pytest.raises(DatasetFormatError, match=r"collect_demos task=can n=200 image_size=84 out=") as e:
+        RobomimicDataset(tmp_path / "can_84px.hdf5")  # collect_demos' own name: the command that writes it
+    _one_line(e)
     no_data = tmp_path / "nodata.hdf5"
     with h5py.File(no_data, "w") as f:
         f.create_group("stuff")

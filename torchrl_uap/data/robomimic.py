@@ -223,9 +223,15 @@ def _open_h5(path: Path):
     import h5py
 
     if not path.exists():
-        raise DatasetFormatError(
-            f"dataset {path} does not exist: collect it with `python -m torchrl_uap.collect_demos`."
+        import re
+
+        named = re.fullmatch(r"(\w+?)_(\d+)px\.hdf5", path.name)  # collect_demos' default name
+        how = (
+            f"python -m torchrl_uap.collect_demos task={named[1]} n=200 image_size={named[2]} out={path}"
+            if named
+            else "python -m torchrl_uap.collect_demos task=<task> out=<file>"
         )
+        raise DatasetFormatError(f"dataset {path} does not exist: collect it with `{how}`.")
     if not h5py.is_hdf5(path):
         raise DatasetFormatError(f"{path} is not an HDF5 file: expected a robomimic-layout .hdf5 dataset.")
     f = h5py.File(path, "r")
