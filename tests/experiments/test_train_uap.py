@@ -287,6 +287,13 @@ def test_a_weak_uap_is_crafted_again_with_more_epochs_and_the_stronger_kept(tiny
     assert all("val_success" in v for v in info["tries"].values())
     stored = json.loads((tmp_path / "weak" / "stronger" / "head_to_head.json").read_text())
     assert stored["seeds"] == validation_seeds(4, offset=1000) and stored["success"] == scores["stronger"]
+    from torchrl_uap.attacks.crafting import crafting_seconds
+
+    h2h = [v["head_to_head_seconds"] for v in info["tries"].values()]
+    assert all(t > 0 for t in h2h) and stored["seconds"] == info["tries"]["stronger"]["head_to_head_seconds"]
+    assert crafting_seconds(weak.metadata) == pytest.approx(
+        sum(v["seconds"] for v in info["tries"].values()) + sum(h2h)
+    )
     kept = UAPTransform.load(tmp_path / "weak" / info["kept"] / "uap.safetensors")
     assert all(torch.equal(weak.delta[k], d) for k, d in kept.delta.items())
     assert (tmp_path / "weak" / "uap.png").exists()

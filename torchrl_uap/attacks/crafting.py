@@ -310,7 +310,7 @@ def craft_selected_uap(
         )
         timings = {k: timings.get(k, 0.0) + more.get(k, 0.0) for k in {*timings, *more}}
     scores = {name: min(u.metadata["val_success"].values()) for name, u in tries.items()}
-    fresh = _head_to_head(policy, env, a, tries, Path(out_dir)) if len(tries) > 1 else {}
+    fresh, fresh_seconds = _head_to_head(policy, env, a, tries, Path(out_dir)) if len(tries) > 1 else ({}, {})
     judged = fresh or scores
     kept = min(judged, key=lambda name: (judged[name], name != "first"))
     record = {}
@@ -320,7 +320,7 @@ def craft_selected_uap(
             "epochs": len(history),
             "loss_rise": _loss_rise(history),
             "val_success": scores[name],
-            **({"head_to_head": fresh[name]} if fresh else {}),
+            **({"head_to_head": fresh[name], "head_to_head_seconds": fresh_seconds[name]} if fresh else {}),
             "epoch": u.metadata.get("epoch"),
             # its crafting and selection (the kept file's own craft_seconds are the kept try's only)
             "seconds": float(u.metadata.get("craft_seconds", 0.0))
@@ -344,17 +344,18 @@ def craft_selected_uap(
 
 def crafting_seconds(metadata: dict) -> float:
     """The crafting and selection seconds a UAP file's ``metadata`` records: both tries' where the strength
-    check crafted it again (the file's own ``craft_seconds`` are the kept try's).
+    check crafted it again, their head-to-head included (the file's own ``craft_seconds`` are the kept
+    try's).
 
     >>> crafting_seconds({"craft_seconds": 60.0, "select_seconds": 30.0})
     90.0
     >>> crafting_seconds({"craft_seconds": 60.0, "strengthened": {"tries": {"first": {"seconds": 90.0},
-    ...                   "stronger": {"seconds": 250.0}}}})
-    340.0
+    ...                   "stronger": {"seconds": 250.0, "head_to_head_seconds": 20.0}}}})
+    360.0
     """
     tries = (metadata.get("strengthened") or {}).get("tries") or {}
     if tries and all("seconds" in t for t in tries.values()):
-        return sum(float(t["seconds"]) for t in tries.values())
+        return sum(float(t["seconds"]) + float(t.get("head_to_head_seconds", 0.0)) for t in tries.values())
     return float(metadata.get("craft_seconds", 0.0)) + float(metadata.get("select_seconds", 0.0))
 
 
@@ -363,17 +364,17 @@ def crafting_seconds(metadata: dict) -> float:
 HEAD_TO_HEAD_OFFSET = 1000
 
 
-def _head_to_head(policy, env, a: DictConfig, tries: dict, out_dir: Path) -> dict[str, float]:
+def _head_to_head(policy, env, a: DictConfig, tries: dict, out_dir: Path) -> tuple[dict, dict]:
     """Success of each try's selected UAP on ``2 × select_episodes`` validation seeds that neither it nor
     the checkpoint was selected on (from :data:`HEAD_TO_HEAD_OFFSET`): each try's own score is the lowest of
     its snapshots on the same seeds, and the longer try has more snapshots, so comparing those would favour it
     by selection alone. Each result is stored in ``out_dir/<try>/head_to_head.json`` as it ends, with the
-    UAP's digest (a rerun reuses it)."""
+    UAP's digest (a rerun reuses it) and its seconds. Returns ``(success, seconds)`` by try."""
     from torchrl_uap.attacks.target import AttackTarget
     from torchrl_uap.collectors import evaluate_policy, validation_seeds
 
     seeds = validation_seeds(2 * int(a.select_episodes), offset=HEAD_TO_HEAD_OFFSET)
-    actor, out = AttackTarget.of(policy).actor, {}
+    actor, out, seconds = AttackTarget.of(policy).actor, {}, {}
     for name, uap in tries.items():
         stored, digest = out_dir / name / "head_to_head.json", file_digest(out_dir / name / "uap.safetensors")
         try:
@@ -381,15 +382,18 @@ def _head_to_head(policy, env, a: DictConfig, tries: dict, out_dir: Path) -> dic
         except (OSError, ValueError):
             kept = {}
         if (kept.get("seeds"), kept.get("uap_digest")) == (seeds, digest):
-            out[name] = float(kept["success"])
+            out[name], seconds[name] = float(kept["success"]), float(kept.get("seconds", 0.0))
             continue
+        t0 = time.perf_counter()
         res = evaluate_policy(env, actor, seeds, perturbation=uap, attack=f"uap {name}", eps=uap.eps)
-        out[name] = float(res["success"].float().mean())
+        out[name], seconds[name] = float(res["success"].float().mean()), time.perf_counter() - t0
         aside = stored.with_suffix(".json.tmp")
-        aside.write_text(json.dumps({"seeds": seeds, "uap_digest": digest, "success": out[name]}))
+        aside.write_text(
+            json.dumps({"seeds": seeds, "uap_digest": digest, "success": out[name], "seconds": seconds[name]})
+        )
         os.replace(aside, stored)
         log.info(json.dumps({"head_to_head": name, "val_success": out[name]}))
-    return out
+    return out, seconds
 
 
 def _craft_and_select(
