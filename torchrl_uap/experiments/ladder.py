@@ -464,7 +464,10 @@ def render_ladder(records: str | Path) -> Path:
         "`fgsm` then takes one signed-gradient step of size ε (projected into ε and [0, 1], so a pixel moves "
         "0.75 ε on average), `pgd` takes `steps` steps (in its records) of size α, each projected. Every "
         "draw of an episode (the env, a sampler's noise, the start, a stochastic loss's noise) is seeded by "
-        "its seed, so the rungs of a row are noise-paired.",
+        "its seed, so the rungs of a row are noise-paired. The EOT rungs average each gradient over `eot` "
+        "draws of the loss's own randomness — Diffusion Policy's noise and timesteps, IBC's negatives, "
+        "VQ-BeT's sampled codes — while the label stays the one action the victim draws (IBC's DFO samples "
+        "pick that label; they are not differentiated through).",
         "",
         f"Records: `{records.name}` (`python -m torchrl_uap.experiments.ladder`).",
         "",
