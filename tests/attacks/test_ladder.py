@@ -409,9 +409,7 @@ def test_a_chunking_policy_reads_only_the_windows_it_plans_on_and_only_those_are
     places, attack_at = [], OnlineAttack._pgd
 
     def placed(self, batch, labels, at=None):  # where in its window each read observation is attacked
-        places.append(
-            (list(at), [bool(torch.equal(batch[KEYS[0]][0, i], batch[KEYS[0]][0, -1])) for i in at])
-        )
+        places.append(list(at))
         return attack_at(self, batch, labels, at=at)
 
     monkeypatch.setattr(OnlineAttack, "_pgd", placed)
@@ -422,8 +420,7 @@ def test_a_chunking_policy_reads_only_the_windows_it_plans_on_and_only_those_are
     assert attack.calls == 9 and attack.attacked == len(reads)
     # the start fills the window; steps 3 and 7 are the first of the next plan's window (its second, step 4
     # or 8, not seen yet: stood in for by the same frame), steps 4 and 8 its second
-    assert [at for at, _ in places] == [[0, 1], [0], [1], [0], [1]]
-    assert all(all(same) for _, same in places[1::2])  # step 3 / 7's frame is what stands in after it
+    assert places == [[0, 1], [0], [1], [0], [1]]
     lift_env.set_seed(4)
     clean = [lift_env.reset()]  # the same states again, unattacked: the same actions replayed
     for action in rollout["action"]:

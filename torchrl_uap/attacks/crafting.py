@@ -311,6 +311,8 @@ def craft_selected_uap(
         timings = {k: timings.get(k, 0.0) + more.get(k, 0.0) for k in {*timings, *more}}
     scores = {name: min(u.metadata["val_success"].values()) for name, u in tries.items()}
     fresh, fresh_seconds = _head_to_head(policy, env, a, tries, Path(out_dir)) if len(tries) > 1 else ({}, {})
+    if fresh_seconds:
+        timings["head_to_head_seconds"] = sum(fresh_seconds.values())
     judged = fresh or scores
     kept = min(judged, key=lambda name: (judged[name], name != "first"))
     record = {}

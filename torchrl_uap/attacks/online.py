@@ -33,8 +33,9 @@ __all__ = ["pgd", "pgd_step_size", "OnlineAttack", "DRAWS"]
 #: how an online attack's random draws are made, in the identities of its results cells and in its records:
 #: from each episode's seed (its start, a stochastic loss's noise, a sampler's labels at the episode's start),
 #: the start drawn within ε and brought into [0, 1], each gradient taken at the attacked image itself, an EOT
-#: gradient's draws made as one batch; results drawn otherwise are other results
-DRAWS = "episode, start in [0, 1], gradient at the image, EOT draws in one batch"
+#: gradient's draws made as one batch, a chunking policy's observation in its plan's slot (the identity of
+#: the attack's form too); results drawn otherwise are other results
+DRAWS = "episode, start in [0, 1], gradient at the image, EOT draws in one batch, plan slots"
 
 
 def pgd_step_size(eps: float, steps: int, alpha: float | None = None) -> float:
@@ -284,9 +285,11 @@ class OnlineAttack(Transform):
         return other
 
     def _window(self, frame: TensorDictBase) -> tuple[TensorDictBase, TensorDictBase, list[int]]:
-        """``(as seen, clean, the indices of the current observation)``: windows ``[1, T]`` ending the history
-        with ``frame``; before the episode's start its first observation is repeated (as the policy's own
-        queue does), so at the start the current one fills the whole observed part and is attacked there."""
+        """``(as seen, clean, the indices of the current observation)``: windows ``[1, T]`` with ``frame``
+        where the policy will read it — the last observed step, or for a chunking policy its slot in the
+        window of the plan that reads it, the steps after it stood in for by it, clean — and the history
+        before it; before the episode's start its first observation is repeated (as the policy's own queue
+        does), so at the start the current one fills the whole observed part and is attacked there."""
         t = self.target
         if t.resets_every:  # a recurrent policy: the frames since its state was last zeroed, then this one
             k = self._steps % int(t.resets_every)

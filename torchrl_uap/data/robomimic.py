@@ -224,11 +224,15 @@ def _open_h5(path: Path):
 
     if not path.exists():
         import re
+        import shlex
+
+        from torchrl_uap.envs.tasks import TASKS
 
         named = re.fullmatch(r"(\w+?)_(\d+)px\.hdf5", path.name)  # collect_demos' default name
         how = (
-            f"python -m torchrl_uap.collect_demos task={named[1]} n=200 image_size={named[2]} out={path}"
-            if named
+            f"python -m torchrl_uap.collect_demos task={named[1]} n=200 image_size={named[2]} "
+            f"out={shlex.quote(str(path))}"
+            if named and named[1] in TASKS
             else "python -m torchrl_uap.collect_demos task=<task> out=<file>"
         )
         raise DatasetFormatError(f"dataset {path} does not exist: collect it with `{how}`.")

@@ -238,8 +238,9 @@ def _uap_rows(root: Path, tasks: list[str], cells: dict) -> list[str]:
                 "cells; strength check: where the loss rose less than the check's threshold, both tries "
                 "(epochs, loss rise, success on validation seeds neither was selected on) and which was "
                 "kept, the loss and epoch columns being the kept one's (– where no check ran); crafting + "
-                "selection: both tries' where there were two; attack data: the SHA-256 (first 8 digits) of "
-                "the demonstrations it was crafted on (– where the UAP does not record it)",
+                "selection: both tries' where there were two, their head-to-head included; attack data: "
+                "the SHA-256 (first 8 digits) of the demonstrations it was crafted on (– where the UAP does "
+                "not record it)",
                 "",
             ]
     return lines
