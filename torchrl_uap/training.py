@@ -304,17 +304,32 @@ def train_policy(cfg: DictConfig) -> dict:
         lock.release()
 
 
+def demos_path(cfg: DictConfig) -> Path:
+    """The demonstrations ``train_policy`` trains on: ``cfg.data``, else ``collect_demos``' default file for
+    the task and image size.
+
+    >>> from omegaconf import OmegaConf
+    >>> demos_path(OmegaConf.create({"data": None, "task": "can", "image_size": 84})).name
+    'can_84px.hdf5'
+    """
+    from torchrl_uap.data import default_demo_path
+    from torchrl_uap.envs import get_task
+
+    return Path(cfg.data) if cfg.data else default_demo_path(get_task(cfg.task).name, int(cfg.image_size))
+
+
 def _train_policy(cfg: DictConfig) -> dict:
     from torchrl.record.loggers import CSVLogger
     from tqdm import tqdm
 
     from torchrl_uap.collectors import evaluate_policy, validation_seeds
-    from torchrl_uap.data import default_demo_path
+    from torchrl_uap.data.robomimic import require_demos
     from torchrl_uap.envs import RobosuiteEnv, get_task
     from torchrl_uap.policies import make_loss, make_policy, save_policy
     from torchrl_uap.training_state import load_training_state, save_training_state
 
     task = get_task(cfg.task)
+    data_path = require_demos(demos_path(cfg))  # before the run's folder is made or claimed
     device = resolve_device(cfg.get("device"))
     torch.manual_seed(int(cfg.seed))
     pcfg = policy_config_from_cfg(cfg)
@@ -331,7 +346,6 @@ def _train_policy(cfg: DictConfig) -> dict:
     )
 
     policy = make_policy(pcfg)
-    data_path = Path(cfg.data) if cfg.data else default_demo_path(task.name, cfg.image_size)
     window = policy.window
     dataset, sample = training_batches(policy, data_path, int(cfg.batch_size), device)
     policy.fit_stats(dataset.data)

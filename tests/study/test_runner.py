@@ -657,6 +657,19 @@ def test_training_jobs_take_the_profiles_recipe_and_name_a_missing_one():
         training_jobs(compose("run", ["experiment=train", "~profile.train.bc"]))
 
 
+def test_training_jobs_without_their_demos_stop_before_any_run_folder_is_made(tmp_path, monkeypatch):
+    from torchrl_uap.errors import DatasetFormatError
+    from torchrl_uap.study.training import run_training
+
+    monkeypatch.chdir(tmp_path)  # no data/demos here
+    cfg = compose("run", ["profile=cpu_v2", "experiment=train", "task=can", "algorithms=[bc,dp]"])
+    with pytest.raises(
+        DatasetFormatError, match=r"collect_demos task=can n=200 image_size=84 out=data/demos"
+    ):
+        run_training(cfg)
+    assert not (tmp_path / "runs").exists()
+
+
 def test_a_training_job_another_process_holds_is_retried_not_doubled(tiny_demos, tmp_path, monkeypatch):
     from omegaconf import OmegaConf
 
@@ -703,6 +716,9 @@ def test_a_deadline_defers_the_training_jobs_its_algorithms_finished_runs_say_wo
     from omegaconf import OmegaConf
 
     monkeypatch.chdir(tmp_path)
+    (tmp_path / "data" / "demos").mkdir(parents=True)
+    for task in ("lift", "can", "square"):  # the jobs' demos are there (training is stubbed)
+        (tmp_path / "data" / "demos" / f"{task}_84px.hdf5").touch()
     cfg = compose("run", ["experiment=train", "algorithms=[bc,vqbet]", "train_seeds=[0]"])
     bc, vqbet = (job.config() for job in train_jobs.training_jobs(cfg))
     assert train_jobs.expected_seconds(bc) is None  # nothing to go by

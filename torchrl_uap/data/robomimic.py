@@ -219,9 +219,15 @@ class RobomimicWriter:
 
 
 # ---------------------------------------------------------------------------------------- reading
-def _open_h5(path: Path):
-    import h5py
+def require_demos(path: str | Path) -> Path:
+    """``path``, or a one-line error naming the ``collect_demos`` command that writes it, where it is missing.
 
+    >>> require_demos("/nowhere/can_84px.hdf5")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    torchrl_uap.errors.DatasetFormatError: ... `python -m torchrl_uap.collect_demos task=can n=200 ...`.
+    """
+    path = Path(path)
     if not path.exists():
         import re
         import shlex
@@ -236,6 +242,13 @@ def _open_h5(path: Path):
             else "python -m torchrl_uap.collect_demos task=<task> out=<file>"
         )
         raise DatasetFormatError(f"dataset {path} does not exist: collect it with `{how}`.")
+    return path
+
+
+def _open_h5(path: Path):
+    import h5py
+
+    require_demos(path)
     if not h5py.is_hdf5(path):
         raise DatasetFormatError(f"{path} is not an HDF5 file: expected a robomimic-layout .hdf5 dataset.")
     f = h5py.File(path, "r")

@@ -192,7 +192,8 @@ def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
     is training is retried until it is done (``wait=false``: left to it, listed under ``busy``); one that
     would not end before ``cfg.deadline`` is not started (listed under ``deferred``); with ``cfg.max_new`` it
     returns after that many new checkpoints (``new``)."""
-    from torchrl_uap.training import RunBusyError, train_policy
+    from torchrl_uap.data.robomimic import require_demos
+    from torchrl_uap.training import RunBusyError, demos_path, train_policy
 
     t0 = time.perf_counter()
     jobs, trained, deferred = training_jobs(cfg), [], []
@@ -221,6 +222,9 @@ def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
     for name, why in left_out.items():
         log.warning(f"skipped {name}: {why}")
     pending = [job for job in jobs if job.name not in left_out]
+    for job in pending:  # before anything is trained: the demos every unfinished job trains on
+        if not TrainJob.finished(job.config()):
+            require_demos(demos_path(job.config()))
     for job in pending:  # before anything is trained: a run of another recipe is not resumed nor kept as done
         if changed := TrainJob.changed(job.config()):
             raise ConfigError(
