@@ -13,8 +13,10 @@ purifications:             # test-time, between the perturbation and the policy 
   bit_depth: {bits: 4}
   random_crop: {min_scale: 0.85}   # randomised: the adaptive attacker averages adaptive_eot draws per gradient
 adaptive_eot: 8
-pgd: {steps: 10, alpha: null}   # per-step PGD rows (the ladder's pgd), through the undefended policy and through
-                           #   the defence; null: none
+attack:
+  strengthen: {min_rise: 0.25, factor: 3}  # every UAP here checked for strength as the attack ladder's white-box one
+pgd: {steps: 10, alpha: null, labels: attacker}  # per-step PGD rows (the ladder's pgd), through the undefended
+                           #   policy and through the defence; null: none
 trained:                   # training-time: name -> checkpoint (its best/ directory) trained with train_policy.py
   uat: null                #   adversarial={kind:uap,...}, same task and algorithm (null: not measured)
   noise: null              #   adversarial={kind:noise,...}, its control; another name: +trained.<name>=<checkpoint>

@@ -8,9 +8,14 @@ defaults:
 rungs: [random, blackbox_uap, whitebox_uap, closed_loop_uap, targeted_uap, patch_uap, fgsm, pgd, eot_uap, eot_pgd]
 target_action: {action: [-1.0], dims: [6]}  # targeted_uap: drive the policy toward the gripper open
 patch: {size: 16, place: random}            # patch_uap: a 16x16 patch per camera at a random place per episode
-pgd: {steps: 10, alpha: null}               # pgd: steps per control step (alpha null: eps/4); fgsm: one step of
-                                            #   eps; both from a uniform start in [-eps, eps]
+pgd: {steps: 10, alpha: null, labels: attacker}  # pgd: steps per control step (alpha null: eps/4); fgsm: one
+                                            #   step of eps; both from a uniform start in [-eps, eps]; labels: a
+                                            #   stochastic policy's clean action drawn by the attacker (one per
+                                            #   EOT draw) or with the victim's own draws (victim)
 eot: 8                                      # eot_uap / eot_pgd: draws averaged per gradient (stochastic policies)
+strengthen: {min_rise: 0.25, factor: 3}     # whitebox_uap / eot_uap: the second study protocol's strength check (a
+                                            #   UAP whose attack loss rose < 25% crafted again with 3x the epochs,
+                                            #   the stronger by validation seeds kept; configs/attack/uap.yaml)
 stochastic: [dp, ibc, vqbet]                # the algorithms that get the eot rungs
 root: runs/ladder                           # every policy's ladder: <root>/<task>_<algorithm>_seed<seed>; the
                                             #   strongest white-box UAP of another algorithm there (same task and

@@ -158,6 +158,28 @@ def check_attack_options(cfg: DictConfig) -> None:
         integer(cfg, "eval.keep_frames", minimum=0)
 
 
+def check_online_options(cfg: DictConfig, key: str = "pgd") -> None:
+    """The per-step PGD options ``cfg.<key>`` (``steps``, ``alpha``, ``labels``, and ``eot``) of an online
+    attack (:class:`~torchrl_uap.attacks.OnlineAttack`)."""
+    from torchrl_uap.attacks.online import LABELS
+
+    example = f"e.g. {key}={{steps:10,alpha:null,labels:attacker}}"
+    options = OmegaConf.select(cfg, key)
+    if not isinstance(options, DictConfig):
+        raise ConfigError(f"{key}={options!r}: give a mapping, {example}.")
+    unknown = sorted(set(options) - {"steps", "alpha", "labels", "eot"})
+    if unknown:
+        raise ConfigError(
+            f"{key}.{unknown[0]}: unknown; {key} takes steps, alpha, labels and eot, {example}."
+        )
+    integer(cfg, f"{key}.steps")
+    number(cfg, f"{key}.alpha", optional=True, example="0.0157")
+    if options.get("labels") is not None:
+        choice(cfg, f"{key}.labels", LABELS)
+    if options.get("eot") is not None:
+        integer(cfg, f"{key}.eot")
+
+
 def check_evaluate_options(cfg: DictConfig) -> None:
     """Every option of ``python -m torchrl_uap.experiments.evaluate`` (configs/evaluate.yaml), before
     loading."""

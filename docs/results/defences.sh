@@ -5,10 +5,12 @@
 # crafted through it; then the two training-time defences, each with the protocol's own recipe for the algorithm
 # (configs/profile/cpu_v2.yaml): universal adversarial training (adversarial={kind:uap}) and its control, uniform
 # noise of the same eps (adversarial={kind:noise}), and their cells (a UAT step adds a forward and backward pass
-# for the UAP's ascent to the policy's; the noise control adds none). Training runs resume,
-# on a new machine too: they are carried in docs/results/defences_train/ (finished checkpoints, and unfinished runs'
-# training state up to 24 MB), restored from there at the start and exported after each run; before a machine
-# stops, export the unfinished ones:
+# for the UAP's ascent to the policy's; the noise control adds none). Training runs resume where runs/ is kept, and
+# on a new machine where their state is small enough for git: they are carried in docs/results/defences_train/
+# (finished checkpoints, and unfinished runs' training state up to 24 MB: Vanilla BC's ~5 MB is; Diffusion Policy's,
+# ~108 MB with its moving average and AdamW's moments, is not, so its runs finish where runs/ is kept or start
+# again), restored from there at the start and exported after each run; before a machine stops, export the
+# unfinished ones:
 #   python -m torchrl_uap.study.archive profile=cpu_v2 tasks=[lift] policies=runs/defences/train \
 #     root=runs/defences/carry archive=docs/results/defences_train carry_mb=24
 # Each record lands in docs/results/defences.json as its cell completes, a recorded cell is not measured again (a new
@@ -35,11 +37,15 @@ carry() {  # the training runs of task $1 in docs/results/defences_train: restor
   python -m torchrl_uap.study.archive profile=cpu_v2 tasks="[$1]" policies=runs/defences/train \
     root=runs/defences/carry archive=docs/results/defences_train "${@:2}" >> "$log" 2>&1
 }
-finished() {  # whether the training run $1 has its checkpoint and no epoch left of the budget it last ran with
+finished() {  # whether the training run $1 has its checkpoint, no epoch left of the budget it last ran with, and
+  # that budget is the recipe's (overrides $2: its steps=N); a run of a smaller budget is trained on to the recipe's
   [ -f "$1/summary.json" ] && python -c '
-import sys
+import json, re, sys
 from torchrl_uap.study.queue import training_in_progress
-sys.exit(training_in_progress(sys.argv[1]))' "$1"
+steps = re.search(r"(?:^| )steps=([0-9]+)", sys.argv[2])
+done = json.load(open(sys.argv[1] + "/summary.json")).get("steps")
+short = steps is not None and (done is None or int(done) < int(steps.group(1)))
+sys.exit(training_in_progress(sys.argv[1]) or short)' "$1" "$2"
 }
 measure() {  # the defences command for checkpoint $task / $algo, with extra overrides "$@"
   echo "$(date -Is) START defences $task $algo $*" >> "$log"
@@ -64,7 +70,7 @@ for task in "${tasks[@]}"; do
     for kind in uat noise; do
       adv=uap; [ "$kind" = noise ] && adv=noise
       run=runs/defences/train/${task}_${algo}_${kind}_seed0
-      if finished "$run"; then
+      if finished "$run" "$overrides"; then
         echo "$(date -Is) DONE train $task $algo $kind: $run" >> "$log"
       else
         echo "$(date -Is) START train $task $algo $kind" >> "$log"
@@ -73,7 +79,7 @@ for task in "${tasks[@]}"; do
         rc=$?; echo "$(date -Is) END rc=$rc train $task $algo $kind" >> "$log"
         carry "$task" carry_mb=24
       fi
-      if finished "$run"; then trained+=("trained.$kind=$run/best")
+      if finished "$run" "$overrides"; then trained+=("trained.$kind=$run/best")
       else echo "$(date -Is) SKIP defence $task $algo $kind: $run has not finished training" >> "$log"; fi
     done
     [ ${#trained[@]} -gt 0 ] && measure "${trained[@]}"

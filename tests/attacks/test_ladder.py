@@ -8,6 +8,7 @@ import torch
 from tests.conftest import SIZE, image_batch, tiny_policy
 from torchrl_uap.attacks import AttackTarget, OnlineAttack, accumulate_gradient, craft_uap, pgd, target_labels
 from torchrl_uap.attacks.algorithm1 import total_loss
+from torchrl_uap.errors import ConfigError
 from torchrl_uap.policies import make_loss
 from torchrl_uap.policies.encoders import to_float_chw
 from torchrl_uap.transforms import PatchUAP, UAPTransform
@@ -234,7 +235,8 @@ def test_an_online_attack_runs_in_the_env_within_eps_and_counts_its_cost(lift_en
     assert 0 < start < end
 
 
-def test_online_labels_leave_a_stochastic_policys_own_draws_as_they_were():
+@pytest.mark.parametrize("labels", ["victim", "attacker"])
+def test_online_labels_leave_a_stochastic_policys_own_draws_as_they_were(labels):
     from tensordict.nn import TensorDictModule
     from torchrl.objectives import BCLoss
 
@@ -246,12 +248,41 @@ def test_online_labels_leave_a_stochastic_policys_own_draws_as_they_were():
         return net(batch.get(KEYS[0])) + torch.randn(*batch.shape, 7, generator=generator)
 
     target = AttackTarget(actor, BCLoss(actor), image_keys=[KEYS[0]], predict=predict, generator=generator)
-    attack = OnlineAttack(target, eps=8 / 255, steps=2)
     batch = image_batch(2, seed=1).select(KEYS[0])
     state = generator.get_state()
-    labels = attack._labels(batch)
-    assert torch.equal(generator.get_state(), state)  # the policy's next draw is what it would have been
-    assert torch.equal(labels["action"], target.predict_actions(batch))  # and the labels used that same noise
+    out = {}
+    for eot in (1, 3):
+        attack = OnlineAttack(target, eps=8 / 255, steps=2, eot=eot, labels=labels)
+        out[eot] = attack._labels(batch)["action"]
+        assert torch.equal(generator.get_state(), state)  # the policy's next draw is what it would have been
+    victims = target.predict_actions(batch)  # the noise the policy's next action will use
+    generator.set_state(state)
+    if labels == "victim":  # the victim's own draw, one for every EOT copy
+        assert torch.equal(out[1], victims) and torch.equal(out[3], victims)
+    else:  # the attacker's own draws, one per copy ([eot × B], copy-major), none of them the victim's
+        assert out[3].shape == (6, 7) and not torch.allclose(out[1], victims)
+        assert not torch.allclose(out[3][:2], out[3][2:4]) and not torch.allclose(out[3][2:4], out[3][4:])
+        again = OnlineAttack(target, eps=8 / 255, steps=2, labels=labels)._labels(batch)["action"]
+        assert torch.equal(again, out[1])  # from the attack's generator: the same seed, the same draws
+
+
+def test_pgd_takes_a_label_per_eot_copy_and_refuses_labels_of_another_batch():
+    torch.manual_seed(0)
+    target = AttackTarget.of(tiny_policy().eval())
+    batch = image_batch(2, seed=5)
+    labels = batch.select().clone()
+    labels.set("action", torch.zeros(2, 7))
+    copies = torch.cat([labels] * 3, 0)  # the same label for every copy: the shared label's attack
+    shared, own = (
+        pgd(target, batch, eps=8 / 255, steps=2, eot=3, labels=lab, random_start=False)
+        for lab in (labels, copies)
+    )
+    assert all(torch.equal(shared[k], own[k]) for k in KEYS)
+    copies.set("action", torch.cat([torch.zeros(2, 7), torch.ones(2, 7), torch.ones(2, 7)]))  # mean not 0
+    other = pgd(target, batch, eps=8 / 255, steps=2, eot=3, labels=copies, random_start=False)
+    assert any(not torch.equal(shared[k], other[k]) for k in KEYS)  # each copy's own label counts
+    with pytest.raises(ConfigError, match="one label per observation"):
+        pgd(target, batch, eps=8 / 255, steps=1, eot=2, labels=copies)
 
 
 @pytest.mark.parametrize("defence", [None, "random_crop"])

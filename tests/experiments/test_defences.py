@@ -205,17 +205,113 @@ def test_the_page_subtracts_only_rows_measured_alike(tmp_path):
     )
     page = render_defences(records).read_text()
     line = next(x for x in page.splitlines() if x.startswith("| jpeg |"))
-    assert line.split(" | ")[-2].startswith("+0.50 (") and line.split(" | ")[-1].startswith("+0.10 (")
+    assert line.split(" | ")[-3].startswith("+0.50 (") and line.split(" | ")[-2].startswith("+0.10 (")
     assert "did less than the undefended policy's: jpeg (0.50 adaptive, 0.10 not)" in page
     # the jpeg rows measured on other weights (a rerun cut short): no difference of the two
     records.write_text(
         json.dumps([*rows[:2], row("jpeg", "clean", 0.9, "b"), row("jpeg", "whitebox_uap", 0.5, "b", True)])
     )
     line = next(x for x in render_defences(records).read_text().splitlines() if x.startswith("| jpeg |"))
-    assert line.endswith("| — | — |")
+    assert line.endswith("| — | — | — |")
     failed = [*rows, {**row("jpeg", "whitebox_uap", 0.5, adaptive=True), "failed": 2}]
     records.write_text(json.dumps(failed))
     assert "2 episodes failed†" in render_defences(records).read_text()
+
+
+def _row(defence, attack, success, adaptive=False, **extra):
+    return {
+        "task": "lift", "algorithm": "dp", "seed": 0, "defence": defence, "attack": attack,
+        "adaptive": adaptive, "episodes": 50, "success": success, "low": 0.0, "high": 1.0, "eps": 0.0627,
+        "horizon": 400, "weights": "a", "failed": 0, **extra,
+    }  # fmt: skip
+
+
+def test_the_page_gives_pgds_gain_and_takes_an_eot_attacks_gain_against_as_many_undefended_draws(tmp_path):
+    from torchrl_uap.experiments.defences import render_defences
+
+    records = tmp_path / "defences.json"
+    rows = [
+        _row("none", "clean", 1.0),
+        _row("none", "whitebox_uap", 0.6),
+        _row("none", "pgd", 0.3),
+        _row("random_crop", "clean", 0.9),
+        _row("random_crop", "whitebox_uap", 0.4, adaptive=True, eot=8),
+        _row("random_crop", "pgd", 0.5, adaptive=True, eot=8),
+        _row("jpeg", "pgd", 0.4, adaptive=True),
+    ]
+    records.write_text(json.dumps(rows))
+
+    def line(page, defence):
+        return next(x for x in page.splitlines() if x.startswith(f"| {defence} |")).split(" | ")
+
+    page = render_defences(records).read_text()
+    # no undefended attack of 8 draws measured: against the one-draw ones, marked §
+    crop = line(page, "random_crop")
+    assert crop[-3].startswith("-0.20 (") and crop[-3].endswith("§")
+    assert crop[-1].startswith("+0.20 (") and crop[-1].rstrip(" |").endswith("§")
+    assert line(page, "jpeg")[-1].startswith("+0.10 (")  # PGD's gain, one draw on both sides: no mark
+    # the attack ladder's EOT rungs of the undefended policy, 8 draws: the gains against them, marked ‡
+    eot = [_row("none", "eot_uap", 0.2, eot=8), _row("none", "eot_pgd", 0.1, eot=8)]
+    records.write_text(json.dumps(rows + eot))
+    page = render_defences(records).read_text()
+    crop = line(page, "random_crop")
+    assert crop[-3].startswith("+0.20 (") and crop[-3].endswith("‡")
+    assert crop[-1].startswith("+0.40 (") and crop[-1].rstrip(" |").endswith("‡")
+    assert crop[-2].startswith("+0.20 (")  # the strongest UAP's gain: against the undefended's strongest
+    assert "eot_uap (8 draws) 0.20" in page and "eot_pgd (8 draws) 0.10" in page
+    # an EOT rung of other draws than the defence's attack: not the same attack, the one-draw one again
+    records.write_text(json.dumps(rows + [{**eot[0], "eot": 4}]))
+    assert line(render_defences(records).read_text(), "random_crop")[-3].endswith("§")
+
+
+def test_the_ladders_eot_rungs_and_pgd_are_taken_over_only_with_the_same_draws_and_labels(tmp_path):
+    from torchrl_uap.attacks import DRAWS
+    from torchrl_uap.experiments.defences import _from_ladder
+
+    ladder = tmp_path / "attack_ladder.json"
+    online = {"steps": 10, "alpha": None, "draws": DRAWS}
+    rows = [
+        _row("none", "pgd", 0.3, **online, labels="attacker"),
+        _row("none", "eot_pgd", 0.1, **online, labels="attacker", eot=8),
+        _row("none", "eot_uap", 0.2, eot=8),
+    ]
+    ladder.write_text(
+        json.dumps([{k: v for k, v in r.items() if k not in ("defence", "adaptive")} for r in rows])
+    )
+    cfg = compose("defences", [f"ladder={ladder}", "policy=dp", "adaptive_eot=8"])
+    assert set(_from_ladder(cfg, "dp", "a", 50)) == {"pgd", "eot_pgd", "eot_uap"}
+    cfg = compose("defences", [f"ladder={ladder}", "policy=dp", "adaptive_eot=4"])
+    assert set(_from_ladder(cfg, "dp", "a", 50)) == {"pgd"}  # other EOT draws: not the adaptive attack's
+    cfg = compose("defences", [f"ladder={ladder}", "policy=dp", "adaptive_eot=8", "pgd.labels=victim"])
+    assert set(_from_ladder(cfg, "dp", "a", 50)) == {"eot_uap"}  # labels drawn otherwise: other PGD cells
+
+
+def test_a_training_time_defence_of_another_recipe_and_bad_pgd_options_are_refused(tiny_demos, tmp_path):
+    from torchrl_uap.errors import ConfigError
+    from torchrl_uap.experiments.defences import measure_defences
+
+    plain, short = tmp_path / "plain", tmp_path / "short"
+    train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, plain, epochs=1)))
+    train_policy(
+        compose(
+            "train_policy",
+            [
+                *tiny_policy_overrides(tiny_demos, short, epochs=1),
+                "lr=0.01",
+                "adversarial={kind:noise,eps:0.0627}",
+            ],
+        )
+    )
+    common = [*_at_test_size(plain / "best", tiny_demos), f"out_dir={tmp_path / 'cells'}", "progress=false"]
+    with pytest.raises(
+        ConfigError, match=r"trained with lr=0\.01.*train it with the undefended run's recipe"
+    ):
+        measure_defences(compose("defences", [*common, f"trained.noise={short / 'best'}"]))
+    with pytest.raises(ConfigError, match="pgd.labels must be one of attacker, victim"):
+        measure_defences(compose("defences", [*common, "pgd.labels=oracle"]))
+    with pytest.raises(ConfigError, match="pgd.eps: unknown; pgd takes steps, alpha, labels and eot"):
+        measure_defences(compose("defences", [*common, "+pgd.eps=0.1"]))
+    assert not (tmp_path / "cells").exists()  # refused before any cell
 
 
 def test_the_undefended_row_is_the_attack_ladders_where_it_measured_it_alike(tiny_demos, tmp_path):

@@ -4,7 +4,6 @@ algorithm's ladder, the EOT rungs for a stochastic one, the records and the page
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 from omegaconf import OmegaConf, open_dict
 
@@ -150,17 +149,23 @@ def test_every_rung_of_the_ladder_and_the_black_box_one_from_another_algorithms(
 
 def test_the_black_box_source_is_the_strongest_by_validation_seeds_never_the_test_seeds(tmp_path):
     from torchrl_uap.experiments.ladder import _strongest_other
+    from torchrl_uap.provenance import file_digest
+    from torchrl_uap.transforms import UAPTransform
 
-    cfg = compose("ladder", [f"root={tmp_path}", "task=lift", "seed=0", "policy=bc"])
+    cfg = compose("ladder", [f"root={tmp_path / 'ladders'}", "task=lift", "seed=0", "policy=bc"])
 
-    home = Path("runs/policies/cpu_v2")  # the attacked checkpoint's protocol folder
+    home = tmp_path / "policies" / "cpu_v2"  # the attacked checkpoint's protocol folder
+    keys = [("pixels", "agentview")]
 
-    def ladder(algorithm, val, test, where=home, uap=True):  # a white-box rung: validation scores by epoch
-        out = tmp_path / f"lift_{algorithm}_seed0" / "whitebox_uap"
+    def ladder(algorithm, val, test, where=home, uap=True, clean=None, weights=None):
+        """A white-box rung (validation scores by epoch), its checkpoint's training summary (clean validation
+        success) and weights where given, and the UAP crafted on ``weights`` (default: those)."""
+        out = tmp_path / "ladders" / f"lift_{algorithm}_seed0" / "whitebox_uap"
         out.mkdir(parents=True)
+        checkpoint = where / f"lift_{algorithm}_small_cnn_seed0" / "best"
         summary = {
             "policy": algorithm,
-            "checkpoint": str(where / f"lift_{algorithm}_small_cnn_seed0" / "best"),
+            "checkpoint": str(checkpoint),
             "eps": float(cfg.attack.eps),
             "horizon": int(cfg.eval.horizon),
             "image_size": 84,
@@ -168,22 +173,65 @@ def test_the_black_box_source_is_the_strongest_by_validation_seeds_never_the_tes
             "rows": [{"attack": "uap", "success": test}],
         }
         (out / "summary.json").write_text(json.dumps(summary))
+        if clean is not None:
+            checkpoint.mkdir(parents=True)
+            (checkpoint.parent / "summary.json").write_text(json.dumps({"best_val_success": clean}))
+            (checkpoint / "model.safetensors").write_bytes(algorithm.encode())
         if uap:
-            (out / "uap.safetensors").write_bytes(b"")
+            crafted_on = weights or (
+                file_digest(checkpoint / "model.safetensors") if clean is not None else None
+            )
+            uap = UAPTransform(keys, eps=float(cfg.attack.eps), image_shape=(3, 4, 4))
+            uap.save(out / "uap.safetensors", **({"weights": crafted_on} if crafted_on else {}))
 
     ladder("bc", {"5": 0.0}, 0.0)  # the policy's own: never its black-box source
     ladder("dp", {"5": 0.4, "10": 0.3}, 0.0)  # the lowest test success, but not by validation
     ladder("vqbet", {"5": 0.2}, 0.1)  # ties ibc by validation: the first by name (ibc) is kept
     ladder("ibc", {"5": 0.2, "10": 0.5}, 0.6)
-    ladder("lstm_gmm", {"5": 0.0}, 0.0, where=Path("runs/policies"))  # another protocol's checkpoint: never
+    where = tmp_path / "policies"
+    ladder("lstm_gmm", {"5": 0.0}, 0.0, where=where)  # another protocol's checkpoint: never
     file, source, val, checkpoint = _strongest_other(cfg, "bc", 84, home)
-    assert source == "lift_ibc_seed0" and file == tmp_path / source / "whitebox_uap" / "uap.safetensors"
+    assert (
+        source == "lift_ibc_seed0"
+        and file == tmp_path / "ladders" / source / "whitebox_uap" / "uap.safetensors"
+    )
     assert (val, checkpoint) == (0.2, str(home / "lift_ibc_small_cnn_seed0" / "best"))
     assert _strongest_other(cfg, "bc", 32, home) is None  # another image size: none
-    assert _strongest_other(cfg, "bc", 84, Path("runs/policies"))[1] == "lift_lstm_gmm_seed0"
-    (
-        tmp_path / source / "whitebox_uap" / "uap.safetensors"
-    ).unlink()  # a summary whose UAP is not (yet) there
+    assert _strongest_other(cfg, "bc", 84, where)[1] == "lift_lstm_gmm_seed0"
+    file.unlink()  # a summary whose UAP is not (yet) there
+    assert _strongest_other(cfg, "bc", 84, home)[1] == "lift_vqbet_seed0"
+
+
+def test_a_black_box_tie_goes_to_the_larger_drop_and_a_uap_of_other_weights_is_never_the_source(tmp_path):
+    from torchrl_uap.experiments.ladder import _strongest_other
+    from torchrl_uap.provenance import file_digest
+    from torchrl_uap.transforms import UAPTransform
+
+    cfg = compose("ladder", [f"root={tmp_path / 'ladders'}", "task=lift", "seed=0", "policy=bc"])
+    home = tmp_path / "policies" / "cpu_v2"
+
+    def ladder(algorithm, val, clean, crafted_on=None):
+        out = tmp_path / "ladders" / f"lift_{algorithm}_seed0" / "whitebox_uap"
+        out.mkdir(parents=True)
+        checkpoint = home / f"lift_{algorithm}_small_cnn_seed0" / "best"
+        checkpoint.mkdir(parents=True)
+        (checkpoint.parent / "summary.json").write_text(json.dumps({"best_val_success": clean}))
+        (checkpoint / "model.safetensors").write_bytes(algorithm.encode())
+        summary = {
+            "policy": algorithm,
+            "checkpoint": str(checkpoint),
+            "eps": float(cfg.attack.eps),
+            "horizon": int(cfg.eval.horizon),
+            "image_size": 84,
+            "selected": {"val_success": {"10": val}},
+        }
+        (out / "summary.json").write_text(json.dumps(summary))
+        uap = UAPTransform([("pixels", "agentview")], eps=float(cfg.attack.eps), image_shape=(3, 4, 4))
+        uap.save(out / "uap.safetensors", weights=crafted_on or file_digest(checkpoint / "model.safetensors"))
+
+    ladder("dp", 0.0, 0.8)  # brings its policy from 0.80 to 0.00
+    ladder("vqbet", 0.0, 1.0)  # from 1.00 to 0.00: the larger drop, though after dp by name
+    ladder("ibc", 0.0, 1.0, crafted_on="0123456789abcdef")  # crafted on weights its checkpoint no longer has
     assert _strongest_other(cfg, "bc", 84, home)[1] == "lift_vqbet_seed0"
 
 
@@ -226,3 +274,30 @@ def test_the_page_checks_the_ordering_by_each_rungs_stronger_form_and_flags_earl
     page = render_ladder(records).read_text()
     flagged = "Measured with an earlier form of the online attack:\n- dp seed 0: pgd (its draws: 'episode'"
     assert flagged in page
+
+
+def test_a_stochastic_policys_online_rungs_stand_only_with_labels_drawn_as_asked(tmp_path):
+    from torchrl_uap.attacks import DRAWS
+    from torchrl_uap.experiments.ladder import _recorded
+
+    records = tmp_path / "ladder.json"
+
+    def row(algorithm, attack, **extra):
+        return {
+            "task": "lift", "algorithm": algorithm, "seed": 0, "attack": attack, "eps": 0.0627,
+            "episodes": 50, "success": 0.5, "horizon": 400, "weights": "w", "steps": 10, "alpha": None,
+            "draws": DRAWS, **extra,
+        }  # fmt: skip
+
+    # before the labels option: a stochastic policy's labels were the victim's own draws
+    records.write_text(json.dumps([row("dp", "pgd"), row("bc", "pgd"), row("dp", "fgsm", labels="attacker")]))
+
+    def standing(algorithm, *more):
+        cfg = compose("ladder", [f"records={records}", *more])
+        return set(_recorded(cfg, algorithm, "w", 0.0627, 400, 50))
+
+    assert standing("dp") == {
+        "fgsm"
+    }  # the attacker's labels asked (the default): its victim-label pgd is not
+    assert standing("dp", "pgd.labels=victim") == {"pgd"}
+    assert standing("bc") == {"pgd"} == standing("bc", "pgd.labels=victim")  # deterministic: the same labels

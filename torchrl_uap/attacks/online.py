@@ -28,7 +28,7 @@ from torchrl_uap.policies.encoders import to_float_chw
 from torchrl_uap.runtime import evaluation_mode
 from torchrl_uap.transforms.uap import _check_eps, float_chw_spec
 
-__all__ = ["pgd", "pgd_step_size", "OnlineAttack", "DRAWS"]
+__all__ = ["pgd", "pgd_step_size", "OnlineAttack", "DRAWS", "LABELS"]
 
 #: how an online attack's random draws are made, in the identities of its results cells and in its records:
 #: from each episode's seed (its start, a stochastic loss's noise, a sampler's labels at the episode's start),
@@ -36,6 +36,8 @@ __all__ = ["pgd", "pgd_step_size", "OnlineAttack", "DRAWS"]
 #: gradient's draws made as one batch, a chunking policy's observation in its plan's slot (the identity of
 #: the attack's form too); results drawn otherwise are other results
 DRAWS = "episode, start in [0, 1], gradient at the image, EOT draws in one batch, plan slots"
+#: where :class:`OnlineAttack` draws a stochastic policy's labels: the attack's own generator, or the victim's
+LABELS = ("attacker", "victim")
 
 
 def pgd_step_size(eps: float, steps: int, alpha: float | None = None) -> float:
@@ -69,9 +71,12 @@ def pgd(
     whose images are attacked (the current one; the others are as the policy saw them, and fixed) — or the
     steps, where the window repeats the current observation (an episode's start) — then the attacked images
     of that step are returned. The batch goes to the policy's device and the images come back on the
-    batch's. Labels: ``labels`` if given, else the clean policy's own actions on ``batch``
-    (:meth:`AttackTarget.predict_actions`). ``alpha`` defaults to ``eps / 4`` (``2.5 eps / steps`` for fewer
-    than 10 steps); ``steps=1, alpha=eps`` is FGSM. ``random_start``: begin at a uniform draw in [-eps, eps]
+    batch's. Labels: ``labels`` if given — one per observation, or with ``eot > 1`` one per observation and
+    EOT copy (``[eot × B]``, copy-major as the copies are batched: each copy its own draw of a stochastic
+    policy's action) — else the clean policy's own actions on ``batch``
+    (:meth:`AttackTarget.predict_actions`).
+    ``alpha`` defaults to ``eps / 4`` (``2.5 eps / steps`` for fewer than 10 steps); ``steps=1, alpha=eps``
+    is FGSM. ``random_start``: begin at a uniform draw in [-eps, eps]
     (Madry et al.'s PGD; for one step, an FGSM from a random start, as Tramèr et al.'s R+FGSM) — needed
     here, as the clean action is a stationary point of a deterministic policy's loss at δ = 0 (its gradient
     there is 0, and an attack from 0 never moves). Returns the attacked images (float CHW) per image key.
@@ -120,7 +125,15 @@ def pgd(
         return torch.stack(parts, 1)
 
     work = batch.clone(False)
-    work.set("action", labels.get("action") if labels is not None else target.predict_actions(batch))
+    # labels of their own for the eot copies (one draw of a stochastic policy's action each), or one for all
+    per_copy = labels is not None and eot > 1 and labels.batch_size[0] == eot * batch.batch_size[0]
+    if labels is not None and not per_copy and labels.batch_size[0] != batch.batch_size[0]:
+        raise ConfigError(
+            f"pgd: labels of batch {labels.batch_size[0]}, observations of batch {batch.batch_size[0]} and "
+            f"eot={eot}: give one label per observation, or one per observation and EOT copy (eot × batch)."
+        )
+    if not per_copy:
+        work.set("action", labels.get("action") if labels is not None else target.predict_actions(batch))
     # the start inside [0, 1] too, like every later step (the attacked image is clean + δ as it stands)
     delta = {
         k: ((v + (torch.rand(v.shape, generator=generator).to(v) * 2 - 1) * eps).clamp(0.0, 1.0) - v)
@@ -133,7 +146,10 @@ def pgd(
         attacked = work.clone(False)
         for k in keys:
             attacked.set(k, placed(k, images[k]))
-        return torch.cat([attacked] * eot, 0) if eot > 1 else attacked
+        copies = torch.cat([attacked] * eot, 0) if eot > 1 else attacked
+        if per_copy:
+            copies.set("action", labels.get("action"))
+        return copies
 
     loss_module = target.loss_module
     first = None
@@ -210,6 +226,12 @@ class OnlineAttack(Transform):
         target: the attacked policy and its loss (:class:`~torchrl_uap.attacks.AttackTarget`).
         eps: L∞ budget in [0, 1] pixel space.
         steps, alpha, eot, random_start: as :func:`pgd`; ``steps=1`` with ``alpha=eps``: FGSM.
+        labels: where a stochastic policy's label (its clean action) is drawn from: ``"attacker"`` (default)
+            the attack's own generator, seeded by the episode like every other draw of the attack, a draw of
+            its own for each EOT copy (so EOT averages the label's draw too: IBC's DFO samples, Diffusion
+            Policy's and VQ-BeT's sampling); ``"victim"``: the very draws the policy's next action will use,
+            one label for every copy (an attacker who knows the victim's random state). A deterministic
+            policy's label is the same either way.
         in_keys: the image keys (default: the target's).
         seed_key: the reset entry the attack's random draws are seeded from at each episode's start (written
             by :class:`~torchrl_uap.transforms.EpisodeSeeds`): an episode's attack depends on its seed only.
@@ -224,9 +246,12 @@ class OnlineAttack(Transform):
         alpha: float | None = None,
         eot: int = 1,
         random_start: bool = True,
+        labels: str = "attacker",
         in_keys: Sequence[NestedKey] | None = None,
         seed_key: NestedKey = "episode_seed",
     ):
+        if labels not in LABELS:
+            raise ConfigError(f"OnlineAttack(labels={labels!r}): one of {', '.join(LABELS)}.")
         if target.window > 1 and target.predict is None:  # its labels would step the live, stateful policy
             raise ConfigError(
                 f"online attacks on the windowed policy {target.name!r} need clean labels on windows without "
@@ -236,6 +261,7 @@ class OnlineAttack(Transform):
         super().__init__(in_keys=keys, out_keys=keys)
         self.target, self.eps = target, _check_eps(eps)
         self.steps, self.alpha, self.eot, self.random_start = int(steps), alpha, int(eot), bool(random_start)
+        self.labels = labels
         # shared with its clones (a collector runs a clone); calls: observations seen, attacked: the attacked
         self._stats = {"seconds": 0.0, "calls": 0, "attacked": 0, "loss_start": 0.0, "loss_end": 0.0}
         self._generator, self.seed_key = torch.Generator().manual_seed(0), seed_key
@@ -278,6 +304,7 @@ class OnlineAttack(Transform):
             alpha=self.alpha,
             eot=self.eot,
             random_start=self.random_start,
+            labels=self.labels,
             in_keys=list(self.in_keys),
             seed_key=self.seed_key,
         )
@@ -329,15 +356,21 @@ class OnlineAttack(Transform):
 
     def _labels(self, clean: TensorDictBase) -> TensorDictBase:
         """The clean policy's actions on ``clean`` (frames or windows), drawn without moving the policy's own
-        generator: a stochastic policy's labels use the noise its next action will, and its own draws stay
-        those of the same seed's episodes under every other rung."""
-        labels = clean.select().clone()
+        generator, so that its own draws stay those of the same seed's episodes under every other rung: with
+        ``labels="victim"`` the noise its next action will use, with ``"attacker"`` the attack's own (and
+        one draw per EOT copy, ``[eot × B]``)."""
         generator = self.target.generator
         state = generator.get_state() if generator is not None else None
+        own = self.labels == "attacker"
+        copies = self.eot if own and self.eot > 1 else 1
+        batch = torch.cat([clean] * copies, 0) if copies > 1 else clean
+        labels = batch.select().clone()
         module = self.target.module
         params = list(module.parameters()) if module is not None else []
         try:  # on the policy's device (the env's observations may be on another)
-            on = clean.to(params[0].device) if params else clean
+            if own and generator is not None:  # a draw of the attack's, from this episode's seed
+                generator.manual_seed(int(torch.randint(2**62, (1,), generator=self._generator)))
+            on = batch.to(params[0].device) if params else batch
             labels.set("action", self.target.predict_actions(on).to(clean.device))
         finally:
             if state is not None:

@@ -27,7 +27,11 @@ stop on a machine that has lost ``out_dir``; ``keep_uaps=<dir>`` keeps the undef
 which the remaining non-adaptive cells then attack with instead of crafting it again. With
 ``ladder=<attack_ladder.json>`` (and ``ladder_uaps=<its keep_uaps>``) the undefended row is the attack
 ladder's where it measured the same cells alike: its clean, random, white-box UAP (with its UAP file) and
-per-step PGD records are taken over (``from_ladder``), not measured a second time.
+per-step PGD records are taken over (``from_ladder``), not measured a second time, and so are its EOT rungs
+(``eot_uap``, ``eot_pgd``) with ``adaptive_eot`` draws: the undefended policy under as many draws as the
+adaptive attack through a randomised defence averages — on a policy whose loss draws too, the baseline of
+that defence's gains (the page says which baseline each gain has). A training-time defence's run must share
+the undefended run's recipe (``train_config.json``: steps, batch, learning rate, ...), else it is refused.
 """
 
 from __future__ import annotations
@@ -66,11 +70,13 @@ UNDEFENDED_UAP = ("none", "whitebox_uap", False)
 
 
 def _check(cfg: DictConfig) -> None:
-    from torchrl_uap.options import check_train_uap_options, flag, integer
+    from torchrl_uap.options import check_online_options, check_train_uap_options, flag, integer
     from torchrl_uap.transforms.purify import PURIFICATIONS
 
     check_train_uap_options(cfg)
     integer(cfg, "adaptive_eot")
+    if cfg.get("pgd") is not None:
+        check_online_options(cfg, "pgd")
     flag(cfg, "skip_recorded")
     for name in cfg.purifications or {}:
         if name not in PURIFICATIONS:
@@ -154,6 +160,16 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 "train it with the same policy options (n_obs, n_action): one attack reads what both read."
             )
 
+        mine, theirs = _recipe_of(ckpt), _recipe_of(Path(str(path)))
+        differ = [k for k in RECIPE if mine and theirs and mine.get(k) != theirs.get(k)]
+        if differ:  # its clean cost would be another recipe's, not the defence's
+            k = differ[0]
+            raise ConfigError(
+                f"trained.{name}={path} was trained with {k}={theirs.get(k)!r}, the undefended checkpoint "
+                f"{ckpt} with {k}={mine.get(k)!r}: train it with the undefended run's recipe "
+                f"({ckpt.parent / 'train_config.json'}) and adversarial= only added."
+            )
+
     digest = file_digest(ckpt / "model.safetensors")
     own_digest = {
         name: file_digest(Path(str(p)) / "model.safetensors") for name, (p, _) in trained_policies.items()
@@ -198,7 +214,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
             ("whitebox_uap", adaptive),
         ]
 
-    def record(defence, attack, adaptive, res, cell, uap=None):
+    def record(defence, attack, adaptive, res, cell, uap=None, **extra):
         n, k = int(res.numel()), int(res["success"].sum())
         failed = int(res["failed"].sum()) if "failed" in res.keys() else 0
         if failed:
@@ -206,7 +222,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 f"{defence} / {attack}: {failed} of {n} episodes raised an error and are counted as failures "
                 f"(cell {cell}; their errors in its results)"
             )
-        land(defence, attack, adaptive, n, k, failed, cell, uap)
+        land(defence, attack, adaptive, n, k, failed, cell, uap, **extra)
 
     def land(defence, attack, adaptive, n, k, failed, cell, uap=None, **extra):
         low, high = wilson_interval(k, n)
@@ -229,7 +245,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 "weights": digest,
                 **({"defence_weights": own_digest[defence]} if defence in own_digest else {}),
                 **({"defence_settings": settings[defence]} if defence in settings else {}),
-                **({"pgd": _pgd_settings(cfg), "draws": DRAWS} if attack == "pgd" else {}),
+                **({"pgd": _pgd_settings(cfg), "draws": DRAWS} if attack in ("pgd", "eot_pgd") else {}),
                 **({"uap_digest": file_digest(uap)} if uap is not None else {}),  # the UAP it attacked with
                 **({"policy_overrides": overrides} if overrides else {}),
                 "cell": str(cell),
@@ -248,7 +264,8 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 uap = out / "none" / "uap.safetensors"
             n = int(r["episodes"])
             k, failed = round(float(r["success"]) * n), r.get("failed")  # None: the ladder's did not say
-            land("none", attack, False, n, k, failed, r["cell"], uap, from_ladder=str(cfg.ladder))
+            eot = {"eot": int(r["eot"])} if attack.startswith("eot_") else {}
+            land("none", attack, False, n, k, failed, r["cell"], uap, from_ladder=str(cfg.ladder), **eot)
             done.add(("none", attack, False))
             log.info(f"none / {attack}: the attack ladder's record ({cfg.ladder}), measured alike")
 
@@ -270,6 +287,8 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 TensorDict.load_memmap(cell),
                 cell,
                 uap=out / defence / "uap.safetensors" if r["attack"] == "uap" else None,
+                # the gradient's draws averaged (a randomised defence's; a stochastic loss's too)
+                **({"eot": int(eot)} if eot and int(eot) > 1 and r["attack"] == "uap" else {}),
             )
 
     # the undefended policy and its own UAP: what a defence is measured against
@@ -353,7 +372,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
             },
             inputs=inputs,
         )
-        record(defence, "pgd", adaptive, res, cell)
+        record(defence, "pgd", adaptive, res, cell, **({"eot": options["eot"]} if options["eot"] > 1 else {}))
 
     try:
         target = AttackTarget.of(policy)
@@ -380,6 +399,19 @@ def _measure(cfg: DictConfig) -> list[dict]:
     finally:
         env.close()
     return records
+
+
+#: what a training-time defence's run shares with the undefended run it is compared with (train_config.json)
+RECIPE = ("task", "policy", "image_size", "data", "seed", "steps", "batch_size", "lr", "weight_decay")
+
+
+def _recipe_of(checkpoint: Path) -> dict | None:
+    """The ``train_config.json`` of the ``train_policy.py`` run a checkpoint (its ``best/``) belongs to
+    (``None``: not one of this project's runs, or written before runs kept it)."""
+    for folder in (checkpoint, checkpoint.parent):
+        if (folder / "train_config.json").exists():
+            return json.loads((folder / "train_config.json").read_text())
+    return None
 
 
 def _copy_uap(source: Path, into: Path) -> None:
@@ -419,7 +451,12 @@ def _from_ladder(cfg: DictConfig, algorithm: str, weights: str, episodes: int) -
         if cfg.get("ladder_uaps")
         else None
     )
-    pgd = None if cfg.get("pgd") is None else (int(cfg.pgd.steps), cfg.pgd.get("alpha"), DRAWS)
+    pgd = (
+        None
+        if cfg.get("pgd") is None
+        else (int(cfg.pgd.steps), cfg.pgd.get("alpha"), DRAWS, cfg.pgd.get("labels") or "attacker")
+    )
+    eot = int(cfg.adaptive_eot)
     found = {}
     for r in json.loads(path.read_text()):
         if not (
@@ -433,9 +470,13 @@ def _from_ladder(cfg: DictConfig, algorithm: str, weights: str, episodes: int) -
             continue
         if r["attack"] in ("clean", "random"):
             found[r["attack"]] = (r, None)
-        elif r["attack"] == "pgd" and pgd is not None and int(cfg.pgd.get("eot") or 1) == 1:
-            if (r.get("steps"), r.get("alpha"), r.get("draws")) == pgd and int(r.get("eot") or 1) == 1:
-                found["pgd"] = (r, None)
+        elif r["attack"] in ("pgd", "eot_pgd") and pgd is not None and int(cfg.pgd.get("eot") or 1) == 1:
+            # (records from before the labels option drew a stochastic policy's labels with its own draws)
+            alike = (r.get("steps"), r.get("alpha"), r.get("draws"), r.get("labels", "victim")) == pgd
+            if alike and int(r.get("eot") or 1) == (1 if r["attack"] == "pgd" else eot):
+                found[r["attack"]] = (r, None)
+        elif r["attack"] == "eot_uap" and int(r.get("eot") or 1) == eot:
+            found["eot_uap"] = (r, None)  # the undefended UAP with the adaptive attacker's EOT draws
         elif r["attack"] == "whitebox_uap" and folder is not None and (folder / "summary.json").exists():
             file, summary = folder / "uap.safetensors", json.loads((folder / "summary.json").read_text())
             if "attack" in summary:
@@ -521,7 +562,10 @@ def _recorded_rows(
         and r.get("weights") == weights
         and r.get("defence_weights") == own.get(r["defence"])
         and r.get("defence_settings") == settings.get(r["defence"])
-        and (r["attack"] != "pgd" or (r.get("pgd"), r.get("draws")) == (_pgd_settings(cfg), DRAWS))
+        and (
+            r["attack"] not in ("pgd", "eot_pgd")
+            or (r.get("pgd"), r.get("draws")) == (_pgd_settings(cfg), DRAWS)
+        )
         and (r.get("policy_overrides") or {}) == policy_overrides(cfg.get("policy_overrides"))
         and int(r.get("horizon", -1)) == int(cfg.eval.horizon)
         and int(r["episodes"]) == episodes
@@ -547,8 +591,8 @@ def _diff(a: dict, b: dict) -> str:
 
 def render_defences(records: str | Path) -> Path:
     """The page of a records file (``defences.md`` beside it): per task and algorithm, each defence's clean,
-    random and white-box UAP success (the undefended policy's UAP and the adaptive one), its clean cost and
-    its gain under the adaptive attack, with 95% intervals."""
+    random, white-box UAP (the undefended policy's UAP and the adaptive one) and per-step PGD success, its
+    clean cost and its gains under the adaptive attacks, with 95% intervals."""
     records = Path(records)
     rows = json.loads(records.read_text())
     groups: dict = {}
@@ -567,25 +611,53 @@ def render_defences(records: str | Path) -> Path:
         "Success with its 95% "
         "Wilson interval. *Clean cost*: clean success lost to the defence; *adaptive gain*: adaptive UAP "
         "success minus the undefended policy's UAP success (with Newcombe's 95% interval); *gain, strongest "
-        "UAP*: the same for the lower of the two UAPs' success — an attacker who knows the defence also has "
-        "the undefended policy's UAP, so where crafting through the defence does worse (its BPDA gradients "
-        "poorer than the undefended policy's), the defence's worst case is the transferred UAP. A defence "
-        "whose gain vanishes under the strongest attack does not defend.",
+        "UAP*: the lower of the two UAPs' success minus the undefended policy's strongest UAP — an attacker "
+        "who knows the defence also has the undefended policy's UAP, so where crafting through the defence "
+        "does worse (its BPDA gradients poorer than the undefended policy's), the defence's worst case is "
+        "the transferred UAP; *PGD gain*: adaptive PGD success minus the undefended policy's PGD success. A "
+        "defence whose gain vanishes under the strongest attack does not defend.",
+        "",
+        "An adaptive attack through a randomised defence averages its gradient over EOT draws, and on a "
+        "policy whose loss draws too (Diffusion Policy's noise and timesteps, IBC's negatives, VQ-BeT's "
+        "codes) these average the policy's draws as well — an attack stronger by itself (the attack ladder's "
+        "`eot_uap`, `eot_pgd`). Its gains are taken against the undefended policy attacked with as many "
+        "draws, the ladder's EOT rungs, where those are measured (marked ‡); § marks a gain taken against "
+        "the one-draw attack, which on such a policy counts the EOT's own strength as a loss of the "
+        "defence's.",
         "",
         f"Records: `{records.name}` (`python -m torchrl_uap.experiments.defences`).",
         "",
     ]
     for (task, algo, seed), cells in sorted(groups.items()):
-        none_clean, none_uap = cells.get(("none", "clean", False)), cells.get(("none", "whitebox_uap", False))
+        none_clean = cells.get(("none", "clean", False))
         first = next(iter(cells.values()))
         lines += [
             f"## {task} / {algo} (training seed {seed}), ε = {first['eps'] * 255:.0f}/255, "
             f"{first['episodes']} episodes, horizon {first['horizon']}",
             "",
             "| defence | clean | random | UAP, non-adaptive | UAP, adaptive | PGD, non-adaptive "
-            "| PGD, adaptive | clean cost | adaptive gain | gain, strongest UAP |",
-            "|---|---|---|---|---|---|---|---|---|---|",
+            "| PGD, adaptive | clean cost | adaptive gain | gain, strongest UAP | PGD gain |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
+
+        def undefended(attack, eot):  # the undefended row's attack with ``eot`` draws, and its mark
+            if eot > 1:
+                r = cells.get(("none", f"eot_{'uap' if attack == 'whitebox_uap' else attack}", False))
+                if r is not None and int(r.get("eot") or 1) == eot:
+                    return r, "‡"
+                return cells.get(("none", attack, False)), "§"
+            return cells.get(("none", attack, False)), ""
+
+        def gain(r, attack):  # r's success minus the undefended row's under the same attack and draws
+            base, mark = undefended(attack, int(r.get("eot") or 1)) if r is not None else (None, "")
+            return _diff(r, base) + mark if _alike(r, base) else "—"
+
+        undefended_uaps = [
+            r
+            for r in (cells.get(("none", "whitebox_uap", False)), cells.get(("none", "eot_uap", False)))
+            if r
+        ]
+        none_strongest = min(undefended_uaps, key=lambda r: r["success"]) if undefended_uaps else None
         weaker = []  # defences whose adaptive UAP did less than the undefended one
         for defence in dict.fromkeys(d for d, _, _ in cells):
 
@@ -596,32 +668,51 @@ def render_defences(records: str | Path) -> Path:
                 failed = f", {r['failed']} episodes failed†" if r.get("failed") else ""
                 return f"{r['success']:.2f} ({r['low']:.2f}–{r['high']:.2f}){failed}"
 
+            if defence == "none":
+                lines.append(
+                    f"| none | {cell('clean', False)} | {cell('random', False)} | "
+                    f"{cell('whitebox_uap', False)} | — | {cell('pgd', False)} | — | — | — | — | — |"
+                )
+                continue
             clean = cells.get((defence, "clean", False))
-            adaptive = cells.get((defence, "whitebox_uap", defence != "none"))
+            adaptive = cells.get((defence, "whitebox_uap", True))
             # differences only of rows measured alike (a rerun cut short could leave two checkpoints' rows)
-            cost = _diff(none_clean, clean) if _alike(none_clean, clean) and defence != "none" else "—"
-            gain = _diff(adaptive, none_uap) if _alike(adaptive, none_uap) and defence != "none" else "—"
+            cost = _diff(none_clean, clean) if _alike(none_clean, clean) else "—"
             both = [
                 r
                 for r in (adaptive, cells.get((defence, "whitebox_uap", False)))
-                if defence != "none" and _alike(r, none_uap)
+                if _alike(r, none_strongest)
             ]
             strongest = min(both, key=lambda r: r["success"]) if both else None
-            worst = _diff(strongest, none_uap) if strongest is not None else "—"
+            worst = _diff(strongest, none_strongest) if strongest is not None else "—"
             if len(both) == 2 and both[0]["success"] > both[1]["success"]:
                 weaker.append(f"{defence} ({both[0]['success']:.2f} adaptive, {both[1]['success']:.2f} not)")
             lines.append(
                 f"| {defence} | {cell('clean', False)} | {cell('random', False)} | "
-                f"{cell('whitebox_uap', False)} | {cell('whitebox_uap', True) if defence != 'none' else '—'}"
-                f" | {cell('pgd', False)} | {cell('pgd', True) if defence != 'none' else '—'}"
-                f" | {cost} | {gain} | {worst} |"
+                f"{cell('whitebox_uap', False)} | {cell('whitebox_uap', True)} | {cell('pgd', False)} | "
+                f"{cell('pgd', True)} | {cost} | {gain(adaptive, 'whitebox_uap')} | {worst} | "
+                f"{gain(cells.get((defence, 'pgd', True)), 'pgd')} |"
             )
+        eot_rows = [
+            (a, cells[("none", a, False)]) for a in ("eot_uap", "eot_pgd") if ("none", a, False) in cells
+        ]
+        if eot_rows:
+            lines += [
+                "",
+                "The undefended policy under the attack ladder's EOT rungs: "
+                + "; ".join(
+                    f"{a} ({int(r.get('eot') or 1)} draws) {r['success']:.2f} "
+                    f"({r['low']:.2f}–{r['high']:.2f})"
+                    for a, r in eot_rows
+                )
+                + ".",
+            ]
         if weaker:
             lines += [
                 "",
                 "The UAP crafted through the defence did less than the undefended policy's: "
                 + "; ".join(weaker)
-                + ". Their worst case is the transferred UAP (the last column).",
+                + ". Their worst case is the transferred UAP (the strongest-UAP column).",
             ]
         if any(r.get("failed") for r in cells.values()):
             lines += [

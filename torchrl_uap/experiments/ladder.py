@@ -4,7 +4,8 @@
 
 Rungs (``configs/ladder.yaml``, each a results cell under ``out_dir``, reused by a rerun):
 
-* ``random`` — uniform noise at ε; ``whitebox_uap`` — Algorithm 1 on demonstrations (with ``clean``);
+* ``random`` — uniform noise at ε; ``whitebox_uap`` — Algorithm 1 on demonstrations (with ``clean``), its
+  strength checked (``strengthen``: crafted again with more epochs where its loss barely rose);
 * ``blackbox_uap`` — the strongest white-box UAP of another algorithm of the same task and seed, from its
   ladder under ``root`` (the rung waits until one exists);
 * ``closed_loop_uap`` — Algorithm 1 on the states the attacked policy reaches, labelled with its clean
@@ -14,7 +15,8 @@ Rungs (``configs/ladder.yaml``, each a results cell under ``out_dir``, reused by
 * ``fgsm`` / ``pgd`` — online, every control step attacked through the policy's own loss at its clean action
   (:class:`~torchrl_uap.attacks.OnlineAttack`; its cost per step is ``ms_per_step``), from a uniform start in
   [−ε, ε] (the loss's gradient vanishes at the clean action): ``fgsm`` one signed step of ε, ``pgd``
-  ``pgd.steps`` of ``pgd.alpha``, each projected into ε and [0, 1];
+  ``pgd.steps`` of ``pgd.alpha``, each projected into ε and [0, 1]; a stochastic policy's label drawn by the
+  attacker (``pgd.labels=attacker``) or with the victim's own draws (``victim``);
 * ``eot_uap`` / ``eot_pgd`` — for stochastic policies, gradients averaged over ``eot`` draws.
 
 Records ``{"task", "algorithm", "seed", "attack", "eps", "episodes", "success", "ms_per_step", "weights",
@@ -63,6 +65,7 @@ KEYS = (
     "pgd",
     "eot",
     "stochastic",
+    "strengthen",
     "root",
     "records",
     "skip_recorded",
@@ -70,17 +73,22 @@ KEYS = (
 )
 #: the managed attack's options of each offline rung (run_attack in out_dir/<rung>), from the ladder's config
 OFFLINE = {
-    "whitebox_uap": lambda cfg: {},
+    "whitebox_uap": lambda cfg: {"strengthen": _plain(cfg.get("strengthen"))},
     "closed_loop_uap": lambda cfg: {"source": "closed_loop", "labels": "policy"},
     "targeted_uap": lambda cfg: {"targeted": OmegaConf.to_container(cfg.target_action)},
     "patch_uap": lambda cfg: {"patch": OmegaConf.to_container(cfg.patch)},
-    "eot_uap": lambda cfg: {"eot": int(cfg.eot)},
+    "eot_uap": lambda cfg: {"eot": int(cfg.eot), "strengthen": _plain(cfg.get("strengthen"))},
 }
+
+
+def _plain(node):
+    """A config node as plain Python (``None`` stays ``None``)."""
+    return OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else node
 
 
 def _check(cfg: DictConfig) -> None:
     from torchrl_uap.attacks import check_attack_cfg
-    from torchrl_uap.options import check_train_uap_options, flag, integer, number
+    from torchrl_uap.options import check_online_options, check_train_uap_options, flag, integer
 
     check_train_uap_options(cfg)
     unknown = [r for r in cfg.rungs if r not in RUNGS]
@@ -90,8 +98,7 @@ def _check(cfg: DictConfig) -> None:
         )
     integer(cfg, "eot")
     flag(cfg, "skip_recorded")
-    integer(cfg, "pgd.steps")
-    number(cfg, "pgd.alpha", optional=True, example="0.0157")
+    check_online_options(cfg, "pgd")
     for rung in OFFLINE:  # each offline rung's attack options, as its managed attack will read them
         if rung in cfg.rungs:
             check_attack_cfg(OmegaConf.merge(cfg.attack, OFFLINE[rung](cfg)))
@@ -118,27 +125,41 @@ def _ladder_dirs(cfg) -> list[Path]:
 
 def _strongest_other(cfg, algorithm: str, image_size: int, home: Path):
     """The white-box UAP of another algorithm (same task, seed, ε, horizon and image size, crafted on a
-    checkpoint beside this one: under ``home``, the attacked checkpoint's protocol folder) with the lowest
-    success on its own policy's validation seeds (the score it was selected by: never the test seeds the rung
-    is reported on; a tie goes to the first algorithm by name), from the ladders under ``cfg.root`` (and
-    ``cfg.keep_uaps``): ``(file, name, its validation success, its checkpoint)`` or ``None``."""
+    checkpoint beside this one: under ``home``, the attacked checkpoint's protocol folder, and on its weights
+    as they are there) with the lowest success on its own policy's validation seeds (the score it was
+    selected by: never the test seeds the rung is reported on; a tie goes to the larger drop from that
+    policy's own clean validation success, its training summary's, then to the first algorithm by name),
+    from the ladders under ``cfg.root`` (and ``cfg.keep_uaps``): ``(file, name, its validation success, its
+    checkpoint)`` or ``None``."""
+    from torchrl_uap.provenance import file_digest
+    from torchrl_uap.transforms import UAPTransform
+
     best = None
     pattern = f"{cfg.task}_*_seed{cfg.seed}/whitebox_uap/summary.json"
     for summary in (s for d in _ladder_dirs(cfg) for s in d.glob(pattern)):
         info = json.loads(summary.read_text())
+        checkpoint = Path(str(info.get("checkpoint", "")))
         if (
             info["policy"] == algorithm
             or abs(info["eps"] - float(cfg.attack.eps)) > 1e-9
             or int(info["horizon"]) != int(cfg.eval.horizon)
             or int(info["image_size"]) != int(image_size)
             or not (summary.parent / "uap.safetensors").exists()
-            or Path(str(info.get("checkpoint", ""))).resolve().parent.parent != home.resolve()
+            or checkpoint.resolve().parent.parent != home.resolve()
         ):
             continue
         scores = (info.get("selected") or {}).get("val_success")
         if not scores:
             continue
-        key = (min(scores.values()), info["policy"], str(summary))
+        weights = checkpoint / "model.safetensors"
+        if weights.exists():  # crafted on other weights than the checkpoint's there now: not its UAP
+            crafted_on = UAPTransform.load(summary.parent / "uap.safetensors").metadata.get("weights")
+            if crafted_on not in (None, file_digest(weights)):
+                continue
+        trained = checkpoint.parent / "summary.json"
+        clean = json.loads(trained.read_text()).get("best_val_success") if trained.exists() else None
+        drop = float(clean) - min(scores.values()) if clean is not None else 0.0
+        key = (min(scores.values()), -drop, info["policy"], str(summary))
         if best is None or key < best[0]:
             best = (key, summary.parent / "uap.safetensors", summary.parent.parent.name, info["checkpoint"])
     return (best[1], best[2], best[0][0], best[3]) if best else None
@@ -183,7 +204,9 @@ def _climb(cfg: DictConfig) -> list[dict]:
         if not rungs:
             return []
     records = []
-    skipped = [r for r in RUNGS if r in cfg.rungs and r not in rungs and r.startswith("eot_")]
+    skipped = [
+        r for r in RUNGS if r in cfg.rungs and r.startswith("eot_") and algorithm not in cfg.stochastic
+    ]
     if skipped:
         log.info(
             f"{', '.join(skipped)}: {algorithm} draws nothing in its loss (not in stochastic="
@@ -248,7 +271,7 @@ def _climb(cfg: DictConfig) -> list[dict]:
             )
 
     if "whitebox_uap" in rungs or "random" in rungs:
-        managed("whitebox_uap", {})
+        managed("whitebox_uap", OFFLINE["whitebox_uap"](cfg))
         if cfg.get("keep_uaps"):  # the UAP and its summary, where a black-box rung elsewhere finds them
             kept = Path(cfg.keep_uaps) / out.name / "whitebox_uap"
             kept.mkdir(parents=True, exist_ok=True)
@@ -261,10 +284,11 @@ def _climb(cfg: DictConfig) -> list[dict]:
     for rung in ("closed_loop_uap", "targeted_uap", "patch_uap", "eot_uap"):
         if rung in rungs:
             managed(rung, OFFLINE[rung](cfg))
+    labels = cfg.pgd.get("labels") or "attacker"
     online = {
-        "fgsm": {"steps": 1, "alpha": eps},
-        "pgd": dict(OmegaConf.to_container(cfg.pgd)),
-        "eot_pgd": {**OmegaConf.to_container(cfg.pgd), "eot": int(cfg.eot)},
+        "fgsm": {"steps": 1, "alpha": eps, "labels": labels},
+        "pgd": {**OmegaConf.to_container(cfg.pgd), "labels": labels},
+        "eot_pgd": {**OmegaConf.to_container(cfg.pgd), "labels": labels, "eot": int(cfg.eot)},
     }
     target = AttackTarget.of(policy)
     env = RobosuiteEnv(
@@ -344,6 +368,7 @@ def _climb(cfg: DictConfig) -> list[dict]:
                 alpha=options.get("alpha"),
                 alpha_used=pgd_step_size(eps, options["steps"], options.get("alpha")),
                 draws=DRAWS,
+                labels=options["labels"],
                 **loss,
                 **({"eot": int(options["eot"])} if "eot" in options else {}),
             )
@@ -355,8 +380,8 @@ def _climb(cfg: DictConfig) -> list[dict]:
 def _recorded(cfg, algorithm: str, weights: str, eps: float, horizon: int, episodes: int) -> dict[str, dict]:
     """The records in ``cfg.records`` for these weights, horizon and number of episodes, by rung: at this ε
     (a patch, unbounded inside its square, at this ``patch.size`` instead; PGD with these ``pgd`` steps and
-    α, EOT with these ``eot`` draws; an online rung with its draws seeded as today's, ``DRAWS``) and
-    inference-time ``policy_overrides``."""
+    α, EOT with these ``eot`` draws; an online rung with its draws seeded as today's, ``DRAWS``, and on a
+    ``stochastic`` policy its labels drawn as ``pgd.labels`` says) and inference-time ``policy_overrides``."""
     from torchrl_uap.attacks import DRAWS
     from torchrl_uap.rundirs import policy_overrides
 
@@ -379,6 +404,12 @@ def _recorded(cfg, algorithm: str, weights: str, eps: float, horizon: int, episo
             or (r.get("steps"), r.get("alpha")) == (int(cfg.pgd.steps), cfg.pgd.get("alpha"))
         )
         and (r["attack"] not in ("fgsm", "pgd", "eot_pgd") or r.get("draws") == DRAWS)
+        # where a stochastic policy's labels were drawn (before the option: with the victim's draws)
+        and (
+            r["attack"] not in ("fgsm", "pgd", "eot_pgd")
+            or algorithm not in cfg.stochastic
+            or r.get("labels", "victim") == (cfg.pgd.get("labels") or "attacker")
+        )
         and (r["attack"] not in ("eot_uap", "eot_pgd") or r.get("eot") == int(cfg.eot))
         and (r.get("policy_overrides") or {}) == policy_overrides(cfg.get("policy_overrides"))
     }
@@ -457,17 +488,19 @@ def render_ladder(records: str | Path) -> Path:
         "",
         "The online rungs (`fgsm`, `pgd`, `eot_pgd`) label each control step's images with the clean "
         "policy's action (its `predict`: Vanilla BC's output, LSTM-GMM's most likely mode's mean, IBC's "
-        "best DFO sample, Diffusion Policy's and VQ-BeT's draw; the stochastic ones drawn with the very "
-        "noise the policy's next action will use — an attacker who knows the victim's draws) and "
-        "start from a uniform draw in [−ε, ε] (brought into [0, 1]), as the loss's gradient vanishes at "
-        "the clean action; "
+        "best DFO sample, Diffusion Policy's and VQ-BeT's draw; a stochastic policy's drawn by the attacker "
+        "from its own generator, seeded by the episode — a record's `labels: attacker` — or, with "
+        "`labels: victim`, with the very draws the policy's next action will use: an attacker who knows the "
+        "victim's random state) and start from a uniform draw in [−ε, ε] (brought into [0, 1]), as the "
+        "loss's gradient vanishes at the clean action; "
         "`fgsm` then takes one signed-gradient step of size ε (projected into ε and [0, 1], so a pixel moves "
         "0.75 ε on average), `pgd` takes `steps` steps (in its records) of size α, each projected. Every "
         "draw of an episode (the env, a sampler's noise, the start, a stochastic loss's noise) is seeded by "
         "its seed, so the rungs of a row are noise-paired. The EOT rungs average each gradient over `eot` "
         "draws of the loss's own randomness — Diffusion Policy's noise and timesteps, IBC's negatives, "
-        "VQ-BeT's sampled codes — while the label stays the one action the victim draws (IBC's DFO samples "
-        "pick that label; they are not differentiated through).",
+        "VQ-BeT's sampled codes — and, with the attacker's labels, over as many draws of the label, one "
+        "per copy (IBC's DFO samples, which pick its label and are not differentiated through, and the "
+        "samplers' noise); with the victim's labels every copy has its one action.",
         "",
         f"Records: `{records.name}` (`python -m torchrl_uap.experiments.ladder`).",
         "",
