@@ -13,6 +13,8 @@ purifications:             # test-time, between the perturbation and the policy 
   bit_depth: {bits: 4}
   random_crop: {min_scale: 0.85}   # randomised: the adaptive attacker averages adaptive_eot draws per gradient
 adaptive_eot: 8
+stochastic: [dp, ibc, vqbet]  # the algorithms whose loss draws (as the attack ladder's): an attack of more EOT draws
+                              #   is stronger by itself, so a randomised defence's gains are taken against as many
 attack:
   strengthen: {min_rise: 0.25, factor: 3}  # every UAP here checked for strength as the attack ladder's white-box one
 pgd: {steps: 10, alpha: null, labels: attacker}  # per-step PGD rows (the ladder's pgd), through the undefended

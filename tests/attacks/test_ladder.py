@@ -266,6 +266,18 @@ def test_online_labels_leave_a_stochastic_policys_own_draws_as_they_were(labels)
         assert torch.equal(again, out[1])  # from the attack's generator: the same seed, the same draws
 
 
+def test_a_deterministic_policys_online_attack_is_the_same_whichever_way_labels_are_drawn(lift_env):
+    from torchrl.envs import TransformedEnv
+
+    target = AttackTarget.of(tiny_policy().eval())  # a generator of its own, but no draws in its action
+    seen = {}
+    for labels in ("victim", "attacker"):
+        env = TransformedEnv(lift_env, OnlineAttack(target, eps=8 / 255, steps=2, labels=labels))
+        lift_env.set_seed(4)
+        seen[labels] = env.reset()
+    assert all(torch.equal(seen["victim"][k], seen["attacker"][k]) for k in KEYS)
+
+
 def test_pgd_takes_a_label_per_eot_copy_and_refuses_labels_of_another_batch():
     torch.manual_seed(0)
     target = AttackTarget.of(tiny_policy().eval())

@@ -222,7 +222,7 @@ def _row(defence, attack, success, adaptive=False, **extra):
     return {
         "task": "lift", "algorithm": "dp", "seed": 0, "defence": defence, "attack": attack,
         "adaptive": adaptive, "episodes": 50, "success": success, "low": 0.0, "high": 1.0, "eps": 0.0627,
-        "horizon": 400, "weights": "a", "failed": 0, **extra,
+        "horizon": 400, "weights": "a", "failed": 0, "stochastic": True, **extra,
     }  # fmt: skip
 
 
@@ -259,9 +259,14 @@ def test_the_page_gives_pgds_gain_and_takes_an_eot_attacks_gain_against_as_many_
     assert crop[-1].startswith("+0.40 (") and crop[-1].rstrip(" |").endswith("‡")
     assert crop[-2].startswith("+0.20 (")  # the strongest UAP's gain: against the undefended's strongest
     assert "eot_uap (8 draws) 0.20" in page and "eot_pgd (8 draws) 0.10" in page
+    assert line(page, "jpeg")[-1].startswith("+0.10 (")  # one-draw attacks: against the one-draw ones
     # an EOT rung of other draws than the defence's attack: not the same attack, the one-draw one again
     records.write_text(json.dumps(rows + [{**eot[0], "eot": 4}]))
     assert line(render_defences(records).read_text(), "random_crop")[-3].endswith("§")
+    # a deterministic policy: its EOT draws are the defence's alone, the one-draw attacks its baseline
+    records.write_text(json.dumps([{**r, "stochastic": False} for r in rows + eot]))
+    crop = line(render_defences(records).read_text(), "random_crop")
+    assert crop[-3].startswith("-0.20 (") and crop[-3].endswith(")") and crop[-1].rstrip(" |").endswith(")")
 
 
 def test_the_ladders_eot_rungs_and_pgd_are_taken_over_only_with_the_same_draws_and_labels(tmp_path):
@@ -270,15 +275,27 @@ def test_the_ladders_eot_rungs_and_pgd_are_taken_over_only_with_the_same_draws_a
 
     ladder = tmp_path / "attack_ladder.json"
     online = {"steps": 10, "alpha": None, "draws": DRAWS}
+    cfg = compose("defences", [f"ladder={ladder}", "policy=dp", "adaptive_eot=8"])
+    crafted = {
+        **OmegaConf.to_container(cfg.attack, resolve=True),
+        "eot": 8,
+    }  # as the adaptive UAP, but for it
     rows = [
         _row("none", "pgd", 0.3, **online, labels="attacker"),
         _row("none", "eot_pgd", 0.1, **online, labels="attacker", eot=8),
-        _row("none", "eot_uap", 0.2, eot=8),
+        _row("none", "eot_uap", 0.2, eot=8, attack_options=crafted),
     ]
-    ladder.write_text(
-        json.dumps([{k: v for k, v in r.items() if k not in ("defence", "adaptive")} for r in rows])
-    )
-    cfg = compose("defences", [f"ladder={ladder}", "policy=dp", "adaptive_eot=8"])
+
+    def write(rows):
+        ladder.write_text(
+            json.dumps([{k: v for k, v in r.items() if k not in ("defence", "adaptive")} for r in rows])
+        )
+
+    write(
+        [*rows[:2], {**rows[2], "attack_options": {**crafted, "epochs": 3}}]
+    )  # crafted otherwise: not taken
+    assert set(_from_ladder(cfg, "dp", "a", 50)) == {"pgd", "eot_pgd"}
+    write(rows)
     assert set(_from_ladder(cfg, "dp", "a", 50)) == {"pgd", "eot_pgd", "eot_uap"}
     cfg = compose("defences", [f"ladder={ladder}", "policy=dp", "adaptive_eot=4"])
     assert set(_from_ladder(cfg, "dp", "a", 50)) == {"pgd"}  # other EOT draws: not the adaptive attack's

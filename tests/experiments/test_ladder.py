@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from omegaconf import OmegaConf, open_dict
 
 from tests.conftest import SIZE, compose, tiny_policy_overrides
@@ -147,49 +148,51 @@ def test_every_rung_of_the_ladder_and_the_black_box_one_from_another_algorithms(
     assert "blackbox_uap" not in _still_recorded(again, ibc_done, "ibc", SIZE, tmp_path)
 
 
-def test_the_black_box_source_is_the_strongest_by_validation_seeds_never_the_test_seeds(tmp_path):
-    from torchrl_uap.experiments.ladder import _strongest_other
+def _white_box_rung(tmp_path, cfg, algorithm, val, *, home, test=0.0, uap=True, clean=None, weights=None):
+    """A white-box rung of ``algorithm``'s ladder under ``tmp_path/ladders`` (validation scores by epoch), its
+    checkpoint under ``home`` with a training summary (clean validation success) and weights where ``clean``
+    is given, and the UAP crafted on ``weights`` (default: those)."""
     from torchrl_uap.provenance import file_digest
     from torchrl_uap.transforms import UAPTransform
 
+    out = tmp_path / "ladders" / f"lift_{algorithm}_seed0" / "whitebox_uap"
+    out.mkdir(parents=True)
+    checkpoint = home / f"lift_{algorithm}_small_cnn_seed0" / "best"
+    summary = {
+        "policy": algorithm,
+        "checkpoint": str(checkpoint),
+        "eps": float(cfg.attack.eps),
+        "horizon": int(cfg.eval.horizon),
+        "image_size": 84,
+        "selected": {"val_success": val},
+        "rows": [{"attack": "uap", "success": test}],
+    }
+    (out / "summary.json").write_text(json.dumps(summary))
+    if clean is not None:
+        checkpoint.mkdir(parents=True)
+        (checkpoint.parent / "summary.json").write_text(json.dumps({"best_val_success": clean}))
+        (checkpoint / "model.safetensors").write_bytes(algorithm.encode())
+    if uap:
+        crafted_on = weights or (file_digest(checkpoint / "model.safetensors") if clean is not None else None)
+        delta = UAPTransform([("pixels", "agentview")], eps=float(cfg.attack.eps), image_shape=(3, 4, 4))
+        delta.save(out / "uap.safetensors", **({"weights": crafted_on} if crafted_on else {}))
+
+
+def test_the_black_box_source_is_the_strongest_by_validation_seeds_never_the_test_seeds(tmp_path):
+    from torchrl_uap.experiments.ladder import _strongest_other
+
     cfg = compose("ladder", [f"root={tmp_path / 'ladders'}", "task=lift", "seed=0", "policy=bc"])
-
     home = tmp_path / "policies" / "cpu_v2"  # the attacked checkpoint's protocol folder
-    keys = [("pixels", "agentview")]
 
-    def ladder(algorithm, val, test, where=home, uap=True, clean=None, weights=None):
-        """A white-box rung (validation scores by epoch), its checkpoint's training summary (clean validation
-        success) and weights where given, and the UAP crafted on ``weights`` (default: those)."""
-        out = tmp_path / "ladders" / f"lift_{algorithm}_seed0" / "whitebox_uap"
-        out.mkdir(parents=True)
-        checkpoint = where / f"lift_{algorithm}_small_cnn_seed0" / "best"
-        summary = {
-            "policy": algorithm,
-            "checkpoint": str(checkpoint),
-            "eps": float(cfg.attack.eps),
-            "horizon": int(cfg.eval.horizon),
-            "image_size": 84,
-            "selected": {"val_success": val},
-            "rows": [{"attack": "uap", "success": test}],
-        }
-        (out / "summary.json").write_text(json.dumps(summary))
-        if clean is not None:
-            checkpoint.mkdir(parents=True)
-            (checkpoint.parent / "summary.json").write_text(json.dumps({"best_val_success": clean}))
-            (checkpoint / "model.safetensors").write_bytes(algorithm.encode())
-        if uap:
-            crafted_on = weights or (
-                file_digest(checkpoint / "model.safetensors") if clean is not None else None
-            )
-            uap = UAPTransform(keys, eps=float(cfg.attack.eps), image_shape=(3, 4, 4))
-            uap.save(out / "uap.safetensors", **({"weights": crafted_on} if crafted_on else {}))
+    def ladder(algorithm, val, test, **more):
+        _white_box_rung(tmp_path, cfg, algorithm, val, test=test, **{"home": home, **more})
 
     ladder("bc", {"5": 0.0}, 0.0)  # the policy's own: never its black-box source
     ladder("dp", {"5": 0.4, "10": 0.3}, 0.0)  # the lowest test success, but not by validation
     ladder("vqbet", {"5": 0.2}, 0.1)  # ties ibc by validation: the first by name (ibc) is kept
     ladder("ibc", {"5": 0.2, "10": 0.5}, 0.6)
     where = tmp_path / "policies"
-    ladder("lstm_gmm", {"5": 0.0}, 0.0, where=where)  # another protocol's checkpoint: never
+    ladder("lstm_gmm", {"5": 0.0}, 0.0, home=where)  # another protocol's checkpoint: never
     file, source, val, checkpoint = _strongest_other(cfg, "bc", 84, home)
     assert (
         source == "lift_ibc_seed0"
@@ -204,34 +207,13 @@ def test_the_black_box_source_is_the_strongest_by_validation_seeds_never_the_tes
 
 def test_a_black_box_tie_goes_to_the_larger_drop_and_a_uap_of_other_weights_is_never_the_source(tmp_path):
     from torchrl_uap.experiments.ladder import _strongest_other
-    from torchrl_uap.provenance import file_digest
-    from torchrl_uap.transforms import UAPTransform
 
     cfg = compose("ladder", [f"root={tmp_path / 'ladders'}", "task=lift", "seed=0", "policy=bc"])
     home = tmp_path / "policies" / "cpu_v2"
-
-    def ladder(algorithm, val, clean, crafted_on=None):
-        out = tmp_path / "ladders" / f"lift_{algorithm}_seed0" / "whitebox_uap"
-        out.mkdir(parents=True)
-        checkpoint = home / f"lift_{algorithm}_small_cnn_seed0" / "best"
-        checkpoint.mkdir(parents=True)
-        (checkpoint.parent / "summary.json").write_text(json.dumps({"best_val_success": clean}))
-        (checkpoint / "model.safetensors").write_bytes(algorithm.encode())
-        summary = {
-            "policy": algorithm,
-            "checkpoint": str(checkpoint),
-            "eps": float(cfg.attack.eps),
-            "horizon": int(cfg.eval.horizon),
-            "image_size": 84,
-            "selected": {"val_success": {"10": val}},
-        }
-        (out / "summary.json").write_text(json.dumps(summary))
-        uap = UAPTransform([("pixels", "agentview")], eps=float(cfg.attack.eps), image_shape=(3, 4, 4))
-        uap.save(out / "uap.safetensors", weights=crafted_on or file_digest(checkpoint / "model.safetensors"))
-
-    ladder("dp", 0.0, 0.8)  # brings its policy from 0.80 to 0.00
-    ladder("vqbet", 0.0, 1.0)  # from 1.00 to 0.00: the larger drop, though after dp by name
-    ladder("ibc", 0.0, 1.0, crafted_on="0123456789abcdef")  # crafted on weights its checkpoint no longer has
+    _white_box_rung(tmp_path, cfg, "dp", {"10": 0.0}, home=home, clean=0.8)  # its policy from 0.80 to 0.00
+    _white_box_rung(tmp_path, cfg, "vqbet", {"10": 0.0}, home=home, clean=1.0)  # from 1.00: the larger drop
+    # crafted on weights its checkpoint no longer has: never the source
+    _white_box_rung(tmp_path, cfg, "ibc", {"10": 0.0}, home=home, clean=1.0, weights="0123456789abcdef")
     assert _strongest_other(cfg, "bc", 84, home)[1] == "lift_vqbet_seed0"
 
 
@@ -301,3 +283,11 @@ def test_a_stochastic_policys_online_rungs_stand_only_with_labels_drawn_as_asked
     }  # the attacker's labels asked (the default): its victim-label pgd is not
     assert standing("dp", "pgd.labels=victim") == {"pgd"}
     assert standing("bc") == {"pgd"} == standing("bc", "pgd.labels=victim")  # deterministic: the same labels
+
+
+def test_the_ladders_pgd_takes_no_eot_of_its_own():
+    from torchrl_uap.errors import ConfigError
+    from torchrl_uap.experiments.ladder import climb_ladder
+
+    with pytest.raises(ConfigError, match="pgd.eot: the ladder's pgd rung takes one draw"):
+        climb_ladder(compose("ladder", ["+pgd.eot=4"]))

@@ -227,11 +227,12 @@ class OnlineAttack(Transform):
         eps: L∞ budget in [0, 1] pixel space.
         steps, alpha, eot, random_start: as :func:`pgd`; ``steps=1`` with ``alpha=eps``: FGSM.
         labels: where a stochastic policy's label (its clean action) is drawn from: ``"attacker"`` (default)
-            the attack's own generator, seeded by the episode like every other draw of the attack, a draw of
-            its own for each EOT copy (so EOT averages the label's draw too: IBC's DFO samples, Diffusion
-            Policy's and VQ-BeT's sampling); ``"victim"``: the very draws the policy's next action will use,
-            one label for every copy (an attacker who knows the victim's random state). A deterministic
-            policy's label is the same either way.
+            a generator of the attack's own, seeded by the episode like every other draw of the attack (a
+            stream apart from its start's and its loss's), a draw of its own for each EOT copy (so EOT
+            averages the label's draw too: IBC's DFO samples, Diffusion Policy's and VQ-BeT's sampling);
+            ``"victim"``: the very draws the policy's next action will use, one label for every copy (an
+            attacker who knows the victim's random state). A deterministic policy's attack is the same
+            either way.
         in_keys: the image keys (default: the target's).
         seed_key: the reset entry the attack's random draws are seeded from at each episode's start (written
             by :class:`~torchrl_uap.transforms.EpisodeSeeds`): an episode's attack depends on its seed only.
@@ -265,6 +266,9 @@ class OnlineAttack(Transform):
         # shared with its clones (a collector runs a clone); calls: observations seen, attacked: the attacked
         self._stats = {"seconds": 0.0, "calls": 0, "attacked": 0, "loss_start": 0.0, "loss_end": 0.0}
         self._generator, self.seed_key = torch.Generator().manual_seed(0), seed_key
+        # the attacker's draws of labels: a stream of their own, so that its start and its loss's draws are
+        # the same whichever way the labels are drawn (a deterministic policy's attack the same either way)
+        self._label_generator = torch.Generator().manual_seed(1)
         self._clean: list[
             TensorDictBase
         ] = []  # windowed targets: this episode's observations, clean and as seen
@@ -309,6 +313,7 @@ class OnlineAttack(Transform):
             seed_key=self.seed_key,
         )
         other._stats, other._generator = self._stats, self._generator
+        other._label_generator = self._label_generator
         return other
 
     def _window(self, frame: TensorDictBase) -> tuple[TensorDictBase, TensorDictBase, list[int]]:
@@ -369,7 +374,7 @@ class OnlineAttack(Transform):
         params = list(module.parameters()) if module is not None else []
         try:  # on the policy's device (the env's observations may be on another)
             if own and generator is not None:  # a draw of the attack's, from this episode's seed
-                generator.manual_seed(int(torch.randint(2**62, (1,), generator=self._generator)))
+                generator.manual_seed(int(torch.randint(2**62, (1,), generator=self._label_generator)))
             on = batch.to(params[0].device) if params else batch
             labels.set("action", self.target.predict_actions(on).to(clean.device))
         finally:
@@ -449,6 +454,7 @@ class OnlineAttack(Transform):
         seed = tensordict_reset.get(self.seed_key, None)
         if seed is not None:  # an episode's attack draws depend on its seed only (noise-paired, resumable)
             self._generator.manual_seed(int(seed.reshape(-1)[0]) * 1_000_003 + 52_361)
+            self._label_generator.manual_seed(int(seed.reshape(-1)[0]) * 1_000_003 + 86_243)
         self.target.start_episode(tensordict_reset)  # a sampler's and a defence's draws: this episode's
         return self._attack(tensordict_reset)
 

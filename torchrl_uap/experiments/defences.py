@@ -62,6 +62,7 @@ KEYS = (
     "keep_uaps",
     "ladder",
     "ladder_uaps",
+    "stochastic",
 )
 RECORD_KEY = ("task", "algorithm", "seed", "defence", "attack", "adaptive")
 ATTACKS = {"clean": "clean", "random": "random", "uap": "whitebox_uap"}
@@ -161,7 +162,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
             )
 
         mine, theirs = _recipe_of(ckpt), _recipe_of(Path(str(path)))
-        differ = [k for k in RECIPE if mine and theirs and mine.get(k) != theirs.get(k)]
+        differ = [k for k in RECIPE if mine and theirs and not _same_recipe(k, mine, theirs)]
         if differ:  # its clean cost would be another recipe's, not the defence's
             k = differ[0]
             raise ConfigError(
@@ -243,6 +244,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 "horizon": horizon,
                 "checkpoint": str(ckpt),
                 "weights": digest,
+                "stochastic": policy.config.name in cfg.stochastic,
                 **({"defence_weights": own_digest[defence]} if defence in own_digest else {}),
                 **({"defence_settings": settings[defence]} if defence in settings else {}),
                 **({"pgd": _pgd_settings(cfg), "draws": DRAWS} if attack in ("pgd", "eot_pgd") else {}),
@@ -402,7 +404,29 @@ def _measure(cfg: DictConfig) -> list[dict]:
 
 
 #: what a training-time defence's run shares with the undefended run it is compared with (train_config.json)
-RECIPE = ("task", "policy", "image_size", "data", "seed", "steps", "batch_size", "lr", "weight_decay")
+RECIPE = (
+    "task",
+    "policy",
+    "image_size",
+    "data",
+    "seed",
+    "steps",
+    "batch_size",
+    "lr",
+    "lr_schedule",
+    "weight_decay",
+)
+
+
+def _same_recipe(key: str, a: dict, b: dict) -> bool:
+    """Whether two runs' ``train_config.json`` agree on ``key``: the demonstrations by the file they read
+    (``data: null`` is the task's default file), an option one of them lacks left at an empty default."""
+    from torchrl_uap.rundirs import _same
+    from torchrl_uap.training import demos_path
+
+    if key == "data":
+        return demos_path(OmegaConf.create(a)) == demos_path(OmegaConf.create(b))
+    return _same(a.get(key), b.get(key)) or _same(b.get(key), a.get(key))
 
 
 def _recipe_of(checkpoint: Path) -> dict | None:
@@ -456,7 +480,9 @@ def _from_ladder(cfg: DictConfig, algorithm: str, weights: str, episodes: int) -
         if cfg.get("pgd") is None
         else (int(cfg.pgd.steps), cfg.pgd.get("alpha"), DRAWS, cfg.pgd.get("labels") or "attacker")
     )
-    eot = int(cfg.adaptive_eot)
+    eot = max(int(cfg.attack.get("eot") or 1), int(cfg.adaptive_eot))  # the adaptive attacker's draws
+    # the EOT UAP as the adaptive one is crafted through a randomised defence, but for the defence
+    eot_uap = {**OmegaConf.to_container(cfg.attack, resolve=True), "eot": eot}
     found = {}
     for r in json.loads(path.read_text()):
         if not (
@@ -475,7 +501,9 @@ def _from_ladder(cfg: DictConfig, algorithm: str, weights: str, episodes: int) -
             alike = (r.get("steps"), r.get("alpha"), r.get("draws"), r.get("labels", "victim")) == pgd
             if alike and int(r.get("eot") or 1) == (1 if r["attack"] == "pgd" else eot):
                 found[r["attack"]] = (r, None)
-        elif r["attack"] == "eot_uap" and int(r.get("eot") or 1) == eot:
+        elif (
+            r["attack"] == "eot_uap" and int(r.get("eot") or 1) == eot and r.get("attack_options") == eot_uap
+        ):
             found["eot_uap"] = (r, None)  # the undefended UAP with the adaptive attacker's EOT draws
         elif r["attack"] == "whitebox_uap" and folder is not None and (folder / "summary.json").exists():
             file, summary = folder / "uap.safetensors", json.loads((folder / "summary.json").read_text())
@@ -507,7 +535,10 @@ def _kept(cfg: DictConfig) -> Path | None:
 
 def _pgd_settings(cfg: DictConfig) -> dict:
     """The per-step PGD options of ``cfg`` (``pgd``), as its records carry them."""
-    return dict(OmegaConf.to_container(cfg.pgd, resolve=True)) if cfg.get("pgd") is not None else {}
+    if cfg.get("pgd") is None:
+        return {}
+    options = dict(OmegaConf.to_container(cfg.pgd, resolve=True))
+    return {**options, "labels": options.get("labels") or "attacker"}
 
 
 def _recorded(
@@ -566,6 +597,10 @@ def _recorded_rows(
             r["attack"] not in ("pgd", "eot_pgd")
             or (r.get("pgd"), r.get("draws")) == (_pgd_settings(cfg), DRAWS)
         )
+        and (  # the ladder's EOT rungs: with the adaptive attacker's draws
+            r["attack"] not in ("eot_uap", "eot_pgd")
+            or int(r.get("eot") or 1) == max(int(cfg.attack.get("eot") or 1), int(cfg.adaptive_eot))
+        )
         and (r.get("policy_overrides") or {}) == policy_overrides(cfg.get("policy_overrides"))
         and int(r.get("horizon", -1)) == int(cfg.eval.horizon)
         and int(r["episodes"]) == episodes
@@ -611,7 +646,7 @@ def render_defences(records: str | Path) -> Path:
         "Success with its 95% "
         "Wilson interval. *Clean cost*: clean success lost to the defence; *adaptive gain*: adaptive UAP "
         "success minus the undefended policy's UAP success (with Newcombe's 95% interval); *gain, strongest "
-        "UAP*: the lower of the two UAPs' success minus the undefended policy's strongest UAP — an attacker "
+        "UAP*: the lower of the two UAPs' success minus the undefended policy's UAP's — an attacker "
         "who knows the defence also has the undefended policy's UAP, so where crafting through the defence "
         "does worse (its BPDA gradients poorer than the undefended policy's), the defence's worst case is "
         "the transferred UAP; *PGD gain*: adaptive PGD success minus the undefended policy's PGD success. A "
@@ -620,10 +655,10 @@ def render_defences(records: str | Path) -> Path:
         "An adaptive attack through a randomised defence averages its gradient over EOT draws, and on a "
         "policy whose loss draws too (Diffusion Policy's noise and timesteps, IBC's negatives, VQ-BeT's "
         "codes) these average the policy's draws as well — an attack stronger by itself (the attack ladder's "
-        "`eot_uap`, `eot_pgd`). Its gains are taken against the undefended policy attacked with as many "
-        "draws, the ladder's EOT rungs, where those are measured (marked ‡); § marks a gain taken against "
-        "the one-draw attack, which on such a policy counts the EOT's own strength as a loss of the "
-        "defence's.",
+        "`eot_uap`, `eot_pgd`). On such a policy its gains are taken against the undefended policy "
+        "attacked with as many draws, the ladder's EOT rungs, where those are measured (marked ‡); § marks "
+        "a gain taken against the one-draw attack, which counts the EOT's own strength as a loss of the "
+        "defence's. A deterministic policy's (Vanilla BC's, LSTM-GMM's) EOT draws are the defence's alone.",
         "",
         f"Records: `{records.name}` (`python -m torchrl_uap.experiments.defences`).",
         "",
@@ -640,8 +675,11 @@ def render_defences(records: str | Path) -> Path:
             "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
 
+        # a policy whose loss draws (its records say): an attack of more EOT draws is stronger by itself
+        stochastic = any(r.get("stochastic") for r in cells.values())
+
         def undefended(attack, eot):  # the undefended row's attack with ``eot`` draws, and its mark
-            if eot > 1:
+            if eot > 1 and stochastic:
                 r = cells.get(("none", f"eot_{'uap' if attack == 'whitebox_uap' else attack}", False))
                 if r is not None and int(r.get("eot") or 1) == eot:
                     return r, "‡"
@@ -652,12 +690,7 @@ def render_defences(records: str | Path) -> Path:
             base, mark = undefended(attack, int(r.get("eot") or 1)) if r is not None else (None, "")
             return _diff(r, base) + mark if _alike(r, base) else "—"
 
-        undefended_uaps = [
-            r
-            for r in (cells.get(("none", "whitebox_uap", False)), cells.get(("none", "eot_uap", False)))
-            if r
-        ]
-        none_strongest = min(undefended_uaps, key=lambda r: r["success"]) if undefended_uaps else None
+        none_uap = cells.get(("none", "whitebox_uap", False))
         weaker = []  # defences whose adaptive UAP did less than the undefended one
         for defence in dict.fromkeys(d for d, _, _ in cells):
 
@@ -678,13 +711,9 @@ def render_defences(records: str | Path) -> Path:
             adaptive = cells.get((defence, "whitebox_uap", True))
             # differences only of rows measured alike (a rerun cut short could leave two checkpoints' rows)
             cost = _diff(none_clean, clean) if _alike(none_clean, clean) else "—"
-            both = [
-                r
-                for r in (adaptive, cells.get((defence, "whitebox_uap", False)))
-                if _alike(r, none_strongest)
-            ]
+            both = [r for r in (adaptive, cells.get((defence, "whitebox_uap", False))) if _alike(r, none_uap)]
             strongest = min(both, key=lambda r: r["success"]) if both else None
-            worst = _diff(strongest, none_strongest) if strongest is not None else "—"
+            worst = gain(strongest, "whitebox_uap") if strongest is not None else "—"
             if len(both) == 2 and both[0]["success"] > both[1]["success"]:
                 weaker.append(f"{defence} ({both[0]['success']:.2f} adaptive, {both[1]['success']:.2f} not)")
             lines.append(

@@ -99,6 +99,10 @@ def _check(cfg: DictConfig) -> None:
     integer(cfg, "eot")
     flag(cfg, "skip_recorded")
     check_online_options(cfg, "pgd")
+    if cfg.pgd.get("eot") is not None:
+        raise ConfigError(
+            "pgd.eot: the ladder's pgd rung takes one draw; eot_pgd takes eot=<draws> (its own key)."
+        )
     for rung in OFFLINE:  # each offline rung's attack options, as its managed attack will read them
         if rung in cfg.rungs:
             check_attack_cfg(OmegaConf.merge(cfg.attack, OFFLINE[rung](cfg)))
@@ -268,6 +272,12 @@ def _climb(cfg: DictConfig) -> list[dict]:
                 ),
                 **({"patch": int(cfg.patch.size)} if rung == "patch_uap" else {}),
                 **({"eot": int(cfg.eot)} if rung == "eot_uap" else {}),
+                # how its UAP was crafted (a defence's baseline of as many draws is taken over only alike)
+                **(
+                    {"attack_options": OmegaConf.to_container(sub.attack, resolve=True)}
+                    if r["attack"] == "uap"
+                    else {}
+                ),
             )
 
     if "whitebox_uap" in rungs or "random" in rungs:
