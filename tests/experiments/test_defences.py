@@ -263,6 +263,20 @@ def test_the_page_gives_pgds_gain_and_takes_an_eot_attacks_gain_against_as_many_
     # an EOT rung of other draws than the defence's attack: not the same attack, the one-draw one again
     records.write_text(json.dumps(rows + [{**eot[0], "eot": 4}]))
     assert line(render_defences(records).read_text(), "random_crop")[-3].endswith("§")
+    # the worst case: the smaller of the two UAPs' gains, each over its own baseline (not the lower success)
+    transferred = _row("random_crop", "whitebox_uap", 0.22)  # +0.02 over the one-draw UAP (0.20 below)
+    records.write_text(json.dumps([*rows, *eot, transferred, {**rows[1], "success": 0.2}]))
+    crop = line(render_defences(records).read_text(), "random_crop")
+    assert crop[-3].startswith("+0.20 (") and crop[-2].startswith("+0.02 (")
+    # an EOT UAP of the undefended policy crafted otherwise than the adaptive one: not its baseline
+    options = {"epochs": 10, "eot": 8}
+    crafted = [*rows[:4], {**rows[4], "attack_options": options}, *rows[5:]]
+    records.write_text(
+        json.dumps([*crafted, {**eot[0], "attack_options": {**options, "epochs": 30}}, eot[1]])
+    )
+    assert line(render_defences(records).read_text(), "random_crop")[-3].endswith("§")
+    records.write_text(json.dumps([*crafted, {**eot[0], "attack_options": options}, eot[1]]))
+    assert line(render_defences(records).read_text(), "random_crop")[-3].endswith("‡")
     # a deterministic policy: its EOT draws are the defence's alone, the one-draw attacks its baseline
     records.write_text(json.dumps([{**r, "stochastic": False} for r in rows + eot]))
     crop = line(render_defences(records).read_text(), "random_crop")

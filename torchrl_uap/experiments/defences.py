@@ -266,7 +266,10 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 uap = out / "none" / "uap.safetensors"
             n = int(r["episodes"])
             k, failed = round(float(r["success"]) * n), r.get("failed")  # None: the ladder's did not say
+            # an EOT rung: its draws and how its UAP was crafted, which a defence's EOT attack is matched by
             eot = {"eot": int(r["eot"])} if attack.startswith("eot_") else {}
+            if attack == "eot_uap":
+                eot["attack_options"] = r["attack_options"]
             land("none", attack, False, n, k, failed, r["cell"], uap, from_ladder=str(cfg.ladder), **eot)
             done.add(("none", attack, False))
             log.info(f"none / {attack}: the attack ladder's record ({cfg.ladder}), measured alike")
@@ -289,8 +292,14 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 TensorDict.load_memmap(cell),
                 cell,
                 uap=out / defence / "uap.safetensors" if r["attack"] == "uap" else None,
-                # the gradient's draws averaged (a randomised defence's; a stochastic loss's too)
+                # the gradient's draws averaged (a randomised defence's; a stochastic loss's too), and how the
+                # UAP was crafted (an undefended UAP of as many draws is its baseline only if crafted alike)
                 **({"eot": int(eot)} if eot and int(eot) > 1 and r["attack"] == "uap" else {}),
+                **(
+                    {"attack_options": OmegaConf.to_container(sub.attack, resolve=True)}
+                    if r["attack"] == "uap"
+                    else {}
+                ),
             )
 
     # the undefended policy and its own UAP: what a defence is measured against
@@ -425,7 +434,7 @@ def _same_recipe(key: str, a: dict, b: dict) -> bool:
     from torchrl_uap.training import demos_path
 
     if key == "data":
-        return demos_path(OmegaConf.create(a)) == demos_path(OmegaConf.create(b))
+        return demos_path(OmegaConf.create(a)).resolve() == demos_path(OmegaConf.create(b)).resolve()
     return _same(a.get(key), b.get(key)) or _same(b.get(key), a.get(key))
 
 
@@ -481,8 +490,7 @@ def _from_ladder(cfg: DictConfig, algorithm: str, weights: str, episodes: int) -
         else (int(cfg.pgd.steps), cfg.pgd.get("alpha"), DRAWS, cfg.pgd.get("labels") or "attacker")
     )
     eot = max(int(cfg.attack.get("eot") or 1), int(cfg.adaptive_eot))  # the adaptive attacker's draws
-    # the EOT UAP as the adaptive one is crafted through a randomised defence, but for the defence
-    eot_uap = {**OmegaConf.to_container(cfg.attack, resolve=True), "eot": eot}
+    eot_uap = _eot_uap_options(cfg)
     found = {}
     for r in json.loads(path.read_text()):
         if not (
@@ -524,6 +532,13 @@ def _from_ladder(cfg: DictConfig, algorithm: str, weights: str, episodes: int) -
             ):
                 found["whitebox_uap"] = (r, file)
     return found
+
+
+def _eot_uap_options(cfg: DictConfig) -> dict:
+    """The attack options of an undefended UAP that baselines the adaptive one crafted through a randomised
+    defence: the same, with the adaptive attacker's EOT draws."""
+    eot = max(int(cfg.attack.get("eot") or 1), int(cfg.adaptive_eot))
+    return {**OmegaConf.to_container(cfg.attack, resolve=True), "eot": eot}
 
 
 def _kept(cfg: DictConfig) -> Path | None:
@@ -601,6 +616,7 @@ def _recorded_rows(
             r["attack"] not in ("eot_uap", "eot_pgd")
             or int(r.get("eot") or 1) == max(int(cfg.attack.get("eot") or 1), int(cfg.adaptive_eot))
         )
+        and (r["attack"] != "eot_uap" or r.get("attack_options") == _eot_uap_options(cfg))
         and (r.get("policy_overrides") or {}) == policy_overrides(cfg.get("policy_overrides"))
         and int(r.get("horizon", -1)) == int(cfg.eval.horizon)
         and int(r["episodes"]) == episodes
@@ -678,17 +694,25 @@ def render_defences(records: str | Path) -> Path:
         # a policy whose loss draws (its records say): an attack of more EOT draws is stronger by itself
         stochastic = any(r.get("stochastic") for r in cells.values())
 
-        def undefended(attack, eot):  # the undefended row's attack with ``eot`` draws, and its mark
+        def undefended(r, attack):  # the undefended row's attack with as many draws as r's, and its mark
+            eot = int(r.get("eot") or 1)
             if eot > 1 and stochastic:
-                r = cells.get(("none", f"eot_{'uap' if attack == 'whitebox_uap' else attack}", False))
-                if r is not None and int(r.get("eot") or 1) == eot:
-                    return r, "‡"
+                base = cells.get(("none", f"eot_{'uap' if attack == 'whitebox_uap' else attack}", False))
+                # a UAP of as many draws crafted alike (where both say how), PGD of the same options
+                alike = base is not None and int(base.get("eot") or 1) == eot
+                for field in ("attack_options", "pgd"):
+                    alike = alike and (field not in r or field not in base or r[field] == base[field])
+                if alike:
+                    return base, "‡"
                 return cells.get(("none", attack, False)), "§"
             return cells.get(("none", attack, False)), ""
 
-        def gain(r, attack):  # r's success minus the undefended row's under the same attack and draws
-            base, mark = undefended(attack, int(r.get("eot") or 1)) if r is not None else (None, "")
-            return _diff(r, base) + mark if _alike(r, base) else "—"
+        def matched(r, attack):  # (r's gain over its baseline, its text), or None where not measured alike
+            base, mark = undefended(r, attack) if r is not None else (None, "")
+            return (r["success"] - base["success"], _diff(r, base) + mark) if _alike(r, base) else None
+
+        def gain(r, attack):
+            return (matched(r, attack) or (None, "—"))[1]
 
         none_uap = cells.get(("none", "whitebox_uap", False))
         weaker = []  # defences whose adaptive UAP did less than the undefended one
@@ -712,8 +736,9 @@ def render_defences(records: str | Path) -> Path:
             # differences only of rows measured alike (a rerun cut short could leave two checkpoints' rows)
             cost = _diff(none_clean, clean) if _alike(none_clean, clean) else "—"
             both = [r for r in (adaptive, cells.get((defence, "whitebox_uap", False))) if _alike(r, none_uap)]
-            strongest = min(both, key=lambda r: r["success"]) if both else None
-            worst = gain(strongest, "whitebox_uap") if strongest is not None else "—"
+            # the defence's worst case: the smaller gain of the two UAPs, each over its matched baseline
+            gains = [g for g in (matched(r, "whitebox_uap") for r in both) if g is not None]
+            worst = min(gains)[1] if gains else "—"
             if len(both) == 2 and both[0]["success"] > both[1]["success"]:
                 weaker.append(f"{defence} ({both[0]['success']:.2f} adaptive, {both[1]['success']:.2f} not)")
             lines.append(
