@@ -662,7 +662,7 @@ def render_defences(records: str | Path) -> Path:
         "Success with its 95% "
         "Wilson interval. *Clean cost*: clean success lost to the defence; *adaptive gain*: adaptive UAP "
         "success minus the undefended policy's UAP success (with Newcombe's 95% interval); *gain, strongest "
-        "UAP*: the lower of the two UAPs' success minus the undefended policy's UAP's — an attacker "
+        "UAP*: the smaller of the two UAPs' gains, each over its baseline — an attacker "
         "who knows the defence also has the undefended policy's UAP, so where crafting through the defence "
         "does worse (its BPDA gradients poorer than the undefended policy's), the defence's worst case is "
         "the transferred UAP; *PGD gain*: adaptive PGD success minus the undefended policy's PGD success. A "
