@@ -180,9 +180,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
         for name, options in (cfg.purifications or {}).items()
     }
     adaptive_eot = {  # EOT draws of the adaptive attacker: the randomised defences' own number, at least
-        name: max(int(cfg.attack.get("eot") or 1), int(cfg.adaptive_eot))
-        for name, p in purifications.items()
-        if getattr(p, "randomised", False)
+        name: _adaptive_draws(cfg) for name, p in purifications.items() if getattr(p, "randomised", False)
     }
     settings = {  # what a record of each defence was measured with, beside the weights
         **{
@@ -489,7 +487,7 @@ def _from_ladder(cfg: DictConfig, algorithm: str, weights: str, episodes: int) -
         if cfg.get("pgd") is None
         else (int(cfg.pgd.steps), cfg.pgd.get("alpha"), DRAWS, cfg.pgd.get("labels") or "attacker")
     )
-    eot = max(int(cfg.attack.get("eot") or 1), int(cfg.adaptive_eot))  # the adaptive attacker's draws
+    eot = _adaptive_draws(cfg)
     eot_uap = _eot_uap_options(cfg)
     found = {}
     for r in json.loads(path.read_text()):
@@ -534,11 +532,16 @@ def _from_ladder(cfg: DictConfig, algorithm: str, weights: str, episodes: int) -
     return found
 
 
+def _adaptive_draws(cfg: DictConfig) -> int:
+    """The EOT draws of the adaptive attacker through a randomised defence: the defences' own number
+    (``adaptive_eot``), or the attack's where it asks for more."""
+    return max(int(cfg.attack.get("eot") or 1), int(cfg.adaptive_eot))
+
+
 def _eot_uap_options(cfg: DictConfig) -> dict:
     """The attack options of an undefended UAP that baselines the adaptive one crafted through a randomised
     defence: the same, with the adaptive attacker's EOT draws."""
-    eot = max(int(cfg.attack.get("eot") or 1), int(cfg.adaptive_eot))
-    return {**OmegaConf.to_container(cfg.attack, resolve=True), "eot": eot}
+    return {**OmegaConf.to_container(cfg.attack, resolve=True), "eot": _adaptive_draws(cfg)}
 
 
 def _kept(cfg: DictConfig) -> Path | None:
@@ -613,8 +616,7 @@ def _recorded_rows(
             or (r.get("pgd"), r.get("draws")) == (_pgd_settings(cfg), DRAWS)
         )
         and (  # the ladder's EOT rungs: with the adaptive attacker's draws
-            r["attack"] not in ("eot_uap", "eot_pgd")
-            or int(r.get("eot") or 1) == max(int(cfg.attack.get("eot") or 1), int(cfg.adaptive_eot))
+            r["attack"] not in ("eot_uap", "eot_pgd") or int(r.get("eot") or 1) == _adaptive_draws(cfg)
         )
         and (r["attack"] != "eot_uap" or r.get("attack_options") == _eot_uap_options(cfg))
         and (r.get("policy_overrides") or {}) == policy_overrides(cfg.get("policy_overrides"))
