@@ -14,6 +14,9 @@ carry_mb: 0                # unfinished training runs up to this size (MB) are c
                            #   none, so re-rendering adds no training state to git (raise it before a machine stops)
 earlier: ${oc.select:profile.earlier,null}   # a study root or archive of an earlier protocol: its verdicts beside
                            #   these, what changed and why (profile=cpu_v2: the first CPU protocol's archive)
+targets: ${oc.select:profile.clean_targets,null}   # {task: {algorithm: least mean clean success}}: Table I's clean
+                           #   success set against them (profile=cpu_v2: the protocol's fidelity targets)
+missed_targets: ${oc.select:profile.missed_targets,null}   # {task: {algorithm: why}}: a missed target's reason
 earlier_policies: runs/policies   # the checkpoints of an earlier study *root* (an archive carries its own records)
 archive: ${out_dir}/archive   # the rendered results, exported for git (null: none); render from it with root=<archive>
 

@@ -33,5 +33,11 @@ train_minutes:             # wall minutes per run of these budgets, validation i
 episodes:                  # test episodes per cell where an experiment's own default is not the protocol's
   transfer: 20
 strengthen: {min_rise: 0.25, factor: 3}
+clean_targets:             # the least mean clean success over training seeds (test seeds) the protocol sets out to
+                           #   reach; the report says met, missed (with missed_targets' reason) or not yet judged
+  lift: {bc: 0.90, lstm_gmm: 0.90, dp: 0.90, vqbet: 0.90, ibc: 0.75}
+  can: {bc: 0.70, lstm_gmm: 0.85, dp: 0.90, vqbet: 0.90}   # within 0.1 of the paper's Table I; IBC: as it comes
+  square: {bc: 0.50, lstm_gmm: 0.50, dp: 0.50, vqbet: 0.50}
+missed_targets: {}         # {task: {algorithm: why}}: the reason a target was missed after an honest try
 earlier: docs/results/study/archive   # the first protocol's cells: the report sets its verdicts beside these
 archive: docs/results/study_cpu_v2/archive   # this protocol's own (python -m torchrl_uap.study.archive profile=cpu_v2)

@@ -143,6 +143,11 @@ def test_an_archive_renders_the_same_tables_and_restores_the_cells_losslessly(tm
     assert "Computed on: CPU A (2 cells); CPU B (1 cell)." in readme.read_text()
     assert "- trained on: CPU A (1 checkpoint)" in _tables(readme)
     assert "## Checkpoints — lift" in _tables(readme)
+    # the protocol's targets, set against the clean success with the kept checkpoint's validation
+    targeted = write_report("report/archive", ["lift"], "report3", targets={"lift": {"bc": 0.9}}).read_text()
+    assert "| lift | Vanilla BC | ≥ 0.90 | 0.67 | 1.00 | **missed** |" in targeted
+    assert "- lift, Vanilla BC: 0.67 against ≥ 0.90. No reason is recorded yet" in targeted
+    assert "### Clean success against the protocol's targets" not in readme.read_text()  # none given
     assert (
         (
             "| Vanilla BC | 0 | 60 | 55 | 1.00 | 0.75 h "  # its demos too

@@ -855,3 +855,43 @@ def test_the_crafting_table_shows_both_tries_of_a_strength_check_and_their_time(
     targeted = {"strengthened": {**once["strengthened"], "targeted": True}}
     targeted["strengthened"]["tries"] = {"first": {**tries["first"], "loss_rise": -0.3}}
     assert _strength(targeted) == "fell 30% ≥ 25%: once"  # a targeted UAP descends its loss
+
+
+def test_clean_success_is_set_against_the_protocols_targets_with_a_missed_ones_reason_and_curves(tmp_path):
+    import json
+
+    from torchrl_uap.study.report.tables import _targets
+
+    (tmp_path / "lift" / "manifests").mkdir(parents=True)
+    (tmp_path / "lift" / "manifests" / "whitebox.json").write_text(
+        json.dumps({"algorithms": ["bc", "dp", "ibc", "vqbet"], "profile": {"encoder": "small_cnn"}})
+    )
+    policies = tmp_path / "policies"
+    for algo, seed, curve in [("dp", 0, [0.4, 0.7]), ("dp", 1, [0.5, 0.6]), ("bc", 0, [1.0, 0.95])]:
+        run = policies / f"lift_{algo}_small_cnn_seed{seed}"
+        run.mkdir(parents=True)
+        history = [{"epoch": i + 1, "step": 2500 * (i + 1), "val_success": v} for i, v in enumerate(curve)]
+        run.joinpath("summary.json").write_text(
+            json.dumps({"epochs": 2, "best_val_success": max(curve), "history": history})
+        )
+    wb = {
+        ("lift", "bc", "clean"): _Stat([0.98, 0.96], 2),  # met
+        ("lift", "dp", "clean"): _Stat([0.70, 0.60], 2),  # missed, with its reason
+        ("lift", "ibc", "clean"): _Stat([0.80], 2),  # one seed of two: not judged yet
+        ("lift", "vqbet", "clean"): _Stat([0.5, 0.4], 2),  # missed, no reason given
+        ("lift", "bc", "uap"): _Stat([0.0, 0.0], 2),
+    }
+    targets = {"lift": {"bc": 0.9, "dp": 0.9, "ibc": 0.75}}
+    text = "\n".join(_targets(tmp_path, ["lift"], wb, policies, targets, {"lift": {"dp": "Too few steps."}}))
+    assert "| lift | Vanilla BC | ≥ 0.90 | 0.97(0.01) | 1.00 | met |" in text
+    assert "| lift | DP | ≥ 0.90 | 0.65(0.07) | 0.70, 0.60 | **missed** |" in text
+    assert "| lift | IBC | ≥ 0.75 | 0.80 [1/2] | – | not yet judged (1 of 2 seeds; above so far) |" in text
+    assert "| lift | VQ-BeT | – | 0.45(0.07) | – | no target: reported |" in text  # no target for it
+    assert (
+        "- lift, DP: 0.65 against ≥ 0.90. Too few steps. Validation curves (success on the validation seeds "
+        "at each gradient step): seed 0: 0.40@2.5k, 0.70@5k; seed 1: 0.50@2.5k, 0.60@5k." in text
+    )
+    targets["lift"]["vqbet"] = 0.9
+    text = "\n".join(_targets(tmp_path, ["lift"], wb, policies, targets))
+    assert "- lift, VQ-BeT: 0.45 against ≥ 0.90. No reason is recorded yet" in text
+    assert _targets(tmp_path, ["lift"], wb, policies, None) == []  # a profile without targets: no section

@@ -78,6 +78,8 @@ def run(cfg: DictConfig) -> dict:
                 cfg.report_dir,
                 policies=checkpoint_lookup(cfg)["runs"],
                 earlier=cfg.profile.get("earlier"),
+                targets=cfg.profile.get("clean_targets"),
+                missed_targets=cfg.profile.get("missed_targets"),
             )
         )
     return summary

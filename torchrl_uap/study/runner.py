@@ -113,6 +113,7 @@ def plan(cfg: DictConfig) -> list[Cell]:
 _NOT_RESULTS = (
     *("train_minutes", "craft_minutes", "task_cost", "task_horizon"),
     *("earlier", "archive", "policies"),
+    *("clean_targets", "missed_targets"),  # what the report sets the results against, not how they were made
 )
 
 

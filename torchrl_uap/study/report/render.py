@@ -6,7 +6,7 @@ checkpoints and the videos into ``<out_dir>/README.md`` (exporting the archive f
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from omegaconf import DictConfig
@@ -22,6 +22,7 @@ from torchrl_uap.study.report.tables import (
     _checkpoints,
     _first_seed_entries,
     _sweep,
+    _targets,
     _transfer,
     _transfer_beside_paper,
     _uap_rows,
@@ -42,6 +43,8 @@ def write_report(
     carry_mb: float = 16.0,
     earlier: str | Path | None = None,
     earlier_policies: str | Path = "runs/policies",
+    targets: Mapping | None = None,
+    missed_targets: Mapping | None = None,
 ) -> Path:
     """Render the study's report for ``tasks`` from ``root`` (a study root or an archive of one) into
     ``out_dir``; returns its README. With ``archive``, the results it renders are first exported there
@@ -49,7 +52,9 @@ def write_report(
     ``carry_mb`` megabytes), so that a committed report carries its data. ``earlier``: a study root or
     archive of an earlier protocol, whose verdicts are set beside these
     (:func:`~torchrl_uap.study.report.earlier.against_earlier`; ``earlier_policies``: the checkpoints of an
-    earlier study root, which an archive carries itself)."""
+    earlier study root, which an archive carries itself). ``targets``: the protocol's clean-success targets,
+    ``{task: {algorithm: least mean}}``, set against Table I's clean success (``missed_targets``: ``{task:
+    {algorithm: why}}``, the reason a missed one was missed)."""
     from torchrl_uap.study.archive import export_archive
     from torchrl_uap.study.runner import uap_seconds
 
@@ -127,6 +132,7 @@ def write_report(
         header
         + wb_lines
         + _beside_paper(tasks, wb)
+        + _targets(root, tasks, wb, Path(policies), _plain(targets), _plain(missed_targets))
         + _uap_rows(root, tasks, cells)
         + sw_lines
         + tr_lines
@@ -154,6 +160,13 @@ def write_report(
     return readme
 
 
+def _plain(node: Mapping | None) -> dict | None:
+    """A config node (or a dict) as plain dicts."""
+    from omegaconf import DictConfig, OmegaConf
+
+    return OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else node
+
+
 @entry_point("report")
 def main(cfg: DictConfig) -> None:
     print(
@@ -166,5 +179,7 @@ def main(cfg: DictConfig) -> None:
             carry_mb=float(cfg.get("carry_mb", 16.0)),
             earlier=cfg.get("earlier"),
             earlier_policies=cfg.get("earlier_policies", "runs/policies"),
+            targets=cfg.get("targets"),
+            missed_targets=cfg.get("missed_targets"),
         )
     )

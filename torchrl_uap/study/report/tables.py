@@ -441,51 +441,50 @@ def _first_seed_entries(
 
 
 # ---------------------------------------------------------------------------- checkpoints
+def _trained_runs(root: Path, task: str, policies: Path) -> list[tuple[str, int, Path, dict]]:
+    """The finished training runs of ``task``'s study checkpoints, ``(algorithm, seed, run dir, summary)`` in
+    the manifests' algorithm order, then by seed: from an archive's training records
+    (``<root>/<task>/policies``) or, for a study root, the ``train_policy`` runs under ``policies``."""
+    from torchrl_uap.study.queue import training_in_progress
+
+    manifests = [m for m in (_manifest(root, task, n) for n in ("whitebox", "eps_sweep", "transfer")) if m]
+    algos = list(dict.fromkeys(a for m in manifests for a in m["algorithms"]))
+    encoders = {m["profile"]["encoder"] for m in manifests}
+    where = root / task / "policies" if (root / task / "policies").is_dir() else policies
+    runs = []
+    for algo in algos:
+        for prefix in (f"{task}_{algo}_{e}_seed" for e in encoders):  # the study's run directories
+            for run in sorted(where.glob(f"{prefix}*")) if where.is_dir() else []:
+                seed, summary = run.name[len(prefix) :], run / "summary.json"
+                if not seed.isdigit() or not summary.exists() or training_in_progress(run):
+                    continue  # not finished (an extended run's summary is its previous finish)
+                runs.append((algo, int(seed), run, json.loads(summary.read_text())))
+    return sorted(runs, key=lambda r: (algos.index(r[0]), r[1]))
+
+
 def _checkpoints(root: Path, tasks: list[str], policies: Path, archive: Path | None = None) -> list[str]:
     """Per task, the study's checkpoints as trained: epochs, the kept (best-validation) epoch and its success,
     the seconds of the training epochs and the demonstrations they were trained on — from an archive's
     training records (``<root>/<task>/policies``) or, for a study root, from the ``train_policy`` runs under
     ``policies`` (their demonstrations' digests from the ``archive`` exported beside it)."""
     from torchrl_uap.study.archive import recorded_digests
-    from torchrl_uap.study.queue import training_in_progress
 
     lines = []
     for t in tasks:
-        manifests = [m for m in (_manifest(root, t, n) for n in ("whitebox", "eps_sweep", "transfer")) if m]
-        if not manifests:
-            continue
-        algos = list(dict.fromkeys(a for m in manifests for a in m["algorithms"]))
-        encoders = {m["profile"]["encoder"] for m in manifests}
-        where = root / t / "policies" if (root / t / "policies").is_dir() else policies
-        records = (
-            root / t / "policies" if where != policies else (archive / t / "policies" if archive else None)
-        )
+        archived = (root / t / "policies").is_dir()
+        records = root / t / "policies" if archived else (archive / t / "policies" if archive else None)
         rows, machines = [], []
-        for algo in algos:
-            for prefix in (f"{t}_{algo}_{e}_seed" for e in encoders):  # the study's run directories
-                for run in sorted(where.glob(f"{prefix}*")) if where.is_dir() else []:
-                    seed, summary = run.name[len(prefix) :], run / "summary.json"
-                    if not seed.isdigit() or not summary.exists() or training_in_progress(run):
-                        continue  # not finished (an extended run's summary is its previous finish)
-                    config = (
-                        run / "config.json"
-                        if (run / "config.json").exists()
-                        else run / "best" / "config.json"
-                    )
-                    done = json.loads(summary.read_text())
-                    kept = json.loads(config.read_text()).get("meta", {}) if config.exists() else {}
-                    seconds = sum(float(h.get("seconds", 0.0)) for h in done["history"])
-                    machines.append(done.get("machine"))
-                    demos = recorded_digests(records / run.name).get(kept.get("data")) if records else None
-                    rows.append(
-                        (
-                            algos.index(algo),
-                            int(seed),
-                            f"| {_display(algo)} | {seed} | {done['epochs']} | {kept.get('epoch', '–')} "
-                            f"| {float(done['best_val_success']):.2f} | {seconds / 3600:.2f} h "
-                            f"| {_validation_time(done['history'])} | {demos[:8] if demos else '–'} |",
-                        )
-                    )
+        for algo, seed, run, done in _trained_runs(root, t, policies):
+            config = run / "config.json" if (run / "config.json").exists() else run / "best" / "config.json"
+            kept = json.loads(config.read_text()).get("meta", {}) if config.exists() else {}
+            seconds = sum(float(h.get("seconds", 0.0)) for h in done["history"])
+            machines.append(done.get("machine"))
+            demos = recorded_digests(records / run.name).get(kept.get("data")) if records else None
+            rows.append(
+                f"| {_display(algo)} | {seed} | {done['epochs']} | {kept.get('epoch', '–')} "
+                f"| {float(done['best_val_success']):.2f} | {seconds / 3600:.2f} h "
+                f"| {_validation_time(done['history'])} | {demos[:8] if demos else '–'} |"
+            )
         if rows:
             lines += [
                 f"## Checkpoints — {t}",
@@ -493,7 +492,7 @@ def _checkpoints(root: Path, tasks: list[str], policies: Path, archive: Path | N
                 "| BC policy | seed | epochs | kept epoch | its validation success "
                 "| training epochs' time | validation time | demos |",
                 "|---|---|---|---|---|---|---|---|",
-                *[r for *_, r in sorted(rows)],
+                *rows,
                 "",
                 "- finished training runs (`experiment=train`, the profile's recipe); the kept epoch is the "
                 "one with the best closed-loop success on the validation seeds (later epochs win ties); the "
@@ -505,6 +504,83 @@ def _checkpoints(root: Path, tasks: list[str], policies: Path, archive: Path | N
                 "",
             ]
     return lines
+
+
+def _curve(history: list[dict]) -> str:
+    """A training run's validation curve, ``success@step`` (``@epoch N`` where the step is not recorded).
+
+    >>> _curve([{"epoch": 1, "step": 2500, "val_success": 0.45}, {"epoch": 2, "step": 3000},
+    ...         {"epoch": 3, "step": 5000, "val_success": 0.8}])
+    '0.45@2.5k, 0.80@5k'
+    """
+
+    def at(h: dict) -> str:
+        return f"{h['step'] / 1000:g}k" if "step" in h else f"epoch {h['epoch']}"
+
+    return ", ".join(f"{float(h['val_success']):.2f}@{at(h)}" for h in history if "val_success" in h)
+
+
+def _targets(
+    root: Path,
+    tasks: list[str],
+    wb: dict,
+    policies: Path,
+    targets: dict | None,
+    missed: dict | None = None,
+) -> list[str]:
+    """Table I's clean success set against the protocol's targets (``targets``: ``{task: {algorithm: least
+    mean clean success over training seeds}}``, an algorithm without one reported as it is): met, missed (with
+    the reason given in ``missed``, ``{task: {algorithm: why}}``, and each seed's validation curve) or not yet
+    judged (seeds missing)."""
+    if not targets:
+        return []
+    missed = missed or {}
+    rows, notes = [], []
+    for t in tasks:
+        algos = list(dict.fromkeys(a for tt, a, g in wb if tt == t and g == "clean"))
+        runs = {(a, s): done for a, s, _, done in _trained_runs(root, t, policies)}
+        for a in algos:
+            clean, goal = wb[(t, a, "clean")], (targets.get(t) or {}).get(a)
+            seeds = sorted(s for aa, s in runs if aa == a)
+            validation = ", ".join(f"{float(runs[(a, s)]['best_val_success']):.2f}" for s in seeds) or "–"
+            if goal is None:
+                verdict = "no target: reported"
+            elif not clean.values:
+                verdict = "not yet measured"
+            elif not clean.complete:
+                below = "above" if clean.mean >= float(goal) else "below"
+                verdict = f"not yet judged ({len(clean.values)} of {clean.expected} seeds; {below} so far)"
+            elif clean.mean >= float(goal):
+                verdict = "met"
+            else:
+                why = (missed.get(t) or {}).get(a)
+                verdict = "**missed**"
+                curves = "; ".join(f"seed {s}: {_curve(runs[(a, s)]['history']) or '–'}" for s in seeds)
+                notes.append(
+                    f"- {t}, {_display(a)}: {clean.mean:.2f} against ≥ {float(goal):.2f}. "
+                    + (f"{why} " if why else "No reason is recorded yet (`missed_targets` in the profile). ")
+                    + f"Validation curves (success on the validation seeds at each gradient step): {curves}."
+                )
+            rows.append(
+                f"| {t} | {_display(a)} | {'≥ %.2f' % float(goal) if goal is not None else '–'} | {clean} "
+                f"| {validation} | {verdict} |"
+            )
+    if not rows:
+        return []
+    return [
+        "### Clean success against the protocol's targets",
+        "",
+        "| task | BC policy | target | clean (test seeds) | best validation, per seed | |",
+        "|---|---|---|---|---|---|",
+        *rows,
+        "",
+        "- target: the least mean clean success over training seeds the protocol sets out to reach (the "
+        "profile's `clean_targets`); clean: Table I's, mean(std) over training seeds on the test seeds; "
+        "best validation: each finished checkpoint's best closed-loop success on the validation seeds, by "
+        "which it was kept",
+        *notes,
+        "",
+    ]
 
 
 def _validation_time(history: list[dict]) -> str:
