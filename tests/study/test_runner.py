@@ -311,6 +311,31 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(
     )
     assert run_study(sweep)["cells"] == 3 and (cells / "bc_seed0__bc_seed0__eps8_n2_h4" / "COMPLETE").exists()
     assert {n: (cells / n / "COMPLETE").stat().st_mtime_ns for n in names} == after
+    # a cell of fewer episodes than a stored one of the same evaluation takes its first episodes: none is run
+    import torchrl_uap.collectors
+
+    def no_episodes(*args, **kwargs):
+        raise AssertionError("an episode was run for a cell whose episodes are stored")
+
+    one = study_overrides(root, tiny_demos, "experiment=eps_sweep")
+    one = [o for o in one if o != "experiment.episodes=2"]
+    one += ["experiment.episodes=1", "experiment.eps255=[0,16]", "experiment.train_seeds=[0]"]
+    with monkeypatch.context() as m:
+        m.setattr(torchrl_uap.collectors, "evaluate_policy", no_episodes)
+        assert run_study(compose("run", one))["new"] == 2
+    from tensordict import TensorDict
+
+    for short, full in [("clean__bc_seed0__eps0_n1_h4", "clean__bc_seed0__eps0_n2_h4")] + [
+        ("bc_seed0__bc_seed0__eps16_n1_h4", "bc_seed0__bc_seed0__eps16_n2_h4")
+    ]:
+        mine, theirs = TensorDict.load_memmap(cells / short), TensorDict.load_memmap(cells / full)
+        assert mine["seed"].tolist() == theirs["seed"][:1].tolist()
+        assert mine["success"].tolist() == theirs["success"][:1].tolist()
+        assert mine["length"].tolist() == theirs["length"][:1].tolist() and mine["seconds"].tolist() == [0.0]
+        assert json.loads((cells / short / "derived.json").read_text())["first_episodes_of"] == full
+        ident = json.loads((cells / short / "identity.json").read_text())
+        assert ident["cell"]["episodes"] == 1  # the identity a run of its own would have: done on a rerun
+    assert run_study(compose("run", one))["new"] == 0
     # a deadline: a UAP the ones crafted so far say would not be ready by then is not started, nor is any
     # cell after it
     import time

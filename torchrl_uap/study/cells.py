@@ -186,6 +186,28 @@ class CellStore:
     def path(self, cell: Cell) -> Path:
         return self.root / cell.task / "cells" / cell.name
 
+    def longer(self, cell: Cell) -> Cell | None:
+        """A complete cell of the same evaluation over more test seeds whose first ``cell.episodes`` episodes
+        all ran (none failed), the longest; ``None`` if there is none. Its first episodes are ``cell``'s own:
+        the test seeds of ``n`` episodes are the first ``n`` of any more, and everything an episode draws is
+        seeded by its test seed."""
+        import re
+
+        from tensordict import TensorDict
+
+        head = f"{dataclasses.replace(cell, episodes=0).name.rsplit('_n0_h', 1)[0]}_n"
+        found = []
+        for path in (self.root / cell.task / "cells").glob(f"{head}*_h{cell.horizon}"):
+            n = re.fullmatch(rf"{re.escape(head)}(\d+)_h{cell.horizon}", path.name)
+            if n is not None and int(n.group(1)) > cell.episodes:
+                found.append(dataclasses.replace(cell, episodes=int(n.group(1))))
+        for other in sorted(found, key=lambda c: -c.episodes):
+            if self.done(other) and not bool(
+                TensorDict.load_memmap(self.path(other))["failed"][: cell.episodes].any()
+            ):
+                return other
+        return None
+
     def done(self, cell: Cell) -> bool:
         try:
             ckpt, files = self.inputs(cell)

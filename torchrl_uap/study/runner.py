@@ -4,7 +4,9 @@ A **cell** is one (task, attacker, source seed, target, target seed, ε, episode
 evaluation: the target policy rolled out on the test seeds under the attacker's perturbation
 (``clean``: none; ``random``: uniform noise; an algorithm's name: the UAP crafted on that
 algorithm's ``source_seed`` checkpoint). Each experiment is just the list of cells it needs
-(:func:`plan`); cells shared by two experiments are computed once. Every cell is a memory-mapped
+(:func:`plan`); cells shared by two experiments are computed once, and a cell of fewer episodes than a stored
+one of the same evaluation takes its first episodes
+(:meth:`~torchrl_uap.study.cells.CellStore.longer`). Every cell is a memory-mapped
 TensorDict under ``<root>/<task>/cells/<name>``, published only when complete and keyed by the
 digests of its checkpoint and perturbation, so a rerun skips finished cells and redoes missing,
 stale or corrupt ones; a kill loses at most the cell in flight. Perturbations live under
@@ -323,7 +325,8 @@ class _Study(CellStore):
         waiting = self.floor.unmeasured(cell)
         if waiting:  # as run() does: after the clean cells the floor needs
             return "to run", "after the clean cells of " + ", ".join(f"{a} seed {s}" for a, s in waiting)
-        return "to run", ""
+        longer = self.longer(cell)
+        return "to run", f"its episodes taken from {longer.name}" if longer is not None else ""
 
     def run(self, cell: Cell) -> str:
         """``"new"`` (computed now), ``"done"`` (found done), ``"busy"`` (claimed by another worker, or its
@@ -352,7 +355,8 @@ class _Study(CellStore):
                     f"{self.floor.threshold:g} needs it): run experiment=whitebox first"
                 )
                 return "deferred"
-            why = self.deferral(cell)
+            longer = self.longer(cell)  # its episodes are already run: taken, not run again
+            why = None if longer is not None else self.deferral(cell)
             if why is not None:
                 self.deferred[cell.name] = why
                 return "deferred"
@@ -367,6 +371,15 @@ class _Study(CellStore):
                 return "busy"
             if self.done(cell):  # another worker finished it between the check above and this claim
                 return "done"
+            if longer is not None:
+                cached_results(
+                    path,
+                    lambda tmp: _first_episodes(self.path(longer), cell.episodes, tmp),
+                    identity=self.identity(cell),
+                    inputs=files,
+                )
+                log.info(json.dumps({"cell": cell.name, "from": longer.name}))
+                return "new"
             policy = self.policy(ckpt, cell.target)
             cams = [("pixels", c) for c in policy.config.cameras]
             if cell.attacker == "clean":
@@ -413,6 +426,24 @@ class _Study(CellStore):
                 )
             )
         return "new"
+
+
+def _first_episodes(cell: Path, n: int, out: Path) -> None:
+    """The first ``n`` episodes of the stored ``cell`` memory-mapped into ``out`` as a cell of their own, with
+    the images it kept of them, its ``seconds`` set to 0 (their time was spent, and is counted, in ``cell``)
+    and ``derived.json`` naming it."""
+    import shutil
+
+    from tensordict import TensorDict
+
+    res = TensorDict.load_memmap(cell)[:n].clone()
+    res["seconds"] = torch.zeros_like(res["seconds"])
+    res.memmap(out)
+    seeds = set(res["seed"].tolist())
+    for kept in sorted((cell / "frames").glob("*")) if (cell / "frames").is_dir() else []:
+        if int(kept.name) in seeds:
+            shutil.copytree(kept, out / "frames" / kept.name)
+    (out / "derived.json").write_text(json.dumps({"first_episodes_of": cell.name, "episodes": n}))
 
 
 def run_study(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
