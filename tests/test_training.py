@@ -64,6 +64,13 @@ def test_resume_refuses_a_different_configuration(tiny_demos, tmp_path):
     overrides = tiny_policy_overrides(tiny_demos, run, epochs=2) + ["lr=0.1"]
     with pytest.raises(ConfigError, match="with different settings \\(lr\\)"):
         train_policy(compose("train_policy", overrides))
+    # a run copied into another directory goes on there: where it lives is not a setting of it
+    import shutil
+
+    moved = tmp_path / "moved"
+    shutil.copytree(run, moved)
+    train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, moved, epochs=2)))
+    assert [h["epoch"] for h in json.loads((moved / "summary.json").read_text())["history"]] == [1, 2]
 
 
 def test_one_process_at_a_time_trains_a_run_directory(tiny_demos, tmp_path):

@@ -44,9 +44,11 @@ __all__ = [
 ]
 
 #: the settings a run may change between reruns of its run_dir (how often it validates, its budget, threads,
-#: device, progress bars); on which seeds, how many and at which horizon it validates may not — the best
-#: checkpoint is picked by comparing those validations — nor anything it trains with
+#: device, progress bars, and the run_dir itself: a run moved or copied elsewhere goes on there); on which
+#: seeds, how many and at which horizon it validates may not — the best checkpoint is picked by comparing
+#: those validations — nor anything it trains with
 RESUMABLE_SETTINGS = (
+    "run_dir",
     "progress",
     "eval.every",
     "eval.every_steps",

@@ -886,6 +886,10 @@ def test_a_checkpoint_of_another_recipe_is_refused_before_anything_is_trained(tm
     settings = OmegaConf.to_container(job, resolve=True)
     (run / "train_config.json").write_text(json.dumps({**settings, "num_threads": 2, "steps": 10000}))
     assert train_jobs.TrainJob.changed(job) == []  # threads and the budget may change between reruns
+    # a search run of the profile's recipe copied into place is the study's checkpoint: where it was trained
+    # (its run_dir) is not part of its recipe
+    (run / "train_config.json").write_text(json.dumps({**settings, "run_dir": "runs/recipes/lift_bc_seed0"}))
+    assert train_jobs.TrainJob.changed(job) == []
     (run / "train_config.json").write_text(json.dumps({**settings, "batch_size": 256}))
     assert train_jobs.TrainJob.changed(job) == ["batch_size"]
     with pytest.raises(
