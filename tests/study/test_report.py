@@ -863,12 +863,13 @@ def test_clean_success_is_set_against_the_protocols_targets_with_a_missed_ones_r
     from torchrl_uap.study.report.tables import _targets
 
     (tmp_path / "lift" / "manifests").mkdir(parents=True)
-    (tmp_path / "lift" / "manifests" / "whitebox.json").write_text(
-        json.dumps({"algorithms": ["bc", "dp", "ibc", "vqbet"], "profile": {"encoder": "small_cnn"}})
-    )
+    manifest = {"algorithms": ["bc", "dp", "ibc", "vqbet"], "train_seeds": [0, 1]}
+    manifest["profile"] = {"encoder": "x"}
+    (tmp_path / "lift" / "manifests" / "whitebox.json").write_text(json.dumps(manifest))
     policies = tmp_path / "policies"
-    for algo, seed, curve in [("dp", 0, [0.4, 0.7]), ("dp", 1, [0.5, 0.6]), ("bc", 0, [1.0, 0.95])]:
-        run = policies / f"lift_{algo}_small_cnn_seed{seed}"
+    runs = [("dp", 0, [0.4, 0.7]), ("dp", 1, [0.5, 0.6]), ("bc", 0, [1.0, 0.95]), ("dp", 5, [0.1, 0.1])]
+    for algo, seed, curve in runs:  # seed 5 is not the study's: left out
+        run = policies / f"lift_{algo}_x_seed{seed}"
         run.mkdir(parents=True)
         history = [{"epoch": i + 1, "step": 2500 * (i + 1), "val_success": v} for i, v in enumerate(curve)]
         run.joinpath("summary.json").write_text(

@@ -371,6 +371,7 @@ class _Study(CellStore):
                 return "busy"
             if self.done(cell):  # another worker finished it between the check above and this claim
                 return "done"
+            longer = self.longer(cell) if longer is not None else None  # again, under the claim
             if longer is not None:
                 cached_results(
                     path,
@@ -438,8 +439,11 @@ def _first_episodes(cell: Path, n: int, out: Path) -> None:
 
     res = TensorDict.load_memmap(cell)[:n].clone()
     res["seconds"] = torch.zeros_like(res["seconds"])
-    res.memmap(out)
     seeds = set(res["seed"].tolist())
+    errors = res.get_non_tensor("errors") if "errors" in res.keys() else {}
+    res.set_non_tensor("errors", {k: v for k, v in (errors or {}).items() if int(k) in seeds})
+    shutil.rmtree(out / "episodes", ignore_errors=True)  # a killed run's journal of this cell: not needed
+    res.memmap(out)
     for kept in sorted((cell / "frames").glob("*")) if (cell / "frames").is_dir() else []:
         if int(kept.name) in seeds:
             shutil.copytree(kept, out / "frames" / kept.name)

@@ -538,7 +538,8 @@ def _targets(
     rows, notes = [], []
     for t in tasks:
         algos = list(dict.fromkeys(a for tt, a, g in wb if tt == t and g == "clean"))
-        runs = {(a, s): done for a, s, _, done in _trained_runs(root, t, policies)}
+        planned = set((_manifest(root, t, "whitebox") or {}).get("train_seeds", []))
+        runs = {(a, s): done for a, s, _, done in _trained_runs(root, t, policies) if s in planned}
         for a in algos:
             clean, goal = wb[(t, a, "clean")], (targets.get(t) or {}).get(a)
             seeds = sorted(s for aa, s in runs if aa == a)
@@ -556,6 +557,7 @@ def _targets(
                 why = (missed.get(t) or {}).get(a)
                 verdict = "**missed**"
                 curves = "; ".join(f"seed {s}: {_curve(runs[(a, s)]['history']) or '–'}" for s in seeds)
+                curves = curves or "no finished training run found"
                 notes.append(
                     f"- {t}, {_display(a)}: {clean.mean:.2f} against ≥ {float(goal):.2f}. "
                     + (f"{why} " if why else "No reason is recorded yet (`missed_targets` in the profile). ")
