@@ -18,8 +18,9 @@ policies: runs/policies/cpu_v2
 task_horizon: {lift: 400, can: 400, square: 400}
 train:                     # train_policy overrides per algorithm; validation every 2 500 steps on 20 validation seeds
   bc: [steps=20000, batch_size=64, eval.every_steps=2500, eval.episodes=20]          # search: the run's budget
-  lstm_gmm: [steps=20000, batch_size=16, eval.every_steps=2500, eval.episodes=20]    # search: the run's budget;
-                         #   padded windows (policy.pad_windows=true) searched: docs/results/recipes/lift_lstm_gmm.plan
+  lstm_gmm: [steps=20000, batch_size=16, eval.every_steps=2500, eval.episodes=20, policy.pad_windows=true]
+                         #   search: the run's budget; robomimic's padded windows (a window from every step):
+                         #   0.75 / 0.75 at 2.5k / 5k steps against 0.45 / 0.35 for windows inside the demo
   ibc: [steps=20000, batch_size=64, eval.every_steps=2500, eval.episodes=20]         # Lift curve: 0.60-0.95 from 5k, no trend
   dp: [steps=30000, batch_size=16, eval.every_steps=2500, eval.episodes=20]          # Lift curve: 0.95 from 20k, 1.00 at 30k
   vqbet: [steps=20000, batch_size=16, eval.every_steps=2500, eval.episodes=20]       # Lift curve: 1.00 from 7.5k on
