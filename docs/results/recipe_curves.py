@@ -46,6 +46,7 @@ def read_run(run: Path) -> dict | None:
         "batch_size": cfg["batch_size"],
         "lr": cfg["lr"],
         "steps": cfg.get("steps"),
+        "policy": {k: v for k, v in cfg["policy"].items() if k not in ("name", "crop", "encoder")},
         "eval": cfg["eval"],
         "finished": done is not None,
         "machine": done["machine"] if done else None,
@@ -85,8 +86,8 @@ def main() -> None:
         )
         lines += [
             f"### {r['name']} ({r['algorithm']}, batch {r['batch_size']}, lr {r['lr']:g}, budget "
-            f"{r['steps']} steps, {r['eval']['episodes']} validation seeds, horizon {r['eval']['horizon']}; "
-            f"{state})",
+            f"{r['steps']} steps, {r['eval']['episodes']} validation seeds, horizon {r['eval']['horizon']}"
+            f"{', padded windows' if (r.get('policy') or {}).get('pad_windows') else ''}; {state})",
             "",
             "| step | validation success | train loss | image reliance |",
             "|---|---|---|---|",
