@@ -896,3 +896,36 @@ def test_clean_success_is_set_against_the_protocols_targets_with_a_missed_ones_r
     text = "\n".join(_targets(tmp_path, ["lift"], wb, policies, targets))
     assert "- lift, VQ-BeT: 0.45 against ≥ 0.90. No reason is recorded yet" in text
     assert _targets(tmp_path, ["lift"], wb, policies, None) == []  # a profile without targets: no section
+
+
+def test_a_transferred_uaps_cells_are_stale_once_its_source_is_retrained(tmp_path):
+    import json
+
+    from torchrl_uap.rundirs import file_digest
+    from torchrl_uap.study.report.load import drop_stale
+
+    policies = tmp_path / "policies"
+    for run in ("lift_bc_x_seed0", "lift_dp_x_seed0"):
+        (policies / run / "best").mkdir(parents=True)
+        (policies / run / "best" / "model.safetensors").write_bytes(run.encode())
+    uap = tmp_path / "study" / "lift" / "uaps" / "dp_x_seed0_eps16"
+    uap.mkdir(parents=True)
+    (uap / "uap.safetensors").write_bytes(b"delta")
+    source = policies / "lift_dp_x_seed0" / "best"
+    (uap / "config.json").write_text(
+        json.dumps({"checkpoint": str(source), "weights": file_digest(source / "model.safetensors")})
+    )
+    target = policies / "lift_bc_x_seed0" / "best" / "model.safetensors"
+    inputs = {
+        str(target): file_digest(target),
+        str(uap / "uap.safetensors"): file_digest(uap / "uap.safetensors"),
+    }
+    cells = {
+        ("dp", 0, "bc", 0): {"inputs": inputs},
+        ("clean", None, "bc", 0): {"inputs": {str(target): inputs[str(target)]}},
+    }
+    assert drop_stale(dict(cells), tmp_path / "study", "lift", policies) == 0
+    (source / "model.safetensors").write_bytes(b"retrained")  # the source's weights change, its UAP does not
+    left = dict(cells)
+    assert drop_stale(left, tmp_path / "study", "lift", policies) == 1
+    assert list(left) == [("clean", None, "bc", 0)]  # the target's own cells stand

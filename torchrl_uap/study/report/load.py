@@ -97,7 +97,9 @@ def drop_stale(
     A cell's inputs are named by their :func:`~torchrl_uap.rundirs.input_parts`
     (``<run>/best/model.safetensors``, ``uaps/<name>/uap.safetensors``) and compared with the digests of the
     checkpoints under ``policies`` (an archive: those its ``policies/<run>/digest`` records) and of the UAPs
-    under ``<root>/<task>/uaps``. An input that is in neither place cannot be judged, and the cell is kept.
+    under ``<root>/<task>/uaps``. An input that is in neither place cannot be judged, and the cell is kept. A
+    UAP's cells are also stale when its source checkpoint holds other weights than the UAP was crafted on
+    (its ``config.json``): the runner refuses such a UAP until it is crafted again.
     """
     from torchrl_uap.rundirs import file_digest, input_parts
     from torchrl_uap.study.archive import recorded_digests
@@ -125,7 +127,25 @@ def drop_stale(
                 known[key] = file_digest(file) if file.exists() else None
         return known[key]
 
-    stale = [k for k, c in cells.items() if any(current(p) not in (None, d) for p, d in c["inputs"].items())]
+    sources = {}
+
+    def source_changed(path: str) -> bool:  # a UAP crafted on weights its source no longer holds
+        key = input_parts(path)
+        if key[0] != "uaps":
+            return False
+        if key not in sources:
+            config = root / task / "uaps" / key[1] / "config.json"
+            made = json.loads(config.read_text()) if config.exists() else {}
+            weights = Path(made.get("checkpoint", "")) / "model.safetensors"
+            now = current(str(weights)) if "checkpoint" in made else None
+            sources[key] = now is not None and made.get("weights") not in (None, now)
+        return sources[key]
+
+    stale = [
+        k
+        for k, c in cells.items()
+        if any(current(p) not in (None, d) or source_changed(p) for p, d in c["inputs"].items())
+    ]
     for k in stale:
         del cells[k]
     return len(stale)
