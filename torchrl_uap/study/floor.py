@@ -57,27 +57,28 @@ class Floor:
     def __init__(self, store: CellStore):
         self.store = store
         self.threshold = min_clean_success(store.cfg)
-        self.clean_rates: dict[tuple, float] = {}  # found once, kept: a complete clean cell does not change
+        self.clean_rates: dict[tuple, tuple[int, float]] = {}  # (episodes, success) of the longest found
 
     def clean_success(self, task: str, algo: str, seed: int, horizon: int) -> float | None:
         """Clean success of ``algo`` seed ``seed`` at ``horizon``: its stored clean cell with the most
-        episodes (the white-box one, or a sweep's), ``None`` while none is done."""
+        episodes (the white-box one, or a sweep's), ``None`` while none is done; a longer one stored later
+        replaces a shorter one found earlier."""
         from tensordict import TensorDict
 
         key = (task, algo, seed, horizon)
-        if key not in self.clean_rates:
-            found = []
-            for path in (self.store.root / task / "cells").glob(
-                f"clean__{algo}_seed{seed}__eps0_n*_h{horizon}"
-            ):
-                n = path.name.rsplit("_n", 1)[1].split("_h")[0]
-                cell = Cell(task, "clean", None, algo, seed, 0, int(n), horizon) if n.isdigit() else None
-                if cell is not None and cell.name == path.name and self.store.done(cell):
-                    found.append((cell.episodes, path))
-            if not found:
-                return None
-            self.clean_rates[key] = float(TensorDict.load_memmap(max(found)[1])["success"].float().mean())
-        return self.clean_rates[key]
+        known = self.clean_rates.get(key, (0, None))[0]
+        stored = {}
+        for path in (self.store.root / task / "cells").glob(f"clean__{algo}_seed{seed}__eps0_n*_h{horizon}"):
+            n = path.name.rsplit("_n", 1)[1].split("_h")[0]
+            cell = Cell(task, "clean", None, algo, seed, 0, int(n), horizon) if n.isdigit() else None
+            if cell is not None and cell.name == path.name and cell.episodes > known:
+                stored[cell] = path
+        for cell in sorted(stored, key=lambda c: -c.episodes):  # a complete clean cell does not change
+            if self.store.done(cell):
+                rate = float(TensorDict.load_memmap(stored[cell])["success"].float().mean())
+                self.clean_rates[key] = (cell.episodes, rate)
+                break
+        return self.clean_rates[key][1] if key in self.clean_rates else None
 
     def not_widened(self, algo: str, seed: int) -> str | None:
         """Why seed ``seed`` of ``algo`` is neither trained nor run: with ``widen_below_floor=false``,
