@@ -1,4 +1,4 @@
-"""docs/results/study_worker.sh: the order in which one worker takes the study's experiments."""
+"""docs/results/study_worker.sh: the order in which a worker takes the experiments, and the code it runs."""
 
 from __future__ import annotations
 
@@ -123,3 +123,40 @@ def test_an_unknown_pass_order_entry_stops_the_worker_before_any_command(tmp_pat
     proc, _, calls, _, _ = _run_worker(tmp_path, [], check=False, PASS_ORDER="whitebox,sweep")
     assert proc.returncode == 2 and calls == []
     assert "PASS_ORDER: unknown experiment 'sweep'" in proc.stderr
+
+
+@needs_git_bash
+def test_the_worker_runs_the_committed_code_not_the_checkouts_edits(tmp_path):
+    # a package whose study.run says which copy it is; the checkout's copy edited after the commit
+    repo = tmp_path / "repo"
+    (repo / "docs" / "results").mkdir(parents=True)
+    shutil.copy(REPO / "docs" / "results" / "study_worker.sh", repo / "docs" / "results")
+    run_py = repo / "torchrl_uap" / "study" / "run.py"
+    run_py.parent.mkdir(parents=True)
+    (repo / "torchrl_uap" / "__init__.py").touch()
+    (run_py.parent / "__init__.py").touch()
+    body = "import os\nopen(os.environ['CALLS'], 'a').write('{}\\n')\nprint('{{\\n  \"new\": 0\\n}}')\n"
+    run_py.write_text(body.format("committed"))
+    git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run(["git", "init", "-q", str(repo)], check=True)
+    subprocess.run(git + ["add", "-A"], check=True)
+    subprocess.run(git + ["commit", "-qm", "worker"], check=True)
+    commit = subprocess.run(
+        git + ["rev-parse", "--short", "HEAD"], check=True, capture_output=True, text=True
+    ).stdout.strip()
+    run_py.write_text(body.format("edited"))
+    calls = tmp_path / "calls"
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONSAFEPATH")}
+    try:
+        subprocess.run(
+            ["bash", str(repo / "docs" / "results" / "study_worker.sh"), "7"],
+            check=True,
+            env={**env, "CALLS": str(calls)},
+            timeout=120,
+            capture_output=True,
+            cwd=repo,
+        )
+    finally:
+        shutil.rmtree(f"/tmp/snap-{commit}", ignore_errors=True)
+    # one pass with nothing new (train, whitebox, transfer, eps_sweep), then the two waiting commands
+    assert calls.read_text().splitlines() == ["committed"] * 6
