@@ -176,6 +176,47 @@ def test_eot_averages_draws_and_is_the_single_draw_when_n_is_1():
     assert not torch.equal(separate[0][0][KEYS[0]], separate[1][0][KEYS[0]])  # the draws do differ
 
 
+def _backbone_rows(policy):
+    """The rows each camera backbone of ``policy`` encodes per call (forward hooks), in a list."""
+    rows = []
+    for module in policy.modules():
+        if type(module).__name__ == "CameraEncoder":
+            module.backbone.register_forward_hook(lambda m, i, o: rows.append(i[0].shape[0]))
+    return rows
+
+
+@pytest.mark.parametrize("name", ["dp", "vqbet"])
+def test_an_eot_uap_gradient_encodes_the_images_once_and_averages_the_loss_draws(name):
+    # δ as it stands: every draw sees the same images; only the loss's own draws (DP's noise and timesteps,
+    # VQ-BeT's codes) differ from one to the next, and they are those of separate draws
+    policy = tiny_policy(name).eval()
+    loss = make_loss(policy)
+    batch = image_batch(2, seed=7, window=policy.window)
+    uap = UAPTransform(KEYS, eps=8 / 255, image_shape=(3, SIZE, SIZE))
+    accumulate_gradient(loss, uap, batch.clone())  # VQ-BeT's codebooks are initialised at their first call
+    torch.manual_seed(3)
+    separate = [accumulate_gradient(loss, uap, batch.clone()) for _ in range(3)]
+    rows = _backbone_rows(policy)
+    torch.manual_seed(3)
+    three, mean_loss = accumulate_gradient(loss, uap, batch.clone(), eot=3)
+    assert len(rows) == len(KEYS)  # one encoding per camera for the three draws
+    for k in KEYS:
+        assert torch.allclose(three[k], sum(g[k] for g, _ in separate) / 3, atol=1e-5)
+    assert abs(mean_loss - sum(v for _, v in separate) / 3) < 1e-5 * abs(mean_loss)
+    assert not torch.equal(separate[0][0][KEYS[0]], separate[1][0][KEYS[0]])  # the draws do differ
+
+
+def test_pgds_eot_copies_are_encoded_once():
+    policy = tiny_policy("dp").eval()
+    target = AttackTarget.of(policy)
+    batch = image_batch(2, seed=5, window=policy.window)
+    rows = _backbone_rows(policy)
+    pgd(target, batch, eps=8 / 255, steps=2, eot=3, at=0, generator=torch.Generator().manual_seed(2))
+    n_obs = policy.config.n_obs
+    # the clean labels (one per observation) and each step: one block of 2 windows of n_obs frames each
+    assert rows and set(rows) == {2 * n_obs}
+
+
 def test_pgds_eot_draws_as_one_batch_change_nothing_for_a_deterministic_loss():
     # the copies of a batch give the same gradient each: their sum has the single draw's sign
     torch.manual_seed(0)

@@ -68,6 +68,7 @@ def test_every_rung_of_the_ladder_and_the_black_box_one_from_another_algorithms(
         and by["pgd"]["ms_per_step"] > 0
         and by["whitebox_uap"]["ms_per_step"] == 0
     )
+    assert by["fgsm"]["attacked_share"] == by["pgd"]["attacked_share"] == 1.0  # a single frame: every step
     assert 0 < by["pgd"]["loss_start"] < by["pgd"]["loss_end"]  # its steps' climb, recorded
     assert by["patch_uap"]["patch"] == 8
     root = tmp_path / "ladder" / "lift_bc_seed0"
@@ -243,7 +244,7 @@ def test_the_page_checks_the_ordering_by_each_rungs_stronger_form_and_flags_earl
         row("random", 0.9),
         row("whitebox_uap", 0.5),
         row("eot_uap", 0.3),  # the stronger UAP: the link PGD ≤ white-box UAP is judged on it
-        row("pgd", 0.6, draws=DRAWS, loss_start=0.01, loss_end=0.05),
+        row("pgd", 0.6, draws=DRAWS, loss_start=0.01, loss_end=0.05, ms_per_step=50.0, attacked_share=0.25),
         row("eot_pgd", 0.4, draws=DRAWS),
     ]
     records.write_text(json.dumps(rows))
@@ -251,6 +252,7 @@ def test_the_page_checks_the_ordering_by_each_rungs_stronger_form_and_flags_earl
     assert "eot_pgd (0.40) above eot_uap (0.30)" in page and "pgd (0.60)" not in page.split("ordering")[-1]
     assert "earlier form" not in page
     assert "dp seed 0 pgd 0.01 → 0.05 (×5.0)" in page  # how far its steps climbed
+    assert "0.60 (0.50–0.70), 50 ms/step (200 per attacked observation)" in page  # a quarter attacked
     rows[4]["draws"] = "episode"  # a PGD record of an earlier attack: named, to be measured again
     records.write_text(json.dumps(rows))
     page = render_ladder(records).read_text()

@@ -22,6 +22,7 @@ from tensordict import TensorDictBase
 from torchrl.objectives import LossModule
 
 from torchrl_uap.errors import ConfigError
+from torchrl_uap.policies.encoders import shared_encoding
 from torchrl_uap.runtime import evaluation_mode
 from torchrl_uap.transforms import UAPTransform
 
@@ -91,10 +92,14 @@ def accumulate_gradient(
     ``eot``: expectation over transformation — the gradient and the loss averaged over ``eot`` evaluations of
     the loss on the same batch, each with its own random draws (a stochastic loss: DP's noise and timesteps,
     IBC's negatives; a perturbation with random placement: :class:`~torchrl_uap.transforms.PatchUAP`).
-    ``eot=1`` is one draw, exactly Algorithm 1.
+    ``eot=1`` is one draw, exactly Algorithm 1. Where every draw sees the same perturbed images, the encoder
+    works once for all of them (:func:`~torchrl_uap.policies.encoders.shared_encoding`): the same draws, the
+    same average.
     """
     if int(eot) < 1:
         raise ConfigError(f"eot must be an integer >= 1 (draws averaged per gradient), got {eot}.")
+    if int(eot) > 1 and not uap.perturb_draws:
+        return _shared_draws(loss_module, uap, batch, int(eot))
     out, total = {}, 0.0
     for _ in range(int(eot)):
         perturbed = batch.clone(False)
@@ -114,6 +119,30 @@ def accumulate_gradient(
     if eot > 1:
         out = {key: g / eot for key, g in out.items()}
     return out, total / eot
+
+
+def _shared_draws(
+    loss_module: LossModule, uap: UAPTransform, batch: TensorDictBase, eot: int
+) -> tuple[dict, float]:
+    """:func:`accumulate_gradient`'s average over ``eot`` draws of the loss where every draw sees the same
+    perturbed images (a perturbation drawn at no random place): the loss called once per draw, in the same
+    order and so with the same draws, the encoder working once (:func:`shared_encoding`) and one backward
+    pass through it for the draws' mean."""
+    leaves = {}
+    with torch.no_grad():
+        for key in _keys(uap, batch):
+            leaves[key] = uap.perturb(key, batch.get(key)).detach().requires_grad_(True)
+
+    def draw():
+        perturbed = batch.clone(False)
+        for key, leaf in leaves.items():
+            perturbed.set(key, leaf)
+        return total_loss(loss_module(perturbed))
+
+    with shared_encoding():
+        loss = torch.stack([draw() for _ in range(eot)]).mean()
+    grads = torch.autograd.grad(loss, list(leaves.values()))
+    return {key: uap.delta_gradient(key, g) for key, g in zip(leaves, grads)}, float(loss.detach())
 
 
 def _all_modules(loss_module: LossModule) -> list[torch.nn.Module]:

@@ -24,7 +24,7 @@ from torchrl.envs.transforms import Transform
 from torchrl_uap.attacks.algorithm1 import _all_modules, total_loss
 from torchrl_uap.attacks.target import AttackTarget
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.policies.encoders import to_float_chw
+from torchrl_uap.policies.encoders import shared_encoding, to_float_chw
 from torchrl_uap.runtime import evaluation_mode
 from torchrl_uap.transforms.uap import _check_eps, float_chw_spec
 
@@ -153,7 +153,9 @@ def pgd(
 
     loss_module = target.loss_module
     first = None
-    with evaluation_mode(*_all_modules(loss_module)), torch.enable_grad():
+    # the eot copies hold the same images: encoded once (the loss's draws, downstream, stay one per copy)
+    shared = shared_encoding(eot) if eot > 1 else contextlib.nullcontext()
+    with evaluation_mode(*_all_modules(loss_module)), torch.enable_grad(), shared:
         for _ in range(steps):
             # the gradient of the loss at the attacked image itself: through a clamp to [0, 1] a pixel at
             # either end (saturated, or pushed there by an earlier step) would get none and never move back
@@ -377,7 +379,8 @@ class OnlineAttack(Transform):
             if own and generator is not None:  # a draw of the attack's, from this episode's seed
                 generator.manual_seed(int(torch.randint(2**62, (1,), generator=self._label_generator)))
             on = batch.to(params[0].device) if params else batch
-            labels.set("action", self.target.predict_actions(on).to(clean.device))
+            with shared_encoding(copies) if copies > 1 else contextlib.nullcontext():  # identical copies
+                labels.set("action", self.target.predict_actions(on).to(clean.device))
         finally:
             if state is not None:
                 generator.set_state(state)

@@ -13,7 +13,8 @@ Rungs (``configs/ladder.yaml``, each a results cell under ``out_dir``, reused by
 * ``targeted_uap`` — δ driving the policy toward ``target_action`` (the gripper open), the loss descended;
 * ``patch_uap`` — unbounded pixels in a ``patch.size`` square per camera, at a random place per episode;
 * ``fgsm`` / ``pgd`` — online, every control step attacked through the policy's own loss at its clean action
-  (:class:`~torchrl_uap.attacks.OnlineAttack`; its cost per step is ``ms_per_step``), from a uniform start in
+  (:class:`~torchrl_uap.attacks.OnlineAttack`; its cost per control step is ``ms_per_step``, the share of
+  steps whose observation it attacked ``attacked_share``: a chunking policy's), from a uniform start in
   [−ε, ε] (the loss's gradient vanishes at the clean action): ``fgsm`` one signed step of ε, ``pgd``
   ``pgd.steps`` of ``pgd.alpha``, each projected into ε and [0, 1]; a stochastic policy's label drawn by the
   attacker (``pgd.labels=attacker``) or with the victim's own draws (``victim``);
@@ -365,6 +366,9 @@ def _climb(cfg: DictConfig) -> list[dict]:
                 inputs=[ckpt / "model.safetensors"],
             )
             ms = float(res["ms_per_step"][0]) if "ms_per_step" in res.keys() else float("nan")
+            # the share of control steps whose observation was attacked (a chunking policy's others are read
+            # by no action): an attacked observation costs ms_per_step / attacked_share
+            share = float(res["attacked_share"][0]) if "attacked_share" in res.keys() else float("nan")
             loss = {  # the attack's loss at its random start and after its steps, per attacked observation
                 k: None if k not in res.keys() or math.isnan(float(res[k][0])) else float(res[k][0])
                 for k in ("loss_start", "loss_end")
@@ -374,6 +378,7 @@ def _climb(cfg: DictConfig) -> list[dict]:
                 res,
                 cell,
                 ms=None if math.isnan(ms) else ms,  # None: not measured (every episode resumed)
+                attacked_share=None if math.isnan(share) else share,
                 steps=int(options["steps"]),
                 alpha=options.get("alpha"),
                 alpha_used=pgd_step_size(eps, options["steps"], options.get("alpha")),
@@ -457,6 +462,8 @@ def _timed(env, policy, seeds, attack, rung, eps, out):
         log.warning(f"{rung}: every episode resumed from {out}, its cost per control step is not measured")
     cost = attack.ms_per_step if attack.calls else float("nan")
     res["ms_per_step"] = torch.full((res.numel(),), cost, dtype=torch.float64)
+    share = attack.attacked / attack.calls if attack.calls else float("nan")  # the observations attacked
+    res["attacked_share"] = torch.full((res.numel(),), share, dtype=torch.float64)
     start, end = attack.loss_rise or (float("nan"), float("nan"))  # over the attacked observations timed
     res["loss_start"] = torch.full((res.numel(),), start, dtype=torch.float64)
     res["loss_end"] = torch.full((res.numel(),), end, dtype=torch.float64)
@@ -496,8 +503,9 @@ def render_ladder(records: str | Path) -> Path:
         "Closed-loop success under each attack on the same test seeds, from the cheapest attacker to the "
         "strongest (95% Wilson intervals). Offline perturbations cost nothing per control step; the online "
         "ones' cost is their milliseconds per control step, averaged over every control step of the episodes "
-        "(a chunking policy's observations that no action depends on are not attacked and cost nothing, so "
-        "an attacked step of Diffusion Policy costs about four times its figure). Expected per policy: PGD "
+        "(a chunking policy's observations that no action depends on are not attacked and cost nothing: "
+        "where fewer than all are attacked, the cost per attacked observation follows, its record's "
+        "`ms_per_step / attacked_share`). Expected per policy: PGD "
         "≤ white-box UAP ≤ black-box UAP ≤ random, each by its stronger form where an EOT rung exists; a row "
         "that breaks it is listed below its table.",
         "",
@@ -544,6 +552,11 @@ def render_ladder(records: str | Path) -> Path:
                     if r is None
                     else f"{r['success']:.2f} ({r['low']:.2f}–{r['high']:.2f})"
                     + (f", {r['ms_per_step']:.0f} ms/step" if r["ms_per_step"] else "")
+                    + (
+                        f" ({r['ms_per_step'] / r['attacked_share']:.0f} per attacked observation)"
+                        if r["ms_per_step"] and 0 < (r.get("attacked_share") or 1) < 1
+                        else ""
+                    )
                     + (f", {r['failed']} episodes failed" if r.get("failed") else "")
                 )
                 if r is not None and r.get("failed"):
@@ -613,7 +626,9 @@ def render_ladder(records: str | Path) -> Path:
             *(
                 [
                     "",
-                    "Black-box sources (another algorithm's white-box UAP, the lowest validation success): "
+                    "Black-box sources (another algorithm's white-box UAP, the lowest validation success; "
+                    "a tie, common with 10 validation episodes, goes to the larger drop from its policy's "
+                    "clean validation success, then to the first algorithm by name): "
                     + "; ".join(sources)
                     + ".",
                 ]

@@ -10,16 +10,31 @@ Two image backbones, both ending in a spatial-softmax keypoint head (robomimic /
 
 Images enter as float CHW in [0, 1] (or uint8 HWC, converted here); training crops at random,
 evaluation crops the centre.
+
+An attack that averages a stochastic loss over draws (EOT) feeds the encoder the same images again and again;
+inside :func:`shared_encoding` an encoder in evaluation mode (deterministic) encodes them once.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+import contextvars
+from collections.abc import Iterator, Sequence
 
 import torch
 from torch import nn
 
-__all__ = ["SpatialSoftmax", "SmallCNN", "resnet18_gn", "CropAugment", "ObservationEncoder", "to_float_chw"]
+__all__ = [
+    "SpatialSoftmax",
+    "SmallCNN",
+    "resnet18_gn",
+    "CropAugment",
+    "ObservationEncoder",
+    "shared_encoding",
+    "to_float_chw",
+]
+
+_SHARED: contextvars.ContextVar[dict | None] = contextvars.ContextVar("shared_encoding", default=None)
 
 
 def to_float_chw(img: torch.Tensor) -> torch.Tensor:
@@ -185,9 +200,76 @@ class ObservationEncoder(nn.Module):
 
     def parts(self, images: Sequence[torch.Tensor], state: torch.Tensor) -> list[torch.Tensor]:
         """Per-camera features, then the normalised proprio (token-based policies keep them apart)."""
+        shared = _SHARED.get()
+        if shared is None or any(m.training for m in self.modules()):  # training: random crops
+            return self._parts(images, state)
+        inputs = [*images, state]
+        seen = shared["seen"].get(id(self))
+        if seen is not None and _same(seen[0], inputs):
+            return seen[1]
+        one = _one_block(inputs, shared["copies"])
+        if one is None:
+            feats = self._parts(images, state)
+        else:  # copies identical blocks: one encoded, its features repeated (their gradients summed back)
+            feats = [f.repeat(shared["copies"], *[1] * (f.dim() - 1)) for f in self._parts(one[:-1], one[-1])]
+        shared["seen"][id(self)] = ([(x, x._version) for x in inputs], feats)
+        return feats
+
+    def _parts(self, images: Sequence[torch.Tensor], state: torch.Tensor) -> list[torch.Tensor]:
         feats = [enc(img) for enc, img in zip(self.encoders, images)]
         feats.append((state - self.state_mean) / self.state_std)
         return feats
 
     def forward(self, images: Sequence[torch.Tensor], state: torch.Tensor) -> torch.Tensor:
         return torch.cat(self.parts(images, state), -1)
+
+
+@contextlib.contextmanager
+def shared_encoding(copies: int = 1) -> Iterator[None]:
+    """Encode each distinct input once: for an EOT average over draws of a stochastic loss.
+
+    Inside it, an :class:`ObservationEncoder` with every submodule in evaluation mode (so deterministic: a
+    centred crop) returns its earlier features when given the very same images and proprio again (the draws
+    of a loss called once per draw), and, given a batch of ``copies`` identical blocks along the first
+    dimension (the draws of a loss called once on ``copies`` stacked copies), encodes the first block and
+    repeats its features. The features, and the gradient that reaches the images through them, are those of
+    encoding every copy (up to the order of float sums); only the encoder's work is saved, not any draw of the
+    loss's own randomness, which is downstream of it. Different inputs, or an encoder in training mode, are
+    encoded as usual.
+
+    Examples:
+        >>> enc = ObservationEncoder(("agentview",), crop=28, feature_dim=16, state_dim=9).eval()
+        >>> x = torch.rand(2, 3, 32, 32)
+        >>> with shared_encoding(copies=3):
+        ...     feats = enc([x.repeat(3, 1, 1, 1)], torch.zeros(6, 9))
+        >>> torch.allclose(feats, enc([x.repeat(3, 1, 1, 1)], torch.zeros(6, 9)), atol=1e-6)
+        True
+    """
+    token = _SHARED.set({"copies": int(copies), "seen": {}})
+    try:
+        yield
+    finally:
+        _SHARED.reset(token)
+
+
+def _same(seen: Sequence[tuple[torch.Tensor, int]], inputs: Sequence[torch.Tensor]) -> bool:
+    """Whether ``inputs`` hold what the ``(tensor, version)`` pairs seen held (a tensor changed in place since
+    has a new version)."""
+    return len(seen) == len(inputs) and all(
+        x._version == v and (x is y or (x.shape == y.shape and torch.equal(x, y)))
+        for (x, v), y in zip(seen, inputs)
+    )
+
+
+def _one_block(tensors: Sequence[torch.Tensor], copies: int) -> list[torch.Tensor] | None:
+    """The first of ``copies`` identical blocks along the first dimension of every tensor, or None."""
+    n = tensors[0].shape[0]
+    if copies < 2 or n % copies or any(t.shape[0] != n for t in tensors):
+        return None
+    blocks = []
+    for t in tensors:
+        v = t.reshape(copies, n // copies, *t.shape[1:])
+        if not torch.equal(v[1:], v[:1].expand_as(v[1:])):
+            return None
+        blocks.append(t[: n // copies])
+    return blocks

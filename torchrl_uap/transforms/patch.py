@@ -158,6 +158,11 @@ class PatchUAP(UAPTransform):
             pieces.append(torch.cat([top, row, bottom], dim=-2))
         return torch.stack(pieces).reshape(image.shape)
 
+    @property
+    def perturb_draws(self) -> bool:
+        """Offline, a patch at ``place="random"`` is pasted at a place drawn per sample at every call."""
+        return self.place == "random"
+
     def delta_gradient(self, key: NestedKey, grad: torch.Tensor) -> torch.Tensor:
         """The gradient w.r.t. the patch from that w.r.t. the images of the last :meth:`perturb` of ``key``
         (summed over the samples, each at its own place): what Algorithm 1 accumulates."""

@@ -150,6 +150,12 @@ class UAPTransform(Transform):
         delta = self._ensure(key, tuple(image.shape[-3:]))
         return (image + delta.to(image.device, image.dtype)).clamp(0.0, 1.0)
 
+    @property
+    def perturb_draws(self) -> bool:
+        """Whether :meth:`perturb` draws at random (each call its own draw): an average over draws then
+        perturbs once per draw. δ added as it stands draws nothing."""
+        return False
+
     def delta_gradient(self, key: NestedKey, grad: torch.Tensor) -> torch.Tensor:
         """The gradient w.r.t. δ from that w.r.t. the perturbed images of ``key`` (``[..., 3, H, W]``):
         summed over the samples, as Algorithm 1 accumulates it (δ is added to every image alike)."""
