@@ -206,15 +206,80 @@ def test_an_eot_uap_gradient_encodes_the_images_once_and_averages_the_loss_draws
     assert not torch.equal(separate[0][0][KEYS[0]], separate[1][0][KEYS[0]])  # the draws do differ
 
 
-def test_pgds_eot_copies_are_encoded_once():
+def test_eot_draws_through_a_randomised_defence_or_at_random_places_are_each_encoded_and_averaged():
+    from torchrl_uap.transforms.purify import RandomCropPurification
+
+    policy = tiny_policy("dp").eval()
+    batch = image_batch(2, seed=7, window=policy.window)
+    defended = AttackTarget.of(policy).defended(RandomCropPurification(KEYS, seed=1))
+    crops = defended.policy.defence.generator
+    uap = UAPTransform(KEYS, eps=8 / 255, image_shape=(3, SIZE, SIZE))
+    crops.manual_seed(1)
+    torch.manual_seed(3)
+    separate = [accumulate_gradient(defended.loss_module, uap, batch.clone()) for _ in range(3)]
+    rows = _backbone_rows(policy)
+    crops.manual_seed(1)
+    torch.manual_seed(3)
+    three, mean_loss = accumulate_gradient(defended.loss_module, uap, batch.clone(), eot=3)
+    assert len(rows) == 3 * len(KEYS)  # each draw its own crops: encoded per draw
+    for k in KEYS:
+        assert torch.allclose(three[k], sum(g[k] for g, _ in separate) / 3, rtol=1e-4, atol=1e-7)
+    assert abs(mean_loss - sum(v for _, v in separate) / 3) < 1e-5 * abs(mean_loss)
+    rows.clear()  # a patch at a random place: pasted, and encoded, once per draw
+    accumulate_gradient(make_loss(policy), PatchUAP(KEYS, size=6, place="random"), batch.clone(), eot=3)
+    assert len(rows) == 3 * len(KEYS)
+
+
+def _unshared():
+    """``shared_encoding`` switched off where the attacks use it: every copy and draw encoded."""
+    import contextlib
+    from unittest import mock
+
+    def off(*args, **kwargs):
+        return contextlib.nullcontext({"hits": 0})
+
+    return mock.patch("torchrl_uap.attacks.online.shared_encoding", off)
+
+
+def test_pgds_eot_copies_are_encoded_once_with_the_result_of_encoding_each():
     policy = tiny_policy("dp").eval()
     target = AttackTarget.of(policy)
     batch = image_batch(2, seed=5, window=policy.window)
+    labels = batch.select().clone()
+    labels.set("action", target.predict_actions(batch))
     rows = _backbone_rows(policy)
-    pgd(target, batch, eps=8 / 255, steps=2, eot=3, at=0, generator=torch.Generator().manual_seed(2))
-    n_obs = policy.config.n_obs
-    # the clean labels (one per observation) and each step: one block of 2 windows of n_obs frames each
-    assert rows and set(rows) == {2 * n_obs}
+
+    def attack():
+        torch.manual_seed(4)
+        generator = torch.Generator().manual_seed(2)
+        return pgd(target, batch, eps=8 / 255, steps=2, eot=3, at=0, labels=labels, generator=generator)
+
+    shared = attack()
+    # each step: one block of 2 windows of n_obs frames
+    assert rows == [2 * policy.config.n_obs] * 2 * len(KEYS)
+    with _unshared():
+        each = attack()
+    assert all(torch.allclose(shared[k], each[k]) for k in KEYS)
+    # a step that leaves δ as it was (a step size below float resolution): the next step encodes afresh
+    still = batch.clone()
+    for k in KEYS:
+        still.set(k, torch.full_like(still.get(k), 128))
+    out = pgd(target, still, eps=8 / 255, steps=3, eot=2, at=0, alpha=1e-12, random_start=False)
+    assert all(torch.equal(out[k], to_float_chw(still.get(k))[:, 0]) for k in KEYS)
+
+
+def test_the_attackers_labels_of_eot_copies_are_encoded_once():
+    policy = tiny_policy("dp").eval()
+    target = AttackTarget.of(policy)
+    batch = image_batch(1, seed=5, window=policy.window)
+    attack = OnlineAttack(target, eps=8 / 255, steps=2, eot=3, labels="attacker")
+    rows = _backbone_rows(policy)
+    attack._label_generator.manual_seed(1)
+    labels = attack._labels(batch)["action"]
+    assert rows == [policy.config.n_obs] * len(KEYS) and labels.shape[0] == 3
+    with _unshared():
+        attack._label_generator.manual_seed(1)
+        assert torch.allclose(attack._labels(batch)["action"], labels, atol=1e-6)
 
 
 def test_pgds_eot_draws_as_one_batch_change_nothing_for_a_deterministic_loss():

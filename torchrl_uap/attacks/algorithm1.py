@@ -126,8 +126,9 @@ def _shared_draws(
 ) -> tuple[dict, float]:
     """:func:`accumulate_gradient`'s average over ``eot`` draws of the loss where every draw sees the same
     perturbed images (a perturbation drawn at no random place): the loss called once per draw, in the same
-    order and so with the same draws, the encoder working once (:func:`shared_encoding`) and one backward
-    pass through it for the draws' mean."""
+    order and so with the same draws. Where the encoder sees the same inputs again (no randomised defence in
+    the loss), it works once (:func:`shared_encoding`) and one backward pass serves every draw; otherwise each
+    draw is back-propagated on its own, as soon as that is known (at most two draws' graphs held)."""
     leaves = {}
     with torch.no_grad():
         for key in _keys(uap, batch):
@@ -139,10 +140,24 @@ def _shared_draws(
             perturbed.set(key, leaf)
         return total_loss(loss_module(perturbed))
 
-    with shared_encoding():
-        loss = torch.stack([draw() for _ in range(eot)]).mean()
-    grads = torch.autograd.grad(loss, list(leaves.values()))
-    return {key: uap.delta_gradient(key, g) for key, g in zip(leaves, grads)}, float(loss.detach())
+    def grads(loss):
+        return torch.autograd.grad(loss, list(leaves.values()))
+
+    with shared_encoding() as shared:
+        losses = [draw(), draw()]
+        if shared["hits"]:  # the second draw took the first's features: one backward for all
+            losses += [draw() for _ in range(eot - 2)]
+            loss = torch.stack(losses).mean()
+            mean = dict(zip(leaves, grads(loss)))
+            return {key: uap.delta_gradient(key, g) for key, g in mean.items()}, float(loss.detach())
+    # every draw encoded on its own (a randomised defence before the encoder): each back-propagated at once
+    summed, total = None, 0.0
+    for _ in range(eot):
+        loss = losses.pop(0) if losses else draw()
+        g = grads(loss)
+        summed = list(g) if summed is None else [a + b for a, b in zip(summed, g)]
+        total += float(loss.detach())
+    return {key: uap.delta_gradient(key, g / eot) for key, g in zip(leaves, summed)}, total / eot
 
 
 def _all_modules(loss_module: LossModule) -> list[torch.nn.Module]:

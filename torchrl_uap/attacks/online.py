@@ -153,14 +153,17 @@ def pgd(
 
     loss_module = target.loss_module
     first = None
-    # the eot copies hold the same images: encoded once (the loss's draws, downstream, stay one per copy)
-    shared = shared_encoding(eot) if eot > 1 else contextlib.nullcontext()
-    with evaluation_mode(*_all_modules(loss_module)), torch.enable_grad(), shared:
+
+    def shared():  # the eot copies hold the same images: encoded once (the loss's draws stay one per copy)
+        return shared_encoding(eot) if eot > 1 else contextlib.nullcontext()
+
+    with evaluation_mode(*_all_modules(loss_module)), torch.enable_grad():
         for _ in range(steps):
             # the gradient of the loss at the attacked image itself: through a clamp to [0, 1] a pixel at
             # either end (saturated, or pushed there by an earlier step) would get none and never move back
             leaves = {k: (clean[k] + d).detach().requires_grad_(True) for k, d in delta.items()}
-            loss = total_loss(loss_module(inputs(leaves)))
+            with shared():
+                loss = total_loss(loss_module(inputs(leaves)))
             if trace is not None and first is None:
                 first = float(loss.detach())
             g = torch.autograd.grad(loss, [leaves[k] for k in keys])
@@ -177,7 +180,7 @@ def pgd(
 
             t0 = time.perf_counter()
             draws = _random_state(target)  # a randomised defence's, the policy's and torch's generators
-            with torch.no_grad():
+            with torch.no_grad(), shared():
                 end = float(total_loss(loss_module(inputs({k: clean[k] + delta[k] for k in keys}))))
             _restore_random_state(target, draws)
             trace.append((first, end, time.perf_counter() - t0))

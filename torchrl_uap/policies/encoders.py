@@ -203,17 +203,18 @@ class ObservationEncoder(nn.Module):
         shared = _SHARED.get()
         if shared is None or any(m.training for m in self.modules()):  # training: random crops
             return self._parts(images, state)
-        inputs = [*images, state]
+        inputs, grad = [*images, state], torch.is_grad_enabled()
         seen = shared["seen"].get(id(self))
-        if seen is not None and _same(seen[0], inputs):
-            return seen[1]
+        if seen is not None and seen[2] == grad and _same(seen[0], inputs):
+            shared["hits"] += 1
+            return list(seen[1])
         one = _one_block(inputs, shared["copies"])
         if one is None:
             feats = self._parts(images, state)
         else:  # copies identical blocks: one encoded, its features repeated (their gradients summed back)
             feats = [f.repeat(shared["copies"], *[1] * (f.dim() - 1)) for f in self._parts(one[:-1], one[-1])]
-        shared["seen"][id(self)] = ([(x, x._version) for x in inputs], feats)
-        return feats
+        shared["seen"][id(self)] = ([(x, x._version) for x in inputs], feats, grad)
+        return list(feats)
 
     def _parts(self, images: Sequence[torch.Tensor], state: torch.Tensor) -> list[torch.Tensor]:
         feats = [enc(img) for enc, img in zip(self.encoders, images)]
@@ -225,7 +226,7 @@ class ObservationEncoder(nn.Module):
 
 
 @contextlib.contextmanager
-def shared_encoding(copies: int = 1) -> Iterator[None]:
+def shared_encoding(copies: int = 1) -> Iterator[dict]:
     """Encode each distinct input once: for an EOT average over draws of a stochastic loss.
 
     Inside it, an :class:`ObservationEncoder` with every submodule in evaluation mode (so deterministic: a
@@ -235,7 +236,9 @@ def shared_encoding(copies: int = 1) -> Iterator[None]:
     repeats its features. The features, and the gradient that reaches the images through them, are those of
     encoding every copy (up to the order of float sums); only the encoder's work is saved, not any draw of the
     loss's own randomness, which is downstream of it. Different inputs, or an encoder in training mode, are
-    encoded as usual.
+    encoded as usual. Earlier features are returned only while their graph is wanted: open the context
+    around the calls that share one backward pass (not across backward passes), and a call with gradients
+    never gets features computed without. It yields ``{"hits": n}``: the calls answered with earlier features.
 
     Examples:
         >>> enc = ObservationEncoder(("agentview",), crop=28, feature_dim=16, state_dim=9).eval()
@@ -245,9 +248,10 @@ def shared_encoding(copies: int = 1) -> Iterator[None]:
         >>> torch.allclose(feats, enc([x.repeat(3, 1, 1, 1)], torch.zeros(6, 9)), atol=1e-6)
         True
     """
-    token = _SHARED.set({"copies": int(copies), "seen": {}})
+    state = {"copies": int(copies), "seen": {}, "hits": 0}
+    token = _SHARED.set(state)
     try:
-        yield
+        yield state
     finally:
         _SHARED.reset(token)
 
