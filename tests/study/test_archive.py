@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from tests.conftest import compose
+from tests.study.conftest import fake_study
 
 
 def _said(caplog) -> str:
@@ -19,81 +20,6 @@ def _said(caplog) -> str:
     text = caplog.text
     caplog.clear()
     return text
-
-
-def _fake_study(tmp_path, monkeypatch):
-    """A one-policy white-box study stored the way the runner stores it, without simulating anything:
-    a checkpoint file, its UAP and three cells (clean, random, UAP) of 3 episodes each."""
-    from tensordict import TensorDict
-
-    from torchrl_uap.rundirs import cached_results, file_digest
-    from torchrl_uap.study.runner import _Study, plan, write_manifest
-    from torchrl_uap.transforms import UAPTransform
-
-    monkeypatch.chdir(tmp_path)  # checkpoints are found under ./runs/policies
-    run = tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0"
-    (run / "best").mkdir(parents=True)
-    (run / "best" / "model.safetensors").write_bytes(b"weights of seed 0")
-    (tmp_path / "demos.hdf5").write_bytes(b"the demonstrations")
-    (run / "best" / "config.json").write_text(
-        json.dumps({"algorithm": "bc", "meta": {"data": "demos.hdf5", "epoch": 55}})
-    )
-    summary = {
-        "epochs": 60,
-        "best_val_success": 1.0,
-        "machine": "CPU A",
-        "history": [
-            {"epoch": 1, "seconds": 1800.0, "val_success": 0.5},
-            {"epoch": 2, "seconds": 900.0, "val_success": 1.0, "val_seconds": 360.0},
-        ],
-    }
-    (run / "summary.json").write_text(json.dumps(summary))
-    (run / "train_config.json").write_text(json.dumps({"task": "lift", "batch_size": 64, "epochs": 60}))
-    cfg = compose(
-        "run",
-        [
-            "experiment=whitebox",
-            "root=study",
-            "algorithms=[bc]",
-            "train_seeds=[0]",
-            "experiment.episodes=3",
-            "profile.horizon=4",
-        ],
-    )
-    cells = plan(cfg)
-    write_manifest(cfg, cells)
-    study = _Study(cfg)
-    ckpt = study.checkpoint("bc", 0)
-    uap = [c for c in cells if c.uses_uap][0]
-    out = study.uap_file(uap).parent
-    out.mkdir(parents=True)
-    (out / "config.json").write_text(json.dumps(study.uap_settings(uap, ckpt)))
-    delta = UAPTransform([("pixels", "agentview")], eps=uap.eps, image_shape=(3, 8, 8))
-    delta.save(out / "uap.safetensors", craft_seconds=12.5, epoch=10)
-    for k, cell in enumerate(cells):
-
-        def episodes(tmp, k=k, cell=cell):
-            res = TensorDict(
-                {
-                    "seed": torch.tensor([1000000, 1000001, 1000002]),
-                    "success": torch.tensor([True, k == 0, False]),
-                    "length": torch.tensor([40, 57, 4]),
-                    "return": torch.tensor([1.0, 0.25, 1 / 3]),
-                    "seconds": torch.tensor([1.5, 2.25, 0.1], dtype=torch.float64),
-                    "failed": torch.tensor([False, False, k == 2]),
-                    "eps": torch.full((3,), cell.eps, dtype=torch.float64),
-                },
-                batch_size=[3],
-            )
-            res.set_non_tensor("attack", cell.kind)
-            res.set_non_tensor("errors", {"1000002": "MujocoException: unstable"} if k == 2 else {})
-            res.set_non_tensor("machine", "CPU A" if k else "CPU B")
-            res.memmap(tmp)
-
-        files = [ckpt / "model.safetensors"] + ([study.uap_file(cell)] if cell.uses_uap else [])
-        cached_results(study.path(cell), episodes, identity=study.identity(cell), inputs=files)
-    assert file_digest(ckpt / "model.safetensors")
-    return cfg, study, cells
 
 
 def _tables(readme):
@@ -107,7 +33,7 @@ def test_an_archive_renders_the_same_tables_and_restores_the_cells_losslessly(tm
     from torchrl_uap.study.archive import read_archive, restore_archive
     from torchrl_uap.study.report import write_report
 
-    cfg, study, cells = _fake_study(tmp_path, monkeypatch)
+    cfg, study, cells = fake_study(tmp_path, monkeypatch)
     readme = write_report("study", ["lift"], "report", archive="report/archive")
     archive = tmp_path / "report" / "archive" / "lift"
     assert sorted(p.name for p in archive.iterdir()) == ["cells.jsonl", "manifests", "policies", "uaps"]
@@ -190,7 +116,7 @@ def test_restore_leaves_out_what_another_checkpoint_computed(tmp_path, monkeypat
     from torchrl_uap.study.archive import export_archive, restore_archive
 
     caplog.set_level("INFO", logger="torchrl_uap")
-    cfg, study, cells = _fake_study(tmp_path, monkeypatch)
+    cfg, study, cells = fake_study(tmp_path, monkeypatch)
     export_archive("study", "lift", "archive")
     shutil.rmtree(tmp_path / "study")
     # retrained: other weights under the same name — none of its cells or UAPs is evidence about it
@@ -226,7 +152,7 @@ def test_the_report_leaves_out_cells_of_a_retrained_checkpoint_from_a_study_root
     from torchrl_uap.study.report import write_report
     from torchrl_uap.transforms import UAPTransform
 
-    _fake_study(tmp_path, monkeypatch)
+    fake_study(tmp_path, monkeypatch)
     assert "| Vanilla BC | 0.67 | 0.33 | 0.33 |" in _tables(write_report("study", ["lift"], "report"))
     (tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0" / "best" / "model.safetensors").write_bytes(
         b"new"
@@ -259,7 +185,7 @@ def test_a_new_machine_gets_the_checkpoints_back_and_with_them_every_cell(tmp_pa
     from torchrl_uap.study.runner import _Study
     from torchrl_uap.study.training import TrainJob
 
-    cfg, study, cells = _fake_study(tmp_path, monkeypatch)
+    cfg, study, cells = fake_study(tmp_path, monkeypatch)
     run = tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0"
     files = {p.relative_to(run): p.read_bytes() for p in run.rglob("*") if p.is_file()}
     export_archive("study", "lift", "archive")
@@ -348,7 +274,7 @@ def test_an_unfinished_run_is_carried_to_the_next_machine_until_it_finishes(tmp_
     from torchrl_uap.study.archive import export_archive, restore_archive
     from torchrl_uap.study.queue import training_in_progress
 
-    cfg, study, cells = _fake_study(tmp_path, monkeypatch)
+    cfg, study, cells = fake_study(tmp_path, monkeypatch)
     run = tmp_path / "runs" / "policies" / "lift_dp_small_cnn_seed0"
     _unfinished_run(run, epoch=20, best_epoch=20)
     files = {p.relative_to(run): p.read_bytes() for p in run.rglob("*") if p.is_file()}
@@ -461,7 +387,7 @@ def test_a_carried_run_resumes_only_on_the_demonstrations_it_was_trained_on(tmp_
     from torchrl_uap.rundirs import file_digest
     from torchrl_uap.study.archive import export_archive, restore_archive
 
-    _fake_study(tmp_path, monkeypatch)
+    fake_study(tmp_path, monkeypatch)
     run = tmp_path / "runs" / "policies" / "lift_dp_small_cnn_seed0"
     _unfinished_run(run, epoch=20, best_epoch=20)
     export_archive("study", "lift", "archive")
@@ -502,7 +428,7 @@ def test_a_carried_run_resumes_on_recollected_demonstrations_when_asked_and_keep
     from torchrl_uap.rundirs import file_digest
     from torchrl_uap.study.archive import export_archive, restore_archive
 
-    _fake_study(tmp_path, monkeypatch)
+    fake_study(tmp_path, monkeypatch)
     run = tmp_path / "runs" / "policies" / "lift_dp_small_cnn_seed0"
     _unfinished_run(run, epoch=20, best_epoch=20)
     demos = tmp_path / "demos.hdf5"
@@ -573,7 +499,7 @@ def test_a_uap_being_crafted_is_carried_and_resumes_only_on_its_weights_and_atta
     from torchrl_uap.study.archive import export_archive, restore_archive
     from torchrl_uap.transforms import UAPTransform
 
-    cfg, study, cells = _fake_study(tmp_path, monkeypatch)
+    cfg, study, cells = fake_study(tmp_path, monkeypatch)
     out = study.uap_file([c for c in cells if c.uses_uap][0]).parent
     _crafting(out, epoch=5)
     files = _contents(out)
@@ -627,7 +553,7 @@ def test_a_strengthened_uap_interrupted_in_its_second_try_is_carried_and_restore
     from torchrl_uap.study.archive import export_archive, restore_archive
     from torchrl_uap.transforms import UAPTransform
 
-    cfg, study, cells = _fake_study(tmp_path, monkeypatch)
+    cfg, study, cells = fake_study(tmp_path, monkeypatch)
     out = study.uap_file([c for c in cells if c.uses_uap][0]).parent
     # the first try crafted, selected and measured head to head; the stronger one (3x the epochs) at epoch 5
     (out / "uap.safetensors").unlink(missing_ok=True)
@@ -672,7 +598,7 @@ def test_bad_archives_and_empty_studies_get_one_line_errors(tmp_path, monkeypatc
         export_archive(tmp_path / "nothing", "lift", tmp_path / "archive", policies=tmp_path / "none")
     with pytest.raises(ConfigError, match="no archive for lift .* export one first"):
         restore_archive(tmp_path / "archive", "lift", tmp_path / "study")
-    cfg, study, cells = _fake_study(tmp_path, monkeypatch)
+    cfg, study, cells = fake_study(tmp_path, monkeypatch)
     export_archive("study", "lift", "archive")
     lines = (tmp_path / "archive" / "lift" / "cells.jsonl").read_text().splitlines()
     (tmp_path / "archive" / "lift" / "cells.jsonl").write_text("\n".join([lines[0], lines[1][:40], lines[2]]))
@@ -687,7 +613,7 @@ def test_the_archive_command_exports_and_restores(tmp_path, monkeypatch):
 
     from tests.conftest import REPO
 
-    cfg, study, cells = _fake_study(tmp_path, monkeypatch)
+    cfg, study, cells = fake_study(tmp_path, monkeypatch)
     env = {**os.environ, "PYTHONPATH": str(REPO)}
 
     def archive(*args):

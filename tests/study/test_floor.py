@@ -8,14 +8,13 @@ import pytest
 import torch
 from tensordict import TensorDict
 
+from tests.study.conftest import fake_study
 from torchrl_uap.rundirs import cached_results
 from torchrl_uap.study.floor import Floor
 
 
 def test_the_floor_reads_the_longest_clean_cell_even_one_stored_after_a_shorter_one(tmp_path, monkeypatch):
-    from tests.study.test_archive import _fake_study
-
-    cfg, study, cells = _fake_study(tmp_path, monkeypatch)
+    cfg, study, cells = fake_study(tmp_path, monkeypatch)
     clean = next(c for c in cells if c.attacker == "clean")  # 3 episodes, 2 successes
     floor = Floor(study)
     assert floor.clean_success("lift", "bc", 0, clean.horizon) == pytest.approx(2 / 3)
