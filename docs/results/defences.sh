@@ -11,12 +11,13 @@
 # ~108 MB with its moving average and AdamW's moments, is not, so its runs finish where runs/ is kept or start
 # again), restored from there at the start and exported after each run; before a machine stops, export the
 # unfinished ones:
-#   python -m torchrl_uap.study.archive profile=cpu_v2 tasks=[lift] policies=runs/defences/train \
+#   python -m torchrl_uap.study.archive profile=cpu_v2 tasks=[lift,can] policies=runs/defences/train \
 #     root=runs/defences/carry archive=docs/results/defences_train carry_mb=24
 # Each record lands in docs/results/defences.json as its cell completes, a recorded cell is not measured again (a new
 # machine goes on from the records) and the undefended UAP is kept in docs/results/defences_uaps/: rerun to go on.
-# The undefended row (clean, random, white-box UAP, PGD) is the attack ladder's where docs/results/ladder.sh has
-# measured it alike (docs/results/attack_ladder.json): climb the ladder first and it is not measured twice.
+# The undefended row (clean, random, white-box UAP, PGD, and a stochastic policy's EOT UAP and EOT PGD) is the
+# attack ladder's (docs/results/attack_ladder.json): each policy's rungs of it are climbed on the ladder first
+# (skipped where recorded alike, as by docs/results/ladder.sh), so that nothing is measured twice.
 # Usage: [CORE=0] docs/results/defences.sh [tasks, default: lift can]
 set -uo pipefail
 cd "$(dirname "$0")/../.."
@@ -55,11 +56,20 @@ measure() {  # the defences command for checkpoint $task / $algo, with extra ove
     ladder_uaps=docs/results/attack_ladder_uaps "$@" >> "$log" 2>&1
   rc=$?; echo "$(date -Is) END rc=$rc defences $task $algo $*" >> "$log"
 }
+undefended() {  # the undefended rungs the defences take over, climbed on the attack ladder first (its records)
+  echo "$(date -Is) START ladder $task $algo (undefended rungs)" >> "$log"
+  "${pin[@]}" python -m torchrl_uap.experiments.ladder task="$task" policy="$algo" seed=0 \
+    rungs="[random,whitebox_uap,pgd,eot_uap,eot_pgd]" policies=runs/policies/cpu_v2 \
+    records=docs/results/attack_ladder.json num_threads=1 progress=false skip_recorded=true \
+    keep_uaps=docs/results/attack_ladder_uaps >> "$log" 2>&1
+  rc=$?; echo "$(date -Is) END rc=$rc ladder $task $algo" >> "$log"
+}
 for task in "${tasks[@]}"; do
   [ -d "docs/results/defences_train/$task" ] && carry "$task" action=restore
   for algo in bc dp; do
     ckpt=runs/policies/cpu_v2/${task}_${algo}_small_cnn_seed0
     if [ ! -f "$ckpt/summary.json" ]; then echo "$(date -Is) SKIP $task $algo: $ckpt not trained" >> "$log"; continue; fi
+    undefended  # recorded rungs are not climbed again; EOT rungs only for a stochastic policy
     measure
     # a failed recipe would train on train_policy's plain defaults: nothing trains without it
     if ! overrides=$(recipe "$task" "$algo" 2>> "$log") || [ -z "$overrides" ]; then

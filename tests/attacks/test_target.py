@@ -82,3 +82,23 @@ def test_labels_and_attacks_through_a_defence_leave_the_policy_in_evaluation_mod
     policy.train()  # and a policy in training mode stays so
     defended.predict_actions(batch)
     assert all(m.training for m in policy.modules())
+
+
+def test_a_defended_windowed_loss_purifies_only_the_steps_the_policy_reads():
+    from tests.conftest import image_batch, tiny_policy
+    from torchrl_uap.attacks.algorithm1 import total_loss
+    from torchrl_uap.transforms import make_purification
+
+    policy = tiny_policy("dp").eval()  # conditions on the first n_obs steps of windows of `horizon`
+    target = AttackTarget.of(policy)
+    bits = make_purification("bit_depth", in_keys=target.image_keys)
+    frames = []
+    purify_image = bits.purify_image
+    bits.purify_image = lambda img: frames.append(img.shape[:-3].numel()) or purify_image(img)
+    batch = image_batch(2, seed=3, window=policy.window)
+    torch.manual_seed(0)
+    through = total_loss(target.defended(bits).loss_module(batch))
+    n_obs = policy.config.n_obs
+    assert frames == [2 * n_obs] * len(target.image_keys) and n_obs < policy.window
+    torch.manual_seed(0)  # every frame purified: the same loss, as the later ones are never read
+    assert torch.allclose(through, total_loss(target.loss_module(bits.purify(batch))))

@@ -38,6 +38,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.objectives import LossModule
 
 from torchrl_uap.errors import ConfigError
+from torchrl_uap.policies.encoders import to_float_chw
 from torchrl_uap.runtime import evaluation_mode
 
 __all__ = ["AttackTarget", "ImageFormat"]
@@ -160,12 +161,26 @@ class _DefendedLoss(LossModule):
     """A target's loss on purified images (BPDA or the defence's own gradient): what an adaptive attacker
     differentiates."""
 
-    def __init__(self, defence, loss):
+    def __init__(self, defence, loss, image_keys=(), observed: int | None = None):
         super().__init__()
         self.defence, self.loss = defence, loss
+        self.image_keys, self.observed = tuple(image_keys), observed
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        return self.loss(self.defence.purify(tensordict))
+        return self.loss(_purified(self.defence, tensordict, self.image_keys, self.observed))
+
+
+def _purified(defence, tensordict: TensorDictBase, image_keys, observed: int | None) -> TensorDictBase:
+    """``defence.purify`` of what the policy reads: of windows ``[B, T]`` only their first ``observed`` steps
+    (Diffusion Policy conditions on 2 of its 16), the later ones' images only brought to float CHW as a
+    purification leaves them (nothing reads them, so their purification would be work without effect)."""
+    if observed is None or tensordict.batch_dims != 2 or observed >= tensordict.shape[1]:
+        return defence.purify(tensordict)
+    tail = tensordict[:, observed:].copy()
+    for key in image_keys:
+        if key in tail.keys(True, True):
+            tail.set(key, to_float_chw(tail.get(key)))
+    return torch.cat([defence.purify(tensordict[:, :observed]), tail], 1)
 
 
 @dataclasses.dataclass
@@ -311,7 +326,7 @@ class AttackTarget:
         describe = getattr(defence, "describe", None)
         return AttackTarget(
             _Defended(defence, inner),
-            _DefendedLoss(defence, self.loss_module),
+            _DefendedLoss(defence, self.loss_module, self.image_keys, self.observed_steps),
             image_keys=self.image_keys,
             image_size=self.image_size,
             image_format=None,
@@ -324,7 +339,11 @@ class AttackTarget:
             # windows need the policy's own predict (no per-frame stand-in: the labels check sees it missing)
             predict=None
             if self.predict is None and self.window > 1
-            else (lambda batch: self.predict_actions(defence.purify(batch))),
+            else (
+                lambda batch: self.predict_actions(
+                    _purified(defence, batch, self.image_keys, self.observed_steps)
+                )
+            ),
             generator=self.generator,
             # its settings in its name: results of another quality / kernel / seed are other results
             name=f"{self.name}+{describe().replace(' ', '_') if callable(describe) else 'defence'}",
