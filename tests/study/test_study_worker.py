@@ -23,19 +23,24 @@ needs_git_bash = pytest.mark.skipif(
 )
 
 
+def _commit(repo) -> str:
+    """``repo`` made a git repository with everything in it committed: the commit's short name."""
+    git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run(["git", "init", "-q", str(repo)], check=True)
+    subprocess.run(git + ["add", "-A"], check=True)
+    subprocess.run(git + ["commit", "-qm", "worker"], check=True)
+    return subprocess.run(
+        git + ["rev-parse", "--short", "HEAD"], check=True, capture_output=True, text=True
+    ).stdout.strip()
+
+
 def _run_worker(tmp_path, queue, check=True, **env_vars):
     """Run worker 7 of a committed copy of study_worker.sh with a fake python answering ``queue``; its calls
     and log."""
     repo = tmp_path / "repo"
     (repo / "docs" / "results").mkdir(parents=True)
     shutil.copy(REPO / "docs" / "results" / "study_worker.sh", repo / "docs" / "results")
-    git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t"]
-    subprocess.run(["git", "init", "-q", str(repo)], check=True)
-    subprocess.run(git + ["add", "-A"], check=True)
-    subprocess.run(git + ["commit", "-qm", "worker"], check=True)
-    commit = subprocess.run(
-        git + ["rev-parse", "--short", "HEAD"], check=True, capture_output=True, text=True
-    ).stdout.strip()
+    commit = _commit(repo)
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir()
     (bin_dir / "python").write_text(FAKE_PYTHON)
@@ -137,13 +142,7 @@ def test_the_worker_runs_the_committed_code_not_the_checkouts_edits(tmp_path):
     (run_py.parent / "__init__.py").touch()
     body = "import os\nopen(os.environ['CALLS'], 'a').write('{}\\n')\nprint('{{\\n  \"new\": 0\\n}}')\n"
     run_py.write_text(body.format("committed"))
-    git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t"]
-    subprocess.run(["git", "init", "-q", str(repo)], check=True)
-    subprocess.run(git + ["add", "-A"], check=True)
-    subprocess.run(git + ["commit", "-qm", "worker"], check=True)
-    commit = subprocess.run(
-        git + ["rev-parse", "--short", "HEAD"], check=True, capture_output=True, text=True
-    ).stdout.strip()
+    commit = _commit(repo)
     run_py.write_text(body.format("edited"))
     calls = tmp_path / "calls"
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONSAFEPATH")}
