@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -118,6 +119,17 @@ def closed_loop(policy, obs, steps, *, init_at=(0,), seed=None):
 
 # ---------------------------------------------------------------- entry points and the study
 REPO = Path(__file__).resolve().parents[1]
+
+
+def commit_all(repo) -> str:
+    """``repo`` made a git repository with everything in it committed: the commit's short name."""
+    git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run(["git", "init", "-q", str(repo)], check=True)
+    subprocess.run(git + ["add", "-A"], check=True)
+    subprocess.run(git + ["commit", "-qm", "worker"], check=True)
+    return subprocess.run(
+        git + ["rev-parse", "--short", "HEAD"], check=True, capture_output=True, text=True
+    ).stdout.strip()
 
 
 @pytest.fixture(scope="session")

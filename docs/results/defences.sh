@@ -18,9 +18,11 @@
 # The undefended row (clean, random, white-box UAP, PGD, and a stochastic policy's EOT UAP and EOT PGD) is the
 # attack ladder's (docs/results/attack_ladder.json): each policy's rungs of it are climbed on the ladder first
 # (skipped where recorded alike, as by docs/results/ladder.sh), so that nothing is measured twice.
-# Usage: [CORE=0] docs/results/defences.sh [tasks, default: lift can]
+# It runs the frozen code of a commit (COMMIT, default HEAD: docs/results/frozen.sh), so that edits to the checkout do
+# not reach it. Usage: [CORE=0] [COMMIT=<commit>] docs/results/defences.sh [tasks, default: lift can]
 set -uo pipefail
 cd "$(dirname "$0")/../.."
+. docs/results/frozen.sh "${COMMIT:-HEAD}"
 export MUJOCO_GL=egl
 if [ $# -gt 0 ]; then tasks=("$@"); else tasks=(lift can); fi
 pin=(); [ -n "${CORE:-}" ] && pin=(taskset -c "$CORE")
@@ -85,7 +87,7 @@ for task in "${tasks[@]}"; do
       else
         echo "$(date -Is) START train $task $algo $kind" >> "$log"
         # shellcheck disable=SC2086
-        "${pin[@]}" python train_policy.py $overrides "adversarial={kind:$adv,eps:0.0627}" run_dir="$run" >> "$log" 2>&1
+        "${pin[@]}" python "$snap/train_policy.py" $overrides "adversarial={kind:$adv,eps:0.0627}" run_dir="$run" >> "$log" 2>&1
         rc=$?; echo "$(date -Is) END rc=$rc train $task $algo $kind" >> "$log"
         carry "$task" carry_mb=24
       fi

@@ -5,9 +5,11 @@
 # then the whole ladder. Every cell is stored as it completes and a rerun skips it; a rung already in the records
 # for the same checkpoint weights is not climbed again (a new machine goes on from the records), and every white-box
 # UAP is kept in docs/results/attack_ladder_uaps/ for the black-box rungs; a policy not trained yet is skipped with
-# a line. Usage: [CORE=0] docs/results/ladder.sh [tasks, default: lift can]
+# a line. It runs the frozen code of a commit (COMMIT, default HEAD: docs/results/frozen.sh), so that edits to the
+# checkout do not reach it. Usage: [CORE=0] [COMMIT=<commit>] docs/results/ladder.sh [tasks, default: lift can]
 set -uo pipefail
 cd "$(dirname "$0")/../.."
+. docs/results/frozen.sh "${COMMIT:-HEAD}"
 export MUJOCO_GL=egl
 if [ $# -gt 0 ]; then tasks=("$@"); else tasks=(lift can); fi
 pin=(); [ -n "${CORE:-}" ] && pin=(taskset -c "$CORE")

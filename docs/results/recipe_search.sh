@@ -10,12 +10,8 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 plan=${1:?plan file (docs/results/recipes/*.plan)}
 [ -f "$plan" ] || { echo "no plan file $plan" >&2; exit 2; }
-commit=$(git rev-parse --short "${2:-HEAD}")
-snap=/tmp/snap-$commit
-if [ ! -d "$snap" ]; then
-  tmp=$snap.tmp.$$; mkdir -p "$tmp"; git archive "$commit" | tar -x -C "$tmp"; mv -T "$tmp" "$snap" 2>/dev/null || rm -rf "$tmp"
-fi
-export PYTHONPATH=$snap MUJOCO_GL=egl
+. docs/results/frozen.sh "${2:-HEAD}"  # $commit, $snap
+export MUJOCO_GL=egl
 mkdir -p runs/logs runs/recipes
 log=runs/logs/recipe_search_$(basename "$plan" .plan).log
 pin=(); [ -n "${CORE:-}" ] && pin=(taskset -c "$CORE")

@@ -18,13 +18,9 @@ passes=${PASS_ORDER:-train,whitebox,transfer,eps_sweep}
 for exp in ${passes//,/ }; do
   case $exp in train|whitebox|transfer|eps_sweep) ;; *) echo "PASS_ORDER: unknown experiment '$exp' (use train, whitebox, transfer, eps_sweep)" >&2; exit 2;; esac
 done
-worker=${1:?worker number}; commit=$(git rev-parse --short "${2:-HEAD}")
-snap=/tmp/snap-$commit
-if [ ! -d "$snap" ]; then  # the other worker may be making it too: the first rename wins
-  tmp=$snap.tmp.$$; mkdir -p "$tmp"; git archive "$commit" | tar -x -C "$tmp"; mv -T "$tmp" "$snap" 2>/dev/null || rm -rf "$tmp"
-fi
-# PYTHONSAFEPATH: without it `python -m` puts the working directory (the checkout) ahead of the snapshot
-export PYTHONPATH=$snap PYTHONSAFEPATH=1 MUJOCO_GL=egl
+worker=${1:?worker number}
+. docs/results/frozen.sh "${2:-HEAD}"  # $commit, $snap
+export MUJOCO_GL=egl
 task=${TASK:-lift}; mkdir -p runs/logs
 log=runs/logs/study_worker_$worker.log; [ "$task" = lift ] || log=runs/logs/study_${task}_worker_$worker.log
 common="task=$task num_threads=1 ${STUDY_ARGS:-} report=false ${DEADLINE:+deadline=$DEADLINE}"

@@ -8,7 +8,7 @@ import subprocess
 
 import pytest
 
-from tests.conftest import REPO
+from tests.conftest import REPO, commit_all
 
 FAKE_PYTHON = """#!/usr/bin/env bash
 # stands in for `python -m torchrl_uap.study.run`: records its arguments, answers the next "new" of the queue
@@ -23,24 +23,14 @@ needs_git_bash = pytest.mark.skipif(
 )
 
 
-def _commit(repo) -> str:
-    """``repo`` made a git repository with everything in it committed: the commit's short name."""
-    git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t"]
-    subprocess.run(["git", "init", "-q", str(repo)], check=True)
-    subprocess.run(git + ["add", "-A"], check=True)
-    subprocess.run(git + ["commit", "-qm", "worker"], check=True)
-    return subprocess.run(
-        git + ["rev-parse", "--short", "HEAD"], check=True, capture_output=True, text=True
-    ).stdout.strip()
-
-
 def _run_worker(tmp_path, queue, check=True, **env_vars):
     """Run worker 7 of a committed copy of study_worker.sh with a fake python answering ``queue``; its calls
     and log."""
     repo = tmp_path / "repo"
     (repo / "docs" / "results").mkdir(parents=True)
-    shutil.copy(REPO / "docs" / "results" / "study_worker.sh", repo / "docs" / "results")
-    commit = _commit(repo)
+    for script in ("study_worker.sh", "frozen.sh"):
+        shutil.copy(REPO / "docs" / "results" / script, repo / "docs" / "results")
+    commit = commit_all(repo)
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir()
     (bin_dir / "python").write_text(FAKE_PYTHON)
@@ -135,14 +125,15 @@ def test_the_worker_runs_the_committed_code_not_the_checkouts_edits(tmp_path):
     # a package whose study.run says which copy it is; the checkout's copy edited after the commit
     repo = tmp_path / "repo"
     (repo / "docs" / "results").mkdir(parents=True)
-    shutil.copy(REPO / "docs" / "results" / "study_worker.sh", repo / "docs" / "results")
+    for script in ("study_worker.sh", "frozen.sh"):
+        shutil.copy(REPO / "docs" / "results" / script, repo / "docs" / "results")
     run_py = repo / "torchrl_uap" / "study" / "run.py"
     run_py.parent.mkdir(parents=True)
     (repo / "torchrl_uap" / "__init__.py").touch()
     (run_py.parent / "__init__.py").touch()
     body = "import os\nopen(os.environ['CALLS'], 'a').write('{}\\n')\nprint('{{\\n  \"new\": 0\\n}}')\n"
     run_py.write_text(body.format("committed"))
-    commit = _commit(repo)
+    commit = commit_all(repo)
     run_py.write_text(body.format("edited"))
     calls = tmp_path / "calls"
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONSAFEPATH")}
