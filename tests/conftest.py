@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -130,6 +132,44 @@ def commit_all(repo) -> str:
     return subprocess.run(
         git + ["rev-parse", "--short", "HEAD"], check=True, capture_output=True, text=True
     ).stdout.strip()
+
+
+def run_frozen_script(tmp_path, script: str, module: str, body: str, args: list[str], files=()) -> list[str]:
+    """Run ``docs/results/<script>`` (which sources ``frozen.sh``) in a repository of its own whose Python
+    ``module`` (a dotted name) says, with ``body.format(which)``, which copy of it ran: the committed one or
+    the checkout's, edited after the commit. ``files``: more paths (relative) to create before running. The
+    lines the module appended to ``$CALLS``."""
+    repo = tmp_path / "repo"
+    (repo / "docs" / "results").mkdir(parents=True)
+    for name in (script, "frozen.sh"):
+        shutil.copy(REPO / "docs" / "results" / name, repo / "docs" / "results")
+    parts = module.split(".")
+    for i in range(1, len(parts)):
+        (repo.joinpath(*parts[:i])).mkdir(exist_ok=True)
+        (repo.joinpath(*parts[:i]) / "__init__.py").touch()
+    code = repo.joinpath(*parts[:-1]) / f"{parts[-1]}.py"
+    code.write_text(body.format("committed"))
+    commit = commit_all(repo)
+    code.write_text(body.format("edited"))
+    for path in files:
+        (repo / path).parent.mkdir(parents=True, exist_ok=True)
+        (repo / path).write_text("{}")
+    calls = tmp_path / "calls"
+    calls.touch()
+    drop = ("PYTHONPATH", "PYTHONSAFEPATH", "CORE", "COMMIT")
+    env = {k: v for k, v in os.environ.items() if k not in drop}
+    try:
+        subprocess.run(
+            ["bash", str(repo / "docs" / "results" / script), *args],
+            check=True,
+            env={**env, "CALLS": str(calls)},
+            timeout=120,
+            capture_output=True,
+            cwd=repo,
+        )
+    finally:
+        shutil.rmtree(f"/tmp/snap-{commit}", ignore_errors=True)
+    return calls.read_text().splitlines()
 
 
 @pytest.fixture(scope="session")

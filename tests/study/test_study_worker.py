@@ -8,7 +8,7 @@ import subprocess
 
 import pytest
 
-from tests.conftest import REPO, commit_all
+from tests.conftest import REPO, commit_all, run_frozen_script
 
 FAKE_PYTHON = """#!/usr/bin/env bash
 # stands in for `python -m torchrl_uap.study.run`: records its arguments, answers the next "new" of the queue
@@ -122,31 +122,7 @@ def test_an_unknown_pass_order_entry_stops_the_worker_before_any_command(tmp_pat
 
 @needs_git_bash
 def test_the_worker_runs_the_committed_code_not_the_checkouts_edits(tmp_path):
-    # a package whose study.run says which copy it is; the checkout's copy edited after the commit
-    repo = tmp_path / "repo"
-    (repo / "docs" / "results").mkdir(parents=True)
-    for script in ("study_worker.sh", "frozen.sh"):
-        shutil.copy(REPO / "docs" / "results" / script, repo / "docs" / "results")
-    run_py = repo / "torchrl_uap" / "study" / "run.py"
-    run_py.parent.mkdir(parents=True)
-    (repo / "torchrl_uap" / "__init__.py").touch()
-    (run_py.parent / "__init__.py").touch()
     body = "import os\nopen(os.environ['CALLS'], 'a').write('{}\\n')\nprint('{{\\n  \"new\": 0\\n}}')\n"
-    run_py.write_text(body.format("committed"))
-    commit = commit_all(repo)
-    run_py.write_text(body.format("edited"))
-    calls = tmp_path / "calls"
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONSAFEPATH")}
-    try:
-        subprocess.run(
-            ["bash", str(repo / "docs" / "results" / "study_worker.sh"), "7"],
-            check=True,
-            env={**env, "CALLS": str(calls)},
-            timeout=120,
-            capture_output=True,
-            cwd=repo,
-        )
-    finally:
-        shutil.rmtree(f"/tmp/snap-{commit}", ignore_errors=True)
+    calls = run_frozen_script(tmp_path, "study_worker.sh", "torchrl_uap.study.run", body, ["7"])
     # one pass with nothing new (train, whitebox, transfer, eps_sweep), then the two waiting commands
-    assert calls.read_text().splitlines() == ["committed"] * 6
+    assert calls == ["committed"] * 6
