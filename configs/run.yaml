@@ -11,7 +11,9 @@ defaults:
 
 task: lift
 algorithms: [bc, lstm_gmm, ibc, dp, vqbet]
-train_seeds: [0, 1, 2]     # checkpoints runs/policies/<task>_<algo>_<encoder>_seed<k>/best (train_policy.py)
+train_seeds: ${oc.select:profile.task_train_seeds.${task},[0,1,2]}
+                           # checkpoints runs/policies/<task>_<algo>_<encoder>_seed<k>/best (train_policy.py); three
+                           #   seeds as the paper, or the profile's task_train_seeds for the task
 root: runs/study/${profile.name}
 policies: ${oc.select:profile.policies,runs/policies}   # the checkpoints (profile.policies where it has its own)
 attack:

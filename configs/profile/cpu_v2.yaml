@@ -3,6 +3,7 @@
 #   (docs/results/recipes.md; a budget whose search has not finished is the search's own, marked below);
 # - every task at the paper's 400-step horizon, in training validation and in every cell;
 # - Table II cells of 20 episodes per (source seed, target seed) pair;
+# - three training seeds on Lift and Can, two on Square (task_train_seeds);
 # - attack strength checked: a UAP whose attack loss rose < 25% is crafted again with 3x the epochs, the one
 #   with the lower validation success kept (both recorded);
 # - checkpoints of its own under runs/policies/cpu_v2 (a checkpoint of the earlier protocol never stands in), a root
@@ -16,6 +17,8 @@ defaults:
 name: cpu_v2
 policies: runs/policies/cpu_v2
 task_horizon: {lift: 400, can: 400, square: 400}
+task_train_seeds: {square: [0, 1]}   # training seeds where not the paper's three (a CPU budget's rule: Square is
+                           #   the costliest task); train_seeds=[...] on the command line still overrides
 train:                     # train_policy overrides per algorithm; validation every 2 500 steps on 20 validation seeds
   bc: [steps=20000, batch_size=64, eval.every_steps=2500, eval.episodes=20]          # search: the run's budget
   lstm_gmm: [steps=20000, batch_size=16, eval.every_steps=2500, eval.episodes=20, policy.pad_windows=true]

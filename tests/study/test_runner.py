@@ -84,6 +84,16 @@ def test_the_second_cpu_protocol_has_its_horizon_budgets_episodes_and_checkpoint
         assert {(c.horizon, c.episodes) for c in cells} == {(400, 20)}  # Table II cells of 20 episodes
     cfg = compose("run", [*one, "experiment=whitebox", "task=can"])
     assert {c.episodes for c in plan(cfg)} == {50} and cfg.root == "runs/study/cpu_v2"
+    # three training seeds on Lift and Can, two on Square; the command line still decides
+    seeds = {
+        t: list(compose("run", ["profile=cpu_v2", f"task={t}"]).train_seeds)
+        for t in ("lift", "can", "square")
+    }
+    assert seeds == {"lift": [0, 1, 2], "can": [0, 1, 2], "square": [0, 1]}
+    square = compose("run", ["profile=cpu_v2", "experiment=whitebox", "task=square", "algorithms=[bc]"])
+    assert {c.target_seed for c in plan(square)} == {0, 1}
+    assert list(compose("run", ["task=square"]).train_seeds) == [0, 1, 2]  # the earlier protocol's default
+    assert list(compose("run", ["profile=cpu_v2", "task=square", "train_seeds=[2]"]).train_seeds) == [2]
     assert cfg.attack.strengthen == {"min_rise": 0.25, "factor": 3}
     assert compose("run", ["experiment=whitebox"]).attack.strengthen is None  # the earlier protocol's
     # the check is Table I's: the ε sweep's other points are crafted once
