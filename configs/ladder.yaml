@@ -28,6 +28,8 @@ skip_recorded: false                        # true: a rung already in records fo
                                             #   remove a rung's records to climb it with new ones
 keep_uaps: null                             # a folder: each white-box UAP and its summary kept there too, where a
                                             #   black-box rung looks as under root (e.g. beside the records in git)
+notes: {}                                   # {task: {algorithm: why}}: a reason for a row's broken ordering
+                                            #   found by a measurement of its own, written beneath it on the page
 out_dir: ${root}/${task}_${policy.name}_seed${seed}
 eval:
   horizon: 400

@@ -258,6 +258,27 @@ def test_the_page_checks_the_ordering_by_each_rungs_stronger_form_and_flags_earl
     page = render_ladder(records).read_text()
     flagged = "Measured with an earlier form of the online attack:\n- dp seed 0: pgd (its draws: 'episode'"
     assert flagged in page
+    assert "eot_uap (0.30): within their 95% intervals" in page  # each break with what its records say
+    assert "- dp seed 0: eot_pgd 0.40 against pgd 0.60: one draw reads 0.20 more robust, within" in page
+    # a firm break: PGD whose steps barely moved the loss, explained beneath by a measurement of its own
+    ibc = [
+        {**r, "algorithm": "ibc"}
+        for r in (
+            row("random", 0.9),
+            row("whitebox_uap", 0.2),
+            row("pgd", 0.7, draws=DRAWS, loss_start=0.01, loss_end=0.011, steps=10, alpha_used=0.0157),
+        )
+    ]
+    records.write_text(json.dumps(rows + ibc))
+    page = render_ladder(records, notes={"lift": {"ibc": "its DFO argmax is flat in the image"}}).read_text()
+    assert (
+        "- ibc seed 0: pgd (0.70) above whitebox_uap (0.20): its steps barely raised the policy's loss "
+        "(0.01 → 0.011 (×1.1)): its gradient gives the attack little to follow, as under gradient masking, "
+        "or too few steps (10 of α = 0.0157)\n  - measured apart: its DFO argmax is flat in the image"
+    ) in page
+    ibc[2].update(loss_end=0.05)  # a loss that climbed: the policy recovers in closed loop
+    records.write_text(json.dumps(rows + ibc))
+    assert "and the episodes still succeed: the policy recovers" in render_ladder(records).read_text()
 
 
 def test_a_stochastic_policys_online_rungs_stand_only_with_labels_drawn_as_asked(tmp_path):

@@ -71,6 +71,7 @@ KEYS = (
     "records",
     "skip_recorded",
     "keep_uaps",
+    "notes",
 )
 #: the managed attack's options of each offline rung (run_attack in out_dir/<rung>), from the ladder's config
 OFFLINE = {
@@ -119,7 +120,7 @@ def climb_ladder(cfg: DictConfig) -> list[dict]:
     with cpu_math(int(cfg.get("num_threads", 2))):
         records = _climb(cfg)
     merge_records(cfg.records, records, key=("task", "algorithm", "seed", "attack"))
-    render_ladder(cfg.records)
+    render_ladder(cfg.records, notes=_plain(cfg.get("notes")))
     return records
 
 
@@ -482,10 +483,83 @@ def _climb_text(r: dict) -> str:
     return f"{start:.3g} → {end:.3g}" + (f" (×{end / start:.1f})" if start > 0 else f" (+{end - start:.3g})")
 
 
-def render_ladder(records: str | Path) -> Path:
+def _rise(r: dict) -> float | None:
+    """How far an online rung's steps raised the per-step loss, relative to where they started (None where
+    its climb was not recorded, or started at 0).
+
+    >>> _rise({"loss_start": 0.01, "loss_end": 0.05}), _rise({"loss_start": -12.0, "loss_end": -3.0})
+    (4.0, 0.75)
+    """
+    start, end = r.get("loss_start"), r.get("loss_end")
+    if start is None or end is None or float(start) == 0:
+        return None
+    return (float(end) - float(start)) / abs(float(start))
+
+
+def _why_broken(lo: str, a: dict, hi: str, b: dict) -> str:
+    """What the records say about a stronger rung ``lo`` (record ``a``) succeeding more often than a weaker
+    ``hi`` (``b``): within the episodes' noise, an online attack whose steps barely raised the policy's loss
+    (gradient masking, or too few steps), one whose steps did (the policy recovers in closed loop), or a UAP
+    that is not the stronger one in closed loop.
+
+    >>> r, uap = dict(low=0.5, high=0.7, steps=10, alpha_used=0.0157), dict(low=0.1, high=0.3)
+    >>> _why_broken("pgd", {**r, "loss_start": 0.01, "loss_end": 0.011}, "whitebox_uap", uap)[:31]
+    'its steps barely raised the pol'
+    >>> _why_broken("pgd", r, "whitebox_uap", dict(low=0.4, high=0.6))
+    'within their 95% intervals: the episodes do not tell the two apart'
+    """
+    if a["low"] <= b["high"]:
+        return "within their 95% intervals: the episodes do not tell the two apart"
+    if lo in ("fgsm", "pgd", "eot_pgd"):
+        rise = _rise(a)
+        if rise is None:
+            return "its loss climb was not recorded"
+        if rise < 0.5:
+            return (
+                f"its steps barely raised the policy's loss ({_climb_text(a)}): its gradient gives the "
+                f"attack little to follow, as under gradient masking, or too few steps ({a.get('steps')} of "
+                f"α = {a.get('alpha_used', float('nan')):.3g})"
+            )
+        return (
+            f"its steps raised the policy's loss ({_climb_text(a)}) and the episodes still succeed: the "
+            "policy recovers in closed loop from per-step errors, which a UAP makes alike at every step"
+        )
+    if hi == "blackbox_uap":
+        return (
+            "another algorithm's UAP hurts it more than its own: the loss Algorithm 1 raises on the "
+            "demonstrations, and the validation episodes its snapshot was picked on, did not find this "
+            "policy's stronger δ"
+        )
+    return "the other algorithm's UAP transfers to it less than uniform noise of the same ε hurts it"
+
+
+def _eot_against_one_draw(one: str, a: dict, eot: str, b: dict) -> str:
+    """Whether averaging ``eot`` draws (record ``b``) attacked better than one draw (``a``): AutoAttack's
+    question, whether one draw overstates a randomised policy's robustness.
+
+    >>> one, eot = dict(success=0.6, low=0.5, high=0.7), dict(success=0.2, low=0.1, high=0.3)
+    >>> _eot_against_one_draw("pgd", one, "eot_pgd", eot)
+    'eot_pgd 0.20 against pgd 0.60: one draw overstates its robustness by 0.40 (beyond both 95% intervals)'
+    """
+    d = a["success"] - b["success"]
+    head = f"{eot} {b['success']:.2f} against {one} {a['success']:.2f}: "
+    if d > 0 and a["low"] > b["high"]:
+        return head + f"one draw overstates its robustness by {d:.2f} (beyond both 95% intervals)"
+    if d > 0:
+        return head + f"one draw reads {d:.2f} more robust, within their 95% intervals"
+    return (
+        head
+        + ("no better with EOT" if d == 0 else f"EOT does {-d:.2f} worse")
+        + " (one draw does not overstate it)"
+    )
+
+
+def render_ladder(records: str | Path, notes: dict | None = None) -> Path:
     """The page of a records file (``attack_ladder.md`` beside it, with ``attack_ladder.png``): per task a
     table of success by algorithm and rung with 95% Wilson intervals and each online rung's cost, and the
-    ordering checked (PGD ≤ white-box UAP ≤ black-box ≤ random)."""
+    ordering checked (PGD ≤ white-box UAP ≤ black-box ≤ random), each break with what its records say about
+    why (:func:`_why_broken`) and ``notes`` (``{task: {algorithm: why}}``, the ladder's ``notes``: a reason
+    found by a measurement of its own) beneath; for a stochastic policy, EOT against one draw."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -507,7 +581,9 @@ def render_ladder(records: str | Path) -> Path:
         "where fewer than all are attacked, the cost per attacked observation follows, its record's "
         "`ms_per_step / attacked_share`). Expected per policy: PGD "
         "≤ white-box UAP ≤ black-box UAP ≤ random, each by its stronger form where an EOT rung exists; a row "
-        "that breaks it is listed below its table.",
+        "that breaks it is listed below its table with what its records say about why (within the episodes' "
+        "noise; an online attack whose steps barely raised the policy's loss, or one whose steps did while "
+        "the policy recovered; a UAP weaker in closed loop than it was by its loss).",
         "",
         "The online rungs (`fgsm`, `pgd`, `eot_pgd`) label each control step's images with the clean "
         "policy's action (its `predict`: Vanilla BC's output, LSTM-GMM's most likely mode's mean, IBC's "
@@ -542,7 +618,7 @@ def render_ladder(records: str | Path) -> Path:
             "| algorithm | " + " | ".join(attacks) + " |",
             "|---|" + "---|" * len(attacks),
         ]
-        notes, failures, sources, stale, climbs = [], [], [], [], []
+        breaks, failures, sources, stale, climbs, eots = [], [], [], [], [], []
         for algo, seed in algos:
             values = []
             for a in attacks:
@@ -587,29 +663,39 @@ def render_ladder(records: str | Path) -> Path:
                 have = [a for a in family if (algo, seed, a) in cell]
                 if have:
                     chain.append(min(have, key=lambda a: cell[(algo, seed, a)]["success"]))
+            broken = False
             for lo, hi in zip(chain, chain[1:]):
                 a, b = cell[(algo, seed, lo)], cell[(algo, seed, hi)]
                 if a["success"] > b["success"]:
-                    firm = a["low"] > b["high"]  # beyond both 95% intervals, or within them
-                    climbed = a.get("loss_start") is not None and a.get("loss_end") is not None
-                    notes.append(
-                        f"- {algo} seed {seed}: {lo} ({a['success']:.2f}) above {hi} ({b['success']:.2f})"
-                        + ("" if firm else ", within their 95% intervals")
-                        + (
-                            f"; its steps took the per-step loss {_climb_text(a)} (little: its gradient "
-                            "barely helps, as under gradient masking or too few steps; much: the policy "
-                            "recovers in closed loop from per-step errors a UAP makes consistently)"
-                            if climbed
-                            else ""
-                        )
+                    broken = True
+                    breaks.append(
+                        f"- {algo} seed {seed}: {lo} ({a['success']:.2f}) above {hi} ({b['success']:.2f}): "
+                        + _why_broken(lo, a, hi, b)
                     )
+            why = ((notes or {}).get(task) or {}).get(algo)
+            if why and broken:
+                breaks.append(f"  - measured apart: {why}")
+            for one, eot in (("pgd", "eot_pgd"), ("whitebox_uap", "eot_uap")):
+                if (algo, seed, one) in cell and (algo, seed, eot) in cell:
+                    a, b = cell[(algo, seed, one)], cell[(algo, seed, eot)]
+                    eots.append(f"- {algo} seed {seed}: " + _eot_against_one_draw(one, a, eot, b))
             ys = [
                 cell[(algo, seed, a)]["success"] if (algo, seed, a) in cell else float("nan") for a in attacks
             ]
             ax.plot(range(len(attacks)), ys, marker="o", label=f"{algo} s{seed}")
         lines += [
             "",
-            *(["The ordering breaks:", *notes] if notes else ["The ordering holds for every row."]),
+            *(["The ordering breaks:", *breaks] if breaks else ["The ordering holds for every row."]),
+            *(
+                [
+                    "",
+                    "EOT against one draw (does a single draw of a stochastic policy's randomness overstate "
+                    "its robustness?):",
+                    *eots,
+                ]
+                if eots
+                else []
+            ),
             *(["", "Episodes that raised an error:", *failures] if failures else []),
             *(["", "Measured with an earlier form of the online attack:", *stale] if stale else []),
             *(
