@@ -428,3 +428,42 @@ def test_the_undefended_row_is_the_attack_ladders_where_it_measured_it_alike(tin
         "from_ladder" not in other[("none", "pgd", False)]
         and "from_ladder" in other[("none", "clean", False)]
     )
+
+
+def test_the_page_says_of_each_defence_whether_its_gain_survives_the_attacker_who_knows_it(tmp_path):
+    from torchrl_uap.experiments.defences import render_defences
+
+    def row(defence, attack, success, low, high, adaptive=False):
+        return {
+            "task": "lift", "algorithm": "bc", "seed": 0, "defence": defence, "attack": attack,
+            "adaptive": adaptive, "episodes": 50, "success": success, "low": low, "high": high, "eps": 0.0627,
+            "horizon": 400, "weights": "a", "failed": 0,
+        }  # fmt: skip
+
+    records = tmp_path / "defences.json"
+    rows = [
+        row("none", "clean", 1.0, 0.93, 1.0),
+        row("none", "whitebox_uap", 0.0, 0.0, 0.07),
+        row("jpeg", "clean", 0.96, 0.87, 0.99),
+        row("jpeg", "whitebox_uap", 0.8, 0.67, 0.89),  # the undefended policy's UAP: a large gain...
+        row("jpeg", "whitebox_uap", 0.04, 0.01, 0.14, adaptive=True),  # ...gone once crafted through it
+        row("median", "clean", 0.9, 0.79, 0.96),
+        row("median", "whitebox_uap", 0.7, 0.56, 0.81),
+        row("median", "whitebox_uap", 0.6, 0.46, 0.72, adaptive=True),
+        row("bits", "clean", 1.0, 0.93, 1.0),
+        row("bits", "whitebox_uap", 0.9, 0.79, 0.96),  # its adaptive UAP not crafted yet: not judged
+    ]
+    records.write_text(json.dumps(rows))
+    verdicts = {
+        line.split(":")[0][2:]: line
+        for line in render_defences(records).read_text().split("attacker who knows it:\n")[1].splitlines()
+        if line.startswith("- ")
+    }
+    assert "not above zero: it does not defend" in verdicts["jpeg"]
+    assert (
+        "alone: +0.80 (" in verdicts["jpeg"]
+        and "the gain disappears under the adaptive attack" in verdicts["jpeg"]
+    )
+    assert "its gain is +0.60 (" in verdicts["median"] and "it holds against" in verdicts["median"]
+    assert "clean cost +0.10 (" in verdicts["median"]
+    assert verdicts["bits"].endswith("its UAP rows are not all measured yet")

@@ -653,19 +653,55 @@ def _alike(a: dict | None, b: dict | None) -> bool:
     return a is not None and b is not None and all(a.get(f) == b.get(f) for f in fields)
 
 
-def _diff(a: dict, b: dict) -> str:
-    """``a − b`` with Newcombe's 95% interval of a difference of two proportions (from both Wilson
+def _newcombe(a: dict, b: dict) -> tuple[float, float, float]:
+    """``a − b`` and Newcombe's 95% interval of a difference of two proportions (from both Wilson
     intervals)."""
     d = a["success"] - b["success"]
     low = d - ((a["success"] - a["low"]) ** 2 + (b["high"] - b["success"]) ** 2) ** 0.5
     high = d + ((a["high"] - a["success"]) ** 2 + (b["success"] - b["low"]) ** 2) ** 0.5
+    return d, low, high
+
+
+def _diff(a: dict, b: dict) -> str:
+    """:func:`_newcombe` as ``+d (low…high)``."""
+    d, low, high = _newcombe(a, b)
     return f"{d:+.2f} ({low:+.2f}…{high:+.2f})"
+
+
+def _verdict(
+    defence: str, cost: str, worst: tuple | None, transferred: tuple | None, pgd: tuple | None
+) -> str:
+    """One defence's line beneath its table: its clean cost, and whether a gain survives the strongest UAP
+    (``worst``: ``(gain, text, low, high)``, the smaller of the two UAPs' gains) and adaptive PGD; where the
+    gain against the undefended policy's UAP alone (``transferred``) was firm and the strongest UAP's is not,
+    it says that the gain disappears under the adaptive attack.
+
+    >>> _verdict("jpeg", "-0.02 (-0.09…+0.05)", (0.0, "+0.00 (-0.07…+0.07)", -0.07, 0.07),
+    ...          (0.5, "+0.50 (+0.33…+0.64)", 0.33, 0.64), None)[:64]
+    '- jpeg: clean cost -0.02 (-0.09…+0.05); under the strongest UAP '
+    """
+    if worst is None:
+        return f"- {defence}: clean cost {cost}; its UAP rows are not all measured yet"
+    text = f"- {defence}: clean cost {cost}; under the strongest UAP its gain is {worst[1]}"
+    if worst[2] > 0:
+        text += ": it holds against an attacker who knows the defence"
+    else:
+        text += ", not above zero: it does not defend against an attacker who knows it"
+        if transferred is not None and transferred[2] > 0:
+            text += (
+                f" (against the undefended policy's UAP alone: {transferred[1]}; the gain disappears under "
+                "the adaptive attack)"
+            )
+    if pgd is not None:
+        text += f"; under adaptive PGD {pgd[1]}" + ("" if pgd[2] > 0 else ", no firm gain")
+    return text
 
 
 def render_defences(records: str | Path) -> Path:
     """The page of a records file (``defences.md`` beside it): per task and algorithm, each defence's clean,
     random, white-box UAP (the undefended policy's UAP and the adaptive one) and per-step PGD success, its
-    clean cost and its gains under the adaptive attacks, with 95% intervals."""
+    clean cost and its gains under the adaptive attacks, with 95% intervals, and beneath the table a line per
+    defence saying whether its gain survives the strongest UAP and adaptive PGD (:func:`_verdict`)."""
     records = Path(records)
     rows = json.loads(records.read_text())
     groups: dict = {}
@@ -731,13 +767,17 @@ def render_defences(records: str | Path) -> Path:
 
         def matched(r, attack):  # (r's gain over its baseline, its text), or None where not measured alike
             base, mark = undefended(r, attack) if r is not None else (None, "")
-            return (r["success"] - base["success"], _diff(r, base) + mark) if _alike(r, base) else None
+            if not _alike(r, base):
+                return None
+            d, low, high = _newcombe(r, base)
+            return d, _diff(r, base) + mark, low, high
 
         def gain(r, attack):
             return (matched(r, attack) or (None, "—"))[1]
 
         none_uap = cells.get(("none", "whitebox_uap", False))
         weaker = []  # defences whose adaptive UAP did less than the undefended one
+        verdicts = []  # each defence against an attacker who knows it
         for defence in dict.fromkeys(d for d, _, _ in cells):
 
             def cell(attack, adaptive, defence=defence):
@@ -761,6 +801,18 @@ def render_defences(records: str | Path) -> Path:
             # the defence's worst case: the smaller gain of the two UAPs, each over its matched baseline
             gains = [g for g in (matched(r, "whitebox_uap") for r in both) if g is not None]
             worst = min(gains)[1] if gains else "—"
+            transferred = cells.get((defence, "whitebox_uap", False))
+            own = matched(adaptive, "whitebox_uap") if _alike(adaptive, none_uap) else None
+            moved = matched(transferred, "whitebox_uap") if _alike(transferred, none_uap) else None
+            verdicts.append(  # judged once the adaptive UAP is in: the smaller of the two gains
+                _verdict(
+                    defence,
+                    cost,
+                    None if own is None else min(g for g in (own, moved) if g is not None),
+                    moved,
+                    matched(cells.get((defence, "pgd", True)), "pgd"),
+                )
+            )
             if len(both) == 2 and both[0]["success"] > both[1]["success"]:
                 weaker.append(f"{defence} ({both[0]['success']:.2f} adaptive, {both[1]['success']:.2f} not)")
             lines.append(
@@ -769,6 +821,8 @@ def render_defences(records: str | Path) -> Path:
                 f"{cell('pgd', True)} | {cost} | {gain(adaptive, 'whitebox_uap')} | {worst} | "
                 f"{gain(cells.get((defence, 'pgd', True)), 'pgd')} |"
             )
+        if verdicts:
+            lines += ["", "Each defence against an attacker who knows it:", *verdicts]
         eot_rows = [
             (a, cells[("none", a, False)]) for a in ("eot_uap", "eot_pgd") if ("none", a, False) in cells
         ]
