@@ -17,6 +17,8 @@ earlier: ${oc.select:profile.earlier,null}   # a study root or archive of an ear
 targets: ${oc.select:profile.clean_targets,null}   # {task: {algorithm: least mean clean success}}: Table I's clean
                            #   success set against them (profile=cpu_v2: the protocol's fidelity targets)
 missed_targets: ${oc.select:profile.missed_targets,null}   # {task: {algorithm: why}}: a missed target's reason
+verdict_changes: ${oc.select:profile.verdict_changes,null}   # {task: {claim: why}} (claims a-e): why a verdict
+                           #   changed from the earlier protocol's, beneath its numbers
 earlier_policies: runs/policies   # the checkpoints of an earlier study *root* (an archive carries its own records)
 archive: ${out_dir}/archive   # the rendered results, exported for git (null: none); render from it with root=<archive>
 

@@ -43,5 +43,7 @@ clean_targets:             # the least mean clean success over training seeds (t
   can: {bc: 0.70, lstm_gmm: 0.85, dp: 0.90, vqbet: 0.90}   # within 0.1 of the paper's Table I; IBC: as it comes
   square: {bc: 0.50, lstm_gmm: 0.50, dp: 0.50, vqbet: 0.50}
 missed_targets: {}         # {task: {algorithm: why}}: the reason a target was missed after an honest try
+verdict_changes: {}        # {task: {claim: why}} (claims a-e): the reason a claim's verdict changed from the
+                           #   earlier protocol's (the report lists each change with its numbers)
 earlier: docs/results/study/archive   # the first protocol's cells: the report sets its verdicts beside these
 archive: docs/results/study_cpu_v2/archive   # this protocol's own (python -m torchrl_uap.study.archive profile=cpu_v2)

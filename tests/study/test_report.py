@@ -646,6 +646,12 @@ def test_the_earlier_protocols_verdicts_are_set_beside_these_with_what_changed(t
     row = next(line for line in page.splitlines() if line.startswith("| lift | (a)"))
     assert "| supported · " in row and "| not supported" in row and row.endswith(" |") and "yes" in row
     assert "- (lift, earlier) (a)" in page and "- (lift) (a)" in page  # the numbers behind both
+    # and the reason, where the profile records one (verdict_changes); a firm change without one says so
+    why = {"lift": {"a": "its UAP crafted on other demos"}}
+    page = "\n".join(against_earlier(now, earlier, ["lift"], wb, tr, None, reasons=why))
+    assert "- (lift) (a) why it changed: its UAP crafted on other demos" in page
+    page = "\n".join(against_earlier(now, earlier, ["lift"], wb, tr, None))
+    assert ("(a) why it changed: no reason is recorded yet" in page) == ("**yes**" in row)
     # while this study's plan has entries still to run, a change is on part of the plan, never firm
     wb[("lift", "dp", "uap")] = _Stat([], 3)
     page = "\n".join(against_earlier(now, earlier, ["lift"], wb, tr, None))

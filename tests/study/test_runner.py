@@ -396,6 +396,7 @@ def test_study_resumes_cells_renders_the_report_and_runs_under_multirun(
     readme = write_report(root, ["lift", "square"], tmp_path / "report")
     text = readme.read_text()
     assert "\nNot run: square — nothing is stored for it under" in text
+    assert text.startswith("# UAP study report (`profile=cpu`)\n")  # which protocol's cells it renders
     assert "(square) (e) IBC looks robust: not measured" in text
     assert "## Table I" in text and "| Vanilla BC |" in text and "## Table II" in text
     # the dry run above planned seed 2 as well: the manifest keeps it, its cells count as not run

@@ -73,14 +73,17 @@ def against_earlier(
     sw: dict | None = None,
     *,
     policies: str | Path = "runs/policies",
+    reasons: dict | None = None,
 ) -> list[str]:
     """The section: every claim of every task (with the ε sweep's form of (e) where either study has one)
     judged on the earlier study's entries and on this one's (``sw``: its ε sweep's; ``firm_here``: its
     verdicts' firmness, when already drawn), changed or not, with the share of hierarchical redraws that
     keeps each verdict; a change where either side's entries of the task are incomplete is said to be on
     part of the plan, never firm; for each verdict that changed, both judgements' lines (the numbers behind
-    them, and what is incomplete); then the protocol's changes. ``policies``: where the checkpoints of an
-    earlier study root (not an archive, which holds their records) are."""
+    them, and what is incomplete) and the reason it changed (``reasons``: ``{task: {claim: why}}``, the
+    profile's ``verdict_changes``; said to be missing where a firm change has none); then the protocol's
+    changes. ``policies``: where the checkpoints of an earlier study root (not an archive, which holds their
+    records) are."""
     earlier = Path(earlier)
     tasks = [t for t in tasks if (earlier / t / "manifests").is_dir()]
     if not tasks:
@@ -152,6 +155,15 @@ def against_earlier(
             lines += [line for line in old_lines if line.startswith(f"- {tag[0]}")]
             lines += [pending["now"][t] for t in unfinished(k) if t in pending["now"]]
             lines += [line for line in new_lines if line.startswith(f"- {tag[1]}")]
+            mine = (reasons or {}).get(k[0]) or {}
+            why = mine.get(k[1]) or mine.get(k[1].split(",")[0])  # "e, ε sweep" falls back to (e)'s
+            if why:
+                lines.append(f"- ({k[0]}) ({k[1]}) why it changed: {why}")
+            elif changed(k) == "**yes**":
+                lines.append(
+                    f"- ({k[0]}) ({k[1]}) why it changed: no reason is recorded yet (`verdict_changes` in "
+                    "the profile)"
+                )
     changes = protocol_changes(root, earlier, tasks)
     lines += ["", "What changed between the protocols (the experiments' manifests, earlier → now):", ""]
     lines += changes or ["- nothing in the manifests: the same settings"]

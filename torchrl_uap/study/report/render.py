@@ -15,7 +15,7 @@ from torchrl_uap.cli import entry_point
 from torchrl_uap.errors import ConfigError
 from torchrl_uap.study.report.claims import _against_paper, _claims, _first_seed_claims
 from torchrl_uap.study.report.earlier import against_earlier
-from torchrl_uap.study.report.load import _episodes, _machines, drop_stale, load_cells
+from torchrl_uap.study.report.load import _episodes, _machines, _manifest, drop_stale, load_cells
 from torchrl_uap.study.report.media import _media
 from torchrl_uap.study.report.tables import (
     _beside_paper,
@@ -45,6 +45,7 @@ def write_report(
     earlier_policies: str | Path = "runs/policies",
     targets: Mapping | None = None,
     missed_targets: Mapping | None = None,
+    verdict_changes: Mapping | None = None,
 ) -> Path:
     """Render the study's report for ``tasks`` from ``root`` (a study root or an archive of one) into
     ``out_dir``; returns its README. With ``archive``, the results it renders are first exported there
@@ -54,7 +55,9 @@ def write_report(
     (:func:`~torchrl_uap.study.report.earlier.against_earlier`; ``earlier_policies``: the checkpoints of an
     earlier study root, which an archive carries itself). ``targets``: the protocol's clean-success targets,
     ``{task: {algorithm: least mean}}``, set against Table I's clean success (``missed_targets``: ``{task:
-    {algorithm: why}}``, the reason a missed one was missed)."""
+    {algorithm: why}}``, the reason a missed one was missed); ``verdict_changes``: ``{task: {claim: why}}``
+    (claim ``a``–``e``), the reason a verdict changed from the earlier protocol's, written beneath its
+    numbers."""
     from torchrl_uap.study.archive import export_archive
     from torchrl_uap.study.runner import uap_seconds
 
@@ -79,8 +82,10 @@ def write_report(
     media = [line for t in tasks for line in _media(root, t, cells[t], out)]
     seconds = sum(c["seconds"] for t in tasks for c in cells[t].values())
     uaps = [s for t in tasks for s in uap_seconds(root, t)]
+    manifests = [_manifest(root, t, n) for t in tasks for n in ("whitebox", "transfer", "eps_sweep", "train")]
+    profiles = sorted({str(p) for m in manifests if m and (p := (m.get("profile") or {}).get("name"))})
     header = [
-        "# UAP study report",
+        "# UAP study report" + (f" (`profile={'`, `'.join(profiles)}`)" if profiles else ""),
         "",
         f"Rendered from the stored cells under `{root}` (tasks {tasks}; {sum(map(len, cells.values()))} "
         f"cells, {seconds / 3600:.1f} h of evaluation episodes; {len(uaps)} UAPs, {sum(uaps) / 3600:.1f} h "
@@ -148,7 +153,17 @@ def write_report(
         )
         + _against_paper(tasks, wb, tr, firm, {t: first[t] for t in incomplete})
         + (
-            against_earlier(root, Path(earlier), tasks, wb, tr, firm, sw, policies=earlier_policies)
+            against_earlier(
+                root,
+                Path(earlier),
+                tasks,
+                wb,
+                tr,
+                firm,
+                sw,
+                policies=earlier_policies,
+                reasons=_plain(verdict_changes),
+            )
             if earlier
             else []
         )
@@ -181,5 +196,6 @@ def main(cfg: DictConfig) -> None:
             earlier_policies=cfg.get("earlier_policies", "runs/policies"),
             targets=cfg.get("targets"),
             missed_targets=cfg.get("missed_targets"),
+            verdict_changes=cfg.get("verdict_changes"),
         )
     )
