@@ -30,6 +30,7 @@ keep_uaps: null                             # a folder: each white-box UAP and i
                                             #   black-box rung looks as under root (e.g. beside the records in git)
 notes: {}                                   # {task: {algorithm: why}}: a reason for a row's broken ordering
                                             #   found by a measurement of its own, written beneath it on the page
+                                            #   (keep them here: every ladder run renders the page afresh)
 out_dir: ${root}/${task}_${policy.name}_seed${seed}
 eval:
   horizon: 400

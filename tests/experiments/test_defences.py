@@ -444,12 +444,18 @@ def test_the_page_says_of_each_defence_whether_its_gain_survives_the_attacker_wh
     rows = [
         row("none", "clean", 1.0, 0.93, 1.0),
         row("none", "whitebox_uap", 0.0, 0.0, 0.07),
+        row("none", "pgd", 0.0, 0.0, 0.07),
         row("jpeg", "clean", 0.96, 0.87, 0.99),
         row("jpeg", "whitebox_uap", 0.8, 0.67, 0.89),  # the undefended policy's UAP: a large gain...
-        row("jpeg", "whitebox_uap", 0.04, 0.01, 0.14, adaptive=True),  # ...gone once crafted through it
+        row("jpeg", "whitebox_uap", 0.04, 0.01, 0.14, adaptive=True),  # ...not firm once crafted through it
         row("median", "clean", 0.9, 0.79, 0.96),
         row("median", "whitebox_uap", 0.7, 0.56, 0.81),
         row("median", "whitebox_uap", 0.6, 0.46, 0.72, adaptive=True),
+        row("median", "pgd", 0.5, 0.37, 0.63),
+        row("median", "pgd", 0.3, 0.19, 0.44, adaptive=True),  # the stronger PGD: its gain is the one judged
+        row("crop", "clean", 1.0, 0.93, 1.0),
+        row("crop", "whitebox_uap", 0.0, 0.0, 0.07),  # beaten by the undefended policy's own UAP
+        row("crop", "whitebox_uap", 0.3, 0.19, 0.44, adaptive=True),
         row("bits", "clean", 1.0, 0.93, 1.0),
         row("bits", "whitebox_uap", 0.9, 0.79, 0.96),  # its adaptive UAP not crafted yet: not judged
     ]
@@ -459,11 +465,18 @@ def test_the_page_says_of_each_defence_whether_its_gain_survives_the_attacker_wh
         for line in render_defences(records).read_text().split("attacker who knows it:\n")[1].splitlines()
         if line.startswith("- ")
     }
-    assert "not above zero: it does not defend" in verdicts["jpeg"]
     assert (
-        "alone: +0.80 (" in verdicts["jpeg"]
+        "(crafted through it) +0.04 (-0.04…+0.14): no firm gain (its interval reaches zero)"
+        in verdicts["jpeg"]
+    )
+    assert (
+        "alone +0.80 (" in verdicts["jpeg"]
         and "the gain disappears under the adaptive attack" in verdicts["jpeg"]
     )
-    assert "its gain is +0.60 (" in verdicts["median"] and "it holds against" in verdicts["median"]
+    assert "(crafted through it) +0.60 (" in verdicts["median"] and ": a firm gain;" in verdicts["median"]
     assert "clean cost +0.10 (" in verdicts["median"]
-    assert verdicts["bits"].endswith("its UAP rows are not all measured yet")
+    assert "under the strongest PGD measured +0.30 (" in verdicts["median"]
+    assert "(the undefended policy's, transferred) +0.00 (" in verdicts["crop"]
+    assert "no gain: it does not defend, not even against the undefended UAP" in verdicts["crop"]
+    assert verdicts["bits"].endswith("its two UAP rows are not both measured yet")
+    assert verdicts["jpeg"].endswith("PGD not measured yet")

@@ -273,12 +273,30 @@ def test_the_page_checks_the_ordering_by_each_rungs_stronger_form_and_flags_earl
     page = render_ladder(records, notes={"lift": {"ibc": "its DFO argmax is flat in the image"}}).read_text()
     assert (
         "- ibc seed 0: pgd (0.70) above whitebox_uap (0.20): its steps barely raised the policy's loss "
-        "(0.01 → 0.011 (×1.1)): its gradient gives the attack little to follow, as under gradient masking, "
-        "or too few steps (10 of α = 0.0157)\n  - measured apart: its DFO argmax is flat in the image"
+        "(0.01 → 0.011 (×1.1), under 1.5× its start): its gradient gives the attack little to follow, as "
+        "under gradient masking, or too few steps (10 of α = 0.0157)\n  - measured apart: its DFO argmax is "
+        "flat in the image"
     ) in page
-    ibc[2].update(loss_end=0.05)  # a loss that climbed: the policy recovers in closed loop
+    ibc[2].update(loss_end=0.05)  # a loss that climbed: the policy recovers, or the loss moves it little
     records.write_text(json.dumps(rows + ibc))
-    assert "and the episodes still succeed: the policy recovers" in render_ladder(records).read_text()
+    assert "and the episodes still succeed: either the policy recovers" in render_ladder(records).read_text()
+    ibc[2].update(loss_start=-12.0, loss_end=-11.0)  # a log-likelihood: the climb given, not judged
+    records.write_text(json.dumps(rows + ibc))
+    assert (
+        "its steps took the policy's loss -12 → -11 (+1): if little, gradient"
+        in render_ladder(records).read_text()
+    )
+    # without a black-box rung, its own UAP above noise: named as its own
+    ibc[2:] = []
+    ibc[1].update(success=0.95, low=0.85)
+    records.write_text(json.dumps(rows + ibc))
+    assert "whitebox_uap (0.95) above random (0.90): within" in render_ladder(records).read_text()
+    ibc[0].update(success=0.6, high=0.7)
+    records.write_text(json.dumps(rows + ibc))
+    assert (
+        "above random (0.60): its own UAP hurts it less than uniform noise"
+        in render_ladder(records).read_text()
+    )
 
 
 def test_a_stochastic_policys_online_rungs_stand_only_with_labels_drawn_as_asked(tmp_path):

@@ -646,12 +646,30 @@ def test_the_earlier_protocols_verdicts_are_set_beside_these_with_what_changed(t
     row = next(line for line in page.splitlines() if line.startswith("| lift | (a)"))
     assert "| supported · " in row and "| not supported" in row and row.endswith(" |") and "yes" in row
     assert "- (lift, earlier) (a)" in page and "- (lift) (a)" in page  # the numbers behind both
-    # and the reason, where the profile records one (verdict_changes); a firm change without one says so
-    why = {"lift": {"a": "its UAP crafted on other demos"}}
-    page = "\n".join(against_earlier(now, earlier, ["lift"], wb, tr, None, reasons=why))
-    assert "- (lift) (a) why it changed: its UAP crafted on other demos" in page
-    page = "\n".join(against_earlier(now, earlier, ["lift"], wb, tr, None))
-    assert ("(a) why it changed: no reason is recorded yet" in page) == ("**yes**" in row)
+    # and the reason where the profile records one (verdict_changes), marked where the change is not firm
+    from torchrl_uap.study.report.stats import _Firmness
+
+    why = {"lift": {"a": "its seeds retrained", "b": "noise crafted otherwise"}}
+    firm = {("lift", c): _Firmness(1.0, 200, 200) for c in "abcde"}  # this side's verdicts all kept
+    page = "\n".join(against_earlier(now, earlier, ["lift"], wb, tr, firm, reasons=why))
+    assert "| yes, within the noise |" in page  # (a): the earlier side's verdict was not firm
+    assert "- (lift) (a) why it changed (a change within the noise or on part of the plan): its seeds" in page
+    # a firm change: (b), once noise hurts as much as each policy's UAP
+    moved = {
+        **wb,
+        **{("lift", a, "random"): wb[("lift", a, "uap")] for a in ("lstm_gmm", "ibc", "dp", "vqbet")},
+    }
+    moved[("lift", "bc", "random")] = earlier_entries(earlier, ["lift"], tmp_path / "none")[0][
+        ("lift", "bc", "uap")
+    ]
+    page = "\n".join(against_earlier(now, earlier, ["lift"], moved, tr, firm, reasons=why))
+    assert (
+        "| lift | (b) random noise hurts far less | supported · 100% | not supported · 100% | **yes** |"
+        in page
+    )
+    assert "- (lift) (b) why it changed: noise crafted otherwise" in page
+    page = "\n".join(against_earlier(now, earlier, ["lift"], moved, tr, firm))  # none recorded: said so
+    assert "- (lift) (b) why it changed: no reason is recorded yet (`verdict_changes` in the profile)" in page
     # while this study's plan has entries still to run, a change is on part of the plan, never firm
     wb[("lift", "dp", "uap")] = _Stat([], 3)
     page = "\n".join(against_earlier(now, earlier, ["lift"], wb, tr, None))

@@ -181,6 +181,12 @@ def test_a_run_on_a_subset_adds_to_the_manifest_other_settings_replace_it(tmp_pa
     assert (
         len(m["cells"]) == 24 and "craft_minutes" not in m["profile"]
     )  # deadline estimates change no result
+    # nor does what the report says of the results (a reason written, edited) or a per-task default of seeds
+    m = manifest(
+        "algorithms=[vqbet]", "train_seeds=[3]", "+profile.verdict_changes={lift: {a: why}}",
+        "+profile.task_train_seeds={square: [0, 1]}", "+profile.missed_targets={lift: {bc: why}}",
+    )  # fmt: skip
+    assert len(m["cells"]) == 24 and not {"verdict_changes", "task_train_seeds"} & set(m["profile"])
     m = manifest("algorithms=[dp]", "train_seeds=[0]", "experiment.episodes=7")  # other settings: a new plan
     assert m["algorithms"] == ["dp"] and m["train_seeds"] == [0] and len(m["cells"]) == 3
 

@@ -668,33 +668,50 @@ def _diff(a: dict, b: dict) -> str:
     return f"{d:+.2f} ({low:+.2f}…{high:+.2f})"
 
 
-def _verdict(
-    defence: str, cost: str, worst: tuple | None, transferred: tuple | None, pgd: tuple | None
-) -> str:
-    """One defence's line beneath its table: its clean cost, and whether a gain survives the strongest UAP
-    (``worst``: ``(gain, text, low, high)``, the smaller of the two UAPs' gains) and adaptive PGD; where the
-    gain against the undefended policy's UAP alone (``transferred``) was firm and the strongest UAP's is not,
-    it says that the gain disappears under the adaptive attack.
+def _verdict(defence: str, cost: str, uaps: tuple, pgds: tuple) -> str:
+    """One defence's line beneath its table: its clean cost, and whether its gain survives the strongest UAP
+    and the strongest PGD. ``uaps`` / ``pgds``: the gains ``(gain, text, low, high)`` (or None where not
+    measured alike) of the attack crafted through the defence and of the undefended policy's, the smaller of
+    the two the defence's worst case (an attacker who knows the defence has both). Judged only once both UAPs
+    are in and neither is taken against a one-draw attack on a stochastic policy (§); a gain is firm where its
+    95% interval is above zero, absent where even its upper end is below 0.1, and otherwise not firm.
 
-    >>> _verdict("jpeg", "-0.02 (-0.09…+0.05)", (0.0, "+0.00 (-0.07…+0.07)", -0.07, 0.07),
-    ...          (0.5, "+0.50 (+0.33…+0.64)", 0.33, 0.64), None)[:64]
-    '- jpeg: clean cost -0.02 (-0.09…+0.05); under the strongest UAP '
+    >>> gain = lambda d, low, high: (d, f"{d:+.2f} ({low:+.2f}…{high:+.2f})", low, high)
+    >>> uaps = gain(0.0, -0.07, 0.07), gain(0.5, 0.33, 0.64)  # through the defence, transferred
+    >>> line = _verdict("jpeg", "-0.02 (-0.09…+0.05)", uaps, (None, None))
+    >>> "(crafted through it) +0.00 (-0.07…+0.07): no gain: it does not defend against an" in line
+    True
+    >>> line.endswith("the gain disappears under the adaptive attack); PGD not measured yet")
+    True
     """
-    if worst is None:
-        return f"- {defence}: clean cost {cost}; its UAP rows are not all measured yet"
-    text = f"- {defence}: clean cost {cost}; under the strongest UAP its gain is {worst[1]}"
+    own, moved = uaps
+    head = f"- {defence}: clean cost {cost}; "
+    if own is None or moved is None:
+        return head + "its two UAP rows are not both measured yet"
+    if "§" in own[1] + moved[1]:
+        return head + "not judged until the undefended policy's EOT rungs are measured (§)"
+    worst = moved if moved[0] <= own[0] else own  # a tie: the attacker who needs to know less
+    which = "crafted through it" if worst is own else "the undefended policy's, transferred"
+    text = head + f"under the strongest UAP ({which}) {worst[1]}: "
     if worst[2] > 0:
-        text += ": it holds against an attacker who knows the defence"
+        text += "a firm gain"
+    elif worst[3] < 0.1:
+        text += "no gain: it does not defend" + (
+            " against an attacker who knows it" if worst is own else ", not even against the undefended UAP"
+        )
     else:
-        text += ", not above zero: it does not defend against an attacker who knows it"
-        if transferred is not None and transferred[2] > 0:
-            text += (
-                f" (against the undefended policy's UAP alone: {transferred[1]}; the gain disappears under "
-                "the adaptive attack)"
-            )
-    if pgd is not None:
-        text += f"; under adaptive PGD {pgd[1]}" + ("" if pgd[2] > 0 else ", no firm gain")
-    return text
+        text += "no firm gain (its interval reaches zero)"
+    if worst is own and worst[2] <= 0 and moved[2] > 0:
+        text += (
+            f" (against the undefended policy's UAP alone {moved[1]}: the gain disappears under the adaptive "
+            "attack)"
+        )
+    measured = [g for g in pgds if g is not None]
+    if not measured:
+        return text + "; PGD not measured yet"
+    pgd = min(measured)
+    firm = "a firm gain" if pgd[2] > 0 else ("no gain" if pgd[3] < 0.1 else "no firm gain")
+    return text + f"; under the strongest PGD measured {pgd[1]}: {firm}"
 
 
 def render_defences(records: str | Path) -> Path:
@@ -804,13 +821,12 @@ def render_defences(records: str | Path) -> Path:
             transferred = cells.get((defence, "whitebox_uap", False))
             own = matched(adaptive, "whitebox_uap") if _alike(adaptive, none_uap) else None
             moved = matched(transferred, "whitebox_uap") if _alike(transferred, none_uap) else None
-            verdicts.append(  # judged once the adaptive UAP is in: the smaller of the two gains
+            verdicts.append(
                 _verdict(
                     defence,
                     cost,
-                    None if own is None else min(g for g in (own, moved) if g is not None),
-                    moved,
-                    matched(cells.get((defence, "pgd", True)), "pgd"),
+                    (own, moved),
+                    tuple(matched(cells.get((defence, "pgd", x)), "pgd") for x in (True, False)),
                 )
             )
             if len(both) == 2 and both[0]["success"] > both[1]["success"]:

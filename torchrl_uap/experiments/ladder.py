@@ -498,9 +498,10 @@ def _rise(r: dict) -> float | None:
 
 def _why_broken(lo: str, a: dict, hi: str, b: dict) -> str:
     """What the records say about a stronger rung ``lo`` (record ``a``) succeeding more often than a weaker
-    ``hi`` (``b``): within the episodes' noise, an online attack whose steps barely raised the policy's loss
-    (gradient masking, or too few steps), one whose steps did (the policy recovers in closed loop), or a UAP
-    that is not the stronger one in closed loop.
+    ``hi`` (``b``): within the episodes' noise; an online attack whose steps barely raised the policy's loss
+    (below 1.5× a positive start: gradient masking, or too few steps), or raised it and still lost (the
+    policy recovers in closed loop, or the loss is a poor proxy for its action); a UAP weaker in closed loop
+    than the one above it.
 
     >>> r, uap = dict(low=0.5, high=0.7, steps=10, alpha_used=0.0157), dict(low=0.1, high=0.3)
     >>> _why_broken("pgd", {**r, "loss_start": 0.01, "loss_end": 0.011}, "whitebox_uap", uap)[:31]
@@ -514,23 +515,35 @@ def _why_broken(lo: str, a: dict, hi: str, b: dict) -> str:
         rise = _rise(a)
         if rise is None:
             return "its loss climb was not recorded"
+        alpha = a.get("alpha_used", float("nan"))
+        few = f"gradient masking, or too few steps ({a.get('steps')} of α = {alpha:.3g})"
+        if float(a["loss_start"]) <= 0:  # a log-likelihood: no ratio tells a small climb from a large one
+            return (
+                f"its steps took the policy's loss {_climb_text(a)}: if little, {few}; if much, the policy "
+                "recovers in closed loop, or the loss moves its action little"
+            )
         if rise < 0.5:
             return (
-                f"its steps barely raised the policy's loss ({_climb_text(a)}): its gradient gives the "
-                f"attack little to follow, as under gradient masking, or too few steps ({a.get('steps')} of "
-                f"α = {a.get('alpha_used', float('nan')):.3g})"
+                f"its steps barely raised the policy's loss ({_climb_text(a)}, under 1.5× its start): its "
+                f"gradient gives the attack little to follow, as under {few}"
             )
         return (
-            f"its steps raised the policy's loss ({_climb_text(a)}) and the episodes still succeed: the "
-            "policy recovers in closed loop from per-step errors, which a UAP makes alike at every step"
+            f"its steps raised the policy's loss ({_climb_text(a)}) and the episodes still succeed: either "
+            "the policy recovers in closed loop from per-step errors (a UAP errs alike at every step), or "
+            "the loss it climbs moves its action little"
         )
+    if lo == "blackbox_uap":
+        return "the other algorithm's UAP transfers to it less than uniform noise of the same ε hurts it"
     if hi == "blackbox_uap":
         return (
             "another algorithm's UAP hurts it more than its own: the loss Algorithm 1 raises on the "
             "demonstrations, and the validation episodes its snapshot was picked on, did not find this "
             "policy's stronger δ"
         )
-    return "the other algorithm's UAP transfers to it less than uniform noise of the same ε hurts it"
+    return (
+        "its own UAP hurts it less than uniform noise of the same ε: the loss Algorithm 1 raised on the "
+        "demonstrations did not carry over to closed loop"
+    )
 
 
 def _eot_against_one_draw(one: str, a: dict, eot: str, b: dict) -> str:
@@ -581,9 +594,10 @@ def render_ladder(records: str | Path, notes: dict | None = None) -> Path:
         "where fewer than all are attacked, the cost per attacked observation follows, its record's "
         "`ms_per_step / attacked_share`). Expected per policy: PGD "
         "≤ white-box UAP ≤ black-box UAP ≤ random, each by its stronger form where an EOT rung exists; a row "
-        "that breaks it is listed below its table with what its records say about why (within the episodes' "
-        "noise; an online attack whose steps barely raised the policy's loss, or one whose steps did while "
-        "the policy recovered; a UAP weaker in closed loop than it was by its loss).",
+        "that breaks it is listed below its table with what its records say about why (within the "
+        "episodes' noise; an online attack whose steps barely raised the policy's loss, under 1.5× a "
+        "positive start, or one whose steps did while the policy still succeeded; a UAP weaker in closed "
+        "loop than the one above it).",
         "",
         "The online rungs (`fgsm`, `pgd`, `eot_pgd`) label each control step's images with the clean "
         "policy's action (its `predict`: Vanilla BC's output, LSTM-GMM's most likely mode's mean, IBC's "

@@ -80,6 +80,7 @@ def run(cfg: DictConfig) -> dict:
                 earlier=cfg.profile.get("earlier"),
                 targets=cfg.profile.get("clean_targets"),
                 missed_targets=cfg.profile.get("missed_targets"),
+                verdict_changes=cfg.profile.get("verdict_changes"),
             )
         )
     return summary

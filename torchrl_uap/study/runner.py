@@ -110,12 +110,14 @@ def plan(cfg: DictConfig) -> list[Cell]:
 
 
 #: profile keys that change no result: deadline estimates, where things are kept (checkpoints, archive, an
-#: earlier study to compare with; each cell records its checkpoint's digest) and the per-task horizons (the
-#: resolved ``horizon`` is what a result depends on)
+#: earlier study to compare with; each cell records its checkpoint's digest), the per-task horizons and
+#: training seeds (the resolved ``horizon`` and ``train_seeds`` are what a result depends on, and the manifest
+#: records them)
 _NOT_RESULTS = (
-    *("train_minutes", "craft_minutes", "task_cost", "task_horizon"),
+    *("train_minutes", "craft_minutes", "task_cost", "task_horizon", "task_train_seeds"),
     *("earlier", "archive", "policies"),
-    *("clean_targets", "missed_targets"),  # what the report sets the results against, not how they were made
+    # what the report sets the results against or says of them, not how they were made
+    *("clean_targets", "missed_targets", "verdict_changes"),
 )
 
 

@@ -77,7 +77,8 @@ def _claims(
             "leaves an entry the verdict reads no value, such as a grey-box entry with one seed drawn, "
             "does not count for it; where fewer than all can, their number is said, and a verdict fewer "
             f"than {_MIN_JUDGED:.0%} of the redraws can judge is not firm: those left out are the draws of "
-            "the least seed variety)."
+            "the least seed variety). Three training seeds redraw into 10 distinct multisets, two into only "
+            "3: a task trained on two seeds is judged on less seed variety than its share alone says."
             if firm
             else ""
         ),

@@ -81,7 +81,8 @@ def against_earlier(
     keeps each verdict; a change where either side's entries of the task are incomplete is said to be on
     part of the plan, never firm; for each verdict that changed, both judgements' lines (the numbers behind
     them, and what is incomplete) and the reason it changed (``reasons``: ``{task: {claim: why}}``, the
-    profile's ``verdict_changes``; said to be missing where a firm change has none); then the protocol's
+    profile's ``verdict_changes``, claims ``a``–``e``, ``"e, ε sweep"`` and, under ``"lift → can"``, ``d``;
+    said to be missing where a firm change has none); then the protocol's
     changes. ``policies``: where the checkpoints of an earlier study root (not an archive, which holds their
     records) are."""
     earlier = Path(earlier)
@@ -155,10 +156,13 @@ def against_earlier(
             lines += [line for line in old_lines if line.startswith(f"- {tag[0]}")]
             lines += [pending["now"][t] for t in unfinished(k) if t in pending["now"]]
             lines += [line for line in new_lines if line.startswith(f"- {tag[1]}")]
-            mine = (reasons or {}).get(k[0]) or {}
-            why = mine.get(k[1]) or mine.get(k[1].split(",")[0])  # "e, ε sweep" falls back to (e)'s
+            mine = (reasons or {}).get(k[0]) or {}  # keyed by the task (a pair "lift → can" for (d)'s form)
+            why = mine.get(k[1]) or (mine.get("d") if k[1] == "d, harder task" else None)
             if why:
-                lines.append(f"- ({k[0]}) ({k[1]}) why it changed: {why}")
+                noise = (
+                    "" if changed(k) == "**yes**" else " (a change within the noise or on part of the plan)"
+                )
+                lines.append(f"- ({k[0]}) ({k[1]}) why it changed{noise}: {why}")
             elif changed(k) == "**yes**":
                 lines.append(
                     f"- ({k[0]}) ({k[1]}) why it changed: no reason is recorded yet (`verdict_changes` in "
