@@ -250,6 +250,11 @@ def test_the_page_gives_pgds_gain_and_takes_an_eot_attacks_gain_against_as_many_
     assert crop[-3].startswith("-0.20 (") and crop[-3].endswith("§")
     assert crop[-1].startswith("+0.20 (") and crop[-1].rstrip(" |").endswith("§")
     assert line(page, "jpeg")[-1].startswith("+0.10 (")  # PGD's gain, one draw on both sides: no mark
+    # nor is the defence judged on a gain taken against the one-draw attack
+    transferred = _row("random_crop", "whitebox_uap", 0.5)
+    records.write_text(json.dumps([*rows, transferred]))
+    verdict = "- random_crop: clean cost +0.10 (-0.90…+1.00); not judged until the undefended policy's EOT"
+    assert verdict in render_defences(records).read_text()
     # the attack ladder's EOT rungs of the undefended policy, 8 draws: the gains against them, marked ‡
     eot = [_row("none", "eot_uap", 0.2, eot=8), _row("none", "eot_pgd", 0.1, eot=8)]
     records.write_text(json.dumps(rows + eot))
@@ -259,6 +264,9 @@ def test_the_page_gives_pgds_gain_and_takes_an_eot_attacks_gain_against_as_many_
     assert crop[-1].startswith("+0.40 (") and crop[-1].rstrip(" |").endswith("‡")
     assert crop[-2].startswith("+0.20 (")  # the strongest UAP's gain: against the undefended's strongest
     assert "eot_uap (8 draws) 0.20" in page and "eot_pgd (8 draws) 0.10" in page
+    records.write_text(json.dumps([*rows, *eot, transferred]))
+    judged = render_defences(records).read_text()  # both UAPs in, against baselines of as many draws
+    assert "- random_crop: clean cost +0.10 (-0.90…+1.00); under the strongest UAP (the undefended" in judged
     assert line(page, "jpeg")[-1].startswith("+0.10 (")  # one-draw attacks: against the one-draw ones
     # an EOT rung of other draws than the defence's attack: not the same attack, the one-draw one again
     records.write_text(json.dumps(rows + [{**eot[0], "eot": 4}]))
