@@ -21,16 +21,18 @@ task_train_seeds: {square: [0, 1]}   # training seeds where not the paper's thre
                            #   the costliest task); train_seeds=[...] on the command line still overrides
 train:                     # train_policy overrides per algorithm; validation every 2 500 steps on 20 validation seeds
   bc: [steps=20000, batch_size=64, eval.every_steps=2500, eval.episodes=20]          # search: the run's budget
-  lstm_gmm: [steps=20000, batch_size=16, eval.every_steps=2500, eval.episodes=20, policy.pad_windows=true]
-                         #   search: the run's budget; robomimic's padded windows (a window from every step):
-                         #   0.75 / 0.75 at 2.5k / 5k steps against 0.45 / 0.35 for windows inside the demo
+  lstm_gmm: [steps=20000, batch_size=16, eval.every_steps=2500, eval.episodes=20, policy.pad_windows=true,
+             policy.rnn_hidden=1000, lr=1e-4, weight_decay=0]
+                         #   search: the run's budget; robomimic's padded windows (a window from every step:
+                         #   0.75 / 0.75 at 2.5k / 5k steps against 0.45 / 0.35 for windows inside the demo),
+                         #   then robomimic's LSTM of 1000 units and Adam 1e-4 (1.00 / 1.00 against 0.75 / 0.75)
   ibc: [steps=20000, batch_size=64, eval.every_steps=2500, eval.episodes=20]         # Lift curve: 0.60-0.95 from 5k, no trend
   dp: [steps=30000, batch_size=16, eval.every_steps=2500, eval.episodes=20]          # Lift curve: 0.95 from 20k, 1.00 at 30k
   vqbet: [steps=20000, batch_size=16, eval.every_steps=2500, eval.episodes=20]       # Lift curve: 1.00 from 7.5k on
 train_minutes:             # wall minutes per run of these budgets, validation included (one core each); a gradient
                            #   step costs the same on every task, so task_cost does not scale them
   bc: 150
-  lstm_gmm: 380
+  lstm_gmm: 300
   ibc: 150
   dp: 205
   vqbet: 150

@@ -79,15 +79,21 @@ def main() -> None:
     lines = []
     for r in records:
         vals = [h for h in r["history"] if "val_success" in h]
+        last = r["history"][-1]["step"] if r["history"] else 0
+        # a run that will not go on (its training state not kept) says so in its JSON's "stopped"
         state = (
             "finished"
             if r["finished"]
-            else f"running: {r['history'][-1]['step'] if r['history'] else 0} steps"
+            else f"stopped at {last} steps: {r['stopped']}"
+            if r.get("stopped")
+            else f"running: {last} steps"
         )
+        width = (r.get("policy") or {}).get("rnn_hidden") if r["algorithm"] == "lstm_gmm" else None
         lines += [
             f"### {r['name']} ({r['algorithm']}, batch {r['batch_size']}, lr {r['lr']:g}, budget "
             f"{r['steps']} steps, {r['eval']['episodes']} validation seeds, horizon {r['eval']['horizon']}"
-            f"{', padded windows' if (r.get('policy') or {}).get('pad_windows') else ''}; {state})",
+            f"{', padded windows' if (r.get('policy') or {}).get('pad_windows') else ''}"
+            f"{f', LSTM {width}' if width else ''}; {state})",
             "",
             "| step | validation success | train loss | image reliance |",
             "|---|---|---|---|",
