@@ -71,6 +71,13 @@ def test_every_rung_of_the_ladder_and_the_black_box_one_from_another_algorithms(
     assert by["fgsm"]["attacked_share"] == by["pgd"]["attacked_share"] == 1.0  # a single frame: every step
     assert 0 < by["pgd"]["loss_start"] < by["pgd"]["loss_end"]  # its steps' climb, recorded
     assert by["patch_uap"]["patch"] == 8
+    # the white-box UAP's strength check in its record (the ladder's own: a rise < 25% crafted again)
+    check = by["whitebox_uap"]["crafting"]
+    assert (
+        check["min_rise"] == 0.25
+        and "loss_rise" in check["tries"]["first"]
+        and check["kept"] in check["tries"]
+    )
     root = tmp_path / "ladder" / "lift_bc_seed0"
     assert isinstance(UAPTransform.load(root / "patch_uap" / "uap.safetensors"), PatchUAP)
     targeted = UAPTransform.load(root / "targeted_uap" / "uap.safetensors")
@@ -259,6 +266,15 @@ def test_the_page_checks_the_ordering_by_each_rungs_stronger_form_and_flags_earl
     flagged = "Measured with an earlier form of the online attack:\n- dp seed 0: pgd (its draws: 'episode'"
     assert flagged in page
     assert "eot_uap (0.30): within their 95% intervals" in page  # each break with what its records say
+    # how each UAP was crafted: its strength check's tries
+    tries = {"first": {"epochs": 10, "loss_rise": 0.1, "val_success": 0.6}}
+    tries["stronger"] = {"epochs": 30, "loss_rise": 12.0, "val_success": 0.2}
+    rows[2]["crafting"] = {"kept": "stronger", "min_rise": 0.25, "tries": tries}
+    records.write_text(json.dumps(rows))
+    assert (
+        "- dp seed 0, whitebox_uap: its loss rose +10% in 10 epochs (the strength check asks +25%): crafted "
+        "again with 30 epochs (×13); validation success 0.60 and 0.20, kept: the stronger"
+    ) in render_ladder(records).read_text()
     assert "- dp seed 0: eot_pgd 0.40 against pgd 0.60: one draw reads 0.20 more robust, within" in page
     # a firm break: PGD whose steps barely moved the loss, explained beneath by a measurement of its own
     ibc = [

@@ -280,6 +280,12 @@ def _climb(cfg: DictConfig) -> list[dict]:
                     if r["attack"] == "uap"
                     else {}
                 ),
+                # its strength check: each try's loss rise and validation success, and the one kept
+                **(
+                    {"crafting": summary["selected"]["strengthened"]}
+                    if r["attack"] == "uap" and (summary.get("selected") or {}).get("strengthened")
+                    else {}
+                ),
             )
 
     if "whitebox_uap" in rungs or "random" in rungs:
@@ -567,6 +573,36 @@ def _eot_against_one_draw(one: str, a: dict, eot: str, b: dict) -> str:
     )
 
 
+def _crafting_text(r: dict) -> str:
+    """How a UAP rung's δ was crafted, from its record's ``crafting`` (the strength check's tries).
+
+    >>> once = {"first": {"epochs": 10, "loss_rise": 0.26, "val_success": 0.8}}
+    >>> r = {"algorithm": "dp", "seed": 0, "attack": "whitebox_uap"}
+    >>> print(_crafting_text({**r, "crafting": {"kept": "first", "min_rise": 0.25, "tries": once}}))
+    - dp seed 0, whitebox_uap: its loss rose +26% in 10 epochs (the strength check asks +25%): crafted once, \
+validation success 0.80
+    """
+
+    def rise(t):
+        x = float(t["loss_rise"])
+        return f"×{1 + x:.0f}" if x >= 10 else f"{x:+.0%}"
+
+    c = r["crafting"]
+    tries, need = c["tries"], f"{float(c['min_rise']):+.0%}"
+    first = tries["first"]
+    text = (
+        f"- {r['algorithm']} seed {r['seed']}, {r['attack']}: its loss rose {rise(first)} in "
+        f"{first['epochs']} epochs (the strength check asks {need}): "
+    )
+    if "stronger" not in tries:
+        return text + f"crafted once, validation success {first['val_success']:.2f}"
+    second = tries["stronger"]
+    return text + (
+        f"crafted again with {second['epochs']} epochs ({rise(second)}); validation success "
+        f"{first['val_success']:.2f} and {second['val_success']:.2f}, kept: the {c['kept']}"
+    )
+
+
 def render_ladder(records: str | Path, notes: dict | None = None) -> Path:
     """The page of a records file (``attack_ladder.md`` beside it, with ``attack_ladder.png``): per task a
     table of success by algorithm and rung with 95% Wilson intervals and each online rung's cost, and the
@@ -633,6 +669,7 @@ def render_ladder(records: str | Path, notes: dict | None = None) -> Path:
             "|---|" + "---|" * len(attacks),
         ]
         breaks, failures, sources, stale, climbs, eots = [], [], [], [], [], []
+        crafted = [_crafting_text(r) for r in mine if r.get("crafting")]
         for algo, seed in algos:
             values = []
             for a in attacks:
@@ -708,6 +745,15 @@ def render_ladder(records: str | Path, notes: dict | None = None) -> Path:
                     *eots,
                 ]
                 if eots
+                else []
+            ),
+            *(
+                [
+                    "",
+                    "How each UAP was crafted (Algorithm 1's loss on its data, first epoch to last):",
+                    *crafted,
+                ]
+                if crafted
                 else []
             ),
             *(["", "Episodes that raised an error:", *failures] if failures else []),
