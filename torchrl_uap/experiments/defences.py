@@ -782,7 +782,7 @@ def render_defences(records: str | Path) -> Path:
                 return cells.get(("none", attack, False)), "§"
             return cells.get(("none", attack, False)), ""
 
-        def matched(r, attack):  # (r's gain over its baseline, its text), or None where not measured alike
+        def matched(r, attack):  # (gain over its baseline, its text, low, high); None if not measured alike
             base, mark = undefended(r, attack) if r is not None else (None, "")
             if not _alike(r, base):
                 return None
