@@ -816,11 +816,11 @@ def render_defences(records: str | Path) -> Path:
             cost = _diff(none_clean, clean) if _alike(none_clean, clean) else "—"
             both = [r for r in (adaptive, cells.get((defence, "whitebox_uap", False))) if _alike(r, none_uap)]
             # the defence's worst case: the smaller gain of the two UAPs, each over its matched baseline
-            gains = [g for g in (matched(r, "whitebox_uap") for r in both) if g is not None]
-            worst = min(gains)[1] if gains else "—"
             transferred = cells.get((defence, "whitebox_uap", False))
             own = matched(adaptive, "whitebox_uap") if _alike(adaptive, none_uap) else None
             moved = matched(transferred, "whitebox_uap") if _alike(transferred, none_uap) else None
+            gains = [g for g in (own, moved) if g is not None]
+            worst = min(gains)[1] if gains else "—"
             verdicts.append(
                 _verdict(
                     defence,
