@@ -134,20 +134,29 @@ def commit_all(repo) -> str:
     ).stdout.strip()
 
 
-def run_frozen_script(tmp_path, script: str, module: str, body: str, args: list[str], files=()) -> list[str]:
+def run_frozen_script(
+    tmp_path, script: str, module: str, body: str, args: list[str], files=(), others: dict | None = None
+) -> list[str]:
     """Run ``docs/results/<script>`` (which sources ``frozen.sh``) in a repository of its own whose Python
     ``module`` (a dotted name) says, with ``body.format(which)``, which copy of it ran: the committed one or
-    the checkout's, edited after the commit. ``files``: more paths (relative) to create before running. The
+    the checkout's, edited after the commit. ``files``: more paths (relative) to create before running;
+    ``others``: more modules the script calls, ``{dotted name: code}``, committed as they are. The
     lines the module appended to ``$CALLS``."""
     repo = tmp_path / "repo"
     (repo / "docs" / "results").mkdir(parents=True)
     for name in (script, "frozen.sh"):
         shutil.copy(REPO / "docs" / "results" / name, repo / "docs" / "results")
-    parts = module.split(".")
-    for i in range(1, len(parts)):
-        (repo.joinpath(*parts[:i])).mkdir(exist_ok=True)
-        (repo.joinpath(*parts[:i]) / "__init__.py").touch()
-    code = repo.joinpath(*parts[:-1]) / f"{parts[-1]}.py"
+
+    def module_file(dotted: str) -> Path:
+        parts = dotted.split(".")
+        for i in range(1, len(parts)):
+            (repo.joinpath(*parts[:i])).mkdir(exist_ok=True)
+            (repo.joinpath(*parts[:i]) / "__init__.py").touch()
+        return repo.joinpath(*parts[:-1]) / f"{parts[-1]}.py"
+
+    for dotted, text in (others or {}).items():
+        module_file(dotted).write_text(text)
+    code = module_file(module)
     code.write_text(body.format("committed"))
     commit = commit_all(repo)
     code.write_text(body.format("edited"))

@@ -12,9 +12,22 @@ from tests.conftest import run_frozen_script
 @pytest.mark.skipif(shutil.which("git") is None or shutil.which("bash") is None, reason="needs git and bash")
 def test_the_ladder_script_runs_the_committed_code_not_the_checkouts_edits(tmp_path):
     body = "import os, sys\nopen(os.environ['CALLS'], 'a').write('{} ' + sys.argv[2] + '\\n')\n"  # its policy
-    trained = "runs/policies/cpu_v2/lift_bc_small_cnn_seed0/summary.json"  # the one trained policy
-    calls = run_frozen_script(
-        tmp_path, "ladder.sh", "torchrl_uap.experiments.ladder", body, ["lift"], [trained]
+    # the protocol's check (torchrl_uap.study.training): only BC's checkpoint is the profile's finished job
+    check = (
+        "import sys\n"
+        "if sys.argv[1] != 'bc':\n"
+        "    sys.exit(print(f'error: {sys.argv[1]} has not finished its budget', file=sys.stderr) or 2)\n"
+        "print('runs/policies/cpu_v2/lift_bc_small_cnn_seed0/best')\n"
     )
-    # one command per pass (white-box first, then each other rung) for bc; the others are not trained
+    calls = run_frozen_script(
+        tmp_path,
+        "ladder.sh",
+        "torchrl_uap.experiments.ladder",
+        body,
+        ["lift"],
+        others={"torchrl_uap.study.training": check},
+    )
+    # one command per pass (white-box first, then each other rung) for bc; the others are skipped with why
     assert calls == ["committed policy=bc"] * 9
+    log = (tmp_path / "repo" / "runs" / "logs" / "ladder.log").read_text()
+    assert log.count("SKIP lift dp: dp has not finished its budget") == 9

@@ -915,6 +915,38 @@ def test_a_checkpoint_of_another_recipe_is_refused_before_anything_is_trained(tm
         train_jobs.run_training(cfg)
 
 
+def test_a_protocol_checkpoint_is_the_profiles_finished_job_else_a_one_line_error_says_why(
+    tmp_path, monkeypatch, capsys
+):
+    monkeypatch.chdir(tmp_path)
+    cfg = compose("run", ["profile=cpu_v2", "experiment=train", "task=lift"])
+    job = train_jobs.TrainJob(cfg, "bc", 0).config()
+    run = Path(job.run_dir)
+    with pytest.raises(ConfigError, match=r"lift_bc_small_cnn_seed0 is not trained: train it first \(python"):
+        train_jobs.protocol_checkpoint(cfg, "bc", 0)
+    run.mkdir(parents=True)
+    settings = OmegaConf.to_container(job, resolve=True)
+    (run / "train_config.json").write_text(json.dumps(settings))
+    (run / "summary.json").write_text(json.dumps({"epochs": 80, "steps": 9500}))  # stopped short
+    with pytest.raises(ConfigError, match="has not finished its budget of 20000 steps: train it on"):
+        train_jobs.protocol_checkpoint(cfg, "bc", 0)
+    (run / "summary.json").write_text(json.dumps({"epochs": 169, "steps": 20000}))
+    assert train_jobs.protocol_checkpoint(cfg, "bc", 0) == run / "best"
+    (run / "train_config.json").write_text(json.dumps({**settings, "lr": 1e-3}))  # finished, another recipe
+    with pytest.raises(ConfigError, match=r"trained with other settings \(lr\) than profile.train.bc"):
+        train_jobs.protocol_checkpoint(cfg, "bc", 0)
+    # the command the attack scripts call: the checkpoint on stdout, else the reason and exit 2
+    with pytest.raises(SystemExit) as stop:
+        train_jobs.main(["bc", "0", "profile=cpu_v2", "task=lift"])
+    assert stop.value.code == 2 and "error: " in capsys.readouterr().err
+    (run / "train_config.json").write_text(json.dumps(settings))
+    train_jobs.main(["bc", "0", "profile=cpu_v2", "task=lift"])
+    assert capsys.readouterr().out.strip() == str(run / "best")
+    with pytest.raises(SystemExit):  # a malformed override is a one-line error too, not a traceback
+        train_jobs.main(["bc", "0", "profile.train.bc=[steps=1]"])
+    assert capsys.readouterr().err.startswith("error: profile.train.bc=[steps=1]: ")
+
+
 def test_a_study_on_the_second_protocol_runs_on_its_own_checkpoints_and_reports_beside_the_earlier(
     tiny_demos, tmp_path, monkeypatch
 ):

@@ -31,7 +31,7 @@ from torchrl_uap.study.cells import CellStore
 from torchrl_uap.study.floor import Floor
 from torchrl_uap.study.queue import estimate_minutes, limit_reached, max_new, print_dry_run, seconds_left
 
-__all__ = ["TrainJob", "training_jobs", "run_training", "expected_seconds"]
+__all__ = ["TrainJob", "training_jobs", "run_training", "expected_seconds", "protocol_checkpoint"]
 
 log = logging.getLogger(__name__)
 
@@ -139,6 +139,42 @@ def training_jobs(cfg: DictConfig) -> list[TrainJob]:
             "train_seeds is empty: list the training seeds of the study, e.g. train_seeds=[0,1,2]."
         )
     return [TrainJob(cfg, str(algo), s) for algo in cfg.algorithms for s in seeds]
+
+
+def protocol_checkpoint(cfg: DictConfig, algo: str, seed: int) -> Path:
+    """The checkpoint (``best/``) of the profile's training job ``(algo, seed)`` for ``cfg.task``, once that
+    run has finished with the profile's recipe; otherwise a :class:`~torchrl_uap.errors.ConfigError` saying
+    why (not trained, being trained, short of the recipe's budget, or trained with other settings). What the
+    scripts that attack the protocol's checkpoints one by one (the attack ladder, the defences) check first.
+
+    Examples:
+        >>> from torchrl_uap.cli import compose
+        >>> cfg = compose("run", ["profile=cpu_v2", "experiment=train", "task=lift",
+        ...                       "profile.policies=runs/none"])
+        >>> protocol_checkpoint(cfg, "bc", 0)
+        Traceback (most recent call last):
+        ...
+        torchrl_uap.errors.ConfigError: runs/none/lift_bc_small_cnn_seed0 is not trained: ...
+    """
+    from torchrl_uap.rundirs import CellLock
+
+    job = TrainJob(cfg, algo, seed)
+    job_cfg = job.config()
+    run = Path(job_cfg.run_dir)
+    train = f"python -m torchrl_uap.study.run profile={cfg.profile.name} experiment=train task={cfg.task}"
+    if changed := TrainJob.changed(job_cfg):
+        raise ConfigError(
+            f"{run} was trained with other settings ({', '.join(changed)}) than profile.train.{algo} gives: "
+            "attack a checkpoint of the profile's recipe (move this one aside and train it anew)."
+        )
+    if not TrainJob.finished(job_cfg):
+        budget = f"{job_cfg.steps} steps" if job_cfg.get("steps") else f"{job_cfg.epochs} epochs"
+        if CellLock(run / "training").claimed_by_other():
+            raise ConfigError(f"{run} is being trained (budget {budget}): attack it once it has finished.")
+        if not (run / "summary.json").exists() and not (run / "last" / "state.json").exists():
+            raise ConfigError(f"{run} is not trained: train it first ({train}).")
+        raise ConfigError(f"{run} has not finished its budget of {budget}: train it on ({train}).")
+    return run / "best"
 
 
 def _not_widened(cfg: DictConfig, jobs: list[TrainJob]) -> dict[str, str]:
@@ -286,3 +322,38 @@ def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
         "deferred": deferred,
         "seconds": time.perf_counter() - t0,
     }
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``python -m torchrl_uap.study.training <algorithm> <seed> [overrides of run.yaml]``: the checkpoint of
+    :func:`protocol_checkpoint` on stdout, or a one-line error (exit 2) saying why the run is not the
+    profile's finished job, e.g. ``python -m torchrl_uap.study.training bc 0 profile=cpu_v2 task=lift``."""
+    import argparse
+
+    from torchrl_uap.cli import one_line_errors
+
+    parser = argparse.ArgumentParser(prog="python -m torchrl_uap.study.training", description=main.__doc__)
+    parser.add_argument("algorithm")
+    parser.add_argument("seed", type=int)
+    parser.add_argument("overrides", nargs="*", help="configs/run.yaml overrides: profile=cpu_v2 task=lift")
+    args = parser.parse_args(argv)
+
+    @one_line_errors
+    def check() -> None:
+        from torchrl_uap.policies.registry import store_config_defaults
+
+        store_config_defaults()
+        from hydra.errors import HydraException
+        from omegaconf.errors import OmegaConfBaseException
+
+        try:
+            cfg = compose("run", ["experiment=train", *args.overrides])
+        except (HydraException, OmegaConfBaseException, ValueError) as err:  # a malformed or unknown override
+            raise ConfigError(f"{' '.join(args.overrides)}: {str(err).splitlines()[0]}") from None
+        print(protocol_checkpoint(cfg, args.algorithm, args.seed))
+
+    check()
+
+
+if __name__ == "__main__":
+    main()
