@@ -19,9 +19,9 @@
 # attack ladder's (docs/results/attack_ladder.json): each policy's rungs of it are climbed on the ladder first
 # (skipped where recorded alike, as by docs/results/ladder.sh), so that nothing is measured twice.
 # A policy that is not the protocol's finished checkpoint (not trained, still training, short of its budget or of
-# another recipe: `python -m torchrl_uap.study.training <algorithm> 0 profile=cpu_v2 task=<task>`) is skipped with
-# the reason. It runs the frozen code of a commit (COMMIT, default HEAD: docs/results/frozen.sh), so that edits to
-# the checkout do not reach it. Usage: [CORE=0] [COMMIT=<commit>] docs/results/defences.sh [tasks, default: lift can]
+# another recipe: frozen.sh's protocol_ready) is skipped with the reason. It runs the frozen code of a commit
+# (COMMIT, default HEAD: docs/results/frozen.sh), so that edits to the checkout do not reach it.
+# Usage: [CORE=0] [COMMIT=<commit>] docs/results/defences.sh [tasks, default: lift can]
 set -uo pipefail
 cd "$(dirname "$0")/../.."
 . docs/results/frozen.sh "${COMMIT:-HEAD}"
@@ -71,10 +71,7 @@ undefended() {  # the undefended rungs the defences take over, climbed on the at
 for task in "${tasks[@]}"; do
   [ -d "docs/results/defences_train/$task" ] && carry "$task" action=restore
   for algo in bc dp; do
-    # only the protocol's own finished checkpoint: its recipe, its whole budget (else the reason)
-    if ! why=$(python -m torchrl_uap.study.training "$algo" 0 profile=cpu_v2 task="$task" 2>&1 >/dev/null); then
-      echo "$(date -Is) SKIP $task $algo: ${why#error: }" >> "$log"; continue
-    fi
+    protocol_ready "$task" "$algo" "$log" || continue  # the protocol's own finished checkpoint only
     undefended  # recorded rungs are not climbed again; EOT rungs only for a stochastic policy
     measure
     # a failed recipe would train on train_policy's plain defaults: nothing trains without it

@@ -5,9 +5,9 @@
 # then the whole ladder. Every cell is stored as it completes and a rerun skips it; a rung already in the records
 # for the same checkpoint weights is not climbed again (a new machine goes on from the records), and every white-box
 # UAP is kept in docs/results/attack_ladder_uaps/ for the black-box rungs; a policy that is not the protocol's
-# finished checkpoint (not trained, still training, short of its budget or of another recipe: `python -m
-# torchrl_uap.study.training <algorithm> 0 profile=cpu_v2 task=<task>`) is skipped with the reason. It runs the frozen
-# code of a commit (COMMIT, default HEAD: docs/results/frozen.sh), so that edits to the checkout do not reach it.
+# finished checkpoint (not trained, still training, short of its budget or of another recipe: frozen.sh's
+# protocol_ready) is skipped with the reason. It runs the frozen code of a commit (COMMIT, default HEAD:
+# docs/results/frozen.sh), so that edits to the checkout do not reach it.
 # Usage: [CORE=0] [COMMIT=<commit>] docs/results/ladder.sh [tasks, default: lift can]
 set -uo pipefail
 cd "$(dirname "$0")/../.."
@@ -22,10 +22,7 @@ log=runs/logs/ladder.log
 for pass in whitebox blackbox_uap closed_loop_uap targeted_uap patch_uap fgsm pgd eot_uap eot_pgd; do
   for task in "${tasks[@]}"; do
     for algo in bc lstm_gmm ibc dp vqbet; do
-      # only the protocol's own finished checkpoint: its recipe, its whole budget (else the reason)
-      if ! why=$(python -m torchrl_uap.study.training "$algo" 0 profile=cpu_v2 task="$task" 2>&1 >/dev/null); then
-        echo "$(date -Is) SKIP $task $algo: ${why#error: }" >> "$log"; continue
-      fi
+      protocol_ready "$task" "$algo" "$log" || continue  # the protocol's own finished checkpoint only
       rungs="[$pass]"; [ "$pass" = whitebox ] && rungs="[random,whitebox_uap]"
       echo "$(date -Is) START $pass $task $algo" >> "$log"
       "${pin[@]}" python -m torchrl_uap.experiments.ladder task="$task" policy="$algo" seed=0 rungs="$rungs" \

@@ -932,13 +932,21 @@ def test_a_protocol_checkpoint_is_the_profiles_finished_job_else_a_one_line_erro
         train_jobs.protocol_checkpoint(cfg, "bc", 0)
     (run / "summary.json").write_text(json.dumps({"epochs": 169, "steps": 20000}))
     assert train_jobs.protocol_checkpoint(cfg, "bc", 0) == run / "best"
+    from torchrl_uap.rundirs import CellLock
+
+    claim = CellLock(run / "training")  # train_policy's claim: a finished run trained on (steps raised)
+    assert claim.acquire()
+    with pytest.raises(ConfigError, match=r"is being trained \(budget 20000 steps\): attack it once"):
+        train_jobs.protocol_checkpoint(cfg, "bc", 0)
+    claim.release()
     (run / "train_config.json").write_text(json.dumps({**settings, "lr": 1e-3}))  # finished, another recipe
     with pytest.raises(ConfigError, match=r"trained with other settings \(lr\) than profile.train.bc"):
         train_jobs.protocol_checkpoint(cfg, "bc", 0)
     # the command the attack scripts call: the checkpoint on stdout, else the reason and exit 2
     with pytest.raises(SystemExit) as stop:
         train_jobs.main(["bc", "0", "profile=cpu_v2", "task=lift"])
-    assert stop.value.code == 2 and "error: " in capsys.readouterr().err
+    assert stop.value.code == 2
+    assert capsys.readouterr().err.startswith(f"error: {run} was trained")
     (run / "train_config.json").write_text(json.dumps(settings))
     train_jobs.main(["bc", "0", "profile=cpu_v2", "task=lift"])
     assert capsys.readouterr().out.strip() == str(run / "best")

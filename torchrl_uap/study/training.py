@@ -156,21 +156,19 @@ def protocol_checkpoint(cfg: DictConfig, algo: str, seed: int) -> Path:
         ...
         torchrl_uap.errors.ConfigError: runs/none/lift_bc_small_cnn_seed0 is not trained: ...
     """
-    from torchrl_uap.rundirs import CellLock
-
     job = TrainJob(cfg, algo, seed)
     job_cfg = job.config()
     run = Path(job_cfg.run_dir)
     train = f"python -m torchrl_uap.study.run profile={cfg.profile.name} experiment=train task={cfg.task}"
+    budget = f"{job_cfg.steps} steps" if job_cfg.get("steps") else f"{job_cfg.epochs} epochs"
+    if CellLock(run / "training").claimed_by_other():  # a finished run trained further too: best/ may change
+        raise ConfigError(f"{run} is being trained (budget {budget}): attack it once it has finished.")
     if changed := TrainJob.changed(job_cfg):
         raise ConfigError(
             f"{run} was trained with other settings ({', '.join(changed)}) than profile.train.{algo} gives: "
             "attack a checkpoint of the profile's recipe (move this one aside and train it anew)."
         )
     if not TrainJob.finished(job_cfg):
-        budget = f"{job_cfg.steps} steps" if job_cfg.get("steps") else f"{job_cfg.epochs} epochs"
-        if CellLock(run / "training").claimed_by_other():
-            raise ConfigError(f"{run} is being trained (budget {budget}): attack it once it has finished.")
         if not (run / "summary.json").exists() and not (run / "last" / "state.json").exists():
             raise ConfigError(f"{run} is not trained: train it first ({train}).")
         raise ConfigError(f"{run} has not finished its budget of {budget}: train it on ({train}).")
@@ -340,17 +338,20 @@ def main(argv: list[str] | None = None) -> None:
 
     @one_line_errors
     def check() -> None:
-        from torchrl_uap.policies.registry import store_config_defaults
-
-        store_config_defaults()
         from hydra.errors import HydraException
         from omegaconf.errors import OmegaConfBaseException
 
-        try:
+        from torchrl_uap.policies.registry import store_config_defaults
+
+        store_config_defaults()
+        try:  # the run config, then the job's train_policy config: a malformed or unknown override in either
             cfg = compose("run", ["experiment=train", *args.overrides])
-        except (HydraException, OmegaConfBaseException, ValueError) as err:  # a malformed or unknown override
+            checkpoint = protocol_checkpoint(cfg, args.algorithm, args.seed)
+        except ConfigError:  # already says why (a ValueError too)
+            raise
+        except (HydraException, OmegaConfBaseException, ValueError) as err:
             raise ConfigError(f"{' '.join(args.overrides)}: {str(err).splitlines()[0]}") from None
-        print(protocol_checkpoint(cfg, args.algorithm, args.seed))
+        print(checkpoint)
 
     check()
 
