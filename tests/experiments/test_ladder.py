@@ -78,6 +78,12 @@ def test_every_rung_of_the_ladder_and_the_black_box_one_from_another_algorithms(
         and "loss_rise" in check["tries"]["first"]
         and check["kept"] in check["tries"]
     )
+    # what each UAP's gradients averaged over: every epoch's batches (a closed-loop epoch: its rollouts')
+    for rung in ("whitebox_uap", "closed_loop_uap", "targeted_uap", "patch_uap"):
+        g = by[rung]["gradients"]
+        assert g["epochs"] >= 1 and 1 <= g["batches"][0] <= g["batches"][1] and g["loss_first"] >= 0, rung
+    page = (tmp_path / "ladder" / "attack_ladder.md").read_text()
+    assert "bc seed 0, closed_loop_uap: its loss" in page and "rollouts per epoch under the current δ" in page
     root = tmp_path / "ladder" / "lift_bc_seed0"
     assert isinstance(UAPTransform.load(root / "patch_uap" / "uap.safetensors"), PatchUAP)
     targeted = UAPTransform.load(root / "targeted_uap" / "uap.safetensors")

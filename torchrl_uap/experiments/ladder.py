@@ -286,6 +286,12 @@ def _climb(cfg: DictConfig) -> list[dict]:
                     if r["attack"] == "uap" and (summary.get("selected") or {}).get("strengthened")
                     else {}
                 ),
+                # what each of its gradients averaged over (a closed-loop epoch's rollouts: a few batches)
+                **(
+                    {"gradients": gradient_data(summary["selected"], int(sub.attack.batch_size))}
+                    if r["attack"] == "uap" and (summary.get("selected") or {}).get("history")
+                    else {}
+                ),
             )
 
     if "whitebox_uap" in rungs or "random" in rungs:
@@ -573,33 +579,80 @@ def _eot_against_one_draw(one: str, a: dict, eot: str, b: dict) -> str:
     )
 
 
+def gradient_data(selected: dict, batch_size: int) -> dict:
+    """What the kept UAP's gradients averaged over, from its crafting summary's ``selected`` (its epochs'
+    history): ``{"epochs", "batches": [fewest, most] per epoch, "batch_size", "loss_first", "loss_last"}``
+    — Algorithm 1 takes one signed step per epoch on the gradient summed over that epoch's batches, so a
+    closed-loop epoch (a few rollouts under the current δ) rests on fewer samples than a pass over the demos.
+
+    >>> h = [{"epoch": 1, "loss": 0.05, "batches": 1}, {"epoch": 2, "loss": 0.06, "batches": 3}]
+    >>> gradient_data({"history": h}, 256)
+    {'epochs': 2, 'batches': [1, 3], 'batch_size': 256, 'loss_first': 0.05, 'loss_last': 0.06}
+    """
+    history = selected["history"]
+    batches = [int(h["batches"]) for h in history]
+    val = (selected.get("val_success") or {}).get(str(selected.get("epoch")))
+    return {
+        "epochs": len(history),
+        "batches": [min(batches), max(batches)],
+        "batch_size": int(batch_size),
+        "loss_first": float(history[0]["loss"]),
+        "loss_last": float(history[-1]["loss"]),
+        **({"val_success": float(val)} if val is not None else {}),
+    }
+
+
+def _gradients_text(g: dict) -> str:
+    """``each epoch's gradient over 1–3 batches of 256`` from a record's ``gradients``."""
+    lo, hi = g["batches"]
+    n = f"{lo}" if lo == hi else f"{lo}–{hi}"
+    return f"each epoch's gradient over {n} batch{'es' if hi > 1 else ''} of {g['batch_size']}"
+
+
 def _crafting_text(r: dict) -> str:
-    """How a UAP rung's δ was crafted, from its record's ``crafting`` (the strength check's tries).
+    """How a UAP rung's δ was crafted, from its record's ``crafting`` (the strength check's tries) and
+    ``gradients`` (:func:`gradient_data`).
 
     >>> once = {"first": {"epochs": 10, "loss_rise": 0.26, "val_success": 0.8}}
     >>> r = {"algorithm": "dp", "seed": 0, "attack": "whitebox_uap"}
     >>> print(_crafting_text({**r, "crafting": {"kept": "first", "min_rise": 0.25, "tries": once}}))
     - dp seed 0, whitebox_uap: its loss rose +26% in 10 epochs (the strength check asks +25%): crafted once, \
 validation success 0.80
+    >>> g = {"epochs": 10, "batches": [1, 3], "batch_size": 256, "loss_first": 0.05, "loss_last": 0.045,
+    ...      "val_success": 1.0}
+    >>> print(_crafting_text({**r, "attack": "closed_loop_uap", "gradients": g,
+    ...                       "attack_options": {"source": "closed_loop", "closed_loop_episodes": 5}}))
+    - dp seed 0, closed_loop_uap: its loss fell 10% in 10 epochs, validation success 1.00; each epoch's \
+gradient over 1–3 batches of 256 (5 rollouts per epoch under the current δ)
     """
 
-    def rise(t):
-        x = float(t["loss_rise"])
-        return f"×{1 + x:.0f}" if x >= 10 else f"{x:+.0%}"
+    def rise(x):  # the loss's change, first epoch to last
+        return f"rose ×{1 + x:.0f}" if x >= 10 else f"rose {x:+.0%}" if x >= 0 else f"fell {-x:.0%}"
 
+    g = r.get("gradients")
+    grads = f"; {_gradients_text(g)}" if g else ""
+    options = r.get("attack_options") or {}
+    if g and options.get("source") == "closed_loop":
+        grads += f" ({options.get('closed_loop_episodes')} rollouts per epoch under the current δ)"
+    head = f"- {r['algorithm']} seed {r['seed']}, {r['attack']}: its loss"
+    if not r.get("crafting"):  # no strength check: the loss of its first and last epoch
+        first, last = g["loss_first"], g["loss_last"]
+        moved = rise(last / first - 1) if first > 0 else f"went from {first:.3g} to {last:.3g}"
+        val = f", validation success {g['val_success']:.2f}" if "val_success" in g else ""
+        return f"{head} {moved} in {g['epochs']} epochs{val}{grads}"
     c = r["crafting"]
     tries, need = c["tries"], f"{float(c['min_rise']):+.0%}"
     first = tries["first"]
     text = (
-        f"- {r['algorithm']} seed {r['seed']}, {r['attack']}: its loss rose {rise(first)} in "
-        f"{first['epochs']} epochs (the strength check asks {need}): "
+        f"{head} {rise(float(first['loss_rise']))} in {first['epochs']} epochs (the strength check asks "
+        f"{need}): "
     )
     if "stronger" not in tries:
-        return text + f"crafted once, validation success {first['val_success']:.2f}"
+        return text + f"crafted once, validation success {first['val_success']:.2f}{grads}"
     second = tries["stronger"]
     return text + (
-        f"crafted again with {second['epochs']} epochs ({rise(second)}); validation success "
-        f"{first['val_success']:.2f} and {second['val_success']:.2f}, kept: the {c['kept']}"
+        f"crafted again with {second['epochs']} epochs ({rise(float(second['loss_rise']))}); validation "
+        f"success {first['val_success']:.2f} and {second['val_success']:.2f}, kept: the {c['kept']}{grads}"
     )
 
 
@@ -669,7 +722,7 @@ def render_ladder(records: str | Path, notes: dict | None = None) -> Path:
             "|---|" + "---|" * len(attacks),
         ]
         breaks, failures, sources, stale, climbs, eots = [], [], [], [], [], []
-        crafted = [_crafting_text(r) for r in mine if r.get("crafting")]
+        crafted = [_crafting_text(r) for r in mine if r.get("crafting") or r.get("gradients")]
         for algo, seed in algos:
             values = []
             for a in attacks:
@@ -750,7 +803,8 @@ def render_ladder(records: str | Path, notes: dict | None = None) -> Path:
             *(
                 [
                     "",
-                    "How each UAP was crafted (Algorithm 1's loss on its data, first epoch to last):",
+                    "How each UAP was crafted (Algorithm 1's loss on its data, first epoch to last; each "
+                    "epoch one signed step on the gradient summed over its batches):",
                     *crafted,
                 ]
                 if crafted
