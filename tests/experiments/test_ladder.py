@@ -82,8 +82,11 @@ def test_every_rung_of_the_ladder_and_the_black_box_one_from_another_algorithms(
     for rung in ("whitebox_uap", "closed_loop_uap", "targeted_uap", "patch_uap"):
         g = by[rung]["gradients"]
         assert g["epochs"] >= 1 and 1 <= g["batches"][0] <= g["batches"][1] and g["loss_first"] >= 0, rung
+    # the kept try's own epochs (one epoch here: the strength check crafts again with three)
+    assert by["whitebox_uap"]["gradients"]["epochs"] == check["tries"][check["kept"]]["epochs"]
     page = (tmp_path / "ladder" / "attack_ladder.md").read_text()
     assert "bc seed 0, closed_loop_uap: its loss" in page and "rollouts per epoch under the current δ" in page
+    assert "bc seed 0, targeted_uap: its distance to the target action" in page
     root = tmp_path / "ladder" / "lift_bc_seed0"
     assert isinstance(UAPTransform.load(root / "patch_uap" / "uap.safetensors"), PatchUAP)
     targeted = UAPTransform.load(root / "targeted_uap" / "uap.safetensors")

@@ -603,10 +603,10 @@ def gradient_data(selected: dict, batch_size: int) -> dict:
 
 
 def _gradients_text(g: dict) -> str:
-    """``each epoch's gradient over 1–3 batches of 256`` from a record's ``gradients``."""
+    """``each epoch's gradient over 1–3 batches of up to 256 frames`` from a record's ``gradients``."""
     lo, hi = g["batches"]
     n = f"{lo}" if lo == hi else f"{lo}–{hi}"
-    return f"each epoch's gradient over {n} batch{'es' if hi > 1 else ''} of {g['batch_size']}"
+    return f"each epoch's gradient over {n} batch{'es' if hi > 1 else ''} of up to {g['batch_size']} frames"
 
 
 def _crafting_text(r: dict) -> str:
@@ -623,10 +623,18 @@ validation success 0.80
     >>> print(_crafting_text({**r, "attack": "closed_loop_uap", "gradients": g,
     ...                       "attack_options": {"source": "closed_loop", "closed_loop_episodes": 5}}))
     - dp seed 0, closed_loop_uap: its loss fell 10% in 10 epochs, validation success 1.00; each epoch's \
-gradient over 1–3 batches of 256 (5 rollouts per epoch under the current δ)
+gradient over 1–3 batches of up to 256 frames (5 rollouts per epoch under the current δ)
+    >>> t = {"first": {"epochs": 10, "loss_rise": -0.4, "val_success": 0.6}}  # descended: toward the target
+    >>> print(_crafting_text({**r, "attack": "targeted_uap",
+    ...                       "crafting": {"kept": "first", "min_rise": 0.25, "targeted": True, "tries": t}}))
+    - dp seed 0, targeted_uap: its distance to the target action fell 40% in 10 epochs (the strength check \
+asks a fall of 25%): crafted once, validation success 0.60
     """
 
-    def rise(x):  # the loss's change, first epoch to last
+    def rise(x):  # the loss's change, first epoch to last (None: it started at 0)
+        if x is None:
+            return "started at 0"
+        x = float(x)
         return f"rose ×{1 + x:.0f}" if x >= 10 else f"rose {x:+.0%}" if x >= 0 else f"fell {-x:.0%}"
 
     g = r.get("gradients")
@@ -634,24 +642,28 @@ gradient over 1–3 batches of 256 (5 rollouts per epoch under the current δ)
     options = r.get("attack_options") or {}
     if g and options.get("source") == "closed_loop":
         grads += f" ({options.get('closed_loop_episodes')} rollouts per epoch under the current δ)"
-    head = f"- {r['algorithm']} seed {r['seed']}, {r['attack']}: its loss"
+    # a targeted UAP descends its loss, the distance to the target action: a fall is its strength
+    targeted = bool(options.get("targeted") or (r.get("crafting") or {}).get("targeted"))
+    loss = "distance to the target action" if targeted else "loss"
+    head = f"- {r['algorithm']} seed {r['seed']}, {r['attack']}: its {loss}"
     if not r.get("crafting"):  # no strength check: the loss of its first and last epoch
         first, last = g["loss_first"], g["loss_last"]
         moved = rise(last / first - 1) if first > 0 else f"went from {first:.3g} to {last:.3g}"
         val = f", validation success {g['val_success']:.2f}" if "val_success" in g else ""
         return f"{head} {moved} in {g['epochs']} epochs{val}{grads}"
     c = r["crafting"]
-    tries, need = c["tries"], f"{float(c['min_rise']):+.0%}"
-    first = tries["first"]
+    tries, first = c["tries"], c["tries"]["first"]
+    need = f"a fall of {float(c['min_rise']):.0%}" if targeted else f"{float(c['min_rise']):+.0%}"
     text = (
-        f"{head} {rise(float(first['loss_rise']))} in {first['epochs']} epochs (the strength check asks "
+        f"{head} {rise(first.get('loss_rise'))} in {first['epochs']} epochs (the strength check asks "
         f"{need}): "
     )
     if "stronger" not in tries:
         return text + f"crafted once, validation success {first['val_success']:.2f}{grads}"
     second = tries["stronger"]
+    again = rise(second.get("loss_rise")).removeprefix("rose ")
     return text + (
-        f"crafted again with {second['epochs']} epochs ({rise(float(second['loss_rise']))}); validation "
+        f"crafted again with {second['epochs']} epochs ({again}); validation "
         f"success {first['val_success']:.2f} and {second['val_success']:.2f}, kept: the {c['kept']}{grads}"
     )
 
