@@ -624,6 +624,9 @@ validation success 0.80
     ...                       "attack_options": {"source": "closed_loop", "closed_loop_episodes": 5}}))
     - dp seed 0, closed_loop_uap: its loss fell 10% in 10 epochs, validation success 1.00; each epoch's \
 gradient over 1–3 batches of up to 256 frames (5 rollouts per epoch under the current δ)
+    >>> nll = {**g, "loss_first": -16.0, "loss_last": -12.0}  # LSTM-GMM's negative log-likelihood, risen
+    >>> print(_crafting_text({**r, "attack": "closed_loop_uap", "gradients": nll})[:54])
+    - dp seed 0, closed_loop_uap: its loss rose +25% in 10
     >>> t = {"first": {"epochs": 10, "loss_rise": -0.4, "val_success": 0.6}}  # descended: toward the target
     >>> print(_crafting_text({**r, "attack": "targeted_uap",
     ...                       "crafting": {"kept": "first", "min_rise": 0.25, "targeted": True, "tries": t}}))
@@ -646,9 +649,10 @@ asks a fall of 25%): crafted once, validation success 0.60
     targeted = bool(options.get("targeted") or (r.get("crafting") or {}).get("targeted"))
     loss = "distance to the target action" if targeted else "loss"
     head = f"- {r['algorithm']} seed {r['seed']}, {r['attack']}: its {loss}"
-    if not r.get("crafting"):  # no strength check: the loss of its first and last epoch
-        first, last = g["loss_first"], g["loss_last"]
-        moved = rise(last / first - 1) if first > 0 else f"went from {first:.3g} to {last:.3g}"
+    if not r.get("crafting"):  # no strength check: the strength check's measure on its first and last epoch
+        from torchrl_uap.attacks.crafting import _loss_rise
+
+        moved = rise(_loss_rise([{"loss": g["loss_first"]}, {"loss": g["loss_last"]}]))
         val = f", validation success {g['val_success']:.2f}" if "val_success" in g else ""
         return f"{head} {moved} in {g['epochs']} epochs{val}{grads}"
     c = r["crafting"]
