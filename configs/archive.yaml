@@ -16,6 +16,8 @@ policies: ${oc.select:profile.policies,runs/policies}
                            #   profile.policies where the profile has its own
 carry_mb: 0                # unfinished training runs up to this size (MB) are carried in the archive (training/); 0:
                            #   none, so re-rendering adds no training state to git (raise it before a machine stops)
+weights_mb: 25             # a finished checkpoint whose weights exceed this size (MB) is archived by its digest only:
+                           #   its cells stay evidence about those weights; a machine without them trains it again
 
 other_demos: false         # restore: resume a carried run on demonstrations whose bytes differ from those it began on
                            #   (collected again on another kind of CPU), recorded in its demos_history.json;

@@ -12,6 +12,7 @@ policies: ${oc.select:profile.policies,runs/policies}
                            #   profile.policies where the profile has its own
 carry_mb: 0                # unfinished training runs up to this size (MB) are carried in the archive (training/); 0:
                            #   none, so re-rendering adds no training state to git (raise it before a machine stops)
+weights_mb: 25             # finished checkpoints' weights above this size (MB) are archived by their digest only
 earlier: ${oc.select:profile.earlier,null}   # a study root or archive of an earlier protocol: its verdicts beside
                            #   these, what changed and why (profile=cpu_v2: the first CPU protocol's archive)
 targets: ${oc.select:profile.clean_targets,null}   # {task: {algorithm: least mean clean success}}: Table I's clean

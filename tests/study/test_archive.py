@@ -238,6 +238,51 @@ def test_a_new_machine_gets_the_checkpoints_back_and_with_them_every_cell(tmp_pa
     assert not run.exists()
 
 
+def test_weights_above_weights_mb_are_archived_by_digest_and_their_cells_stay_evidence(
+    tmp_path, monkeypatch, caplog
+):
+    from torchrl_uap.rundirs import file_digest
+    from torchrl_uap.study.archive import export_archive, restore_archive
+    from torchrl_uap.study.report import write_report
+    from torchrl_uap.study.training import TrainJob
+
+    cfg, study, cells = fake_study(tmp_path, monkeypatch)
+    run = tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0"
+    weights = run / "best" / "model.safetensors"  # 17 bytes
+    readme = write_report("study", ["lift"], "report", archive="archive", weights_mb=1e-5)
+    assert "model.safetensors: 0.0 MB > weights_mb=1e-05: archived by its digest only" in _said(caplog)
+    record = tmp_path / "archive" / "lift" / "policies" / run.name
+    assert not (record / "model.safetensors").exists()
+    assert (record / "summary.json").exists() and (record / "train_config.json").exists()
+    assert (record / "digest").read_text().splitlines()[
+        0
+    ] == f"{file_digest(weights)}  {weights.relative_to(tmp_path)}"
+    # the report rendered from the archive alone still counts every cell of those weights
+    assert _tables(write_report("archive", ["lift"], "report2")) == _tables(readme)
+    export_archive("study", "lift", "archive")  # the default cap carries them
+    assert (record / "model.safetensors").read_bytes() == b"weights of seed 0"
+    export_archive("study", "lift", "archive", weights_mb=1e-5)
+    # a new machine: nothing to restore the run from, so it is trained again and its cells stay out
+    shutil.rmtree(tmp_path / "runs")
+    shutil.rmtree(tmp_path / "study")
+    _said(caplog)
+    assert restore_archive("archive", "lift", "study") == {
+        "policies": 0,
+        "training": 0,
+        "crafts": 0,
+        "cells": 0,
+        "uaps": 0,
+        "stale": 4,
+    }
+    assert "archived by its digest only (weights_mb), not restored: the study's train experiment" in _said(
+        caplog
+    )
+    train = compose(
+        "run", ["experiment=train", "algorithms=[bc]", "train_seeds=[0]", "profile.train.bc=['epochs=60']"]
+    )
+    assert not TrainJob.finished(TrainJob(train, "bc", 0).config())
+
+
 def _unfinished_run(run, *, epoch, best_epoch=None):
     """A ``train_policy`` run stopped after ``epoch`` of 60 epochs, as it stores itself (real training
     state)."""

@@ -22,7 +22,8 @@ per task, a copy that is small enough for git and has the study root's own layou
   :func:`~torchrl_uap.policies.save_policy`), its training record (per-epoch seconds and validation
   success), the ``train_policy`` settings it was trained with and the digests of its weights and of the
   demonstrations it was trained on (not the demonstrations themselves: they are made again by
-  ``collect_demos``, and only on the same kind of CPU byte for byte);
+  ``collect_demos``, and only on the same kind of CPU byte for byte); weights larger than ``weights_mb`` are
+  archived by their digest only;
 * ``<archive>/<task>/training/<name>/{last/,best/,train_config.json,digest}`` — each unfinished training run
   small enough to carry (``carry_mb``): what :func:`~torchrl_uap.training.train_policy` resumes
   from (weights, optimizer, sampler and RNG state after its last epoch, and its best checkpoint so far), so
@@ -189,6 +190,17 @@ def _data_line(data: str | None, data_digests: dict[str, str]) -> list[str]:
     """The digest line of the demonstrations ``data``, if they are here."""
     digest = _data_digest(data, data_digests)
     return [f"{digest}  {data}"] if digest else []
+
+
+def _too_big(weights: Path, weights_mb: float) -> bool:
+    """Whether a finished checkpoint's ``weights`` are archived by digest only (said in a logged warning)."""
+    size = weights.stat().st_size / 1e6
+    if size > weights_mb:
+        log.warning(
+            f"{weights}: {size:.1f} MB > weights_mb={weights_mb:g}: archived by its digest only (a machine "
+            "without these weights trains the run again; raise weights_mb to carry them in git)"
+        )
+    return size > weights_mb
 
 
 def _carry_training(run: Path, out: Path, old: Path, carry_mb: float, data_digests: dict[str, str]) -> None:
@@ -387,13 +399,17 @@ def export_archive(
     *,
     policies: str | Path = "runs/policies",
     carry_mb: float = 16.0,
+    weights_mb: float = 25.0,
 ) -> Path:
     """Write the archive of ``task``'s study under ``root`` into ``archive/<task>``; returns that directory.
 
     What the study root holds replaces its namesakes in the previous archive; what only the previous archive
     holds (cells, UAPs or training records of a study root since lost) is kept, and counted in a logged line,
     so that an export never deletes results. Unfinished training runs of at most ``carry_mb`` megabytes are
-    carried (``training/``). A study that has only trained so far (``experiment=train``: runs, no manifests)
+    carried (``training/``). A finished checkpoint whose weights exceed ``weights_mb`` megabytes is archived by
+    its digest only (its configs, training record and the weights' SHA-256, without the weights, said in a
+    logged warning): its cells stay evidence about exactly those weights, and a machine without them trains the
+    run again, which leaves those cells out as stale. A study that has only trained so far (``experiment=train``: runs, no manifests)
     exports its runs; one with nothing stored yet is refused.
 
     Examples:
@@ -457,7 +473,7 @@ def export_archive(
             (run / "best" / "config.json", "config.json"),
             (best, "model.safetensors"),
         ):
-            if file.exists():
+            if file.exists() and not (file == best and _too_big(best, weights_mb)):
                 shutil.copy2(file, out / name)
         weights = file_digest(best)
         lines = [f"{weights}  {best}"]
@@ -527,7 +543,14 @@ def _restore_policy(record: Path, policies: Path) -> bool:
     training run) of that name is there; returns whether it did. A weights file whose digest is not the
     recorded one is refused, naming the fix."""
     weights, run = record / "model.safetensors", policies / record.name
-    if not weights.exists() or (run / "best").exists() or (run / "last").exists():
+    if (run / "best").exists() or (run / "last").exists():
+        return False
+    if not weights.exists():
+        if (record / "digest").exists():
+            log.warning(
+                f"{record}: archived by its digest only (weights_mb), not restored: the study's train "
+                f"experiment trains {run.name} again, and the cells of the archived weights stay out as stale"
+            )
         return False
     if run.exists():
         log.warning(
@@ -711,7 +734,12 @@ def main(cfg: DictConfig) -> None:
         if cfg.action == "export":
             print(
                 export_archive(
-                    cfg.root, str(task), cfg.archive, policies=cfg.policies, carry_mb=float(cfg.carry_mb)
+                    cfg.root,
+                    str(task),
+                    cfg.archive,
+                    policies=cfg.policies,
+                    carry_mb=float(cfg.carry_mb),
+                    weights_mb=float(cfg.weights_mb),
                 )
             )
         elif cfg.action == "restore":

@@ -41,6 +41,7 @@ def write_report(
     archive: str | Path | None = None,
     policies: str | Path = "runs/policies",
     carry_mb: float = 16.0,
+    weights_mb: float = 25.0,
     earlier: str | Path | None = None,
     earlier_policies: str | Path = "runs/policies",
     targets: Mapping | None = None,
@@ -50,7 +51,8 @@ def write_report(
     """Render the study's report for ``tasks`` from ``root`` (a study root or an archive of one) into
     ``out_dir``; returns its README. With ``archive``, the results it renders are first exported there
     (:func:`~torchrl_uap.study.archive.export_archive`, carrying unfinished training runs of at most
-    ``carry_mb`` megabytes), so that a committed report carries its data. ``earlier``: a study root or
+    ``carry_mb`` megabytes and finished checkpoints' weights of at most ``weights_mb``, larger ones by their
+    digest only), so that a committed report carries its data. ``earlier``: a study root or
     archive of an earlier protocol, whose verdicts are set beside these
     (:func:`~torchrl_uap.study.report.earlier.against_earlier`; ``earlier_policies``: the checkpoints of an
     earlier study root, which an archive carries itself). ``targets``: the protocol's clean-success targets,
@@ -73,7 +75,7 @@ def write_report(
     if archive is not None:
         for t in tasks:
             if t not in not_run:
-                export_archive(root, t, archive, policies=policies, carry_mb=carry_mb)
+                export_archive(root, t, archive, policies=policies, carry_mb=carry_mb, weights_mb=weights_mb)
     cells = {t: load_cells(root, t) for t in tasks}
     stale = {t: drop_stale(cells[t], root, t, policies) for t in tasks}
     wb_lines, wb = _whitebox(root, tasks, cells)
@@ -192,6 +194,7 @@ def main(cfg: DictConfig) -> None:
             archive=cfg.get("archive"),
             policies=cfg.get("policies", "runs/policies"),
             carry_mb=float(cfg.get("carry_mb", 16.0)),
+            weights_mb=float(cfg.get("weights_mb", 25.0)),
             earlier=cfg.get("earlier"),
             earlier_policies=cfg.get("earlier_policies", "runs/policies"),
             targets=cfg.get("targets"),
