@@ -406,10 +406,11 @@ def export_archive(
     What the study root holds replaces its namesakes in the previous archive; what only the previous archive
     holds (cells, UAPs or training records of a study root since lost) is kept, and counted in a logged line,
     so that an export never deletes results. Unfinished training runs of at most ``carry_mb`` megabytes are
-    carried (``training/``). A finished checkpoint whose weights exceed ``weights_mb`` megabytes is archived by
-    its digest only (its configs, training record and the weights' SHA-256, without the weights, said in a
-    logged warning): its cells stay evidence about exactly those weights, and a machine without them trains the
-    run again, which leaves those cells out as stale. A study that has only trained so far (``experiment=train``: runs, no manifests)
+    carried (``training/``). A finished checkpoint whose weights exceed ``weights_mb`` megabytes is
+    archived by its digest only (its configs, training record and the weights' SHA-256, without the weights,
+    said in a logged warning): its cells stay evidence about exactly those weights, and a machine without
+    them trains the run again, which leaves those cells out as stale. A study that has only trained so far
+    (``experiment=train``: runs, no manifests)
     exports its runs; one with nothing stored yet is refused.
 
     Examples:
