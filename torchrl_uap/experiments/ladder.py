@@ -495,19 +495,6 @@ def _climb_text(r: dict) -> str:
     return f"{start:.3g} → {end:.3g}" + (f" (×{end / start:.1f})" if start > 0 else f" (+{end - start:.3g})")
 
 
-def _rise(r: dict) -> float | None:
-    """How far an online rung's steps raised the per-step loss, relative to where they started (None where
-    its climb was not recorded, or started at 0).
-
-    >>> _rise({"loss_start": 0.01, "loss_end": 0.05}), _rise({"loss_start": -12.0, "loss_end": -3.0})
-    (4.0, 0.75)
-    """
-    start, end = r.get("loss_start"), r.get("loss_end")
-    if start is None or end is None or float(start) == 0:
-        return None
-    return (float(end) - float(start)) / abs(float(start))
-
-
 def _why_broken(lo: str, a: dict, hi: str, b: dict) -> str:
     """What the records say about a stronger rung ``lo`` (record ``a``) succeeding more often than a weaker
     ``hi`` (``b``): within the episodes' noise; an online attack whose steps barely raised the policy's loss
@@ -524,7 +511,10 @@ def _why_broken(lo: str, a: dict, hi: str, b: dict) -> str:
     if a["low"] <= b["high"]:
         return "within their 95% intervals: the episodes do not tell the two apart"
     if lo in ("fgsm", "pgd", "eot_pgd"):
-        rise = _rise(a)
+        from torchrl_uap.attacks.crafting import _loss_rise
+
+        climbed = a.get("loss_start") is not None and a.get("loss_end") is not None
+        rise = _loss_rise([{"loss": a["loss_start"]}, {"loss": a["loss_end"]}]) if climbed else None
         if rise is None:
             return "its loss climb was not recorded"
         alpha = a.get("alpha_used", float("nan"))
