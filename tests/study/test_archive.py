@@ -241,6 +241,7 @@ def test_a_new_machine_gets_the_checkpoints_back_and_with_them_every_cell(tmp_pa
 def test_weights_above_weights_mb_are_archived_by_digest_and_their_cells_stay_evidence(
     tmp_path, monkeypatch, caplog
 ):
+    from torchrl_uap.errors import ConfigError
     from torchrl_uap.rundirs import file_digest
     from torchrl_uap.study.archive import export_archive, restore_archive
     from torchrl_uap.study.report import write_report
@@ -249,38 +250,50 @@ def test_weights_above_weights_mb_are_archived_by_digest_and_their_cells_stay_ev
     cfg, study, cells = fake_study(tmp_path, monkeypatch)
     run = tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0"
     weights = run / "best" / "model.safetensors"  # 17 bytes
-    readme = write_report("study", ["lift"], "report", archive="archive", weights_mb=1e-5)
-    assert "model.safetensors: 0.0 MB > weights_mb=1e-05: archived by its digest only" in _said(caplog)
     record = tmp_path / "archive" / "lift" / "policies" / run.name
-    assert not (record / "model.safetensors").exists()
+    # weights an earlier export put in git stay there, whatever the cap
+    export_archive("study", "lift", "archive")
+    export_archive("study", "lift", "archive", weights_mb=1e-5)
+    assert (record / "model.safetensors").read_bytes() == b"weights of seed 0"
+    assert "archived by its digest only" not in _said(caplog)
+    shutil.rmtree(tmp_path / "archive")
+    readme = write_report("study", ["lift"], "report", archive="archive", weights_mb=1e-5)
+    assert "model.safetensors: 1.62e-05 MB > weights_mb=1e-05: archived by its digest only" in _said(caplog)
+    assert not (record / "model.safetensors").exists() and (record / "weights_omitted.json").exists()
     assert (record / "summary.json").exists() and (record / "train_config.json").exists()
-    assert (record / "digest").read_text().splitlines()[
-        0
-    ] == f"{file_digest(weights)}  {weights.relative_to(tmp_path)}"
+    first = (record / "digest").read_text().splitlines()[0]
+    assert first == f"{file_digest(weights)}  {weights.relative_to(tmp_path)}"
     # the report rendered from the archive alone still counts every cell of those weights
     assert _tables(write_report("archive", ["lift"], "report2")) == _tables(readme)
-    export_archive("study", "lift", "archive")  # the default cap carries them
-    assert (record / "model.safetensors").read_bytes() == b"weights of seed 0"
-    export_archive("study", "lift", "archive", weights_mb=1e-5)
-    # a new machine: nothing to restore the run from, so it is trained again and its cells stay out
+    # a new machine: nothing to restore the run from, so its cells and UAP stay out and it is trained again
     shutil.rmtree(tmp_path / "runs")
     shutil.rmtree(tmp_path / "study")
-    _said(caplog)
     assert restore_archive("archive", "lift", "study") == {
         "policies": 0,
         "training": 0,
         "crafts": 0,
         "cells": 0,
         "uaps": 0,
-        "stale": 4,
+        "stale": 4,  # the UAP crafted on the weights and the 3 cells computed on them
     }
-    assert "archived by its digest only (weights_mb), not restored: the study's train experiment" in _said(
-        caplog
-    )
+    assert "archived by its digest only (weights_mb), not restored: its cells and UAPs" in _said(caplog)
     train = compose(
         "run", ["experiment=train", "algorithms=[bc]", "train_seeds=[0]", "profile.train.bc=['epochs=60']"]
     )
     assert not TrainJob.finished(TrainJob(train, "bc", 0).config())
+    # weights lost from the archive (not archived by digest) are refused, naming the fix
+    (record / "weights_omitted.json").rename(tmp_path / "omitted")
+    with pytest.raises(ConfigError, match="model.safetensors does not have the digest .*git checkout"):
+        restore_archive("archive", "lift", "study")
+    (tmp_path / "omitted").rename(record / "weights_omitted.json")
+    # its retraining is carried, and stays carried when exported from a machine without it
+    _unfinished_run(run, epoch=20)
+    export_archive("study", "lift", "archive")
+    carried = tmp_path / "archive" / "lift" / "training" / run.name / "last" / "state.json"
+    assert carried.exists()
+    shutil.rmtree(tmp_path / "runs")
+    export_archive("study", "lift", "archive")
+    assert carried.exists() and (record / "weights_omitted.json").exists()
 
 
 def _unfinished_run(run, *, epoch, best_epoch=None):

@@ -40,7 +40,8 @@ is and the demonstrations they train (or attack) on are here with the digest the
 other demonstrations would be made of two datasets; it starts afresh instead, and its record replaces the
 archived one), and the ``train`` experiment (a study's UAP cell) resumes them. Training is byte-reproducible
 on one machine, not across CPUs (their simulations and renderings differ in the last bits): a study carried
-over several machines goes on from the archived checkpoints rather than from retrained ones.
+over several machines goes on from the archived checkpoints rather than from retrained ones — except those
+archived by their digest only (``weights_mb``), which a machine without their weights trains again.
 """
 
 from __future__ import annotations
@@ -192,15 +193,25 @@ def _data_line(data: str | None, data_digests: dict[str, str]) -> list[str]:
     return [f"{digest}  {data}"] if digest else []
 
 
-def _too_big(weights: Path, weights_mb: float) -> bool:
-    """Whether a finished checkpoint's ``weights`` are archived by digest only (said in a logged warning)."""
-    size = weights.stat().st_size / 1e6
-    if size > weights_mb:
+#: beside a finished checkpoint archived without its weights (``weights_mb``): their size, so that a restore
+#: tells such a record from one whose weights were lost
+_OMITTED = "weights_omitted.json"
+
+
+def _too_big(weights: Path, weights_mb: float, old: Path) -> bool:
+    """Whether a finished checkpoint's ``weights`` are archived by digest only (said in a logged warning):
+    larger than ``weights_mb`` megabytes (MiB) and not already in the previous archive's record ``old``
+    (weights in git stay there)."""
+    size = weights.stat().st_size / 2**20
+    kept = (old / "model.safetensors").exists() and file_digest(old / "model.safetensors") == file_digest(
+        weights
+    )
+    if size > weights_mb and not kept:
         log.warning(
-            f"{weights}: {size:.1f} MB > weights_mb={weights_mb:g}: archived by its digest only (a machine "
+            f"{weights}: {size:.3g} MB > weights_mb={weights_mb:g}: archived by its digest only (a machine "
             "without these weights trains the run again; raise weights_mb to carry them in git)"
         )
-    return size > weights_mb
+    return size > weights_mb and not kept
 
 
 def _carry_training(run: Path, out: Path, old: Path, carry_mb: float, data_digests: dict[str, str]) -> None:
@@ -462,19 +473,24 @@ def export_archive(
         if not (uap_dir / "uap.safetensors").exists():  # finished: archived above
             _carry_uap(uap_dir, tmp / "uaps" / uap_dir.name, dst / "uaps" / uap_dir.name)
     data_digests: dict[str, str] = {}
+    finished = set()  # the runs whose checkpoints this export archives
     for run in runs:
         best = run / "best" / "model.safetensors"
         if not best.exists() or training_in_progress(run):
             continue  # not trained, or its best may still change
+        finished.add(run.name)
         out = tmp / "policies" / run.name
         out.mkdir(parents=True)
+        omit = _too_big(best, weights_mb, dst / "policies" / run.name)
+        if omit:
+            (out / _OMITTED).write_text(json.dumps({"bytes": best.stat().st_size}) + "\n")
         for file, name in (
             (run / "summary.json", "summary.json"),
             *((run / n, n) for n in _RECIPE),
             (run / "best" / "config.json", "config.json"),
             (best, "model.safetensors"),
         ):
-            if file.exists() and not (file == best and _too_big(best, weights_mb)):
+            if file.exists() and not (file == best and omit):
                 shutil.copy2(file, out / name)
         weights = file_digest(best)
         lines = [f"{weights}  {best}"]
@@ -495,7 +511,7 @@ def export_archive(
     kept_entries = 0
     for sub in ("manifests", "uaps", "policies", "training"):
         for old in sorted((dst / sub).glob("*")) if (dst / sub).is_dir() else []:
-            if sub == "training" and (tmp / "policies" / old.name).exists():
+            if sub == "training" and old.name in finished:
                 continue  # finished since: its checkpoint is archived
             if not (tmp / sub / old.name).exists():
                 (tmp / sub).mkdir(parents=True, exist_ok=True)
@@ -546,12 +562,11 @@ def _restore_policy(record: Path, policies: Path) -> bool:
     weights, run = record / "model.safetensors", policies / record.name
     if (run / "best").exists() or (run / "last").exists():
         return False
-    if not weights.exists():
-        if (record / "digest").exists():
-            log.warning(
-                f"{record}: archived by its digest only (weights_mb), not restored: the study's train "
-                f"experiment trains {run.name} again, and the cells of the archived weights stay out as stale"
-            )
+    if not weights.exists() and (record / _OMITTED).exists():
+        log.warning(
+            f"{record}: archived by its digest only (weights_mb), not restored: its cells and UAPs are left "
+            f"out as stale, and the study's train experiment trains {run.name} again"
+        )
         return False
     if run.exists():
         log.warning(
