@@ -231,15 +231,15 @@ def _env_image_size(env) -> int:
     return int(next(iter(spec.values())).shape[-2])
 
 
-def _loss_rise(history: list[dict]) -> float | None:
+def loss_rise(history: list[dict]) -> float | None:
     """The attack loss's rise over Algorithm 1's epochs, ``(last − first) / |first|`` (the report's
     measure): a rise is positive whatever the loss's sign (LSTM-GMM's negative log-likelihood is negative);
     ``None`` where it cannot be told (no epochs, or a first loss of 0).
 
     >>> pairs = [(2.0, 3.0), (-10.0, -5.0), (-10.0, -15.0), (-0.5, 0.5)]
-    >>> [_loss_rise([{"loss": a}, {"loss": b}]) for a, b in pairs]
+    >>> [loss_rise([{"loss": a}, {"loss": b}]) for a, b in pairs]
     [0.5, 0.5, -0.5, 2.0]
-    >>> _loss_rise([{"loss": 0.0}, {"loss": 1.0}]) is None and _loss_rise([]) is None
+    >>> loss_rise([{"loss": 0.0}, {"loss": 1.0}]) is None and loss_rise([]) is None
     True
     """
     losses = [float(r["loss"]) for r in history]
@@ -295,7 +295,7 @@ def craft_selected_uap(
         progress=progress,
     )
     tries = {"first": first}
-    rise = _loss_rise(first.metadata.get("history") or [])
+    rise = loss_rise(first.metadata.get("history") or [])
     if rise is not None and a.get("targeted"):
         rise = -rise  # a targeted UAP descends its loss: its strength is how far the loss fell
     if rise is not None and rise < min_rise:
@@ -328,7 +328,7 @@ def craft_selected_uap(
         history = u.metadata.get("history") or []
         record[name] = {
             "epochs": len(history),
-            "loss_rise": _loss_rise(history),
+            "loss_rise": loss_rise(history),
             "val_success": scores[name],
             **({"head_to_head": fresh[name], "head_to_head_seconds": fresh_seconds[name]} if fresh else {}),
             "epoch": u.metadata.get("epoch"),

@@ -511,10 +511,10 @@ def _why_broken(lo: str, a: dict, hi: str, b: dict) -> str:
     if a["low"] <= b["high"]:
         return "within their 95% intervals: the episodes do not tell the two apart"
     if lo in ("fgsm", "pgd", "eot_pgd"):
-        from torchrl_uap.attacks.crafting import _loss_rise
+        from torchrl_uap.attacks.crafting import loss_rise
 
         climbed = a.get("loss_start") is not None and a.get("loss_end") is not None
-        rise = _loss_rise([{"loss": a["loss_start"]}, {"loss": a["loss_end"]}]) if climbed else None
+        rise = loss_rise([{"loss": a["loss_start"]}, {"loss": a["loss_end"]}]) if climbed else None
         if rise is None:
             return "its loss climb was not recorded"
         alpha = a.get("alpha_used", float("nan"))
@@ -640,9 +640,9 @@ asks a fall of 25%): crafted once, validation success 0.60
     loss = "distance to the target action" if targeted else "loss"
     head = f"- {r['algorithm']} seed {r['seed']}, {r['attack']}: its {loss}"
     if not r.get("crafting"):  # no strength check: the strength check's measure on its first and last epoch
-        from torchrl_uap.attacks.crafting import _loss_rise
+        from torchrl_uap.attacks.crafting import loss_rise
 
-        moved = rise(_loss_rise([{"loss": g["loss_first"]}, {"loss": g["loss_last"]}]))
+        moved = rise(loss_rise([{"loss": g["loss_first"]}, {"loss": g["loss_last"]}]))
         val = f", validation success {g['val_success']:.2f}" if "val_success" in g else ""
         return f"{head} {moved} in {g['epochs']} epochs{val}{grads}"
     c = r["crafting"]

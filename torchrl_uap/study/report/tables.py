@@ -186,7 +186,7 @@ def _uap_rows(root: Path, tasks: list[str], cells: dict) -> list[str]:
     """Per task, how each of Table I's UAPs was crafted — its attack loss over Algorithm 1's epochs, the kept
     snapshot and its validation success, the time — beside what it did (clean → UAP on the test seeds): a UAP
     whose loss barely rose is a weak attack, which its cell alone cannot tell from a robust policy."""
-    from torchrl_uap.attacks.crafting import crafting_seconds
+    from torchrl_uap.attacks.crafting import crafting_seconds, loss_rise
     from torchrl_uap.study.cells import uap_dir
     from torchrl_uap.transforms import UAPTransform
 
@@ -208,7 +208,8 @@ def _uap_rows(root: Path, tasks: list[str], cells: dict) -> list[str]:
                     continue
                 meta = UAPTransform.load(file).metadata
                 losses = [float(r["loss"]) for r in meta.get("history") or []]
-                rise = f"{(losses[-1] - losses[0]) / abs(losses[0]):+.0%}" if losses and losses[0] else "–"
+                rise = loss_rise(meta.get("history") or [])
+                rise = "–" if rise is None else f"{rise:+.0%}"
                 trend = f"{losses[0]:.4g} → {losses[-1]:.4g}" if losses else "–"
                 kept = meta.get("epoch", "–")
                 val = (meta.get("val_success") or {}).get(str(kept))
