@@ -23,8 +23,9 @@ train:                     # train_policy overrides per algorithm; validation ev
   bc: [steps=20000, batch_size=64, eval.every_steps=2500, eval.episodes=20]          # search: the run's budget
   lstm_gmm: [steps=20000, batch_size=16, eval.every_steps=2500, eval.episodes=20, policy.pad_windows=true,
              policy.rnn_hidden=1000, lr=1e-4, weight_decay=0]
-                         #   search: the run's budget; robomimic's padded windows (a window from every step:
-                         #   0.75 / 0.75 at 2.5k / 5k steps against 0.45 / 0.35 for windows inside the demo),
+                         #   Lift curve: 1.00 at every validation, 2.5k-20k; robomimic's padded windows (a
+                         #   window from every step: 0.75 / 0.75 at 2.5k / 5k steps against 0.45 / 0.35 for
+                         #   windows inside the demo),
                          #   then robomimic's LSTM of 1000 units and Adam 1e-4 (1.00 / 1.00 against 0.75 / 0.75)
   ibc: [steps=20000, batch_size=64, eval.every_steps=2500, eval.episodes=20]         # Lift curve: 0.60-0.95 from 5k, no trend
   dp: [steps=30000, batch_size=16, eval.every_steps=2500, eval.episodes=20]          # Lift curve: 0.95 from 20k, 1.00 at 30k
