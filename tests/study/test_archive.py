@@ -77,7 +77,7 @@ def test_an_archive_renders_the_same_tables_and_restores_the_cells_losslessly(tm
     assert (
         (
             "| Vanilla BC | 0 | 60 | 55 | 1.00 | 0.75 h "  # its demos too
-            f"| ≥ 0.10 h (1 of 2 timed) | {file_digest('demos.hdf5')[:8]} |"
+            f"| ≥ 0.10 h (1 of 2 timed) | {file_digest('demos.hdf5')[:8]} | in the archive |"
         )
         in _tables(readme)
     )
@@ -263,8 +263,12 @@ def test_weights_above_weights_mb_are_archived_by_digest_and_their_cells_stay_ev
     assert (record / "summary.json").exists() and (record / "train_config.json").exists()
     first = (record / "digest").read_text().splitlines()[0]
     assert first == f"{file_digest(weights)}  {weights.relative_to(tmp_path)}"
-    # the report rendered from the archive alone still counts every cell of those weights
+    # the report rendered from the archive alone still counts every cell of those weights, and says where
+    # the weights are
     assert _tables(write_report("archive", ["lift"], "report2")) == _tables(readme)
+    assert "| 0.75 h | ≥ 0.10 h (1 of 2 timed) | " in _tables(readme) and " | digest only |" in _tables(
+        readme
+    )
     # a new machine: nothing to restore the run from, so its cells and UAP stay out and it is trained again
     shutil.rmtree(tmp_path / "runs")
     shutil.rmtree(tmp_path / "study")

@@ -481,18 +481,29 @@ def _checkpoints(root: Path, tasks: list[str], policies: Path, archive: Path | N
             seconds = sum(float(h.get("seconds", 0.0)) for h in done["history"])
             machines.append(done.get("machine"))
             demos = recorded_digests(records / run.name).get(kept.get("data")) if records else None
+            weights = next(
+                (
+                    w
+                    for f, w in (
+                        ("model.safetensors", "in the archive"),
+                        ("weights_omitted.json", "digest only"),
+                    )
+                    if records is not None and (records / run.name / f).exists()
+                ),
+                "–",
+            )
             rows.append(
                 f"| {_display(algo)} | {seed} | {done['epochs']} | {kept.get('epoch', '–')} "
                 f"| {float(done['best_val_success']):.2f} | {seconds / 3600:.2f} h "
-                f"| {_validation_time(done['history'])} | {demos[:8] if demos else '–'} |"
+                f"| {_validation_time(done['history'])} | {demos[:8] if demos else '–'} |" + f" {weights} |"
             )
         if rows:
             lines += [
                 f"## Checkpoints — {t}",
                 "",
                 "| BC policy | seed | epochs | kept epoch | its validation success "
-                "| training epochs' time | validation time | demos |",
-                "|---|---|---|---|---|---|---|---|",
+                "| training epochs' time | validation time | demos | weights |",
+                "|---|---|---|---|---|---|---|---|---|",
                 *rows,
                 "",
                 "- finished training runs (`experiment=train`, the profile's recipe); the kept epoch is the "
@@ -500,7 +511,9 @@ def _checkpoints(root: Path, tasks: list[str], policies: Path, archive: Path | N
                 "training time sums the epochs' seconds, the validation time the closed-loop validations' "
                 "(≥ where some validations were run before their time was recorded); demos: the SHA-256 "
                 "(first 8 digits) of the demonstrations it was trained on, as the archive records it "
-                "(`collect_demos` writes other bytes for the same seeds on another kind of CPU)",
+                "(`collect_demos` writes other bytes for the same seeds on another kind of CPU); weights: in "
+                "the archive, or there by their digest only (larger than the export's `weights_mb`: a "
+                "machine without them trains the run again)",
                 f"- trained on: {_machines(machines, 'checkpoint')}",
                 "",
             ]
