@@ -23,7 +23,8 @@ root: runs/ladder                           # every policy's ladder: <root>/<tas
 records: ${root}/attack_ladder.json         # records merged in (a rerun replaces its own); the page beside it
 skip_recorded: false                        # true: a rung already in records for the same checkpoint weights, eps
                                             #   (a patch: its size), horizon, episodes, pgd steps and alpha, eot
-                                            #   draws and policy_overrides is not climbed again (a lost root goes
+                                            #   draws, policy_overrides and (a UAP crafted on the demonstrations)
+                                            #   the attack data's digest is not climbed again (a lost root goes
                                             #   on from the records); the UAPs' own options are not compared:
                                             #   remove a rung's records to climb it with new ones
 keep_uaps: null                             # a folder: each white-box UAP and its summary kept there too, where a

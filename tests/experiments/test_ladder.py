@@ -86,7 +86,13 @@ def test_every_rung_of_the_ladder_and_the_black_box_one_from_another_algorithms(
     assert by["whitebox_uap"]["gradients"]["epochs"] == check["tries"][check["kept"]]["epochs"]
     page = (tmp_path / "ladder" / "attack_ladder.md").read_text()
     assert "bc seed 0, closed_loop_uap: its loss" in page and "rollouts per epoch under the current δ" in page
-    assert "bc seed 0, targeted_uap: its distance to the target action" in page
+    assert "bc seed 0, targeted_uap: its loss at the target labels" in page
+    # each UAP crafted on the demonstrations records them, and the page says so
+    assert {by[r].get("data_digest") for r in ("whitebox_uap", "targeted_uap", "patch_uap")} == {
+        file_digest(tiny_demos)
+    }
+    assert by["closed_loop_uap"].get("data_digest") is None  # the simulator's states
+    assert f"crafted on demonstrations {file_digest(tiny_demos)[:8]}" in page
     root = tmp_path / "ladder" / "lift_bc_seed0"
     assert isinstance(UAPTransform.load(root / "patch_uap" / "uap.safetensors"), PatchUAP)
     targeted = UAPTransform.load(root / "targeted_uap" / "uap.safetensors")
@@ -142,25 +148,33 @@ def test_every_rung_of_the_ladder_and_the_black_box_one_from_another_algorithms(
     assert json.loads((tmp_path / "ladder" / "attack_ladder.json").read_text()) == records
     # other weights, another horizon or ε: nothing recorded for them
     bc_weights = file_digest(runs["bc"] / "best" / "model.safetensors")
-    eps = float(again.attack.eps)
-    assert set(_recorded(again, "bc", bc_weights, eps, 4, 1)) == {r["attack"] for r in bc}
-    assert _recorded(again, "bc", "0" * 16, eps, 4, 1) == {}
-    assert _recorded(again, "bc", bc_weights, eps, 5, 1) == {}
-    assert set(_recorded(again, "bc", bc_weights, eps / 2, 4, 1)) == {"patch_uap"}  # a patch has no ε
+    eps, demos = float(again.attack.eps), file_digest(tiny_demos)
+    assert set(_recorded(again, "bc", bc_weights, eps, 4, 1, demos)) == {r["attack"] for r in bc}
+    assert _recorded(again, "bc", "0" * 16, eps, 4, 1, demos) == {}
+    assert _recorded(again, "bc", bc_weights, eps, 5, 1, demos) == {}
+    # other demonstrations: its UAPs crafted on them are not recorded, the rest is
+    assert set(_recorded(again, "bc", bc_weights, eps, 4, 1, "other")) == {r["attack"] for r in bc} - {
+        "whitebox_uap", "targeted_uap", "patch_uap", "eot_uap"
+    }  # fmt: skip
+    assert set(_recorded(again, "bc", bc_weights, eps / 2, 4, 1, demos)) == {"patch_uap"}  # a patch has no ε
     overridden = OmegaConf.merge(again, {})  # other inference options
     with open_dict(overridden):
         overridden.policy_overrides["dfo_iters"] = 5
-    assert _recorded(overridden, "bc", bc_weights, eps, 4, 1) == {}
+    assert _recorded(overridden, "bc", bc_weights, eps, 4, 1, demos) == {}
     # other PGD steps: its PGD rung is not recorded
     more_steps = OmegaConf.merge(again, {"pgd": {"steps": 3}})
-    assert set(_recorded(more_steps, "bc", bc_weights, eps, 4, 1)) == {r["attack"] for r in bc} - {"pgd"}
+    assert set(_recorded(more_steps, "bc", bc_weights, eps, 4, 1, demos)) == {r["attack"] for r in bc} - {
+        "pgd"
+    }
     # another black-box source (bc's kept UAP crafted again: other bytes): ibc's black-box rung stands no more
     kept = tmp_path / "kept" / "lift_bc_seed0" / "whitebox_uap" / "uap.safetensors"
     uap = UAPTransform.load(kept)
     for p in uap.params.values():
         p.data.mul_(0.5)
     uap.save(kept)
-    ibc_done = _recorded(again, "ibc", file_digest(runs["ibc"] / "best" / "model.safetensors"), eps, 4, 1)
+    ibc_done = _recorded(
+        again, "ibc", file_digest(runs["ibc"] / "best" / "model.safetensors"), eps, 4, 1, demos
+    )
     assert "blackbox_uap" in ibc_done
     assert "blackbox_uap" not in _still_recorded(again, ibc_done, "ibc", SIZE, tmp_path)
 
@@ -282,7 +296,7 @@ def test_the_page_checks_the_ordering_by_each_rungs_stronger_form_and_flags_earl
     records.write_text(json.dumps(rows))
     assert (
         "- dp seed 0, whitebox_uap: its loss rose +10% in 10 epochs (the strength check asks +25%): crafted "
-        "again with 30 epochs (×13); validation success 0.60 and 0.20, kept: the stronger"
+        "again with 30 epochs (+1200%); validation success 0.60 and 0.20, kept: the stronger"
     ) in render_ladder(records).read_text()
     assert "- dp seed 0: eot_pgd 0.40 against pgd 0.60: one draw reads 0.20 more robust, within" in page
     # a firm break: PGD whose steps barely moved the loss, explained beneath by a measurement of its own
@@ -357,3 +371,81 @@ def test_the_ladders_pgd_takes_no_eot_of_its_own():
 
     with pytest.raises(ConfigError, match="pgd.eot: the ladder's pgd rung takes one draw"):
         climb_ladder(compose("ladder", ["+pgd.eot=4"]))
+
+
+def test_a_uap_rung_stands_only_on_the_attack_data_it_was_crafted_on(tmp_path, caplog):
+    from torchrl_uap.experiments.ladder import _recorded, _set_aside_other_data
+    from torchrl_uap.provenance import file_digest
+    from torchrl_uap.transforms import UAPTransform
+
+    out = tmp_path / "ladder" / "lift_bc_seed0"
+    older = UAPTransform(in_keys=[("pixels", "agentview")]).save(
+        out / "patch_uap" / "uap.safetensors", data_digest="d1"
+    )
+    UAPTransform(in_keys=[("pixels", "agentview")]).save(
+        out / "targeted_uap" / "uap.safetensors"
+    )  # none recorded
+    records = tmp_path / "ladder.json"
+
+    def row(attack, **extra):
+        return {
+            "task": "lift", "algorithm": "bc", "seed": 0, "attack": attack, "eps": 0.0627, "episodes": 50,
+            "success": 0.5, "horizon": 400, "weights": "w", "patch": 16, **extra,
+        }  # fmt: skip
+
+    records.write_text(
+        json.dumps(
+            [
+                row("whitebox_uap", data_digest="d1"),
+                row("eot_uap", data_digest="d2", eot=8),
+                row("patch_uap", uap_digest=file_digest(older)),  # before records had it: its file's
+                row("targeted_uap", uap_digest="another file"),  # its file is not there: nothing tells
+                row("closed_loop_uap"),  # crafted on the simulator's states, not on the demonstrations
+                row("random"),
+            ]
+        )
+    )
+    cfg = compose("ladder", [f"records={records}", f"out_dir={out}"])
+    assert set(_recorded(cfg, "bc", "w", 0.0627, 400, 50, "d1")) == {
+        "whitebox_uap", "patch_uap", "closed_loop_uap", "random"
+    }  # fmt: skip
+    assert set(_recorded(cfg, "bc", "w", 0.0627, 400, 50, "d2")) == {"eot_uap", "closed_loop_uap", "random"}
+    # a rung's directory holding a UAP of other data is set aside (kept), so the managed attack crafts anew
+    _set_aside_other_data(out / "patch_uap", "d1")
+    assert (out / "patch_uap" / "uap.safetensors").exists()  # the same data: left alone
+    _set_aside_other_data(out / "patch_uap", "d2")
+    assert not (out / "patch_uap").exists() and (out / "patch_uap.data-d1" / "uap.safetensors").exists()
+    assert "crafted on other attack data (d1) than today's (d2): moved to" in caplog.text
+
+
+def test_the_page_lists_rows_of_other_settings_and_what_is_not_measured_yet(tmp_path):
+    from torchrl_uap.experiments.ladder import RUNGS, render_ladder
+
+    def row(attack, **extra):
+        return {
+            "task": "lift", "algorithm": "dp", "seed": 0, "attack": attack, "eps": 16 / 255, "episodes": 50,
+            "success": 0.5, "low": 0.4, "high": 0.6, "ms_per_step": 0.0, "horizon": 400, "weights": "w",
+            **extra,
+        }  # fmt: skip
+
+    records = tmp_path / "ladder.json"
+    rows = [row(a) for a in ("clean", *RUNGS) if a not in ("pgd", "eot_pgd")]
+    rows[2]["weights"] = "older"  # one rung measured on other weights
+    rows[3]["horizon"] = 200
+    patch = next(r for r in rows if r["attack"] == "patch_uap")
+    patch.update(eps=1.0, patch=16, attack_options={"patch": {"size": 16, "place": "random"}})  # a patch's ε
+    records.write_text(json.dumps(rows))
+    page = render_ladder(records, stochastic=["dp"]).read_text()
+    assert "16×16 pixels per camera, unbounded, at a random place per episode" in page
+    assert (
+        "Rows measured on other settings than their policy's other rungs:\n"
+        f"- dp seed 0: {rows[2]['attack']} has weights 'older', its other rungs 'w'\n"
+        f"- dp seed 0: {rows[3]['attack']} has horizon 200, its other rungs 400\n"
+    ) in page
+    missing = page.split("Not measured yet:\n", 1)[1].split("\n\n", 1)[0].splitlines()
+    assert missing == [
+        "- bc: every rung", "- ibc: every rung", "- lstm_gmm: every rung", "- vqbet: every rung",
+        "- dp seed 0: pgd, eot_pgd",
+    ]  # fmt: skip
+    # without the stochastic algorithms named, no EOT rung is asked of anyone
+    assert "- dp seed 0: pgd\n" in render_ladder(records).read_text()

@@ -23,8 +23,9 @@ Rungs (``configs/ladder.yaml``, each a results cell under ``out_dir``, reused by
 Records ``{"task", "algorithm", "seed", "attack", "eps", "episodes", "success", "ms_per_step", "weights",
 ...}`` are merged into ``records`` and the page beside it (a table per task, a plot of the ladder) is rendered
 from all of them. ``weights`` is the checkpoint's digest: with ``skip_recorded=true`` a rung already recorded
-for the same weights, ε, horizon and episodes is not climbed again, so a ladder goes on where its records stop
-on a machine that has lost ``root``. ``keep_uaps=<dir>`` keeps each white-box UAP (and its summary) there,
+for the same weights, ε, horizon and episodes (and, for a UAP crafted on the demonstrations, the same attack
+data: its record's ``data_digest``) is not climbed again, so a ladder goes on where its records stop on a
+machine that has lost ``root``. ``keep_uaps=<dir>`` keeps each white-box UAP (and its summary) there,
 where another algorithm's black-box rung finds it as it does under ``root``.
 """
 
@@ -36,6 +37,7 @@ import logging
 import math
 import os
 import shutil
+from collections.abc import Sequence
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
@@ -83,6 +85,11 @@ OFFLINE = {
 }
 
 
+#: the UAP rungs crafted on the attack data (the demonstrations): each records their digest, and stands only
+#: while the attack data here has it (a UAP crafted on other demonstrations is another attack)
+ON_DEMOS = ("whitebox_uap", "targeted_uap", "patch_uap", "eot_uap")
+
+
 def _plain(node):
     """A config node as plain Python (``None`` stays ``None``)."""
     return OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else node
@@ -120,13 +127,66 @@ def climb_ladder(cfg: DictConfig) -> list[dict]:
     with cpu_math(int(cfg.get("num_threads", 2))):
         records = _climb(cfg)
     merge_records(cfg.records, records, key=("task", "algorithm", "seed", "attack"))
-    render_ladder(cfg.records, notes=_plain(cfg.get("notes")))
+    render_ladder(cfg.records, notes=_plain(cfg.get("notes")), stochastic=list(cfg.stochastic))
     return records
 
 
 def _ladder_dirs(cfg) -> list[Path]:
     """Where white-box UAPs of ladders are looked for: ``root``, then ``keep_uaps`` where set."""
     return [Path(cfg.root)] + ([Path(cfg.keep_uaps)] if cfg.get("keep_uaps") else [])
+
+
+def _attack_data_digest(cfg, image_size: int) -> str | None:
+    """The digest of the demonstrations the offline rungs craft on (``attack.dataset``, else the task's
+    default demos), ``None`` where there are none yet."""
+    from torchrl_uap.data import default_demo_path
+    from torchrl_uap.provenance import file_digest
+
+    path = Path(cfg.attack.dataset) if cfg.attack.get("dataset") else default_demo_path(cfg.task, image_size)
+    return file_digest(path) if path.exists() else None
+
+
+def _crafted_on(uap_file: Path) -> str | None:
+    """The attack data digest a UAP file records (``None``: none recorded, or no file)."""
+    from torchrl_uap.transforms import UAPTransform
+
+    return UAPTransform.load(uap_file).metadata.get("data_digest") if uap_file.exists() else None
+
+
+def _record_data(cfg, r: dict) -> str | None:
+    """The attack data a UAP rung's record was crafted on: its ``data_digest``, or for a record written
+    before it had one, what its UAP file (``uap_digest``, under ``out_dir`` or ``keep_uaps``) records."""
+    from torchrl_uap.provenance import file_digest
+
+    if "data_digest" in r or not r.get("uap_digest"):
+        return r.get("data_digest")
+    homes = [Path(cfg.out_dir)] + (
+        [Path(cfg.keep_uaps) / Path(cfg.out_dir).name] if cfg.get("keep_uaps") else []
+    )
+    for file in (h / r["attack"] / "uap.safetensors" for h in homes):
+        if file.exists() and file_digest(file) == r["uap_digest"]:
+            return _crafted_on(file)
+    return None
+
+
+def _set_aside_other_data(rung_dir: Path, data: str | None) -> None:
+    """Move a UAP rung's directory aside (``<rung>.data-<digest>``, nothing deleted) where a UAP in it, or
+    one of its strength check's tries, was crafted on other attack data than ``data``: the managed attack
+    would take it up again as this rung's."""
+    other = (
+        {_crafted_on(f) for f in rung_dir.rglob("uap.safetensors")} - {data} if rung_dir.is_dir() else set()
+    )
+    if not other:
+        return
+    aside = rung_dir.with_name(f"{rung_dir.name}.data-{str(sorted(other, key=str)[0])[:8]}")
+    n = 1
+    while aside.exists():
+        aside, n = aside.with_name(f"{rung_dir.name}.data-{str(sorted(other, key=str)[0])[:8]}.{n}"), n + 1
+    rung_dir.rename(aside)
+    log.warning(
+        f"{rung_dir}: crafted on other attack data ({', '.join(map(str, other))}) than today's ({data}): "
+        f"moved to {aside}, crafted again"
+    )
 
 
 def _strongest_other(cfg, algorithm: str, image_size: int, home: Path):
@@ -193,10 +253,11 @@ def _climb(cfg: DictConfig) -> list[dict]:
     horizon, seeds = int(cfg.eval.horizon), test_seeds(int(cfg.eval.episodes))
     rungs = [r for r in RUNGS if r in cfg.rungs and (not r.startswith("eot_") or algorithm in cfg.stochastic)]
     weights = file_digest(ckpt / "model.safetensors")
+    data = _attack_data_digest(cfg, policy.config.image_size)  # what the offline rungs craft on
     if cfg.get("skip_recorded"):
         done = _still_recorded(
             cfg,
-            _recorded(cfg, algorithm, weights, eps, horizon, len(seeds)),
+            _recorded(cfg, algorithm, weights, eps, horizon, len(seeds), data),
             algorithm,
             policy.config.image_size,
             ckpt.parent.parent,
@@ -253,6 +314,8 @@ def _climb(cfg: DictConfig) -> list[dict]:
     def managed(rung, options):  # an offline rung: the managed attack (craft, select, test) in out_dir/<rung>
         sub = copy.deepcopy(base)
         sub.out_dir = str(out / rung)
+        if rung in ON_DEMOS:
+            _set_aside_other_data(out / rung, data)
         first = rung == "whitebox_uap"
         sub.eval.clean, sub.eval.random = first, first and "random" in rungs
         sub.attack = OmegaConf.merge(sub.attack, options)
@@ -266,9 +329,13 @@ def _climb(cfg: DictConfig) -> list[dict]:
                 TensorDict.load_memmap(cell),
                 cell,
                 eps=summary["eps"],
-                # the UAP it attacked with (an undefended row elsewhere may take it over: the same file)
+                # the UAP it attacked with (an undefended row elsewhere may take it over: the same file) and
+                # the attack data it was crafted on
                 **(
-                    {"uap_digest": file_digest(out / rung / "uap.safetensors")}
+                    {
+                        "uap_digest": file_digest(out / rung / "uap.safetensors"),
+                        "data_digest": _crafted_on(out / rung / "uap.safetensors"),
+                    }
                     if r["attack"] == "uap"
                     else {}
                 ),
@@ -405,11 +472,14 @@ def _climb(cfg: DictConfig) -> list[dict]:
     return records
 
 
-def _recorded(cfg, algorithm: str, weights: str, eps: float, horizon: int, episodes: int) -> dict[str, dict]:
+def _recorded(
+    cfg, algorithm: str, weights: str, eps: float, horizon: int, episodes: int, data: str | None = None
+) -> dict[str, dict]:
     """The records in ``cfg.records`` for these weights, horizon and number of episodes, by rung: at this ε
     (a patch, unbounded inside its square, at this ``patch.size`` instead; PGD with these ``pgd`` steps and
     α, EOT with these ``eot`` draws; an online rung with its draws seeded as today's, ``DRAWS``, and on a
-    ``stochastic`` policy its labels drawn as ``pgd.labels`` says) and inference-time ``policy_overrides``."""
+    ``stochastic`` policy its labels drawn as ``pgd.labels`` says; a UAP crafted on the demonstrations,
+    :data:`ON_DEMOS`, on attack data of the digest ``data``) and inference-time ``policy_overrides``."""
     from torchrl_uap.attacks import DRAWS
     from torchrl_uap.rundirs import policy_overrides
 
@@ -440,6 +510,7 @@ def _recorded(cfg, algorithm: str, weights: str, eps: float, horizon: int, episo
         )
         and (r["attack"] not in ("eot_uap", "eot_pgd") or r.get("eot") == int(cfg.eot))
         and (r.get("policy_overrides") or {}) == policy_overrides(cfg.get("policy_overrides"))
+        and (r["attack"] not in ON_DEMOS or _record_data(cfg, r) == data)
     }
 
 
@@ -509,7 +580,8 @@ def _why_broken(lo: str, a: dict, hi: str, b: dict) -> str:
     'within their 95% intervals: the episodes do not tell the two apart'
     """
     if a["low"] <= b["high"]:
-        return "within their 95% intervals: the episodes do not tell the two apart"
+        crafted = f"; as crafted, {_strength_text(a)}" if a.get("crafting") or a.get("gradients") else ""
+        return "within their 95% intervals: the episodes do not tell the two apart" + crafted
     if lo in ("fgsm", "pgd", "eot_pgd"):
         from torchrl_uap.attacks.crafting import loss_rise
 
@@ -612,45 +684,66 @@ validation success 0.80
     ...      "val_success": 1.0}
     >>> print(_crafting_text({**r, "attack": "closed_loop_uap", "gradients": g,
     ...                       "attack_options": {"source": "closed_loop", "closed_loop_episodes": 5}}))
-    - dp seed 0, closed_loop_uap: its loss fell 10% in 10 epochs, validation success 1.00; each epoch's \
-gradient over 1–3 batches of up to 256 frames (5 rollouts per epoch under the current δ)
-    >>> nll = {**g, "loss_first": -16.0, "loss_last": -12.0}  # LSTM-GMM's negative log-likelihood, risen
-    >>> print(_crafting_text({**r, "attack": "closed_loop_uap", "gradients": nll})[:54])
-    - dp seed 0, closed_loop_uap: its loss rose +25% in 10
+    - dp seed 0, closed_loop_uap: its loss fell 10% in 10 epochs (no strength check on this rung), \
+validation success 1.00; each epoch's gradient over 1–3 batches of up to 256 frames (5 rollouts per epoch \
+under the current δ)
+    >>> nll = {**g, "loss_first": -1.0, "loss_last": 20.0}  # LSTM-GMM's negative log-likelihood, risen
+    >>> print(_crafting_text({**r, "attack": "closed_loop_uap", "gradients": nll})[:58])
+    - dp seed 0, closed_loop_uap: its loss rose +2100% in 10 e
     >>> t = {"first": {"epochs": 10, "loss_rise": -0.4, "val_success": 0.6}}  # descended: toward the target
     >>> print(_crafting_text({**r, "attack": "targeted_uap",
     ...                       "crafting": {"kept": "first", "min_rise": 0.25, "targeted": True, "tries": t}}))
-    - dp seed 0, targeted_uap: its distance to the target action fell 40% in 10 epochs (the strength check \
+    - dp seed 0, targeted_uap: its loss at the target labels fell 40% in 10 epochs (the strength check \
 asks a fall of 25%): crafted once, validation success 0.60
+    >>> up = {**g, "loss_first": 1.0, "loss_last": 1.13}
+    >>> print(_crafting_text({**r, "attack": "targeted_uap", "gradients": up,
+    ...                       "attack_options": {"targeted": {"action": [-1.0], "dims": [6]}}}))
+    - dp seed 0, targeted_uap: its loss at the target labels rose +13% in 10 epochs (no strength check on \
+this rung; the descent failed: δ moved the policy away from the target labels), validation success 1.00; \
+each epoch's gradient over 1–3 batches of up to 256 frames
     """
+    data = f"; crafted on demonstrations {r['data_digest'][:8]}" if r.get("data_digest") else ""
+    return f"- {r['algorithm']} seed {r['seed']}, {r['attack']}: " + _strength_text(r) + data
+
+
+def _strength_text(r: dict) -> str:
+    """What a UAP rung's record says of its crafting (:func:`_crafting_text` without the row's name)."""
+    from torchrl_uap.attacks.crafting import loss_rise
+
+    g = r.get("gradients")
+    positive = g is not None and float(g["loss_first"]) > 0  # only then is last / first a ratio
 
     def rise(x):  # the loss's change, first epoch to last (None: it started at 0)
         if x is None:
             return "started at 0"
         x = float(x)
-        return f"rose ×{1 + x:.0f}" if x >= 10 else f"rose {x:+.0%}" if x >= 0 else f"fell {-x:.0%}"
+        return (
+            f"rose ×{1 + x:.0f}" if x >= 10 and positive else f"rose {x:+.0%}" if x >= 0 else f"fell {-x:.0%}"
+        )
 
-    g = r.get("gradients")
     grads = f"; {_gradients_text(g)}" if g else ""
     options = r.get("attack_options") or {}
     if g and options.get("source") == "closed_loop":
         grads += f" ({options.get('closed_loop_episodes')} rollouts per epoch under the current δ)"
-    # a targeted UAP descends its loss, the distance to the target action: a fall is its strength
+    # a targeted UAP descends its loss at the target labels: a fall is its strength
     targeted = bool(options.get("targeted") or (r.get("crafting") or {}).get("targeted"))
-    loss = "distance to the target action" if targeted else "loss"
-    head = f"- {r['algorithm']} seed {r['seed']}, {r['attack']}: its {loss}"
+    head = "its loss at the target labels" if targeted else "its loss"
+    failed = "the descent failed: δ moved the policy away from the target labels"
     if not r.get("crafting"):  # no strength check: the strength check's measure on its first and last epoch
-        from torchrl_uap.attacks.crafting import loss_rise
-
-        moved = rise(loss_rise([{"loss": g["loss_first"]}, {"loss": g["loss_last"]}]))
+        x = loss_rise([{"loss": g["loss_first"]}, {"loss": g["loss_last"]}])
+        note = "no strength check on this rung" + (
+            f"; {failed}" if targeted and x is not None and x > 0 else ""
+        )
         val = f", validation success {g['val_success']:.2f}" if "val_success" in g else ""
-        return f"{head} {moved} in {g['epochs']} epochs{val}{grads}"
+        return f"{head} {rise(x)} in {g['epochs']} epochs ({note}){val}{grads}"
     c = r["crafting"]
     tries, first = c["tries"], c["tries"]["first"]
     need = f"a fall of {float(c['min_rise']):.0%}" if targeted else f"{float(c['min_rise']):+.0%}"
+    x = first.get("loss_rise")
     text = (
-        f"{head} {rise(first.get('loss_rise'))} in {first['epochs']} epochs (the strength check asks "
-        f"{need}): "
+        f"{head} {rise(x)} in {first['epochs']} epochs (the strength check asks {need}"
+        + (f"; {failed}" if targeted and x is not None and float(x) > 0 else "")
+        + "): "
     )
     if "stronger" not in tries:
         return text + f"crafted once, validation success {first['val_success']:.2f}{grads}"
@@ -662,13 +755,19 @@ asks a fall of 25%): crafted once, validation success 0.60
     )
 
 
-def render_ladder(records: str | Path, notes: dict | None = None) -> Path:
+def render_ladder(
+    records: str | Path, notes: dict | None = None, stochastic: Sequence[str] | None = None
+) -> Path:
     """The page of a records file (``attack_ladder.md`` beside it, with ``attack_ladder.png``): per task a
     table of success by algorithm and rung with 95% Wilson intervals and each online rung's cost, and the
     ordering checked (PGD ≤ white-box UAP ≤ black-box ≤ random), each break with what its records say about
     why (:func:`_why_broken`) and ``notes`` (``{task: {algorithm: why}}``, the ladder's ``notes``: a reason
-    found by a measurement of its own) beneath; for a stochastic policy, EOT against one draw."""
+    found by a measurement of its own) beneath; for a stochastic policy, EOT against one draw. Beneath each
+    table too: the rows measured on other weights, horizon, episodes or ε than their policy's others, and
+    the rungs not measured yet for every registered algorithm (the EOT rungs for those in ``stochastic``)."""
     import matplotlib
+
+    from torchrl_uap.policies.registry import available_policies
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -720,14 +819,35 @@ def render_ladder(records: str | Path, notes: dict | None = None) -> Path:
         attacks = [a for a in order if any(r["attack"] == a for r in mine)]
         cell = {(r["algorithm"], r["seed"], r["attack"]): r for r in mine}
         first = next((r for r in mine if r["attack"] != "patch_uap"), mine[0])
+        patches = sorted(  # the patch rows, those that record their options first
+            (r for r in mine if r["attack"] == "patch_uap" and r.get("patch")),
+            key=lambda r: "attack_options" not in r,
+        )
+        patch = patches[0] if patches else None
+        place = ((patch or {}).get("attack_options") or {}).get("patch", {}).get("place")
+        patch_text = (
+            f"patch: {patch['patch']}×{patch['patch']} pixels per camera, unbounded"
+            + (
+                f", at a {place} place per episode"
+                if place == "random"
+                else f", {place} place"
+                if place
+                else ""
+            )
+            if patch
+            else "patch: unbounded"
+        )
         lines += [
-            f"## {task}: ε = {first['eps'] * 255:.0f}/255 (patch: unbounded), {first['episodes']} episodes, "
+            f"## {task}: ε = {first['eps'] * 255:.0f}/255 ({patch_text}), {first['episodes']} episodes, "
             f"horizon {first['horizon']}",
             "",
             "| algorithm | " + " | ".join(attacks) + " |",
             "|---|" + "---|" * len(attacks),
         ]
-        breaks, failures, sources, stale, climbs, eots = [], [], [], [], [], []
+        breaks, failures, sources, stale, climbs, eots, unlike = [], [], [], [], [], [], []
+        missing = [
+            f"{a}: every rung" for a in available_policies() if not any(r["algorithm"] == a for r in mine)
+        ]
         crafted = [_crafting_text(r) for r in mine if r.get("crafting") or r.get("gradients")]
         for algo, seed in algos:
             values = []
@@ -767,6 +887,19 @@ def render_ladder(records: str | Path, notes: dict | None = None) -> Path:
                         )
                     )
             lines.append(f"| {algo} (seed {seed}) | " + " | ".join(values) + " |")
+            own = [r for r in mine if (r["algorithm"], r["seed"]) == (algo, seed)]
+            for key in ("weights", "horizon", "episodes", "eps"):  # the settings a row's rungs share
+                seen = [r.get(key) for r in own if key != "eps" or r["attack"] != "patch_uap"]
+                usual = max(set(seen), key=seen.count) if seen else None
+                unlike += [
+                    f"- {algo} seed {seed}: {r['attack']} has {key} {r.get(key)!r}, its other rungs {usual!r}"
+                    for r in own
+                    if (key != "eps" or r["attack"] != "patch_uap") and r.get(key) != usual
+                ]
+            wanted = ["clean", *(r for r in RUNGS if not r.startswith("eot_") or algo in (stochastic or ()))]
+            lacking = [a for a in wanted if (algo, seed, a) not in cell]
+            if lacking:
+                missing.append(f"{algo} seed {seed}: {', '.join(lacking)}")
             # each link by its strongest measured form: a stochastic policy's EOT rung where it did better
             chain = []
             for family in (("pgd", "eot_pgd"), ("whitebox_uap", "eot_uap"), ("blackbox_uap",), ("random",)):
@@ -817,6 +950,12 @@ def render_ladder(records: str | Path, notes: dict | None = None) -> Path:
                 else []
             ),
             *(["", "Episodes that raised an error:", *failures] if failures else []),
+            *(
+                ["", "Rows measured on other settings than their policy's other rungs:", *unlike]
+                if unlike
+                else []
+            ),
+            *(["", "Not measured yet:", *(f"- {m}" for m in missing)] if missing else []),
             *(["", "Measured with an earlier form of the online attack:", *stale] if stale else []),
             *(
                 [
