@@ -5,16 +5,15 @@
 # crafted through it; then the two training-time defences, each with the protocol's own recipe for the algorithm
 # (configs/profile/cpu_v2.yaml): universal adversarial training (adversarial={kind:uap}) and its control, uniform
 # noise of the same eps (adversarial={kind:noise}), and their cells (a UAT step adds a forward and backward pass
-# for the UAP's ascent to the policy's; the noise control adds none). Training runs resume where runs/ is kept, and
-# on a new machine where their state is small enough for git: they are carried in docs/results/defences_train/
-# (finished checkpoints, and unfinished runs' training state up to 24 MB: Vanilla BC's ~5 MB is; Diffusion Policy's,
-# ~108 MB with its moving average and AdamW's moments, is not, so its runs finish where runs/ is kept or start
-# again), restored from there at the start and exported after each run; before a machine stops, export the
-# unfinished ones:
+# for the UAP's ascent to the policy's; the noise control adds none). Training runs resume from runs/, or without it
+# where their state is small enough for git: they are carried in docs/results/defences_train/ (finished
+# checkpoints, and unfinished runs' training state up to 24 MB: Vanilla BC's ~5 MB is; Diffusion Policy's, ~108 MB
+# with its moving average and AdamW's moments, is not, so its runs resume from runs/ only, or start again),
+# restored from there at the start and exported after each run; to carry the unfinished ones into git:
 #   python -m torchrl_uap.study.archive profile=cpu_v2 tasks=[lift,can] policies=runs/defences/train \
 #     root=runs/defences/carry archive=docs/results/defences_train carry_mb=24
-# Each record lands in docs/results/defences.json as its cell completes, a recorded cell is not measured again (a new
-# machine goes on from the records) and the undefended UAP is kept in docs/results/defences_uaps/: rerun to go on.
+# Each record lands in docs/results/defences.json as its cell completes, a recorded cell is not measured again (the
+# records go on where runs/ is gone) and the undefended UAP is kept in docs/results/defences_uaps/: rerun to go on.
 # The undefended row (clean, random, white-box UAP, PGD, and a stochastic policy's EOT UAP and EOT PGD) is the
 # attack ladder's (docs/results/attack_ladder.json): each policy's rungs of it are climbed on the ladder first
 # (skipped where recorded alike, as by docs/results/ladder.sh), so that nothing is measured twice.

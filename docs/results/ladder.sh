@@ -3,7 +3,7 @@
 # training seed 0 of the second study protocol (runs/policies/cpu_v2, profile=cpu_v2), 50 test episodes per cell at
 # horizon 400. First every policy's white-box UAP (the black-box rung takes the strongest of another algorithm's),
 # then the whole ladder. Every cell is stored as it completes and a rerun skips it; a rung already in the records
-# for the same checkpoint weights is not climbed again (a new machine goes on from the records), and every white-box
+# for the same checkpoint weights is not climbed again (the records go on where runs/ is gone), and every white-box
 # UAP is kept in docs/results/attack_ladder_uaps/ for the black-box rungs; a policy that is not the protocol's
 # finished checkpoint (not trained, still training, short of its budget or of another recipe: frozen.sh's
 # protocol_ready) is skipped with the reason. It runs the frozen code of a commit (COMMIT, default HEAD:

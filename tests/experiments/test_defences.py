@@ -488,3 +488,37 @@ def test_the_page_says_of_each_defence_whether_its_gain_survives_the_attacker_wh
     assert "no gain: it does not defend, not even against the undefended UAP" in verdicts["crop"]
     assert verdicts["bits"].endswith("its two UAP rows are not both measured yet")
     assert verdicts["jpeg"].endswith("PGD not measured yet")
+
+
+def test_a_uap_cell_that_does_not_name_its_uap_is_measured_again_and_the_page_lists_what_is_missing(tmp_path):
+    from torchrl_uap.experiments.defences import _standing, render_defences
+
+    def row(defence, attack, adaptive=False, **extra):
+        return {
+            "task": "lift", "algorithm": "bc", "seed": 0, "defence": defence, "attack": attack,
+            "adaptive": adaptive, "episodes": 50, "success": 0.5, "low": 0.4, "high": 0.6, "eps": 0.0627,
+            "horizon": 400, "weights": "a", "failed": 0, **extra,
+        }  # fmt: skip
+
+    named = row("none", "whitebox_uap", uap_digest="u", attack_options={"strengthen": {"min_rise": 0.25}})
+    rows = [
+        row("none", "clean"),
+        named,
+        row("jpeg", "whitebox_uap", uap_digest="u"),
+        row("median", "whitebox_uap"),
+    ]
+    assert _standing(rows) == {
+        ("none", "clean", False), ("none", "whitebox_uap", False), ("jpeg", "whitebox_uap", False)
+    }  # fmt: skip
+    # the undefended UAP record itself says nothing of its UAP: it and every transfer of it measured again
+    unnamed = [row("none", "clean"), row("none", "whitebox_uap"), row("jpeg", "whitebox_uap", uap_digest="u")]
+    assert _standing(unnamed) == {("none", "clean", False)}
+    records = tmp_path / "defences.json"
+    records.write_text(json.dumps([*rows, row("jpeg", "whitebox_uap", True, attack_options={})]))
+    page = render_defences(records, defences=["jpeg", "median"]).read_text()
+    assert "UAPs crafted without the strength check (" in page and ": jpeg (adaptive)." in page
+    missing = page.split("Not measured yet: ", 1)[1].split("\n", 1)[0]
+    assert missing.startswith(
+        "none random, none pgd, jpeg clean, jpeg random, jpeg pgd, jpeg pgd (adaptive),"
+    )
+    assert "median whitebox_uap (adaptive)" in missing and "none whitebox_uap" not in missing

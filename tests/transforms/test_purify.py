@@ -146,3 +146,7 @@ def test_an_attackers_copy_of_a_random_crop_draws_other_crops_and_leaves_the_pol
     assert not torch.equal(drawn, policy_side.purify_image(x))  # and not the policy's crops
     jpeg = make_purification("jpeg")
     assert torch.equal(jpeg.attacker_copy().purify_image(x), jpeg.purify_image(x))  # deterministic: the same
+    # an episode's crops are not the uniform-noise baseline's draws, which are seeded by the episode alone
+    noise = torch.Generator().manual_seed(7)
+    policy_side.start_episode(7)
+    assert not torch.equal(torch.rand(8, generator=policy_side.generator), torch.rand(8, generator=noise))

@@ -180,6 +180,21 @@ def _reuse(uap_file: Path, weights: str | None):
     return uap
 
 
+def attack_data_of(uap_file: str | Path) -> str | None:
+    """The digest of the attack data (demonstrations) a UAP file records it was crafted on; ``None`` where it
+    records none (crafted in closed loop, or by older code) or there is no file.
+
+    >>> import tempfile, pathlib
+    >>> from torchrl_uap.transforms import UAPTransform
+    >>> f = UAPTransform().save(pathlib.Path(tempfile.mkdtemp()) / "uap.safetensors", data_digest="123c2ab3")
+    >>> attack_data_of(f), attack_data_of(f.with_name("none.safetensors"))
+    ('123c2ab3', None)
+    """
+    from torchrl_uap.transforms import UAPTransform
+
+    return UAPTransform.load(uap_file).metadata.get("data_digest") if Path(uap_file).exists() else None
+
+
 def _resume_crafting(
     out_dir: Path, uap, policy, epochs: int, data: dict | None = None
 ) -> tuple[int, list, float]:

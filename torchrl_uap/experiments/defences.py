@@ -23,7 +23,7 @@ as its cell is measured, and the page beside it is rendered from all of them. ``
 digest (``defence_weights`` a trained defence's; ``defence_settings`` a purification's parameters or how a
 trained one was trained): with ``skip_recorded=true`` a cell already recorded for the same weights, defence
 settings, PGD options, ε, horizon and episodes is not measured again, so a run goes on where its records
-stop on a machine that has lost ``out_dir``; ``keep_uaps=<dir>`` keeps the undefended policy's UAP there,
+stop even where ``out_dir`` is gone; ``keep_uaps=<dir>`` keeps the undefended policy's UAP there,
 which the remaining non-adaptive cells then attack with instead of crafting it again. With
 ``ladder=<attack_ladder.json>`` (and ``ladder_uaps=<its keep_uaps>``) the undefended row is the attack
 ladder's where it measured the same cells alike: its clean, random, white-box UAP (with its UAP file) and
@@ -41,6 +41,7 @@ import json
 import logging
 import os
 import shutil
+from collections.abc import Sequence
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
@@ -105,7 +106,7 @@ def measure_defences(cfg: DictConfig) -> list[dict]:
     with cpu_math(int(cfg.get("num_threads", 2))):
         records = _measure(cfg)
     merge_records(cfg.records, records, key=RECORD_KEY)
-    render_defences(cfg.records)
+    render_defences(cfg.records, defences=[*(cfg.purifications or {}), *(cfg.trained or {})])
     return records
 
 
@@ -114,7 +115,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
     from tensordict import TensorDict
 
     from torchrl_uap.attacks import DRAWS, AttackTarget, OnlineAttack, run_attack
-    from torchrl_uap.attacks.crafting import _reuse
+    from torchrl_uap.attacks.crafting import _reuse, attack_data_of
     from torchrl_uap.collectors import evaluate_policy, test_seeds, wilson_interval
     from torchrl_uap.envs import RobosuiteEnv
     from torchrl_uap.experiments.train_uap import load_checkpoint_policy
@@ -150,7 +151,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 f"trained.{name}={path} was trained with adversarial={how or None}, not as the {name} "
                 f"defence: give a checkpoint trained with adversarial={{kind:{kind or 'uap'},eps:...}}."
             )
-        if abs(float(how.get("eps", cfg.attack.eps)) - float(cfg.attack.eps)) > 1e-9:
+        if how.get("eps") is None or abs(float(how["eps"]) - float(cfg.attack.eps)) > 1e-9:
             raise ConfigError(
                 f"trained.{name}={path} was trained at eps={how.get('eps')}, the attacks here are at "
                 f"attack.eps={cfg.attack.eps}: train it at the attack's eps, or set attack.eps to match."
@@ -258,7 +259,12 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 **({"defence_weights": own_digest[defence]} if defence in own_digest else {}),
                 **({"defence_settings": settings[defence]} if defence in settings else {}),
                 **({"pgd": _pgd_settings(cfg), "draws": DRAWS} if attack in ("pgd", "eot_pgd") else {}),
-                **({"uap_digest": file_digest(uap)} if uap is not None else {}),  # the UAP it attacked with
+                # the UAP it attacked with, and the demonstrations it was crafted on
+                **(
+                    {"uap_digest": file_digest(uap), "data_digest": attack_data_of(uap)}
+                    if uap is not None
+                    else {}
+                ),
                 **({"policy_overrides": overrides} if overrides else {}),
                 "cell": str(cell),
                 **extra,
@@ -596,16 +602,19 @@ def _key(r: dict) -> tuple:
 
 
 def _standing(rows: list[dict]) -> set[tuple]:
-    """The cells of ``rows`` that stand: a defence's non-adaptive UAP record only while it attacked with the
-    undefended row's UAP (by ``uap_digest``, where both say)."""
+    """The cells of ``rows`` that stand: the undefended row's UAP record only where it names its UAP
+    (``uap_digest``), and a defence's non-adaptive UAP record only while it attacked with that UAP (the same
+    digest): a record that does not say which UAP it measured is measured again."""
     undefended = _undefended_digest(rows)
     return {
         _key(r)
         for r in rows
-        if r["defence"] == "none"
-        or _key(r)[1:] != UNDEFENDED_UAP[1:]
-        or undefended is None
-        or r.get("uap_digest") in (None, undefended)
+        if (_key(r) != UNDEFENDED_UAP or undefended is not None)
+        and (
+            r["defence"] == "none"
+            or _key(r)[1:] != UNDEFENDED_UAP[1:]
+            or (undefended is not None and r.get("uap_digest") == undefended)
+        )
     }
 
 
@@ -714,11 +723,24 @@ def _verdict(defence: str, cost: str, uaps: tuple, pgds: tuple) -> str:
     return text + f"; under the strongest PGD measured {pgd[1]}: {firm}"
 
 
-def render_defences(records: str | Path) -> Path:
+#: a defence's cells (attack, adaptive); the undefended row has the non-adaptive ones only
+_CELLS = (
+    ("clean", False),
+    ("random", False),
+    ("whitebox_uap", False),
+    ("whitebox_uap", True),
+    ("pgd", False),
+    ("pgd", True),
+)
+
+
+def render_defences(records: str | Path, defences: Sequence[str] | None = None) -> Path:
     """The page of a records file (``defences.md`` beside it): per task and algorithm, each defence's clean,
     random, white-box UAP (the undefended policy's UAP and the adaptive one) and per-step PGD success, its
     clean cost and its gains under the adaptive attacks, with 95% intervals, and beneath the table a line per
-    defence saying whether its gain survives the strongest UAP and adaptive PGD (:func:`_verdict`)."""
+    defence saying whether its gain survives the strongest UAP and adaptive PGD (:func:`_verdict`), the UAPs
+    crafted without the strength check, and the cells not measured yet of ``defences`` (by name; default:
+    those in the records)."""
     records = Path(records)
     rows = json.loads(records.read_text())
     groups: dict = {}
@@ -750,6 +772,10 @@ def render_defences(records: str | Path) -> Path:
         "attacked with as many draws, the ladder's EOT rungs, where those are measured (marked ‡); § marks "
         "a gain taken against the one-draw attack, which counts the EOT's own strength as a loss of the "
         "defence's. A deterministic policy's (Vanilla BC's, LSTM-GMM's) EOT draws are the defence's alone.",
+        "",
+        "Every cell of a policy runs on the same test seeds, so a defence's cell and its baseline are "
+        "paired; Newcombe's interval ignores the pairing (it treats them as independent samples), which for "
+        "positively correlated cells makes it wider than a paired interval: conservative.",
         "",
         f"Records: `{records.name}` (`python -m torchrl_uap.experiments.defences`).",
         "",
@@ -860,6 +886,26 @@ def render_defences(records: str | Path) -> Path:
                 + "; ".join(weaker)
                 + ". Their worst case is the transferred UAP (the strongest-UAP column).",
             ]
+        unchecked = [  # the UAPs crafted here (the undefended one, each adaptive one), not strength-checked
+            f"{d} ({'adaptive' if a else 'undefended'})"
+            for (d, attack, a), r in cells.items()
+            if attack in ("whitebox_uap", "eot_uap")
+            and (a or d == "none")
+            and not (r.get("attack_options") or {}).get("strengthen")
+            and not r.get("from_ladder")
+        ]
+        if unchecked:
+            lines += [
+                "",
+                "UAPs crafted without the strength check (their records name no `attack_options.strengthen`: "
+                "crafted before it, or with it off): " + ", ".join(unchecked) + ".",
+            ]
+        wanted = [(d, a, x) for d in ["none", *(defences or [])] for a, x in _CELLS if d != "none" or not x]
+        seen = list(dict.fromkeys(d for d, _, _ in cells))
+        wanted += [(d, a, x) for d in seen if d not in (defences or []) and d != "none" for a, x in _CELLS]
+        missing = [f"{d} {a}{' (adaptive)' if x else ''}" for d, a, x in wanted if (d, a, x) not in cells]
+        if missing:
+            lines += ["", "Not measured yet: " + ", ".join(missing) + "."]
         if any(r.get("failed") for r in cells.values()):
             lines += [
                 "",

@@ -146,16 +146,10 @@ def _attack_data_digest(cfg, image_size: int) -> str | None:
     return file_digest(path) if path.exists() else None
 
 
-def _crafted_on(uap_file: Path) -> str | None:
-    """The attack data digest a UAP file records (``None``: none recorded, or no file)."""
-    from torchrl_uap.transforms import UAPTransform
-
-    return UAPTransform.load(uap_file).metadata.get("data_digest") if uap_file.exists() else None
-
-
 def _record_data(cfg, r: dict) -> str | None:
     """The attack data a UAP rung's record was crafted on: its ``data_digest``, or for a record written
     before it had one, what its UAP file (``uap_digest``, under ``out_dir`` or ``keep_uaps``) records."""
+    from torchrl_uap.attacks.crafting import attack_data_of
     from torchrl_uap.provenance import file_digest
 
     if "data_digest" in r or not r.get("uap_digest"):
@@ -165,7 +159,7 @@ def _record_data(cfg, r: dict) -> str | None:
     )
     for file in (h / r["attack"] / "uap.safetensors" for h in homes):
         if file.exists() and file_digest(file) == r["uap_digest"]:
-            return _crafted_on(file)
+            return attack_data_of(file)
     return None
 
 
@@ -173,8 +167,12 @@ def _set_aside_other_data(rung_dir: Path, data: str | None) -> None:
     """Move a UAP rung's directory aside (``<rung>.data-<digest>``, nothing deleted) where a UAP in it, or
     one of its strength check's tries, was crafted on other attack data than ``data``: the managed attack
     would take it up again as this rung's."""
+    from torchrl_uap.attacks.crafting import attack_data_of
+
     other = (
-        {_crafted_on(f) for f in rung_dir.rglob("uap.safetensors")} - {data} if rung_dir.is_dir() else set()
+        {attack_data_of(f) for f in rung_dir.rglob("uap.safetensors")} - {data}
+        if rung_dir.is_dir()
+        else set()
     )
     if not other:
         return
@@ -236,6 +234,7 @@ def _climb(cfg: DictConfig) -> list[dict]:
     from tensordict import TensorDict
 
     from torchrl_uap.attacks import DRAWS, AttackTarget, OnlineAttack, run_attack
+    from torchrl_uap.attacks.crafting import attack_data_of
     from torchrl_uap.attacks.online import pgd_step_size
     from torchrl_uap.collectors import evaluate_policy, test_seeds, wilson_interval
     from torchrl_uap.envs import RobosuiteEnv
@@ -334,7 +333,7 @@ def _climb(cfg: DictConfig) -> list[dict]:
                 **(
                     {
                         "uap_digest": file_digest(out / rung / "uap.safetensors"),
-                        "data_digest": _crafted_on(out / rung / "uap.safetensors"),
+                        "data_digest": attack_data_of(out / rung / "uap.safetensors"),
                     }
                     if r["attack"] == "uap"
                     else {}

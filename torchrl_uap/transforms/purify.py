@@ -255,9 +255,13 @@ class RandomCropPurification(Purification):
         grid = F.affine_grid(theta.to(x), list(x.shape), align_corners=False)
         return F.grid_sample(x, grid, mode="bilinear", padding_mode="border", align_corners=False)
 
+    #: added to the episode's seed: a stream of crops apart from every other draw seeded by the episode (the
+    #: uniform-noise baseline draws from the seed itself, the policies and online attacks from other salts)
+    _SEED_SALT = 65_537
+
     def start_episode(self, seed: int | None) -> None:
         if seed is not None:
-            self.generator.manual_seed(self.seed * 1_000_003 + seed)
+            self.generator.manual_seed(int(seed) * 1_000_003 + self.seed * 1_009 + self._SEED_SALT)
 
     def attacker_copy(self) -> RandomCropPurification:
         own = copy.deepcopy(self)
@@ -266,7 +270,7 @@ class RandomCropPurification(Purification):
         return own
 
     def describe(self):
-        return f"random crop {self.min_scale:g}-1 seed {self.seed}"
+        return f"random crop {self.min_scale:g}-1 seed {self.seed} (its own stream)"
 
 
 #: by name, for configs: ``make_purification("jpeg", quality=75)``
