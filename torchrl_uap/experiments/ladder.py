@@ -972,7 +972,8 @@ def render_ladder(
                     "",
                     "Black-box sources (another algorithm's white-box UAP, the lowest validation success; "
                     "a tie, common with 10 validation episodes, goes to the larger drop from its policy's "
-                    "clean validation success, then to the first algorithm by name): "
+                    "clean validation success, then to the first algorithm by name; a rerun of the ladder "
+                    "climbs a black-box rung again where another UAP has become the strongest): "
                     + "; ".join(sources)
                     + ".",
                 ]
