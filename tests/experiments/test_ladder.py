@@ -286,7 +286,7 @@ def test_the_page_checks_the_ordering_by_each_rungs_stronger_form_and_flags_earl
     rows[4]["draws"] = "episode"  # a PGD record of an earlier attack: named, to be measured again
     records.write_text(json.dumps(rows))
     page = render_ladder(records).read_text()
-    flagged = "Measured with an earlier form of the online attack:\n- dp seed 0: pgd (its draws: 'episode'"
+    flagged = "Measured with an earlier form of the attack:\n- dp seed 0: pgd (its draws: 'episode'"
     assert flagged in page
     assert "eot_uap (0.30): within their 95% intervals" in page  # each break with what its records say
     # how each UAP was crafted: its strength check's tries
@@ -449,3 +449,25 @@ def test_the_page_lists_rows_of_other_settings_and_what_is_not_measured_yet(tmp_
     ]  # fmt: skip
     # without the stochastic algorithms named, no EOT rung is asked of anyone
     assert "- dp seed 0: pgd\n" in render_ladder(records).read_text()
+
+
+def test_a_black_box_row_of_a_source_crafted_again_since_is_flagged(tmp_path):
+    from torchrl_uap.experiments.ladder import render_ladder
+
+    def row(algorithm, attack, **extra):
+        return {
+            "task": "lift", "algorithm": algorithm, "seed": 0, "attack": attack, "eps": 16 / 255,
+            "episodes": 50, "success": 0.5, "low": 0.4, "high": 0.6, "ms_per_step": 0.0, "horizon": 400,
+            **extra,
+        }  # fmt: skip
+
+    records = tmp_path / "ladder.json"
+    rows = [
+        row("bc", "whitebox_uap", uap_digest="new"),
+        row("dp", "blackbox_uap", source="lift_bc_seed0", source_digest="old"),
+        row("ibc", "blackbox_uap", source="lift_bc_seed0", source_digest="new"),
+    ]
+    records.write_text(json.dumps(rows))
+    page = render_ladder(records).read_text()
+    assert "- dp seed 0: blackbox_uap attacked with an earlier UAP of lift_bc_seed0" in page
+    assert "- ibc seed 0: blackbox_uap attacked" not in page

@@ -876,6 +876,23 @@ def render_ladder(
                         f"- {algo} seed {seed}: {a} (its draws: {r.get('draws')!r}; today's: {DRAWS!r}); "
                         "a rerun of the ladder measures it again"
                     )
+                crafted_since = next(  # its source's white-box UAP as recorded now, where another file
+                    (
+                        w
+                        for w in mine
+                        if r is not None
+                        and a == "blackbox_uap"
+                        and w["attack"] == "whitebox_uap"
+                        and f"{task}_{w['algorithm']}_seed{w['seed']}" == r.get("source")
+                        and w.get("uap_digest") not in (None, r.get("source_digest"))
+                    ),
+                    None,
+                )
+                if crafted_since is not None:
+                    stale.append(
+                        f"- {algo} seed {seed}: {a} attacked with an earlier UAP of {r['source']} (its "
+                        "white-box UAP has been crafted again since); a rerun of the ladder measures it again"
+                    )
                 if r is not None and a == "blackbox_uap" and r.get("source"):
                     sources.append(
                         f"{algo} seed {seed} ← {r['source']}"
@@ -955,7 +972,7 @@ def render_ladder(
                 else []
             ),
             *(["", "Not measured yet:", *(f"- {m}" for m in missing)] if missing else []),
-            *(["", "Measured with an earlier form of the online attack:", *stale] if stale else []),
+            *(["", "Measured with an earlier form of the attack:", *stale] if stale else []),
             *(
                 [
                     "",
