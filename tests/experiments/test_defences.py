@@ -71,6 +71,9 @@ def test_defences_are_measured_against_the_undefended_uap_and_an_adaptive_one(ti
     assert all(
         r["episodes"] == 2 and r["task"] == "lift" and r["algorithm"] == "bc" and r["seed"] == 0 for r in rows
     )
+    # each cell's outcomes by seed, the same seeds in every cell: the page's intervals pair them
+    assert all(len(r["successes"]) == 2 and sum(r["successes"]) == round(r["success"] * 2) for r in rows)
+    assert len({tuple(sorted(r["seeds"])) for r in rows}) == 1
     assert set(json.loads(records.read_text())[0]) >= {
         "task",
         "algorithm",
@@ -522,3 +525,24 @@ def test_a_uap_cell_that_does_not_name_its_uap_is_measured_again_and_the_page_li
         "none random, none pgd, jpeg clean, jpeg random, jpeg pgd, jpeg pgd (adaptive),"
     )
     assert "median whitebox_uap (adaptive)" in missing and "none whitebox_uap" not in missing
+
+
+def test_a_gains_interval_pairs_the_episodes_where_both_cells_hold_them():
+    from torchrl_uap.collectors import wilson_interval
+    from torchrl_uap.experiments.defences import _newcombe
+
+    def cell(successes):
+        k, n = sum(successes), len(successes)
+        low, high = wilson_interval(k, n)
+        return {"success": k / n, "low": low, "high": high, "successes": successes, "seeds": list(range(n))}
+
+    base = [1] * 20 + [0] * 30  # 0.40
+    defended = [1] * 20 + [1] * 6 + [0] * 24  # 0.52: the same 20 and 6 more
+    d, low, high = _newcombe(cell(defended), cell(base))
+    unpaired = _newcombe(*({k: v for k, v in cell(x).items() if k != "successes"} for x in (defended, base)))
+    assert d == pytest.approx(0.12) and unpaired[0] == pytest.approx(0.12)
+    assert unpaired[1] < low < 0.12 < high < unpaired[2]  # positively correlated: narrower, still around d
+    assert low > 0 > unpaired[1]  # here the pairing tells a gain the independent interval does not
+    shuffled = cell(defended)
+    shuffled["seeds"] = list(range(100, 150))  # other episodes: not paired
+    assert _newcombe(shuffled, cell(base)) == pytest.approx(unpaired)

@@ -63,6 +63,7 @@ def test_every_rung_of_the_ladder_and_the_black_box_one_from_another_algorithms(
     ]  # no other ladder yet; bc is not stochastic
     assert "no white-box UAP of another algorithm" in caplog.text
     by = {r["attack"]: r for r in bc}
+    assert all(len(r["successes"]) == r["episodes"] == len(r["seeds"]) for r in bc)  # each episode's outcome
     assert (
         by["fgsm"]["ms_per_step"] > 0
         and by["pgd"]["ms_per_step"] > 0

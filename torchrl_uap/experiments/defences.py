@@ -234,7 +234,15 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 f"{defence} / {attack}: {failed} of {n} episodes raised an error and are counted as failures "
                 f"(cell {cell}; their errors in its results)"
             )
-        land(defence, attack, adaptive, n, k, failed, cell, uap, **extra)
+        outcomes = (  # each episode's outcome by its seed: the pairs of cells on the same seeds
+            {
+                "successes": [int(x) for x in res["success"].reshape(-1).tolist()],
+                "seeds": [int(x) for x in res["seed"].reshape(-1).tolist()],
+            }
+            if "seed" in res.keys()
+            else {}
+        )
+        land(defence, attack, adaptive, n, k, failed, cell, uap, **outcomes, **extra)
 
     def land(defence, attack, adaptive, n, k, failed, cell, uap=None, **extra):
         low, high = wilson_interval(k, n)
@@ -286,7 +294,22 @@ def _measure(cfg: DictConfig) -> list[dict]:
             eot = {"eot": int(r["eot"])} if attack.startswith("eot_") else {}
             if attack == "eot_uap":
                 eot["attack_options"] = r["attack_options"]
-            land("none", attack, False, n, k, failed, r["cell"], uap, from_ladder=str(cfg.ladder), **eot)
+            outcomes = {
+                f: r[f] for f in ("successes", "seeds") if f in r
+            }  # where the ladder's record has them
+            land(
+                "none",
+                attack,
+                False,
+                n,
+                k,
+                failed,
+                r["cell"],
+                uap,
+                from_ladder=str(cfg.ladder),
+                **eot,
+                **outcomes,
+            )
             done.add(("none", attack, False))
             log.info(f"none / {attack}: the attack ladder's record ({cfg.ladder}), measured alike")
 
@@ -663,12 +686,42 @@ def _alike(a: dict | None, b: dict | None) -> bool:
 
 
 def _newcombe(a: dict, b: dict) -> tuple[float, float, float]:
-    """``a − b`` and Newcombe's 95% interval of a difference of two proportions (from both Wilson
-    intervals)."""
+    """``a − b`` and Newcombe's 95% interval of a difference of two proportions from both Wilson intervals
+    (his method 10): for paired episodes — both records' ``successes`` over the same test seeds — with the
+    correlation of their outcomes (Newcombe 1998, *Stat. Med.* 17:2635), else for independent samples
+    (wider where the outcomes go together: conservative).
+
+    >>> x = {"success": 0.5, "low": 0.37, "high": 0.63}
+    >>> [round(v, 3) for v in _newcombe(x, x)]  # unpaired: a difference of 0 with both widths
+    [0.0, -0.184, 0.184]
+    >>> same = {**x, "successes": [1, 0] * 25, "seeds": list(range(50))}
+    >>> [round(v, 3) for v in _newcombe(same, same)]  # the same episodes: no difference at all
+    [0.0, 0.0, 0.0]
+    """
     d = a["success"] - b["success"]
-    low = d - ((a["success"] - a["low"]) ** 2 + (b["high"] - b["success"]) ** 2) ** 0.5
-    high = d + ((a["high"] - a["success"]) ** 2 + (b["success"] - b["low"]) ** 2) ** 0.5
+    phi = _phi(a, b)
+    da, ua = a["success"] - a["low"], a["high"] - a["success"]
+    db, ub = b["success"] - b["low"], b["high"] - b["success"]
+    low = d - max(0.0, da**2 - 2 * phi * da * ub + ub**2) ** 0.5
+    high = d + max(0.0, ua**2 - 2 * phi * ua * db + db**2) ** 0.5
     return d, low, high
+
+
+def _phi(a: dict, b: dict) -> float:
+    """The correlation (φ) of two records' per-episode outcomes where both have them over the same seeds
+    (``successes``, ``seeds``); 0 otherwise, or where one is constant."""
+    if not all(r.get(k) for r in (a, b) for k in ("successes", "seeds")):
+        return 0.0
+    xa, xb = (dict(zip(r["seeds"], r["successes"])) for r in (a, b))
+    if set(xa) != set(xb):
+        return 0.0
+    pairs = [(xa[s], xb[s]) for s in xa]
+    both = sum(1 for i, j in pairs if i and j)
+    first = sum(1 for i, j in pairs if i and not j)
+    second = sum(1 for i, j in pairs if j and not i)
+    neither = len(pairs) - both - first - second
+    den = ((both + first) * (second + neither) * (both + second) * (first + neither)) ** 0.5
+    return (both * neither - first * second) / den if den else 0.0
 
 
 def _diff(a: dict, b: dict) -> str:
@@ -774,8 +827,10 @@ def render_defences(records: str | Path, defences: Sequence[str] | None = None) 
         "defence's. A deterministic policy's (Vanilla BC's, LSTM-GMM's) EOT draws are the defence's alone.",
         "",
         "Every cell of a policy runs on the same test seeds, so a defence's cell and its baseline are "
-        "paired; Newcombe's interval ignores the pairing (it treats them as independent samples), which for "
-        "positively correlated cells makes it wider than a paired interval: conservative.",
+        "paired: where both records hold their episodes' outcomes (`successes` by `seeds`), the difference's "
+        "interval is Newcombe's for paired data, with the correlation of the two cells' outcomes; where one "
+        "does not (records written before they kept them, the attack ladder's), the interval for independent "
+        "samples, wider where the outcomes go together (conservative).",
         "",
         f"Records: `{records.name}` (`python -m torchrl_uap.experiments.defences`).",
         "",

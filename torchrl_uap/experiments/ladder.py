@@ -301,6 +301,15 @@ def _climb(cfg: DictConfig) -> list[dict]:
                 "high": high,
                 "ms_per_step": ms,
                 "failed": failed,
+                # each episode's outcome by its seed (a paired comparison of two rows: the same seeds)
+                **(
+                    {
+                        "successes": [int(x) for x in res["success"].reshape(-1).tolist()],
+                        "seeds": [int(x) for x in res["seed"].reshape(-1).tolist()],
+                    }
+                    if "seed" in res.keys()
+                    else {}
+                ),
                 "horizon": horizon,
                 "checkpoint": str(ckpt),
                 "weights": weights,
