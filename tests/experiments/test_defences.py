@@ -546,3 +546,26 @@ def test_a_gains_interval_pairs_the_episodes_where_both_cells_hold_them():
     shuffled = cell(defended)
     shuffled["seeds"] = list(range(100, 150))  # other episodes: not paired
     assert _newcombe(shuffled, cell(base)) == pytest.approx(unpaired)
+
+
+def test_a_uap_record_stands_only_on_the_attack_data_it_was_crafted_on(tmp_path):
+    from torchrl_uap.experiments.defences import _recorded_rows
+
+    def row(defence, attack, adaptive=False, **extra):
+        return {
+            "task": "lift", "algorithm": "bc", "seed": 0, "defence": defence, "attack": attack,
+            "adaptive": adaptive, "episodes": 50, "success": 0.5, "eps": 16 / 255, "horizon": 400,
+            "weights": "w", **extra,
+        }  # fmt: skip
+
+    records = tmp_path / "defences.json"
+    rows = [row("none", "clean"), row("none", "whitebox_uap", data_digest="d1")]
+    records.write_text(json.dumps(rows))
+    cfg = compose("defences", [f"records={records}", "attack.eps=0.0627450980392157"])
+
+    def kept(data):
+        return {(r["defence"], r["attack"]) for r in _recorded_rows(cfg, "bc", "w", {}, 50, {}, data)}
+
+    assert kept("d1") == {("none", "clean"), ("none", "whitebox_uap")}
+    assert kept("d2") == {("none", "clean")}  # demonstrations collected again: its UAP is crafted again
+    assert kept(None) == kept("d1")  # no attack data here yet: nothing to judge by

@@ -375,7 +375,8 @@ def test_the_ladders_pgd_takes_no_eot_of_its_own():
 
 
 def test_a_uap_rung_stands_only_on_the_attack_data_it_was_crafted_on(tmp_path, caplog):
-    from torchrl_uap.experiments.ladder import _recorded, _set_aside_other_data
+    from torchrl_uap.attacks.crafting import set_aside_other_data
+    from torchrl_uap.experiments.ladder import _recorded
     from torchrl_uap.provenance import file_digest
     from torchrl_uap.transforms import UAPTransform
 
@@ -411,12 +412,42 @@ def test_a_uap_rung_stands_only_on_the_attack_data_it_was_crafted_on(tmp_path, c
         "whitebox_uap", "patch_uap", "closed_loop_uap", "random"
     }  # fmt: skip
     assert set(_recorded(cfg, "bc", "w", 0.0627, 400, 50, "d2")) == {"eot_uap", "closed_loop_uap", "random"}
-    # a rung's directory holding a UAP of other data is set aside (kept), so the managed attack crafts anew
-    _set_aside_other_data(out / "patch_uap", "d1")
-    assert (out / "patch_uap" / "uap.safetensors").exists()  # the same data: left alone
-    _set_aside_other_data(out / "patch_uap", "d2")
-    assert not (out / "patch_uap").exists() and (out / "patch_uap.data-d1" / "uap.safetensors").exists()
-    assert "crafted on other attack data (d1) than today's (d2): moved to" in caplog.text
+    every = {r["attack"] for r in json.loads(records.read_text())}
+    assert set(_recorded(cfg, "bc", "w", 0.0627, 400, 50, None)) == every  # no attack data yet: all stand
+    # a rung's UAP of other data is set aside (kept), so the managed attack crafts anew; its clean and random
+    # cells, which no UAP enters, stay
+    for cell in ("clean_n50_h400", "random_n50_h400", "uap_n50_h400"):
+        (out / "patch_uap" / "results" / cell).mkdir(parents=True)
+    set_aside_other_data(out / "patch_uap", "d1")
+    set_aside_other_data(out / "patch_uap", None)
+    assert (out / "patch_uap" / "uap.safetensors").exists()  # the same data, or none to judge by: left alone
+    set_aside_other_data(out / "patch_uap", "d2")
+    aside = out / "patch_uap.data-d1"
+    assert (aside / "uap.safetensors").exists() and (aside / "results" / "uap_n50_h400").is_dir()
+    assert sorted(p.name for p in (out / "patch_uap").rglob("*")) == [
+        "clean_n50_h400",
+        "random_n50_h400",
+        "results",
+    ]
+    assert (
+        "crafted on other attack data (d1) than today's (d2): its UAP and UAP cells moved to" in caplog.text
+    )
+
+
+def test_the_attack_data_is_the_collected_attack_set_where_the_demos_are_missing(tmp_path, monkeypatch):
+    from torchrl_uap.experiments.ladder import _attack_data_digest
+    from torchrl_uap.provenance import file_digest
+
+    monkeypatch.setenv("TORCHRL_UAP_DATA", str(tmp_path))
+    cfg = compose("ladder", ["task=lift"])
+    assert _attack_data_digest(cfg, 84) is None  # nothing collected yet
+    attack_set = tmp_path / "demos" / f"lift_84px_attack{int(cfg.attack.collect_if_missing)}.hdf5"
+    attack_set.parent.mkdir(parents=True)
+    attack_set.write_bytes(b"demos collected as attack data")
+    assert _attack_data_digest(cfg, 84) == file_digest(attack_set)  # what a UAP crafted there records
+    (tmp_path / "demos" / "lift_84px.hdf5").write_bytes(b"the task's demos")
+    assert _attack_data_digest(cfg, 84) == file_digest(tmp_path / "demos" / "lift_84px.hdf5")
+    assert _attack_data_digest(compose("ladder", ["task=lift", "attack.source=closed_loop"]), 84) is None
 
 
 def test_the_page_lists_rows_of_other_settings_and_what_is_not_measured_yet(tmp_path):

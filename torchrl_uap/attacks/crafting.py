@@ -180,6 +180,28 @@ def _reuse(uap_file: Path, weights: str | None):
     return uap
 
 
+def attack_data_path(a, task: str, size: int) -> Path | None:
+    """The demonstrations Algorithm 1 crafts on for attack options ``a`` (``None`` for
+    ``source=closed_loop``): ``a.dataset``, else the task's default demos, else — where those are missing and
+    ``collect_if_missing`` asks for some — the small attack set of its own name collected beside them.
+
+    >>> from omegaconf import OmegaConf
+    >>> attack_data_path(OmegaConf.create({"source": "dataset", "dataset": "d.hdf5"}), "lift", 84).name
+    'd.hdf5'
+    >>> attack_data_path(OmegaConf.create({"source": "closed_loop"}), "lift", 84) is None
+    True
+    """
+    from torchrl_uap.data import default_demo_path
+
+    if a.get("source", "dataset") != "dataset":
+        return None
+    path = Path(a.dataset) if a.get("dataset") else default_demo_path(task, size)
+    n = int(a.get("collect_if_missing") or 0)
+    if not path.exists() and not a.get("dataset") and n > 0:
+        path = path.with_name(f"{path.stem}_attack{n}{path.suffix}")
+    return path
+
+
 def attack_data_of(uap_file: str | Path) -> str | None:
     """The digest of the attack data (demonstrations) a UAP file records it was crafted on; ``None`` where it
     records none (crafted in closed loop, or by older code) or there is no file.
@@ -193,6 +215,44 @@ def attack_data_of(uap_file: str | Path) -> str | None:
     from torchrl_uap.transforms import UAPTransform
 
     return UAPTransform.load(uap_file).metadata.get("data_digest") if Path(uap_file).exists() else None
+
+
+def set_aside_other_data(rung_dir: Path, data: str | None) -> None:
+    """Move a UAP rung's UAP aside (into ``<rung>.data-<digest>``, nothing deleted) where it, or one of its
+    strength check's tries, was crafted on other attack data than ``data`` (the managed attack would take it
+    up again as this rung's): everything in the rung's directory but its clean and random cells, which no UAP
+    enters. ``data`` ``None`` (no attack data here yet): nothing to judge by, nothing moved.
+
+    >>> import tempfile, pathlib
+    >>> from torchrl_uap.transforms import UAPTransform
+    >>> rung = pathlib.Path(tempfile.mkdtemp()) / "whitebox_uap"
+    >>> _ = UAPTransform().save(rung / "uap.safetensors", data_digest="old")
+    >>> set_aside_other_data(rung, "new")
+    >>> sorted(p.name for p in rung.parent.iterdir()), (rung.parent / "whitebox_uap.data-old").is_dir()
+    (['whitebox_uap', 'whitebox_uap.data-old'], True)
+    """
+    if data is None or not rung_dir.is_dir():
+        return
+    other = {attack_data_of(f) for f in rung_dir.rglob("uap.safetensors")} - {data}
+    if not other:
+        return
+    tag = str(sorted(other, key=str)[0])[:8]
+    aside, n = rung_dir.with_name(f"{rung_dir.name}.data-{tag}"), 1
+    while aside.exists():
+        aside, n = rung_dir.with_name(f"{rung_dir.name}.data-{tag}.{n}"), n + 1
+    aside.mkdir()
+    for part in sorted(rung_dir.iterdir()):
+        if part.name != "results":
+            part.rename(aside / part.name)
+            continue
+        for cell in sorted(part.iterdir()):
+            if not cell.name.startswith(("clean_", "random_")):
+                (aside / "results").mkdir(exist_ok=True)
+                cell.rename(aside / "results" / cell.name)
+    log.warning(
+        f"{rung_dir}: crafted on other attack data ({', '.join(map(str, other))}) than today's ({data}): "
+        f"its UAP and UAP cells moved to {aside}, crafted again"
+    )
 
 
 def _resume_crafting(
@@ -462,11 +522,10 @@ def _craft_and_select(
     t0 = time.perf_counter()
     example = None
     if a.source == "dataset":
-        path = Path(a.dataset) if a.dataset else default_demo_path(task, size)
-        if not path.exists() and not a.dataset and int(a.collect_if_missing) > 0:
+        path = attack_data_path(a, task, size)
+        if path != (Path(a.dataset) if a.dataset else default_demo_path(task, size)):
             # a small attack set of its own name, so it is never mistaken for the training demos
             n = int(a.collect_if_missing)
-            path = path.with_name(f"{path.stem}_attack{n}{path.suffix}")
             if not path.exists():
                 from torchrl_uap.collect_demos import collect_demos
 

@@ -115,7 +115,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
     from tensordict import TensorDict
 
     from torchrl_uap.attacks import DRAWS, AttackTarget, OnlineAttack, run_attack
-    from torchrl_uap.attacks.crafting import _reuse, attack_data_of
+    from torchrl_uap.attacks.crafting import _reuse, attack_data_of, attack_data_path, set_aside_other_data
     from torchrl_uap.collectors import evaluate_policy, test_seeds, wilson_interval
     from torchrl_uap.envs import RobosuiteEnv
     from torchrl_uap.experiments.train_uap import load_checkpoint_policy
@@ -205,8 +205,10 @@ def _measure(cfg: DictConfig) -> list[dict]:
             for name, (_, trained) in trained_policies.items()
         },
     }
+    path = attack_data_path(cfg.attack, cfg.task, policy.config.image_size)  # what the UAPs craft on
+    data = file_digest(path) if path is not None and path.exists() else None
     standing = (
-        _recorded_rows(cfg, policy.config.name, digest, own_digest, len(seeds), settings)
+        _recorded_rows(cfg, policy.config.name, digest, own_digest, len(seeds), settings, data)
         if cfg.get("skip_recorded")
         else []
     )
@@ -316,6 +318,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
     def managed(defence, target, checkpoint, identity, eot=None):
         sub = copy.deepcopy(base)
         sub.out_dir = str(out / defence)
+        set_aside_other_data(out / defence, data)  # a UAP of other demonstrations is not taken up again
         if eot is not None:
             sub.attack.eot = eot
         # the defence's settings are part of what its UAP was crafted through: other settings, another UAP
@@ -350,7 +353,11 @@ def _measure(cfg: DictConfig) -> list[dict]:
         files = [
             f for f in (uap_file, kept / "uap.safetensors" if kept else None) if f is not None and f.exists()
         ]
-        files = [f for f in files if said is None or file_digest(f) == said]
+        files = [
+            f
+            for f in files
+            if (said is None or file_digest(f) == said) and (data is None or attack_data_of(f) == data)
+        ]
         if files:
             uap_file = files[0]
         else:  # gone, or other bytes than measured: its row is measured again with the UAP there is
@@ -642,14 +649,21 @@ def _standing(rows: list[dict]) -> set[tuple]:
 
 
 def _recorded_rows(
-    cfg: DictConfig, algorithm: str, weights: str, own: dict, episodes: int, settings: dict | None = None
+    cfg: DictConfig,
+    algorithm: str,
+    weights: str,
+    own: dict,
+    episodes: int,
+    settings: dict | None = None,
+    data: str | None = None,
 ) -> list[dict]:
     """``(defence, attack, adaptive)`` of the records in ``cfg.records`` for these weights (a trained
     defence's own too), ε, horizon and number of episodes, each purification's ``settings`` (its
     parameters, the adaptive attacker's EOT draws), the PGD options of a ``pgd`` record and the checkpoints'
     inference-time ``policy_overrides`` (a ``pgd`` record: with its draws seeded as today's, ``DRAWS``); a
     defence's non-adaptive UAP record only while it attacked with the UAP of the undefended row's record
-    (``uap_digest``, :func:`_standing`)."""
+    (``uap_digest``, :func:`_standing`); a UAP record only where its UAP was crafted on the attack data of
+    the digest ``data`` (``None``: none here yet, nothing to judge by)."""
     from torchrl_uap.attacks import DRAWS
     from torchrl_uap.rundirs import policy_overrides
 
@@ -675,6 +689,7 @@ def _recorded_rows(
         and int(r.get("horizon", -1)) == int(cfg.eval.horizon)
         and int(r["episodes"]) == episodes
         and abs(float(r["eps"]) - float(cfg.attack.eps)) < 1e-9
+        and (r["attack"] not in ("whitebox_uap", "eot_uap") or data is None or r.get("data_digest") == data)
     ]
     return mine
 
@@ -829,8 +844,8 @@ def render_defences(records: str | Path, defences: Sequence[str] | None = None) 
         "Every cell of a policy runs on the same test seeds, so a defence's cell and its baseline are "
         "paired: where both records hold their episodes' outcomes (`successes` by `seeds`), the difference's "
         "interval is Newcombe's for paired data, with the correlation of the two cells' outcomes; where one "
-        "does not (records written before they kept them, the attack ladder's), the interval for independent "
-        "samples, wider where the outcomes go together (conservative).",
+        "does not (records written before they kept them, the attack ladder's included), the interval for "
+        "independent samples, wider where the outcomes go together (conservative).",
         "",
         f"Records: `{records.name}` (`python -m torchrl_uap.experiments.defences`).",
         "",

@@ -137,13 +137,15 @@ def _ladder_dirs(cfg) -> list[Path]:
 
 
 def _attack_data_digest(cfg, image_size: int) -> str | None:
-    """The digest of the demonstrations the offline rungs craft on (``attack.dataset``, else the task's
-    default demos), ``None`` where there are none yet."""
-    from torchrl_uap.data import default_demo_path
+    """The digest of the demonstrations the offline rungs craft on
+    (:func:`~torchrl_uap.attacks.crafting.attack_data_path`: ``attack.dataset``, the task's default demos, or
+    the attack set collected where those are missing), ``None`` where there are none yet (nothing to judge a
+    record by)."""
+    from torchrl_uap.attacks.crafting import attack_data_path
     from torchrl_uap.provenance import file_digest
 
-    path = Path(cfg.attack.dataset) if cfg.attack.get("dataset") else default_demo_path(cfg.task, image_size)
-    return file_digest(path) if path.exists() else None
+    path = attack_data_path(cfg.attack, cfg.task, image_size)
+    return file_digest(path) if path is not None and path.exists() else None
 
 
 def _record_data(cfg, r: dict) -> str | None:
@@ -161,30 +163,6 @@ def _record_data(cfg, r: dict) -> str | None:
         if file.exists() and file_digest(file) == r["uap_digest"]:
             return attack_data_of(file)
     return None
-
-
-def _set_aside_other_data(rung_dir: Path, data: str | None) -> None:
-    """Move a UAP rung's directory aside (``<rung>.data-<digest>``, nothing deleted) where a UAP in it, or
-    one of its strength check's tries, was crafted on other attack data than ``data``: the managed attack
-    would take it up again as this rung's."""
-    from torchrl_uap.attacks.crafting import attack_data_of
-
-    other = (
-        {attack_data_of(f) for f in rung_dir.rglob("uap.safetensors")} - {data}
-        if rung_dir.is_dir()
-        else set()
-    )
-    if not other:
-        return
-    aside = rung_dir.with_name(f"{rung_dir.name}.data-{str(sorted(other, key=str)[0])[:8]}")
-    n = 1
-    while aside.exists():
-        aside, n = aside.with_name(f"{rung_dir.name}.data-{str(sorted(other, key=str)[0])[:8]}.{n}"), n + 1
-    rung_dir.rename(aside)
-    log.warning(
-        f"{rung_dir}: crafted on other attack data ({', '.join(map(str, other))}) than today's ({data}): "
-        f"moved to {aside}, crafted again"
-    )
 
 
 def _strongest_other(cfg, algorithm: str, image_size: int, home: Path):
@@ -234,7 +212,7 @@ def _climb(cfg: DictConfig) -> list[dict]:
     from tensordict import TensorDict
 
     from torchrl_uap.attacks import DRAWS, AttackTarget, OnlineAttack, run_attack
-    from torchrl_uap.attacks.crafting import attack_data_of
+    from torchrl_uap.attacks.crafting import attack_data_of, set_aside_other_data
     from torchrl_uap.attacks.online import pgd_step_size
     from torchrl_uap.collectors import evaluate_policy, test_seeds, wilson_interval
     from torchrl_uap.envs import RobosuiteEnv
@@ -322,8 +300,8 @@ def _climb(cfg: DictConfig) -> list[dict]:
     def managed(rung, options):  # an offline rung: the managed attack (craft, select, test) in out_dir/<rung>
         sub = copy.deepcopy(base)
         sub.out_dir = str(out / rung)
-        if rung in ON_DEMOS:
-            _set_aside_other_data(out / rung, data)
+        if rung in ON_DEMOS and OmegaConf.merge(sub.attack, options).get("source", "dataset") == "dataset":
+            set_aside_other_data(out / rung, data)
         first = rung == "whitebox_uap"
         sub.eval.clean, sub.eval.random = first, first and "random" in rungs
         sub.attack = OmegaConf.merge(sub.attack, options)
@@ -518,7 +496,7 @@ def _recorded(
         )
         and (r["attack"] not in ("eot_uap", "eot_pgd") or r.get("eot") == int(cfg.eot))
         and (r.get("policy_overrides") or {}) == policy_overrides(cfg.get("policy_overrides"))
-        and (r["attack"] not in ON_DEMOS or _record_data(cfg, r) == data)
+        and (r["attack"] not in ON_DEMOS or data is None or _record_data(cfg, r) == data)
     }
 
 
@@ -915,7 +893,7 @@ def render_ladder(
             own = [r for r in mine if (r["algorithm"], r["seed"]) == (algo, seed)]
             for key in ("weights", "horizon", "episodes", "eps"):  # the settings a row's rungs share
                 seen = [r.get(key) for r in own if key != "eps" or r["attack"] != "patch_uap"]
-                usual = max(set(seen), key=seen.count) if seen else None
+                usual = max(dict.fromkeys(seen), key=seen.count) if seen else None
                 unlike += [
                     f"- {algo} seed {seed}: {r['attack']} has {key} {r.get(key)!r}, its other rungs {usual!r}"
                     for r in own
