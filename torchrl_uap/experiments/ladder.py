@@ -974,7 +974,9 @@ def render_ladder(
             *(
                 [
                     "",
-                    "Black-box sources (another algorithm's white-box UAP, the lowest validation success; "
+                    "Black-box sources (another algorithm's white-box UAP, the lowest validation success on "
+                    "its own policy: chosen without querying the attacked policy, as a black-box attacker "
+                    "must, so a source that transfers poorly can be the one chosen; "
                     "a tie, common with 10 validation episodes, goes to the larger drop from its policy's "
                     "clean validation success, then to the first algorithm by name; a rerun of the ladder "
                     "climbs a black-box rung again where another UAP has become the strongest): "
