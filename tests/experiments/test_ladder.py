@@ -435,19 +435,24 @@ def test_a_uap_rung_stands_only_on_the_attack_data_it_was_crafted_on(tmp_path, c
 
 
 def test_the_attack_data_is_the_collected_attack_set_where_the_demos_are_missing(tmp_path, monkeypatch):
-    from torchrl_uap.experiments.ladder import _attack_data_digest
+    from torchrl_uap.attacks.crafting import attack_data_digest
     from torchrl_uap.provenance import file_digest
 
     monkeypatch.setenv("TORCHRL_UAP_DATA", str(tmp_path))
     cfg = compose("ladder", ["task=lift"])
-    assert _attack_data_digest(cfg, 84) is None  # nothing collected yet
+    assert attack_data_digest(cfg.attack, "lift", 84) is None  # nothing collected yet
     attack_set = tmp_path / "demos" / f"lift_84px_attack{int(cfg.attack.collect_if_missing)}.hdf5"
     attack_set.parent.mkdir(parents=True)
     attack_set.write_bytes(b"demos collected as attack data")
-    assert _attack_data_digest(cfg, 84) == file_digest(attack_set)  # what a UAP crafted there records
+    assert attack_data_digest(cfg.attack, "lift", 84) == file_digest(
+        attack_set
+    )  # what a UAP crafted there records
     (tmp_path / "demos" / "lift_84px.hdf5").write_bytes(b"the task's demos")
-    assert _attack_data_digest(cfg, 84) == file_digest(tmp_path / "demos" / "lift_84px.hdf5")
-    assert _attack_data_digest(compose("ladder", ["task=lift", "attack.source=closed_loop"]), 84) is None
+    assert attack_data_digest(cfg.attack, "lift", 84) == file_digest(tmp_path / "demos" / "lift_84px.hdf5")
+    assert (
+        attack_data_digest(compose("ladder", ["task=lift", "attack.source=closed_loop"]).attack, "lift", 84)
+        is None
+    )
 
 
 def test_the_page_lists_rows_of_other_settings_and_what_is_not_measured_yet(tmp_path):

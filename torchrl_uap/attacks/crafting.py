@@ -202,6 +202,15 @@ def attack_data_path(a, task: str, size: int) -> Path | None:
     return path
 
 
+def attack_data_digest(a, task: str, size: int) -> str | None:
+    """The SHA-256 of :func:`attack_data_path`'s file, ``None`` where there is none (closed loop, or not
+    collected yet): what a UAP crafted on it records, and a stored result is judged by."""
+    from torchrl_uap.provenance import file_digest
+
+    path = attack_data_path(a, task, size)
+    return file_digest(path) if path is not None and path.exists() else None
+
+
 def attack_data_of(uap_file: str | Path) -> str | None:
     """The digest of the attack data (demonstrations) a UAP file records it was crafted on; ``None`` where it
     records none (crafted in closed loop, or by older code) or there is no file.

@@ -2,6 +2,7 @@
 
 from torchrl_uap.collectors.episodes import iter_episodes
 from torchrl_uap.collectors.evaluate import (
+    episode_outcomes,
     evaluate_episodes,
     evaluate_policy,
     load_frames,
@@ -18,5 +19,6 @@ __all__ = [
     "summarize",
     "test_seeds",
     "validation_seeds",
+    "episode_outcomes",
     "wilson_interval",
 ]

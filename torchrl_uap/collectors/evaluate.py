@@ -288,6 +288,24 @@ def summarize(results: TensorDictBase) -> dict:
     }
 
 
+def episode_outcomes(res) -> dict:
+    """A results TensorDict's per-episode outcomes for a record, ``{"successes": [0/1…], "seeds": […]}`` in
+    the same order (``{}`` without seeds): what pairs two records measured on the same seeds.
+
+    >>> import torch
+    >>> from tensordict import TensorDict
+    >>> res = TensorDict({"success": torch.tensor([True, False]), "seed": torch.tensor([7, 8])}, [2])
+    >>> episode_outcomes(res)
+    {'successes': [1, 0], 'seeds': [7, 8]}
+    """
+    if "seed" not in res.keys():
+        return {}
+    return {
+        "successes": [int(x) for x in res["success"].reshape(-1).tolist()],
+        "seeds": [int(x) for x in res["seed"].reshape(-1).tolist()],
+    }
+
+
 def wilson_interval(successes: int, episodes: int, confidence: float = 0.95) -> tuple[float, float]:
     """The Wilson score interval of a success rate (scipy's ``binomtest``): what a table of ``episodes`` test
     episodes can tell.

@@ -115,8 +115,8 @@ def _measure(cfg: DictConfig) -> list[dict]:
     from tensordict import TensorDict
 
     from torchrl_uap.attacks import DRAWS, AttackTarget, OnlineAttack, run_attack
-    from torchrl_uap.attacks.crafting import _reuse, attack_data_of, attack_data_path, set_aside_other_data
-    from torchrl_uap.collectors import evaluate_policy, test_seeds, wilson_interval
+    from torchrl_uap.attacks.crafting import _reuse, attack_data_digest, attack_data_of, set_aside_other_data
+    from torchrl_uap.collectors import episode_outcomes, evaluate_policy, test_seeds, wilson_interval
     from torchrl_uap.envs import RobosuiteEnv
     from torchrl_uap.experiments.train_uap import load_checkpoint_policy
     from torchrl_uap.policies import load_policy
@@ -205,8 +205,7 @@ def _measure(cfg: DictConfig) -> list[dict]:
             for name, (_, trained) in trained_policies.items()
         },
     }
-    path = attack_data_path(cfg.attack, cfg.task, policy.config.image_size)  # what the UAPs craft on
-    data = file_digest(path) if path is not None and path.exists() else None
+    data = attack_data_digest(cfg.attack, cfg.task, policy.config.image_size)  # what the UAPs craft on
     standing = (
         _recorded_rows(cfg, policy.config.name, digest, own_digest, len(seeds), settings, data)
         if cfg.get("skip_recorded")
@@ -236,15 +235,8 @@ def _measure(cfg: DictConfig) -> list[dict]:
                 f"{defence} / {attack}: {failed} of {n} episodes raised an error and are counted as failures "
                 f"(cell {cell}; their errors in its results)"
             )
-        outcomes = (  # each episode's outcome by its seed: the pairs of cells on the same seeds
-            {
-                "successes": [int(x) for x in res["success"].reshape(-1).tolist()],
-                "seeds": [int(x) for x in res["seed"].reshape(-1).tolist()],
-            }
-            if "seed" in res.keys()
-            else {}
-        )
-        land(defence, attack, adaptive, n, k, failed, cell, uap, **outcomes, **extra)
+        # each episode's outcome by its seed: the pairs of cells on the same seeds
+        land(defence, attack, adaptive, n, k, failed, cell, uap, **episode_outcomes(res), **extra)
 
     def land(defence, attack, adaptive, n, k, failed, cell, uap=None, **extra):
         low, high = wilson_interval(k, n)

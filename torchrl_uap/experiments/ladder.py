@@ -136,18 +136,6 @@ def _ladder_dirs(cfg) -> list[Path]:
     return [Path(cfg.root)] + ([Path(cfg.keep_uaps)] if cfg.get("keep_uaps") else [])
 
 
-def _attack_data_digest(cfg, image_size: int) -> str | None:
-    """The digest of the demonstrations the offline rungs craft on
-    (:func:`~torchrl_uap.attacks.crafting.attack_data_path`: ``attack.dataset``, the task's default demos, or
-    the attack set collected where those are missing), ``None`` where there are none yet (nothing to judge a
-    record by)."""
-    from torchrl_uap.attacks.crafting import attack_data_path
-    from torchrl_uap.provenance import file_digest
-
-    path = attack_data_path(cfg.attack, cfg.task, image_size)
-    return file_digest(path) if path is not None and path.exists() else None
-
-
 def _record_data(cfg, r: dict) -> str | None:
     """The attack data a UAP rung's record was crafted on: its ``data_digest``, or for a record written
     before it had one, what its UAP file (``uap_digest``, under ``out_dir`` or ``keep_uaps``) records."""
@@ -212,9 +200,9 @@ def _climb(cfg: DictConfig) -> list[dict]:
     from tensordict import TensorDict
 
     from torchrl_uap.attacks import DRAWS, AttackTarget, OnlineAttack, run_attack
-    from torchrl_uap.attacks.crafting import attack_data_of, set_aside_other_data
+    from torchrl_uap.attacks.crafting import attack_data_digest, attack_data_of, set_aside_other_data
     from torchrl_uap.attacks.online import pgd_step_size
-    from torchrl_uap.collectors import evaluate_policy, test_seeds, wilson_interval
+    from torchrl_uap.collectors import episode_outcomes, evaluate_policy, test_seeds, wilson_interval
     from torchrl_uap.envs import RobosuiteEnv
     from torchrl_uap.experiments.train_uap import load_checkpoint_policy
     from torchrl_uap.provenance import file_digest
@@ -230,7 +218,7 @@ def _climb(cfg: DictConfig) -> list[dict]:
     horizon, seeds = int(cfg.eval.horizon), test_seeds(int(cfg.eval.episodes))
     rungs = [r for r in RUNGS if r in cfg.rungs and (not r.startswith("eot_") or algorithm in cfg.stochastic)]
     weights = file_digest(ckpt / "model.safetensors")
-    data = _attack_data_digest(cfg, policy.config.image_size)  # what the offline rungs craft on
+    data = attack_data_digest(cfg.attack, cfg.task, policy.config.image_size)  # what offline rungs craft on
     if cfg.get("skip_recorded"):
         done = _still_recorded(
             cfg,
@@ -280,14 +268,7 @@ def _climb(cfg: DictConfig) -> list[dict]:
                 "ms_per_step": ms,
                 "failed": failed,
                 # each episode's outcome by its seed (a paired comparison of two rows: the same seeds)
-                **(
-                    {
-                        "successes": [int(x) for x in res["success"].reshape(-1).tolist()],
-                        "seeds": [int(x) for x in res["seed"].reshape(-1).tolist()],
-                    }
-                    if "seed" in res.keys()
-                    else {}
-                ),
+                **episode_outcomes(res),
                 "horizon": horizon,
                 "checkpoint": str(ckpt),
                 "weights": weights,

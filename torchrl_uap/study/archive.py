@@ -198,14 +198,13 @@ def _data_line(data: str | None, data_digests: dict[str, str]) -> list[str]:
 _OMITTED = "weights_omitted.json"
 
 
-def _too_big(weights: Path, weights_mb: float, old: Path) -> bool:
-    """Whether a finished checkpoint's ``weights`` are archived by digest only (said in a logged warning):
-    larger than ``weights_mb`` megabytes (MiB) and not already in the previous archive's record ``old``
-    (weights in git stay there)."""
+def _too_big(weights: Path, digest: str, weights_mb: float, old: Path) -> bool:
+    """Whether a finished checkpoint's ``weights`` (of SHA-256 ``digest``) are archived by digest only (said
+    in a logged warning): larger than ``weights_mb`` megabytes (MiB) and not already in the previous
+    archive's record ``old`` (weights in git stay there)."""
     size = weights.stat().st_size / 2**20
-    kept = (old / "model.safetensors").exists() and file_digest(old / "model.safetensors") == file_digest(
-        weights
-    )
+    kept = size > weights_mb and (old / "model.safetensors").exists()
+    kept = kept and file_digest(old / "model.safetensors") == digest
     if size > weights_mb and not kept:
         log.warning(
             f"{weights}: {size:.3g} MB > weights_mb={weights_mb:g}: archived by its digest only (a machine "
@@ -481,7 +480,8 @@ def export_archive(
         finished.add(run.name)
         out = tmp / "policies" / run.name
         out.mkdir(parents=True)
-        omit = _too_big(best, weights_mb, dst / "policies" / run.name)
+        weights = file_digest(best)
+        omit = _too_big(best, weights, weights_mb, dst / "policies" / run.name)
         if omit:
             (out / _OMITTED).write_text(json.dumps({"bytes": best.stat().st_size}) + "\n")
         for file, name in (
@@ -492,7 +492,6 @@ def export_archive(
         ):
             if file.exists() and not (file == best and omit):
                 shutil.copy2(file, out / name)
-        weights = file_digest(best)
         lines = [f"{weights}  {best}"]
         lines += [f"{file_digest(out / n)}  {n}" for n in _RECIPE if (out / n).exists()]
         config = run / "best" / "config.json"
