@@ -73,6 +73,31 @@ def test_resume_refuses_a_different_configuration(tiny_demos, tmp_path):
     assert [h["epoch"] for h in json.loads((moved / "summary.json").read_text())["history"]] == [1, 2]
 
 
+def test_a_run_records_its_demonstrations_and_resumes_only_on_them(tiny_demos, tmp_path):
+    import shutil
+
+    from torchrl_uap.provenance import file_digest
+
+    run, demos = tmp_path / "run", tmp_path / "demos.hdf5"
+    shutil.copy(tiny_demos, demos)
+    digest = file_digest(demos)
+    summary = train_policy(compose("train_policy", tiny_policy_overrides(demos, run, epochs=1)))
+    state = json.loads((run / "last" / "state.json").read_text())["info"]
+    assert summary["data_digest"] == state["data_digest"] == digest
+    assert load_policy(run / "best").checkpoint_meta["data_digest"] == digest
+    assert load_policy(run / "final").checkpoint_meta["data_digest"] == digest
+    with open(demos, "ab") as f:  # the file changed under the run (collected again, other bytes)
+        f.write(b"\0")
+    with pytest.raises(ConfigError, match=f"of digest {digest}, which has the digest .* put those"):
+        train_policy(compose("train_policy", tiny_policy_overrides(demos, run, epochs=2)))
+    assert len(json.loads((run / "last" / "state.json").read_text())["info"]["history"]) == 1
+    # moved on to them deliberately (the archive's other_demos=true records it): resumed, recorded from then
+    moved = [{"until_epoch": 1, "data": str(demos), "digest": digest}]
+    (run / "demos_history.json").write_text(json.dumps(moved))
+    again = train_policy(compose("train_policy", tiny_policy_overrides(demos, run, epochs=2)))
+    assert len(again["history"]) == 2 and again["data_digest"] == file_digest(demos) != digest
+
+
 def test_one_process_at_a_time_trains_a_run_directory(tiny_demos, tmp_path):
     from torchrl_uap.rundirs import CellLock
 

@@ -28,7 +28,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_uap.errors import ConfigError
-from torchrl_uap.provenance import machine_description
+from torchrl_uap.provenance import file_digest, machine_description
 from torchrl_uap.rundirs import CellLock, claim_run_dir, recover_dir
 from torchrl_uap.runtime import cpu_math, resolve_device
 
@@ -336,6 +336,30 @@ def trained_without_state(run_dir: str | Path) -> bool:
     return not (run_dir / "last").exists() and any((run_dir / n).exists() for n in ("best", "summary.json"))
 
 
+def _check_same_demos(run_dir: Path, data_path: Path, digest: str) -> None:
+    """Refuse to resume ``run_dir`` on demonstrations other than those its training state records it was
+    trained on (one run made of two datasets), unless its ``demos_history.json`` says it moved on from those
+    deliberately (the archive's ``other_demos=true``). A state that records none (older code) or cannot be
+    read (:func:`~torchrl_uap.training_state.load_training_state` says why) passes."""
+    try:
+        trained_on = json.loads((run_dir / "last" / "state.json").read_text())["info"].get("data_digest")
+    except (OSError, ValueError, KeyError, AttributeError):
+        return
+    if trained_on in (None, digest):
+        return
+    moves = run_dir / "demos_history.json"
+    try:
+        history = json.loads(moves.read_text()) if moves.exists() else []
+    except ValueError:
+        history = []
+    if history and history[-1].get("digest") == trained_on:
+        return
+    raise ConfigError(
+        f"{run_dir} was trained on {data_path} of digest {trained_on}, which has the digest {digest} now: "
+        "put those demonstrations back to resume it, or train anew in another run_dir."
+    )
+
+
 def _train_policy(cfg: DictConfig) -> dict:
     from torchrl.record.loggers import CSVLogger
     from tqdm import tqdm
@@ -361,6 +385,8 @@ def _train_policy(cfg: DictConfig) -> dict:
             "(last/: an archive restores finished checkpoints without it): use it as it is, or give another "
             "run_dir to train anew."
         )
+    data_digest = file_digest(data_path)  # the demonstrations' bytes: in every checkpoint, state and summary
+    _check_same_demos(run_dir, data_path, data_digest)
     claim_run_dir(
         run_dir / "train_config.json",
         OmegaConf.to_container(cfg, resolve=True),
@@ -477,6 +503,7 @@ def _train_policy(cfg: DictConfig) -> dict:
                         "val_seeds": [val_seeds[0], val_seeds[-1]],
                         "task": task.name,
                         "data": str(data_path),
+                        "data_digest": data_digest,
                         "adversarial": defence,
                     },
                 )
@@ -491,6 +518,8 @@ def _train_policy(cfg: DictConfig) -> dict:
             meta={
                 "epoch": epoch + 1,
                 "task": task.name,
+                "data": str(data_path),
+                "data_digest": data_digest,
                 "adversarial": defence,
             },
         )
@@ -503,6 +532,7 @@ def _train_policy(cfg: DictConfig) -> dict:
                 "epoch": epoch + 1,
                 "best_success": best,
                 "history": history,
+                "data_digest": data_digest,  # what these epochs were trained on (a resume checks it)
                 "policy_config": dataclasses.asdict(pcfg),
                 **({"lr_schedule_steps": total_steps} if schedule is not None else {}),
             },
@@ -516,6 +546,8 @@ def _train_policy(cfg: DictConfig) -> dict:
         "steps_per_epoch": steps_per_epoch,
         "best_val_success": best,
         "history": history,
+        "data": str(data_path),
+        "data_digest": data_digest,
         "machine": machine_description(),
     }
     tmp = run_dir / "summary.json.tmp"

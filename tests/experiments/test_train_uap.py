@@ -55,6 +55,27 @@ def test_train_uap_cli_end_to_end_and_resume(tiny_demos, tmp_path):
     assert (out / "results" / "uap_n2_h5" / "COMPLETE").stat().st_mtime_ns == stamp
 
 
+def test_a_uap_crafted_on_other_demonstrations_than_its_policys_says_so(tiny_demos, tmp_path, caplog):
+    import shutil
+
+    from torchrl_uap.experiments.train_uap import train_uap
+
+    run, other = tmp_path / "policy", tmp_path / "other.hdf5"
+    train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, run, epochs=1)))
+    shutil.copy(tiny_demos, other)
+    with open(other, "ab") as f:  # the same demonstrations collected again with other bytes
+        f.write(b"\0")
+    common = [f"checkpoint={run / 'best'}", f"image_size={SIZE}", "attack.epochs=1", "attack.select_every=1"]
+    common += ["attack.select_episodes=1", "eval.episodes=1", "eval.horizon=2", "progress=false"]
+    caplog.set_level("WARNING", logger="torchrl_uap.attacks.crafting")
+    train_uap(compose("train_uap", [*common, f"attack.dataset={tiny_demos}", f"out_dir={tmp_path / 'same'}"]))
+    assert "other demonstrations than its victim's" not in caplog.text
+    train_uap(compose("train_uap", [*common, f"attack.dataset={other}", f"out_dir={tmp_path / 'other'}"]))
+    assert f"the policy was trained on {file_digest(tiny_demos)}" in caplog.text
+    crafted = UAPTransform.load(tmp_path / "other" / "uap.safetensors")
+    assert crafted.metadata["data_digest"] == file_digest(other)
+
+
 def test_train_uap_closed_loop_source_with_policy_labels(tiny_demos, tmp_path):
     from torchrl_uap.experiments.train_uap import train_uap
 

@@ -238,6 +238,20 @@ def test_a_new_machine_gets_the_checkpoints_back_and_with_them_every_cell(tmp_pa
     assert not run.exists()
 
 
+def test_a_checkpoint_that_records_its_demonstrations_digest_is_archived_with_it(tmp_path, monkeypatch):
+    from torchrl_uap.study.archive import export_archive
+
+    fake_study(tmp_path, monkeypatch)
+    run = tmp_path / "runs" / "policies" / "lift_bc_small_cnn_seed0"
+    config = json.loads((run / "best" / "config.json").read_text())
+    config["meta"]["data_digest"] = "0123456789abcdef"  # train_policy's record of the bytes it trained on
+    (run / "best" / "config.json").write_text(json.dumps(config))
+    (tmp_path / "demos.hdf5").write_bytes(b"collected again since, other bytes")  # never read for it
+    export_archive("study", "lift", "archive")
+    digest = (tmp_path / "archive" / "lift" / "policies" / run.name / "digest").read_text().splitlines()
+    assert digest[-1] == "0123456789abcdef  demos.hdf5"
+
+
 def test_weights_above_weights_mb_are_archived_by_digest_and_their_cells_stay_evidence(
     tmp_path, monkeypatch, caplog
 ):

@@ -532,7 +532,8 @@ def _craft_and_select(
     example = None
     if a.source == "dataset":
         path = attack_data_path(a, task, size)
-        if path != (Path(a.dataset) if a.dataset else default_demo_path(task, size)):
+        attack_set = path != (Path(a.dataset) if a.dataset else default_demo_path(task, size))
+        if attack_set:
             # a small attack set of its own name, so it is never mistaken for the training demos
             n = int(a.collect_if_missing)
             if not path.exists():
@@ -562,6 +563,13 @@ def _craft_and_select(
         )
         example = dataset.data[0]
         attack_data = {"data": str(path), "data_digest": file_digest(path)}  # recorded: what δ was crafted on
+        trained_on = (getattr(target.policy, "checkpoint_meta", None) or {}).get("data_digest")
+        if trained_on and trained_on != attack_data["data_digest"] and not attack_set:
+            log.warning(
+                f"{path} has the digest {attack_data['data_digest']}, the policy was trained on "
+                f"{trained_on}: this UAP is crafted on other demonstrations than its victim's (recorded "
+                "in it); collect them again as they were to craft on the training data"
+            )
     else:
         attack_data = {}  # closed loop: the frames come from the simulator
         data = ClosedLoopAttackData(

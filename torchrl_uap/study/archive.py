@@ -495,10 +495,13 @@ def export_archive(
         lines = [f"{weights}  {best}"]
         lines += [f"{file_digest(out / n)}  {n}" for n in _RECIPE if (out / n).exists()]
         config = run / "best" / "config.json"
-        data = json.loads(config.read_text()).get("meta", {}).get("data") if config.exists() else None
+        meta = json.loads(config.read_text()).get("meta", {}) if config.exists() else {}
+        data = meta.get("data")
         old = recorded_digests(dst / "policies" / run.name)
-        if data in old and old.get(str(best)) == weights:  # archived before, restored here: keep the demos it
-            lines.append(f"{old[data]}  {data}")  # was trained on, not those on disk now
+        if data and meta.get("data_digest"):  # the checkpoint records the demonstrations it was trained on
+            lines.append(f"{meta['data_digest']}  {data}")
+        elif data in old and old.get(str(best)) == weights:  # archived before, restored here: keep the demos
+            lines.append(f"{old[data]}  {data}")  # it was trained on, not those on disk now
         else:
             lines += _data_line(data, data_digests)  # trained here: the demonstrations it was trained on
         (out / "digest").write_text("\n".join(lines) + "\n")
