@@ -102,13 +102,14 @@ def image_reliance(loss_module, batch) -> float:
     return float(loss(shuffled) - loss(batch))
 
 
-def training_batches(policy, data_path, batch_size: int, device=None):
+def training_batches(policy, data_path, batch_size: int, device=None, filter_key: str = "train"):
     """The training loop's data: ``(dataset, sample)`` with ``sample()`` one batch on ``device``.
 
     ``policy.window == 1``: ``batch_size`` single frames, without replacement within a pass; ``T > 1``:
     ``batch_size`` windows ``[batch_size, T]`` of ``T`` consecutive steps of one demo (``SliceSampler``, or
     :class:`~torchrl_uap.data.windows.PaddedWindowSampler` for windows that reach past the demo edges, as
-    Diffusion Policy's). Reads the ``train`` filter key of a robomimic-layout file.
+    Diffusion Policy's). Reads the ``filter_key`` demos of a robomimic-layout file (``train``; ``valid``: the
+    held-out ones).
     """
     from torchrl.data.replay_buffers import SamplerWithoutReplacement, SliceSampler
 
@@ -127,7 +128,7 @@ def training_batches(policy, data_path, batch_size: int, device=None):
         batch_size=batch_size * window,
         cameras=policy.config.cameras,
         image_size=policy.config.image_size,
-        filter_key="train",
+        filter_key=filter_key,
         sampler=sampler,
     )
 
