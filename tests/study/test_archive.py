@@ -314,9 +314,9 @@ def test_weights_above_weights_mb_are_archived_by_digest_and_their_cells_stay_ev
     assert carried.exists() and (record / "weights_omitted.json").exists()
 
 
-def _unfinished_run(run, *, epoch, best_epoch=None):
+def _unfinished_run(run, *, epoch, best_epoch=None, data_digest=None):
     """A ``train_policy`` run stopped after ``epoch`` of 60 epochs, as it stores itself (real training
-    state)."""
+    state; ``data_digest``: the demonstrations' digest its state records, as train_policy's does)."""
     from torchrl_uap.training_state import save_training_state
 
     model = torch.nn.Linear(3, 2)
@@ -331,6 +331,7 @@ def _unfinished_run(run, *, epoch, best_epoch=None):
             "epoch": epoch,
             "best_success": -1.0 if best_epoch is None else 0.5,  # no best/ until a validation
             "history": [{"epoch": epoch}],
+            **({"data_digest": data_digest} if data_digest else {}),
         },
     )
     (run / "train_config.json").write_text(
@@ -541,6 +542,27 @@ def test_a_carried_run_resumes_on_recollected_demonstrations_when_asked_and_keep
     shutil.rmtree(tmp_path / "runs")
     demos.unlink()
     assert restore_archive("archive", "lift", "study", other_demos=True)["training"] == 0
+
+
+def test_a_carried_run_names_the_demonstrations_its_state_was_trained_on_not_those_on_disk(
+    tmp_path, monkeypatch, caplog
+):
+    from torchrl_uap.study.archive import export_archive, restore_archive
+
+    fake_study(tmp_path, monkeypatch)
+    run = tmp_path / "runs" / "policies" / "lift_dp_small_cnn_seed0"
+    # trained to epoch 20 on bytes X, the file collected again (bytes Y) before the export
+    _unfinished_run(run, epoch=20, best_epoch=20, data_digest="x" * 16)
+    export_archive("study", "lift", "archive")
+    record = tmp_path / "archive" / "lift" / "training" / run.name
+    assert (record / "digest").read_text().splitlines()[-1] == f"{'x' * 16}  demos.hdf5"
+    shutil.rmtree(tmp_path / "runs")
+    assert restore_archive("archive", "lift", "study")["training"] == 0  # not resumed on Y unasked
+    assert "or restore with other_demos=true to resume it on them" in _said(caplog)
+    assert restore_archive("archive", "lift", "study", other_demos=True)["training"] == 1
+    history = json.loads((run / "demos_history.json").read_text())
+    # what train_policy checks its state's record against
+    assert history == [{"until_epoch": 20, "data": "demos.hdf5", "digest": "x" * 16}]
 
 
 def _contents(folder):

@@ -164,6 +164,32 @@ def _crafted_on(target, checkpoint) -> str | None:
     return _weights_digest(target.module)
 
 
+def _training_meta(target, checkpoint) -> dict:
+    """The victim's checkpoint meta (``data``, ``data_digest``: the demonstrations it was trained on): from
+    the checkpoint's ``config.json``, else from the policy module (a defended policy's wrapper has none)."""
+    config = Path(checkpoint) / "config.json" if checkpoint else None
+    if config is not None and config.exists():
+        try:
+            return json.loads(config.read_text()).get("meta") or {}
+        except ValueError:
+            return {}
+    return getattr(target.policy, "checkpoint_meta", None) or {}
+
+
+def _warn_other_demos(meta: dict, path: Path, digest: str, attack_set: bool) -> None:
+    """Warn where a UAP is crafted on other demonstrations than those its victim was trained on (not the small
+    attack set collected where the demos are missing, which differs on purpose)."""
+    trained_on = meta.get("data_digest")
+    if attack_set or not trained_on or trained_on == digest:
+        return
+    same_file = meta.get("data") and Path(meta["data"]).resolve() == path.resolve()
+    fix = "collect them again as they were" if same_file else f"give attack.dataset={meta.get('data')}"
+    log.warning(
+        f"{path} has the digest {digest}, the policy was trained on {trained_on}: this UAP is crafted on "
+        f"other demonstrations than its victim's (recorded in it); {fix} to craft on its training data"
+    )
+
+
 def _reuse(uap_file: Path, weights: str | None):
     """The perturbation already in ``uap_file``, if it was crafted on these weights (one saved without a
     record of them is taken as is); a UAP crafted on other weights is refused rather than measured as this
@@ -563,13 +589,7 @@ def _craft_and_select(
         )
         example = dataset.data[0]
         attack_data = {"data": str(path), "data_digest": file_digest(path)}  # recorded: what δ was crafted on
-        trained_on = (getattr(target.policy, "checkpoint_meta", None) or {}).get("data_digest")
-        if trained_on and trained_on != attack_data["data_digest"] and not attack_set:
-            log.warning(
-                f"{path} has the digest {attack_data['data_digest']}, the policy was trained on "
-                f"{trained_on}: this UAP is crafted on other demonstrations than its victim's (recorded "
-                "in it); collect them again as they were to craft on the training data"
-            )
+        _warn_other_demos(_training_meta(target, checkpoint), path, attack_data["data_digest"], attack_set)
     else:
         attack_data = {}  # closed loop: the frames come from the simulator
         data = ClosedLoopAttackData(

@@ -156,10 +156,16 @@ def _snapshot_training(run: Path, out: Path, *, tries: int = 5) -> int | None:
 
 
 def _write_digests(record: Path, data: str | None, data_digests: dict[str, str]) -> None:
-    """``record/digest``: the digest of every file of the record (weights first) and of the demonstrations."""
+    """``record/digest``: the digest of every file of the record (weights first) and of the demonstrations —
+    those its training state records it was trained on where it records them, else the file's here."""
     files = sorted(p for p in record.rglob("*") if p.is_file() and p.name != "digest")
     files.sort(key=lambda p: p.suffix != ".safetensors")
-    lines = [f"{file_digest(p)}  {p.relative_to(record)}" for p in files] + _data_line(data, data_digests)
+    lines = [f"{file_digest(p)}  {p.relative_to(record)}" for p in files]
+    try:
+        trained_on = json.loads((record / "last" / "state.json").read_text())["info"].get("data_digest")
+    except (OSError, ValueError, KeyError, AttributeError):
+        trained_on = None
+    lines += [f"{trained_on}  {data}"] if data and trained_on else _data_line(data, data_digests)
     (record / "digest").write_text("\n".join(lines) + "\n")
 
 
