@@ -8,7 +8,9 @@
 # finished checkpoint (not trained, still training, short of its budget or of another recipe: frozen.sh's
 # protocol_ready) is skipped with the reason. It runs the frozen code of a commit (COMMIT, default HEAD:
 # docs/results/frozen.sh), so that edits to the checkout do not reach it.
-# Usage: [CORE=0] [COMMIT=<commit>] docs/results/ladder.sh [tasks, default: lift can]
+# Usage: [CORE=0] [COMMIT=<commit>] [PASSES=fgsm,pgd] docs/results/ladder.sh [tasks, default: lift can]
+#   PASSES: the passes to run, in the script's order (default all: whitebox blackbox_uap closed_loop_uap
+#   targeted_uap patch_uap fgsm pgd eot_uap eot_pgd; whitebox is clean, random and the white-box UAP)
 set -uo pipefail
 cd "$(dirname "$0")/../.."
 . docs/results/frozen.sh "${COMMIT:-HEAD}"
@@ -19,7 +21,13 @@ mkdir -p runs/logs
 log=runs/logs/ladder.log
 # First pass: clean, random and the white-box UAP of every policy; second: the other rungs, one call each, so that
 # each rung's record is in the records as soon as it is measured.
-for pass in whitebox blackbox_uap closed_loop_uap targeted_uap patch_uap fgsm pgd eot_uap eot_pgd; do
+all=(whitebox blackbox_uap closed_loop_uap targeted_uap patch_uap fgsm pgd eot_uap eot_pgd)
+PASSES=${PASSES:-}
+for p in ${PASSES//,/ }; do
+  [[ " ${all[*]} " == *" $p "* ]] || { echo "PASSES: unknown pass '$p' (use ${all[*]})" >&2; exit 2; }
+done
+for pass in "${all[@]}"; do
+  [ -n "$PASSES" ] && [[ ",$PASSES," != *",$pass,"* ]] && continue
   for task in "${tasks[@]}"; do
     for algo in bc lstm_gmm ibc dp vqbet; do
       protocol_ready "$task" "$algo" "$log" || continue  # the protocol's own finished checkpoint only
