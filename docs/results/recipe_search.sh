@@ -2,7 +2,9 @@
 # The recipe search of docs/results/recipes.md: train_policy runs with a budget in gradient steps, validated on
 # validation seeds only (never the test seeds) at the paper's horizon, one after another on one core.
 # Each line of a plan file is `<name> <train_policy overrides...>`; a run lives in runs/recipes/<name> and resumes
-# after a kill (train_policy's own resume), a finished one is skipped. The code is a frozen `git archive` of a commit
+# after a kill (train_policy's own resume), a finished one is skipped — unless the line's budget (steps=N) is
+# larger than the steps it finished at: a later line of the same name then takes the run on to N (its state in
+# runs/recipes/<name>/last). The code is a frozen `git archive` of a commit
 # (edits to the checkout do not reach a running search). Logs: runs/logs/recipe_search_<plan>.log.
 # Usage: [CORE=1] docs/results/recipe_search.sh <plan file> [commit, default HEAD]
 #   then: python docs/results/recipe_curves.py   (curves into docs/results/recipes/, the page's tables and plot)
@@ -17,7 +19,12 @@ log=runs/logs/recipe_search_$(basename "$plan" .plan).log
 pin=(); [ -n "${CORE:-}" ] && pin=(taskset -c "$CORE")
 grep -v '^\s*\(#\|$\)' "$plan" | while read -r name overrides; do
   dir=runs/recipes/$name
-  if [ -f "$dir/summary.json" ]; then echo "$(date -Is) DONE $name" >> "$log"; continue; fi
+  if [ -f "$dir/summary.json" ]; then
+    want=$(sed -n 's/.*\bsteps=\([0-9]*\).*/\1/p' <<< "$overrides")
+    have=$(python -c 'import json, sys; print(json.load(open(sys.argv[1])).get("steps") or 0)' "$dir/summary.json")
+    if [ -z "$want" ] || [ "$have" -ge "$want" ]; then echo "$(date -Is) DONE $name" >> "$log"; continue; fi
+    echo "$(date -Is) ON $name: finished at $have steps, taken on to $want" >> "$log"
+  fi
   echo "$(date -Is) START $commit $name $overrides" >> "$log"
   s=$(date +%s)
   "${pin[@]}" python "$snap/train_policy.py" $overrides run_dir="$dir" num_threads=1 progress=false >> "$log" 2>&1 \
