@@ -56,3 +56,23 @@ def test_the_ladder_script_attacks_nothing_where_the_frozen_code_has_no_protocol
     calls, log = ladder_script(tmp_path, "X = 1\n")
     assert calls == []
     assert "SKIP lift bc: the code of " in log and "has no protocol check" in log
+
+
+@needs_git_and_bash
+def test_passes_picks_the_passes_the_ladder_script_runs(tmp_path, monkeypatch):
+    check = "print('runs/policies/cpu_v2/lift_bc_small_cnn_seed0/best')\n"  # every policy is the protocol's
+    body = "import os, sys\nopen(os.environ['CALLS'], 'a').write('{} ' + ' '.join(sys.argv[2:5:2]) + '\\n')\n"
+    best = "runs/policies/cpu_v2/lift_bc_small_cnn_seed0/best/config.json"
+    monkeypatch.setenv("PASSES", "pgd,fgsm")
+    calls = run_frozen_script(
+        tmp_path,
+        "ladder.sh",
+        "torchrl_uap.experiments.ladder",
+        body,
+        ["lift"],
+        [best],
+        others={"torchrl_uap.study.training": check},
+    )
+    # in the script's order, every algorithm's call of a pass before the next pass
+    algos = ["bc", "lstm_gmm", "ibc", "dp", "vqbet"]
+    assert calls == [f"committed policy={a} rungs=[{r}]" for r in ("fgsm", "pgd") for a in algos]
