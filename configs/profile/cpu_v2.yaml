@@ -30,13 +30,16 @@ train:                     # train_policy overrides per algorithm; validation ev
   ibc: [steps=20000, batch_size=64, eval.every_steps=2500, eval.episodes=20]         # Lift curve: 0.60-0.95 from 5k, no trend
   dp: [steps=30000, batch_size=16, eval.every_steps=2500, eval.episodes=20]          # Lift curve: 0.95 from 20k, 1.00 at 30k
   vqbet: [steps=20000, batch_size=16, eval.every_steps=2500, eval.episodes=20]       # Lift curve: 1.00 from 7.5k on
-train_minutes:             # wall minutes per run of these budgets, validation included (one core each); a gradient
-                           #   step costs the same on every task, so task_cost does not scale them
-  bc: 150
-  lstm_gmm: 300
-  ibc: 150
-  dp: 205
-  vqbet: 150
+train_minutes:             # wall minutes per run of these budgets, validation included (one core each, the other
+                           #   busy); a gradient step costs the same on every task, so task_cost does not scale
+                           #   them. The longest measured on a 2-core AMD EPYC (summary.json: seconds and
+                           #   val_seconds): BC 206-208 on Lift, 231 on Can; LSTM-GMM 334; IBC 357; DP 255
+                           #   (154 on an Intel Xeon); VQ-BeT 182-224
+  bc: 235
+  lstm_gmm: 335
+  ibc: 360
+  dp: 255
+  vqbet: 225
 episodes:                  # test episodes per cell where an experiment's own default is not the protocol's
   transfer: 20
 strengthen: {min_rise: 0.25, factor: 3}

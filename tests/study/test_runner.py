@@ -153,8 +153,9 @@ def test_a_step_budget_is_estimated_per_gradient_step(tmp_path, monkeypatch):
     # on Can, the first run of a step budget is not scaled by task_cost: a gradient step costs the same there
     from torchrl_uap.study.queue import estimate_minutes
 
-    assert estimate_minutes(cfg.profile, "train_minutes", "can", "dp", per_task=False) == 205.0
-    assert estimate_minutes(cfg.profile, "train_minutes", "can", "dp") == 205.0 * 3.4
+    minutes = float(cfg.profile.train_minutes.dp)  # measured on Lift
+    assert estimate_minutes(cfg.profile, "train_minutes", "can", "dp", per_task=False) == minutes
+    assert estimate_minutes(cfg.profile, "train_minutes", "can", "dp") == minutes * 3.4
 
 
 def test_a_run_on_a_subset_adds_to_the_manifest_other_settings_replace_it(tmp_path):
