@@ -13,11 +13,12 @@ needs_git_and_bash = pytest.mark.skipif(
 )
 
 
-def ladder_script(tmp_path, check: str) -> tuple[list[str], str]:
-    """Run ladder.sh on Lift with a fake ladder (it appends ``committed|edited policy=<algo>`` to the calls)
-    and ``check`` as the protocol check (torchrl_uap.study.training), BC's checkpoint directory on disk; the
-    calls and the ladder's log."""
-    body = "import os, sys\nopen(os.environ['CALLS'], 'a').write('{} ' + sys.argv[2] + '\\n')\n"  # its policy
+def ladder_script(tmp_path, check: str, argv: str = "2:3") -> tuple[list[str], str]:
+    """Run ladder.sh on Lift with a fake ladder (it appends ``committed|edited`` and its arguments ``argv``, a
+    slice, to the calls: by default ``policy=<algo>``) and ``check`` as the protocol check
+    (torchrl_uap.study.training), BC's checkpoint directory on disk; the calls and the ladder's log."""
+    write = f"open(os.environ['CALLS'], 'a').write('{{}} ' + ' '.join(sys.argv[{argv}]) + '\\n')\n"
+    body = "import os, sys\n" + write
     best = "runs/policies/cpu_v2/lift_bc_small_cnn_seed0/best/config.json"
     calls = run_frozen_script(
         tmp_path,
@@ -61,18 +62,8 @@ def test_the_ladder_script_attacks_nothing_where_the_frozen_code_has_no_protocol
 @needs_git_and_bash
 def test_passes_picks_the_passes_the_ladder_script_runs(tmp_path, monkeypatch):
     check = "print('runs/policies/cpu_v2/lift_bc_small_cnn_seed0/best')\n"  # every policy is the protocol's
-    body = "import os, sys\nopen(os.environ['CALLS'], 'a').write('{} ' + ' '.join(sys.argv[2:5:2]) + '\\n')\n"
-    best = "runs/policies/cpu_v2/lift_bc_small_cnn_seed0/best/config.json"
     monkeypatch.setenv("PASSES", "pgd,fgsm")
-    calls = run_frozen_script(
-        tmp_path,
-        "ladder.sh",
-        "torchrl_uap.experiments.ladder",
-        body,
-        ["lift"],
-        [best],
-        others={"torchrl_uap.study.training": check},
-    )
+    calls, _ = ladder_script(tmp_path, check, argv="2:5:2")  # policy=<algo> rungs=[<rung>]
     # in the script's order, every algorithm's call of a pass before the next pass
     algos = ["bc", "lstm_gmm", "ibc", "dp", "vqbet"]
     assert calls == [f"committed policy={a} rungs=[{r}]" for r in ("fgsm", "pgd") for a in algos]
