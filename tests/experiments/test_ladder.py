@@ -238,7 +238,7 @@ def test_the_black_box_source_is_the_strongest_by_validation_seeds_never_the_tes
 
 
 def test_a_black_box_tie_goes_to_the_larger_drop_and_a_uap_of_other_weights_is_never_the_source(tmp_path):
-    from torchrl_uap.experiments.ladder import _strongest_other
+    from torchrl_uap.experiments.ladder import _other_sources, _strongest_other
 
     cfg = compose("ladder", [f"root={tmp_path / 'ladders'}", "task=lift", "seed=0", "policy=bc"])
     home = tmp_path / "policies" / "cpu_v2"
@@ -247,6 +247,12 @@ def test_a_black_box_tie_goes_to_the_larger_drop_and_a_uap_of_other_weights_is_n
     # crafted on weights its checkpoint no longer has: never the source
     _white_box_rung(tmp_path, cfg, "ibc", {"10": 0.0}, home=home, clean=1.0, weights="0123456789abcdef")
     assert _strongest_other(cfg, "bc", 84, home)[1] == "lift_vqbet_seed0"
+    # every source it was chosen among, in the rule's order (what its record keeps beside the chosen one)
+    others = _other_sources(cfg, "bc", 84, home)
+    assert [(c["source"], c["val_success"], c["clean_drop"]) for c in others] == [
+        ("lift_vqbet_seed0", 0.0, 1.0),
+        ("lift_dp_seed0", 0.0, 0.8),
+    ]
 
 
 def test_the_page_checks_the_ordering_by_each_rungs_stronger_form_and_flags_earlier_online_attacks(tmp_path):
@@ -502,9 +508,17 @@ def test_a_black_box_row_of_a_source_crafted_again_since_is_flagged(tmp_path):
     rows = [
         row("bc", "whitebox_uap", uap_digest="new"),
         row("dp", "blackbox_uap", source="lift_bc_seed0", source_digest="old"),
-        row("ibc", "blackbox_uap", source="lift_bc_seed0", source_digest="new"),
-    ]
+        row("ibc", "blackbox_uap", source="lift_bc_seed0", source_digest="new", source_val_success=0.0,
+            other_sources=[{"source": "lift_dp_seed0", "val_success": 0.0, "clean_drop": 0.8},
+                           {"source": "lift_vqbet_seed0", "val_success": 0.4, "clean_drop": None}]),
+    ]  # fmt: skip
     records.write_text(json.dumps(rows))
     page = render_ladder(records).read_text()
     assert "- dp seed 0: blackbox_uap attacked with an earlier UAP of lift_bc_seed0" in page
     assert "- ibc seed 0: blackbox_uap attacked" not in page
+    # the sources a black-box row was chosen over, where its record has them
+    assert (
+        "ibc seed 0 ← lift_bc_seed0 (its validation success 0.00), chosen over lift_dp_seed0 (0.00, a drop "
+        "of 0.80), lift_vqbet_seed0 (0.40)" in page
+    )
+    assert "dp seed 0 ← lift_bc_seed0;" in page  # an earlier record: none listed

@@ -153,18 +153,19 @@ def _record_data(cfg, r: dict) -> str | None:
     return None
 
 
-def _strongest_other(cfg, algorithm: str, image_size: int, home: Path):
-    """The white-box UAP of another algorithm (same task, seed, ε, horizon and image size, crafted on a
-    checkpoint beside this one: under ``home``, the attacked checkpoint's protocol folder, and on its weights
-    as they are there) with the lowest success on its own policy's validation seeds (the score it was
-    selected by: never the test seeds the rung is reported on; a tie goes to the larger drop from that
-    policy's own clean validation success, its training summary's, then to the first algorithm by name),
-    from the ladders under ``cfg.root`` (and ``cfg.keep_uaps``): ``(file, name, its validation success, its
-    checkpoint)`` or ``None``."""
+def _other_sources(cfg, algorithm: str, image_size: int, home: Path) -> list[dict]:
+    """Every white-box UAP of another algorithm a black-box rung may take (same task, seed, ε, horizon and
+    image size, crafted on a checkpoint beside this one: under ``home``, the attacked checkpoint's protocol
+    folder, and on its weights as they are there), from the ladders under ``cfg.root`` (and
+    ``cfg.keep_uaps``), strongest first: the lowest success on its own policy's validation seeds (the score
+    it was selected by: never the test seeds the rung is reported on), a tie to the larger drop from that
+    policy's own clean validation success (its training summary's), then to the first algorithm by name. Each
+    ``{"file", "source", "val_success", "clean_drop", "checkpoint"}`` (``clean_drop`` ``None`` where its
+    policy has no training summary)."""
     from torchrl_uap.provenance import file_digest
     from torchrl_uap.transforms import UAPTransform
 
-    best = None
+    found = []
     pattern = f"{cfg.task}_*_seed{cfg.seed}/whitebox_uap/summary.json"
     for summary in (s for d in _ladder_dirs(cfg) for s in d.glob(pattern)):
         info = json.loads(summary.read_text())
@@ -188,11 +189,32 @@ def _strongest_other(cfg, algorithm: str, image_size: int, home: Path):
                 continue
         trained = checkpoint.parent / "summary.json"
         clean = json.loads(trained.read_text()).get("best_val_success") if trained.exists() else None
-        drop = float(clean) - min(scores.values()) if clean is not None else 0.0
-        key = (min(scores.values()), -drop, info["policy"], str(summary))
-        if best is None or key < best[0]:
-            best = (key, summary.parent / "uap.safetensors", summary.parent.parent.name, info["checkpoint"])
-    return (best[1], best[2], best[0][0], best[3]) if best else None
+        val = min(scores.values())
+        drop = float(clean) - val if clean is not None else None
+        key = (val, -(drop or 0.0), info["policy"], str(summary))
+        found.append(
+            (
+                key,
+                {
+                    "file": summary.parent / "uap.safetensors",
+                    "source": summary.parent.parent.name,
+                    "val_success": val,
+                    "clean_drop": drop,
+                    "checkpoint": info["checkpoint"],
+                },
+            )
+        )
+    return [c for _, c in sorted(found, key=lambda kc: kc[0])]
+
+
+def _strongest_other(cfg, algorithm: str, image_size: int, home: Path):
+    """The first of :func:`_other_sources`: ``(file, name, its validation success, its checkpoint)`` or
+    ``None``."""
+    others = _other_sources(cfg, algorithm, image_size, home)
+    return tuple(others[0][k] for k in _SOURCE) if others else None
+
+
+_SOURCE = ("file", "source", "val_success", "checkpoint")
 
 
 def _climb(cfg: DictConfig) -> list[dict]:
@@ -354,15 +376,15 @@ def _climb(cfg: DictConfig) -> list[dict]:
     )
     try:
         if "blackbox_uap" in rungs:
-            other = _strongest_other(cfg, algorithm, policy.config.image_size, ckpt.parent.parent)
-            if other is None:
+            others = _other_sources(cfg, algorithm, policy.config.image_size, ckpt.parent.parent)
+            if not others:
                 log.warning(
                     f"blackbox_uap: no white-box UAP of another algorithm under "
                     f"{' or '.join(map(str, _ladder_dirs(cfg)))} for "
                     f"{cfg.task} seed {cfg.seed} yet; climb another algorithm's ladder first, then rerun"
                 )
             else:
-                file, source, source_val, source_ckpt = other
+                file, source, source_val, source_ckpt = (others[0][k] for k in _SOURCE)
                 uap = UAPTransform.load(file)
                 cell = out / "blackbox_uap" / f"n{len(seeds)}_h{horizon}"
                 res = cached_results(
@@ -388,6 +410,10 @@ def _climb(cfg: DictConfig) -> list[dict]:
                     source_digest=file_digest(file),
                     source_val_success=source_val,
                     source_checkpoint=source_ckpt,
+                    # the sources it was chosen among, by the same scores (the runners-up of a tie among them)
+                    other_sources=[
+                        {k: c[k] for k in ("source", "val_success", "clean_drop")} for c in others[1:]
+                    ],
                 )
         for rung, options in online.items():
             if rung not in rungs:
@@ -520,6 +546,18 @@ def _timed(env, policy, seeds, attack, rung, eps, out):
     res["loss_end"] = torch.full((res.numel(),), end, dtype=torch.float64)
     res.memmap(Path(out))
     return res
+
+
+def _runners_up(r: dict) -> str:
+    """The other sources a black-box record was chosen among, as the page lists them ("" where it records
+    none)."""
+    others = r.get("other_sources") or []
+
+    def one(c):
+        drop = f", a drop of {c['clean_drop']:.2f}" if c.get("clean_drop") is not None else ""
+        return f"{c['source']} ({c['val_success']:.2f}{drop})"
+
+    return f", chosen over {', '.join(map(one, others))}" if others else ""
 
 
 def _climb_text(r: dict) -> str:
@@ -869,6 +907,7 @@ def render_ladder(
                             if r.get("source_val_success") is not None
                             else ""
                         )
+                        + _runners_up(r)
                     )
             lines.append(f"| {algo} (seed {seed}) | " + " | ".join(values) + " |")
             own = [r for r in mine if (r["algorithm"], r["seed"]) == (algo, seed)]
@@ -960,7 +999,8 @@ def render_ladder(
                     "must, so a source that transfers poorly can be the one chosen; "
                     "a tie, common with 10 validation episodes, goes to the larger drop from its policy's "
                     "clean validation success, then to the first algorithm by name; a rerun of the ladder "
-                    "climbs a black-box rung again where another UAP has become the strongest): "
+                    "climbs a black-box rung again where another UAP has become the strongest; the others "
+                    "it was chosen over, with their validation success and drop, where the record has them): "
                     + "; ".join(sources)
                     + ".",
                 ]
