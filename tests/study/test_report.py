@@ -623,6 +623,21 @@ def test_the_redraws_resample_training_seeds_then_episodes():
     assert _stat(pair, list(pair)).seeds == [(("bc", 0), ("dp", 1))]
 
 
+def test_a_papers_mean_near_one_is_redrawn_around_itself_not_pulled_inwards():
+    import numpy as np
+
+    from torchrl_uap.study.report.stats import _redrawn
+
+    # a paper cell of 3 seeds, 0.96 ± 0.06 over 150 episodes: its seeds' rates stay in [0, 1] and centred
+    paper = {("square", "dp", "clean"): _Stat([0.96], 1, [150], spread=(3, 0.06))}
+    rng = np.random.default_rng(0)
+    means = [_redrawn(rng, paper)[0][("square", "dp", "clean")].mean for _ in range(4000)]
+    assert abs(float(np.mean(means)) - 0.96) < 0.004
+    assert 0.0 <= min(means) and max(means) <= 1.0
+    # its seeds' spread is there: wider than 150 binomial episodes alone
+    assert float(np.std(means)) > (0.96 * 0.04 / 150) ** 0.5 * 1.5
+
+
 def test_the_earlier_protocols_verdicts_are_set_beside_these_with_what_changed(tmp_path):
     import json
     import shutil

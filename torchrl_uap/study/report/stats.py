@@ -151,6 +151,30 @@ def _paired_mean(reference: _Stat, entry: _Stat) -> float | None:
     return sum(w * v for w, v in zip(weights, reference.values)) / total if total else reference.mean
 
 
+def _seed_rates(rng, mean: float, var: float, n: int):
+    """``n`` training seeds' success rates drawn around a published ``mean`` with variance ``var`` over
+    seeds: from the beta distribution of that mean and variance, which stays in [0, 1] without moving the
+    mean (a normal draw clipped to [0, 1] would pull a mean near 0 or 1 inwards); where ``var`` is as large
+    as a rate in [0, 1] allows (``mean · (1 − mean)``) or larger, from its limit, each seed 0 or 1.
+
+    >>> import numpy as np
+    >>> rates = _seed_rates(np.random.default_rng(0), 0.95, 0.1**2, 100_000)
+    >>> round(float(rates.mean()), 3), round(float(rates.std()), 3), float(rates.min()) >= 0.0
+    (0.95, 0.1, True)
+    >>> _seed_rates(np.random.default_rng(0), 1.0, 0.0, 3).tolist()
+    [1.0, 1.0, 1.0]
+    """
+    import numpy as np
+
+    mean = min(1.0, max(0.0, float(mean)))
+    if var <= 0 or mean in (0.0, 1.0):
+        return np.full(n, mean)
+    if var >= mean * (1 - mean):
+        return rng.binomial(1, mean, n).astype(float)
+    k = mean * (1 - mean) / var - 1
+    return rng.beta(mean * k, (1 - mean) * k, n)
+
+
 def _redrawn(rng, *tables: dict, seeds: bool = True, lost: set | None = None) -> list[dict]:
     """``tables`` (entries keyed by task first) drawn again, hierarchically: first the training seeds, then
     the episodes within each drawn policy.
@@ -168,7 +192,8 @@ def _redrawn(rng, *tables: dict, seeds: bool = True, lost: set | None = None) ->
     seeds — one Poisson(1) weight per (task, attacked policy, its copy, test seed), shared by every cell of
     every table that ran that policy on that seed (its clean, random and attacked cells, and a transferred
     UAP's, stay paired on the same initial conditions) and drawn afresh for each copy of a policy drawn twice
-    and for another policy; where only their number is known, binomial at the value's rate; values without
+    and for another policy; where only their number is known, binomial at the value's rate (a mean over
+    seeds known by its std, the paper's: each seed's rate drawn first, :func:`_seed_rates`); values without
     episodes kept. A redrawn entry is complete where the entry was."""
     universe: dict[tuple[str, str], set[int]] = {}
     for stats in tables:
@@ -202,11 +227,8 @@ def _redrawn(rng, *tables: dict, seeds: bool = True, lost: set | None = None) ->
                 n, std = spread
                 each = max(1, episodes // max(1, n))
                 # the std over seeds holds each seed's episode noise too, which the episodes' draw adds
-                std = max(0.0, std**2 - value * (1 - value) / each) ** 0.5
-                rates = (rng.normal(value, std, n) if std > 0 else [value] * n) if n > 0 else [value]
-                return sum(rng.binomial(each, min(1.0, max(0.0, float(r)))) for r in rates) / (
-                    each * len(rates)
-                )
+                rates = _seed_rates(rng, value, max(0.0, std**2 - value * (1 - value) / each), max(1, n))
+                return sum(rng.binomial(each, float(r)) for r in rates) / (each * len(rates))
             return rng.binomial(episodes, value) / episodes
         for seed in episodes:
             if (task, policy, copy, seed) not in weights:
