@@ -818,7 +818,11 @@ def render_ladder(
         "draws of the loss's own randomness — Diffusion Policy's noise and timesteps, IBC's negatives, "
         "VQ-BeT's sampled codes — and, with the attacker's labels, over as many draws of the label, one "
         "per copy (IBC's DFO samples, which pick its label and are not differentiated through, and the "
-        "samplers' noise); with the victim's labels every copy has its one action.",
+        "samplers' noise); with the victim's labels every copy has its one action. The online attack is "
+        "causal: each observation is attacked once, when it arrives, and a windowed policy keeps it as "
+        "attacked in its history, as an attacker on the camera feed cannot change frames already delivered "
+        "(the paper's released code perturbs the whole observation window afresh at each inference, a "
+        "stronger, non-causal threat model not measured here).",
         "",
         f"Records: `{records.name}` (`python -m torchrl_uap.experiments.ladder`).",
         "",
