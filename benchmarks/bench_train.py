@@ -14,6 +14,12 @@ VQ-BeT is measured past its VQ-VAE phase (the GPT and image encoders training, m
 
 It prints samples/s of both and ``P6 <ratio>``, the lowest loop ÷ bare over the algorithms (1.0: the data
 pipeline costs nothing). ``--quick``: 3 rounds of 6 steps per algorithm.
+
+    python benchmarks/bench_train.py --precision bf16 [--algorithms bc lstm_gmm ibc dp vqbet]
+
+times instead the bare step in float32 against the same step with ``precision=bf16`` (the loss's forward
+under bfloat16 autocast), alternating on the same batches and weights, and prints each side's ms per step
+and float32 ÷ bf16.
 """
 
 from __future__ import annotations
@@ -81,6 +87,41 @@ def measure(name: str, data: Path, steps: int, rounds: int, *, phase: int = 2) -
     return result
 
 
+def measure_precision(name: str, data: Path, steps: int, rounds: int, precision: str) -> dict:
+    """The bare step of ``name`` in float32 against ``precision``, alternating on the same held batches."""
+    from torchrl_uap.policies import make_loss
+    from torchrl_uap.training import optimizer_step, training_batches
+
+    torch.manual_seed(0)
+    policy = _policy(name, 84)
+    if name == "vqbet":  # past its VQ-VAE phase, as measure() does
+        policy.vq_steps.fill_(policy.config.vqvae_steps - 1)
+        policy.on_train_step()
+    dataset, sample = training_batches(policy, data, BATCH[name])
+    policy.fit_stats(dataset.data)
+    loss_module = make_loss(policy)
+    optimizer = torch.optim.AdamW(loss_module.parameters(), lr=3e-4, weight_decay=1e-6)
+    policy.train()
+    held = [sample() for _ in range(steps)]
+    sides = {"float32": None, precision: precision}
+    for p in sides.values():  # warm-up of both (oneDNN picks its kernels per dtype)
+        optimizer_step(loss_module, optimizer, policy, held[0], precision=p)
+    times = {side: [] for side in sides}
+    for _ in range(rounds):
+        for side, p in sides.items():
+            t0 = time.perf_counter()
+            for batch in held:
+                optimizer_step(loss_module, optimizer, policy, batch, precision=p)
+            times[side].append((time.perf_counter() - t0) / steps)
+    ms = {side: 1e3 * statistics.median(t) for side, t in times.items()}
+    return {
+        "algorithm": name,
+        "batch": BATCH[name],
+        "ms_per_step": ms,
+        "ratio": ms["float32"] / ms[precision],
+    }
+
+
 def policy_vq_steps() -> int:
     return _policy("vqbet", 84).config.vqvae_steps
 
@@ -94,6 +135,7 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--json", default=None)
+    parser.add_argument("--precision", default=None, help="time float32 against this (bf16) instead")
     args = parser.parse_args()
     if args.quick:
         args.steps, args.rounds = 6, 3
@@ -104,6 +146,23 @@ def main() -> None:
     from torchrl_uap.runtime import cpu_math
 
     results = []
+    if args.precision:
+        with cpu_math(args.threads):
+            for name in args.algorithms:
+                r = measure_precision(name, data, args.steps, args.rounds, args.precision)
+                results.append(r)
+                ms = r["ms_per_step"]
+                print(
+                    f"{name} (batch {r['batch']}): float32 {ms['float32']:.0f} ms/step, {args.precision} "
+                    f"{ms[args.precision]:.0f} ms/step, ratio {r['ratio']:.2f}",
+                    flush=True,
+                )
+        print(machine_description())
+        if args.json:
+            Path(args.json).write_text(
+                json.dumps({"machine": machine_description(), "results": results}, indent=2)
+            )
+        return
     with cpu_math(args.threads):
         for name in args.algorithms:
             r = measure(name, data, args.steps, args.rounds)

@@ -384,3 +384,48 @@ def test_a_learning_rate_schedule_spans_the_budget_and_resumes_where_it_stopped(
     longer = [o if not o.startswith("epochs=") else "epochs=3" for o in command(tmp_path / "a", schedule)]
     with pytest.raises(ConfigError, match="its learning-rate schedule spans .* would reshape it"):
         train_policy(compose("train_policy", longer))  # a budget changed mid-schedule
+
+
+@pytest.mark.parametrize("name", ["bc", "lstm_gmm", "ibc", "dp", "vqbet"])
+def test_a_bf16_step_tracks_the_float32_one_and_keeps_float32_weights(name):
+    # the same weights, batch and loss draws: bfloat16 autocast changes the loss by rounding only, and the
+    # weights' gradients point the same way
+    import torch
+
+    from tests.conftest import image_batch, tiny_policy
+    from torchrl_uap.policies import make_loss
+    from torchrl_uap.training import optimizer_step
+
+    torch.manual_seed(0)
+    policy = tiny_policy(name)
+    policy.fit_stats(image_batch(32))
+    policy.train()
+    loss = make_loss(policy)
+    batch = image_batch(8, window=policy.window) if policy.window > 1 else image_batch(8)
+    start = {k: v.clone() for k, v in policy.state_dict().items()}
+    optimizer = torch.optim.SGD(loss.parameters(), lr=0.0)  # a step that leaves the weights as they are
+    values, grads = [], []
+    for precision in (None, "bf16"):
+        policy.load_state_dict(start)
+        torch.manual_seed(1)
+        value, _ = optimizer_step(loss, optimizer, policy, batch, precision=precision)
+        values.append(float(value))
+        grads.append(torch.cat([p.grad.flatten() for p in loss.parameters() if p.grad is not None]))
+    assert all(p.dtype == torch.float32 for p in policy.parameters())
+    assert values[1] == pytest.approx(values[0], rel=0.05, abs=1e-3)
+    assert torch.nn.functional.cosine_similarity(grads[0], grads[1], dim=0) > 0.95
+
+
+def test_precision_is_checked_first_and_a_run_resumes_only_at_its_own(tiny_demos, tmp_path):
+    run = tmp_path / "run"
+    with pytest.raises(ConfigError, match="precision='fp16': leave it out for float32"):
+        train_policy(
+            compose("train_policy", tiny_policy_overrides(tiny_demos, run, epochs=1) + ["precision=fp16"])
+        )
+    assert not run.exists()  # refused before the run's folder is made
+    summary = train_policy(
+        compose("train_policy", tiny_policy_overrides(tiny_demos, run, epochs=1) + ["precision=bf16"])
+    )
+    assert summary["epochs"] == 1
+    with pytest.raises(ConfigError, match="precision"):  # the same run in float32 would mix the two
+        train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, run, epochs=2)))

@@ -247,6 +247,14 @@ def check_train_policy_options(cfg: DictConfig) -> None:
         if "warmup_steps" in cfg.lr_schedule:
             integer(cfg, "lr_schedule.warmup_steps", minimum=0, optional=True)
     number(cfg, "weight_decay", strict=False, example="0")
+    from torchrl_uap.training import PRECISIONS
+
+    precision = OmegaConf.select(cfg, "precision")
+    if precision is not None and precision not in PRECISIONS:
+        raise ConfigError(
+            f"precision={precision!r}: leave it out for float32 (precision=null) or give one of "
+            f"{', '.join(PRECISIONS)}, e.g. precision=bf16."
+        )
     integer(cfg, "eval.every")
     integer(cfg, "eval.every_steps", optional=True)
     integer(cfg, "eval.episodes")

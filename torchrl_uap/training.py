@@ -262,8 +262,16 @@ def lr_schedule(optimizer, node, *, done: int, total: int):
     )
 
 
-def optimizer_step(loss_module, optimizer, policy, batch):
+#: the training step's lower-precision math (``precision=``): autocast dtypes by name; float32 is ``None``
+PRECISIONS = {"bf16": torch.bfloat16}
+
+
+def optimizer_step(loss_module, optimizer, policy, batch, precision: str | None = None):
     """One gradient step of the training loop on ``batch``: ``(summed loss, the loss module's output)``.
+
+    ``precision``: ``None`` (float32) or a key of :data:`PRECISIONS`, the loss's forward then run under
+    autocast to that dtype on the batch's device (its backward follows the forward's dtypes); the weights,
+    their gradients, the optimiser's state and the EMA stay float32.
 
     Examples:
         >>> import torch
@@ -278,9 +286,15 @@ def optimizer_step(loss_module, optimizer, policy, batch):
         >>> loss, out = optimizer_step(loss_module, optimizer, policy, batch)
         >>> loss.shape, sorted(k for k in out.keys() if k.startswith("loss_"))
         (torch.Size([]), ['loss_bc'])
+        >>> loss, _ = optimizer_step(loss_module, optimizer, policy, batch, precision="bf16")
+        >>> loss.dtype, next(policy.parameters()).dtype
+        (torch.float32, torch.float32)
     """
-    out = loss_module(batch)
-    loss = sum(v for k, v in out.items() if k.startswith("loss_"))
+    device = next(iter(batch.values(include_nested=True, leaves_only=True))).device.type
+    dtype = PRECISIONS[precision] if precision is not None else None
+    with torch.autocast(device, dtype=dtype, enabled=dtype is not None):
+        out = loss_module(batch)
+        loss = sum(v.float() for k, v in out.items() if k.startswith("loss_"))
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     optimizer.step()
@@ -464,7 +478,11 @@ def _train_policy(cfg: DictConfig) -> dict:
         for _ in bar:
             batch = sample()
             loss, out = optimizer_step(
-                loss_module, optimizer, policy, adversarial(batch) if adversarial is not None else batch
+                loss_module,
+                optimizer,
+                policy,
+                adversarial(batch) if adversarial is not None else batch,
+                precision=cfg.get("precision"),
             )
             if schedule is not None:
                 schedule.step()
