@@ -911,9 +911,40 @@ def test_a_checkpoint_of_another_recipe_is_refused_before_anything_is_trained(tm
     (run / "train_config.json").write_text(json.dumps({**settings, "batch_size": 256}))
     assert train_jobs.TrainJob.changed(job) == ["batch_size"]
     with pytest.raises(
-        ConfigError, match=r"was trained with other settings \(batch_size\) than profile.train.bc"
+        ConfigError,
+        match=r"was trained with other settings \(batch_size\) than the profile's recipe gives now "
+        r"\(profile.train.bc, profile.task_train.lift\)",
     ):
         train_jobs.run_training(cfg)
+
+
+def test_a_tasks_own_recipe_settings_reach_its_runs_and_manifests_only(tmp_path, monkeypatch):
+    from torchrl_uap.study.runner import _experiment_params
+
+    monkeypatch.chdir(tmp_path)
+    extra = ["+profile.task_train={can:{ibc:['precision=bf16']}}"]
+    can = compose("run", ["profile=cpu_v2", "experiment=train", "task=can", *extra])
+    lift = compose("run", ["profile=cpu_v2", "experiment=train", "task=lift", *extra])
+    assert train_jobs.TrainJob(can, "ibc", 1).config().precision == "bf16"
+    assert train_jobs.TrainJob(can, "bc", 1).config().get("precision") is None
+    assert train_jobs.TrainJob(lift, "ibc", 1).config().get("precision") is None
+    # the manifest of Can records it; Lift's is as it was without the key (its stored manifests stay whole)
+    assert _experiment_params(can)["task_recipe"] == {"ibc": ["precision=bf16"]}
+    plain = compose("run", ["profile=cpu_v2", "experiment=train", "task=lift"])
+    assert _experiment_params(lift) == _experiment_params(plain)
+    # a finished float32 checkpoint of Lift is still the protocol's: only Can's IBC recipe changed
+    job = train_jobs.TrainJob(lift, "ibc", 0).config()
+    run = Path(job.run_dir)
+    run.mkdir(parents=True)
+    (run / "train_config.json").write_text(json.dumps(OmegaConf.to_container(job, resolve=True)))
+    assert train_jobs.TrainJob.changed(job) == []
+    bad = compose(
+        "run", ["profile=cpu_v2", "experiment=train", "task=can", "+profile.task_train={can:{ibc:x}}"]
+    )
+    with pytest.raises(
+        ConfigError, match=r"profile.task_train.can.ibc must be a list of train_policy overrides"
+    ):
+        train_jobs.TrainJob(bad, "ibc", 0)
 
 
 def test_a_protocol_checkpoint_is_the_profiles_finished_job_else_a_one_line_error_says_why(
@@ -941,7 +972,10 @@ def test_a_protocol_checkpoint_is_the_profiles_finished_job_else_a_one_line_erro
         train_jobs.protocol_checkpoint(cfg, "bc", 0)
     claim.release()
     (run / "train_config.json").write_text(json.dumps({**settings, "lr": 1e-3}))  # finished, another recipe
-    with pytest.raises(ConfigError, match=r"trained with other settings \(lr\) than profile.train.bc"):
+    with pytest.raises(
+        ConfigError,
+        match=r"trained with other settings \(lr\) than the profile's recipe gives \(profile.train.bc",
+    ):
         train_jobs.protocol_checkpoint(cfg, "bc", 0)
     # the command the attack scripts call: the checkpoint on stdout, else the reason and exit 2
     with pytest.raises(SystemExit) as stop:

@@ -115,6 +115,7 @@ def plan(cfg: DictConfig) -> list[Cell]:
 #: records them)
 _NOT_RESULTS = (
     *("train_minutes", "craft_minutes", "task_cost", "task_horizon", "task_train_seeds"),
+    "task_train",  # what it adds to this task's recipes is recorded as the manifest's ``task_recipe``
     *("earlier", "archive", "policies"),
     # what the report sets the results against or says of them, not how they were made
     *("clean_targets", "missed_targets", "verdict_changes"),
@@ -127,6 +128,8 @@ def _results_profile(profile: dict) -> dict:
 
 
 def _experiment_params(cfg: DictConfig) -> dict:
+    from torchrl_uap.study.training import task_recipe
+
     extra = cfg.get("policy_overrides") or {}
     overrides = {str(a): policy_overrides(extra.get(a)) for a in cfg.algorithms if extra.get(a)}
     return {
@@ -137,6 +140,8 @@ def _experiment_params(cfg: DictConfig) -> dict:
         "widen_below_floor": bool(cfg.get("widen_below_floor", True)),
         "profile": _results_profile(OmegaConf.to_container(cfg.profile, resolve=True)),
         "policy_overrides": overrides,
+        # the task's own additions to the recipes, where it has some (none: a manifest as before the key)
+        **({"task_recipe": own} if (own := task_recipe(cfg.profile, str(cfg.task))) else {}),
     }
 
 
@@ -146,6 +151,7 @@ def _merged_manifest(old: dict, new: dict) -> dict:
     common = set(old["algorithms"]) & set(new["algorithms"])
     if (
         any(old.get(k) != new[k] for k in ("experiment", "task"))
+        or old.get("task_recipe") != new.get("task_recipe")
         or _results_profile(old["profile"]) != new["profile"]
         or any(po_old.get(a, {}) != po_new.get(a, {}) for a in common)
     ):

@@ -7,7 +7,9 @@ Each job is one :func:`~torchrl_uap.training.train_policy` run into the director
 study reads checkpoints from (``<policies>/<task>_<algo>_<encoder>_seed<k>``; ``runs/policies`` unless the
 profile has a directory of its own, ``profile.policies``). A recipe is a list
 of ``train_policy`` overrides under ``profile.train.<algo>`` (epochs, batch size, validation
-cadence); the profile adds its encoder, image size, horizon and device. A job is done when its
+cadence), followed by the task's own under ``profile.task_train.<task>.<algo>`` where it has some (a setting
+taken up after some tasks' runs were trained, e.g. ``[precision=bf16]``: every seed of one task and algorithm
+trains alike); the profile adds its encoder, image size, horizon and device. A job is done when its
 ``summary.json`` reports the recipe's budget (its ``steps``, else its epochs); an unfinished one resumes from
 its last epoch, and raising a recipe's budget extends the runs (the learning rate is constant). Workers share
 the jobs through ``train_policy``'s own claim on its run directory: a job another process is training is
@@ -31,7 +33,14 @@ from torchrl_uap.study.cells import CellStore
 from torchrl_uap.study.floor import Floor
 from torchrl_uap.study.queue import estimate_minutes, limit_reached, max_new, print_dry_run, seconds_left
 
-__all__ = ["TrainJob", "training_jobs", "run_training", "expected_seconds", "protocol_checkpoint"]
+__all__ = [
+    "TrainJob",
+    "task_recipe",
+    "training_jobs",
+    "run_training",
+    "expected_seconds",
+    "protocol_checkpoint",
+]
 
 log = logging.getLogger(__name__)
 
@@ -61,6 +70,7 @@ class TrainJob:
             )
         self.algo, self.seed, self.name = algo, int(seed), f"{cfg.task}_{algo}_seed{int(seed)}"
         p = cfg.profile
+        own = task_recipe(p, str(cfg.task)).get(algo, [])
         from torchrl_uap.policies.checkpoint import checkpoint_lookup
 
         runs = checkpoint_lookup(cfg)["runs"]  # profile.policies where the profile has its own
@@ -76,6 +86,7 @@ class TrainJob:
             f"num_threads={cfg.num_threads}",
             f"progress={str(bool(cfg.progress)).lower()}",
             *[str(o) for o in OmegaConf.to_container(recipe, resolve=True)],
+            *own,
         ]
 
     def config(self) -> DictConfig:
@@ -131,6 +142,28 @@ class TrainJob:
         return "to run", why
 
 
+def task_recipe(profile: DictConfig, task: str) -> dict[str, list[str]]:
+    """``{algorithm: overrides}`` that ``profile.task_train.<task>`` adds to the recipes of ``task``'s runs
+    (empty where it adds none).
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> p = OmegaConf.create({"task_train": {"can": {"ibc": ["precision=bf16"]}}})
+        >>> task_recipe(p, "can"), task_recipe(p, "lift")
+        ({'ibc': ['precision=bf16']}, {})
+    """
+    node = (profile.get("task_train") or {}).get(task) or {}
+    out = {}
+    for algo, overrides in node.items():
+        if not OmegaConf.is_list(overrides):
+            raise ConfigError(
+                f"profile.task_train.{task}.{algo} must be a list of train_policy overrides, got "
+                f"{overrides!r}: e.g. profile.task_train.{task}.{algo}=[precision=bf16]."
+            )
+        out[str(algo)] = [str(o) for o in OmegaConf.to_container(overrides, resolve=True)]
+    return out
+
+
 def training_jobs(cfg: DictConfig) -> list[TrainJob]:
     """The study's checkpoints as jobs, algorithm by algorithm (fails early on a missing recipe)."""
     seeds = [int(s) for s in cfg.train_seeds]
@@ -165,7 +198,8 @@ def protocol_checkpoint(cfg: DictConfig, algo: str, seed: int) -> Path:
         raise ConfigError(f"{run} is being trained (budget {budget}): attack it once it has finished.")
     if changed := TrainJob.changed(job_cfg):
         raise ConfigError(
-            f"{run} was trained with other settings ({', '.join(changed)}) than profile.train.{algo} gives: "
+            f"{run} was trained with other settings ({', '.join(changed)}) than the profile's recipe gives "
+            f"(profile.train.{algo}, profile.task_train.{cfg.task}): "
             "attack a checkpoint of the profile's recipe (move this one aside and train it anew)."
         )
     if not TrainJob.finished(job_cfg):
@@ -265,9 +299,10 @@ def run_training(cfg: DictConfig, *, poll_seconds: float = 10.0) -> dict:
     for job in pending:  # before anything is trained: a run of another recipe is not resumed nor kept as done
         if changed := TrainJob.changed(job.config()):
             raise ConfigError(
-                f"{job.config().run_dir} was trained with other settings ({', '.join(changed)}) than "
-                f"profile.train.{job.algo} gives now: move it aside to train {job.name} anew with this "
-                "recipe, or restore the recipe it was trained with."
+                f"{job.config().run_dir} was trained with other settings ({', '.join(changed)}) than the "
+                f"profile's recipe gives now (profile.train.{job.algo}, profile.task_train.{cfg.task}): "
+                f"move it aside to train {job.name} anew with this recipe, or restore the recipe it was "
+                "trained with."
             )
     while pending and not limit_reached(limit, trained):
         busy = []
