@@ -344,13 +344,33 @@ def _stability(
     return {k: _Firmness(same[k] / judged[k], judged[k], draws, seeds[k]) for k in keys if judged[k]}
 
 
+def _attacked(table: int, key: tuple) -> bool:
+    """Whether the entry ``key`` of table ``table`` (as :func:`_reads` numbers them) is one under attack: a
+    Table I UAP entry, a Table II entry of a UAP (not its clean or random row), an ε-sweep point above 0."""
+    if table == 0:
+        return key[2] == "uap"
+    if table == 1:
+        return key[1] not in ("clean", "random")
+    return float(key[2]) > 0
+
+
 def _fewest_seeds(tables: tuple[dict, ...], reads: Callable[[int, tuple], bool]) -> int | None:
-    """The fewest distinct training seeds of any attacked algorithm in the entries of ``tables`` that
-    ``reads`` (:func:`_reads`) says a verdict reads; ``None`` where those entries do not know their seeds."""
+    """The fewest distinct training seeds of any attacked algorithm (the target of an entry under attack,
+    :func:`_attacked`) in the entries of ``tables`` that ``reads`` (:func:`_reads`) says a verdict reads: an
+    algorithm kept at one seed below the clean floor, never attacked, does not make the verdict one seed's;
+    ``None`` where those entries do not know their seeds.
+
+    >>> from torchrl_uap.study.report.stats import _Stat
+    >>> two = [(("bc", 0),), (("bc", 1),)]
+    >>> wb = {("square", "bc", k): _Stat([0.9, 0.1], 2, seeds=two) for k in ("clean", "uap")}
+    >>> wb[("square", "ibc", "clean")] = _Stat([0.0], 1, seeds=[(("ibc", 0),)])  # below the floor, one seed
+    >>> _fewest_seeds((wb, {}, {}), _reads(("square", "b")))
+    2
+    """
     pools: dict[tuple[str, str], set[int]] = {}
     for i, table in enumerate(tables):
         for key, stat in table.items():
-            if reads(i, key) and stat.seeds:
+            if reads(i, key) and _attacked(i, key) and stat.seeds:
                 for policies in stat.seeds:
                     algo, seed = policies[0]
                     pools.setdefault((key[0], algo), set()).add(int(seed))
@@ -361,7 +381,7 @@ def _reads(key: tuple[str, str]) -> Callable[[int, tuple], bool]:
     """Whether the verdict ``key`` reads the entry ``(table, entry key)`` (tables as :func:`_stability`
     passes them to :func:`_redrawn`: 0 Table I, 1 Table II, 2 the ε sweep): (a), (b), (e) Table I; (c) both
     tables; (d) Table I's clean entries and Table II's rows but its grey-box diagonal; the ε-sweep claim the
-    sweep."""
+    sweep. Claim (a) does not read IBC's entries (it is the one algorithm (a) leaves out)."""
     task, claim = key
     tasks = set(task.split(" → "))
 
@@ -372,6 +392,8 @@ def _reads(key: tuple[str, str]) -> Callable[[int, tuple], bool]:
             return table == 2
         if claim in ("d", "d, harder task"):
             return table == 0 or (table == 1 and entry[1] != entry[2])
+        if claim == "a":
+            return table == 0 and entry[1] != "ibc"
         return table in (0, 1) if claim == "c" else table == 0
 
     return reads
