@@ -22,7 +22,7 @@ adversarial: null          # a training-time defence: {kind: uap, eps: 0.0627} u
                            #   alpha: null = eps/8), or {kind: noise, eps: 0.0627} (its control: uniform noise)
 precision: null            # the training step's math: null = float32 (the reference implementations'); bf16 = bfloat16
                            #   autocast around the loss's forward (weights, optimiser, EMA and every validation or
-                           #   evaluation stay float32): 1.3-2.4x faster steps on a CPU with AVX512-BF16
+                           #   evaluation stay float32): 1.3-2.3x faster steps on a CPU with AVX512-BF16
                            #   (benchmarks/bench_train.py --precision bf16)
 num_threads: 2
 device: auto               # networks and batches: cpu, cuda[:K] or auto (a GPU if torch sees one); sim stays on CPU
