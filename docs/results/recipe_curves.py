@@ -46,6 +46,7 @@ def read_run(run: Path) -> dict | None:
         "batch_size": cfg["batch_size"],
         "lr": cfg["lr"],
         "steps": cfg.get("steps"),
+        "precision": cfg.get("precision"),
         "policy": {k: v for k, v in cfg["policy"].items() if k not in ("name", "crop", "encoder")},
         "eval": cfg["eval"],
         "finished": done is not None,
@@ -56,6 +57,58 @@ def read_run(run: Path) -> dict | None:
 
 def _progress(record: dict) -> tuple[int, bool]:
     return record["history"][-1]["step"] if record["history"] else 0, record["finished"]
+
+
+def _precision(record: dict) -> str:
+    return f", {record['precision']}" if record.get("precision") else ""
+
+
+def _settings(record: dict) -> tuple:
+    """What a run trains with, less its name, budget and precision: runs equal in it differ in those only."""
+    return (
+        record["task"],
+        record["algorithm"],
+        record["seed"],
+        record["batch_size"],
+        record["lr"],
+        json.dumps(record.get("policy"), sort_keys=True),
+        json.dumps(record["eval"], sort_keys=True),
+    )
+
+
+def _precision_pairs(records: list[dict]) -> list[str]:
+    """A table per lower-precision run beside the float32 run of the same settings (budget aside): validation
+    success, training loss and seconds per gradient step at each validation both reached."""
+    lines = []
+    for low in (r for r in records if r.get("precision")):
+        same = [r for r in records if not r.get("precision") and _settings(r) == _settings(low)]
+        if not same:
+            continue
+        ref = max(same, key=lambda r: r["history"][-1]["step"] if r["history"] else 0)
+        mine = {h["step"] // 100: h for h in low["history"] if "val_success" in h}
+        theirs = {h["step"] // 100: h for h in ref["history"] if "val_success" in h}
+
+        def per_step(history, upto):  # training seconds per gradient step over the epochs up to ``upto``
+            done = [h for h in history if h["step"] <= upto]
+            steps = done[-1]["step"] if done else 0
+            return sum(h["seconds"] for h in done) / steps if steps else float("nan")
+
+        lines += [
+            f"### {low['name']} ({low['precision']}) beside {ref['name']} (float32)",
+            "",
+            f"| step | validation success, float32 | {low['precision']} | train loss, float32 | "
+            f"{low['precision']} | s per step (training), float32 | {low['precision']} |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for key in sorted(set(mine) & set(theirs)):
+            a, b = theirs[key], mine[key]
+            lines.append(
+                f"| {b['step']} | {a['val_success']:.2f} | {b['val_success']:.2f} | {a['train_loss']:.4f} | "
+                f"{b['train_loss']:.4f} | {per_step(ref['history'], a['step']):.3f} | "
+                f"{per_step(low['history'], b['step']):.3f} |"
+            )
+        lines.append("")
+    return lines
 
 
 def main() -> None:
@@ -93,7 +146,7 @@ def main() -> None:
             f"### {r['name']} ({r['algorithm']}, batch {r['batch_size']}, lr {r['lr']:g}, budget "
             f"{r['steps']} steps, {r['eval']['episodes']} validation seeds, horizon {r['eval']['horizon']}"
             f"{', padded windows' if (r.get('policy') or {}).get('pad_windows') else ''}"
-            f"{f', LSTM {width}' if width else ''}; {state})",
+            f"{f', LSTM {width}' if width else ''}{_precision(r)}; {state})",
             "",
             "| step | validation success | train loss | image reliance |",
             "|---|---|---|---|",
@@ -104,6 +157,7 @@ def main() -> None:
             for h in vals
         ]
         lines.append("")
+    lines += _precision_pairs(records)
     (out / "curves.md").write_text("\n".join(lines))
     if records:
         import matplotlib
