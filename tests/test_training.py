@@ -412,6 +412,7 @@ def test_a_bf16_step_tracks_the_float32_one_and_keeps_float32_weights(name):
         values.append(float(value))
         grads.append(torch.cat([p.grad.flatten() for p in loss.parameters() if p.grad is not None]))
     assert all(p.dtype == torch.float32 for p in policy.parameters())
+    assert values[1] != values[0]  # autocast acted
     assert values[1] == pytest.approx(values[0], rel=0.05, abs=1e-3)
     assert torch.nn.functional.cosine_similarity(grads[0], grads[1], dim=0) > 0.95
 
@@ -429,3 +430,30 @@ def test_precision_is_checked_first_and_a_run_resumes_only_at_its_own(tiny_demos
     assert summary["epochs"] == 1
     with pytest.raises(ConfigError, match="precision"):  # the same run in float32 would mix the two
         train_policy(compose("train_policy", tiny_policy_overrides(tiny_demos, run, epochs=2)))
+
+
+def test_under_bf16_autocast_what_rounding_would_spoil_stays_float32():
+    # LSTM-GMM's mixture parameters, VQ-BeT's codebook (its codes the ones evaluation decodes) and the focal
+    # loss's probabilities
+    import torch
+
+    from tests.conftest import image_batch, tiny_policy
+    from torchrl_uap.losses.vqbet import focal_loss
+
+    torch.manual_seed(0)
+    gmm = tiny_policy("lstm_gmm")
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        means, stds, logits = gmm._mixture_params(torch.randn(4, gmm.head.in_features))
+    assert {means.dtype, stds.dtype, logits.dtype} == {torch.float32}
+    vq = tiny_policy("vqbet")
+    vq.fit_stats(image_batch(32))
+    chunks = vq.chunks(torch.rand(3, vq.window, vq.config.action_dim) * 2 - 1)
+    plain = vq.quantize(chunks)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        cast = vq.quantize(chunks)
+        decoded = vq.decode_codes(cast[1])
+    assert cast[0].dtype == decoded.dtype == torch.float32
+    assert torch.equal(cast[1], plain[1]) and torch.allclose(cast[0], plain[0])
+    sure = torch.tensor([[12.0, 0.0, 0.0]])  # p_y ≈ 0.99999: (1 − p_y)² is tiny, not 0
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        assert 0 < float(focal_loss(sure, torch.tensor([0]))) < 1e-8

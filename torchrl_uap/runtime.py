@@ -16,7 +16,7 @@ import contextlib
 
 from torchrl_uap.errors import ConfigError
 
-__all__ = ["cpu_math", "evaluation_mode", "resolve_device"]
+__all__ = ["cpu_math", "evaluation_mode", "float32", "resolve_device"]
 
 
 def _flushing_denormals() -> bool:
@@ -52,6 +52,25 @@ def evaluation_mode(*modules):
     finally:
         for key, m in every.items():
             m.training = modes[key]
+
+
+def float32(*tensors):
+    """``(context, tensors as float32)``: a region where autocast (``train_policy precision=bf16``) is off on
+    the tensors' device, for what lower precision would round away — a mixture's parameters, a codebook's
+    distances, a focal loss's probabilities; outside autocast it changes nothing.
+
+    >>> import torch
+    >>> with torch.autocast("cpu", dtype=torch.bfloat16):
+    ...     region, (x,) = float32(torch.ones(2, 3))
+    ...     with region:
+    ...         y = torch.nn.functional.linear(x, torch.ones(4, 3))
+    >>> y.dtype
+    torch.float32
+    """
+    import torch
+
+    device = tensors[0].device.type if tensors else "cpu"
+    return torch.autocast(device, enabled=False), tuple(t.float() for t in tensors)
 
 
 @contextlib.contextmanager

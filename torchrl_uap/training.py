@@ -290,7 +290,7 @@ def optimizer_step(loss_module, optimizer, policy, batch, precision: str | None 
         >>> loss.dtype, next(policy.parameters()).dtype
         (torch.float32, torch.float32)
     """
-    device = next(iter(batch.values(include_nested=True, leaves_only=True))).device.type
+    device = next(policy.parameters()).device.type
     dtype = PRECISIONS[precision] if precision is not None else None
     with torch.autocast(device, dtype=dtype, enabled=dtype is not None):
         out = loss_module(batch)

@@ -47,6 +47,13 @@ def read_run(run: Path) -> dict | None:
         "lr": cfg["lr"],
         "steps": cfg.get("steps"),
         "precision": cfg.get("precision"),
+        # the rest of what it trains with, for pairing a bf16 run with its float32 one
+        "image_size": cfg.get("image_size"),
+        "encoder": cfg["policy"].get("encoder"),
+        "crop": cfg["policy"].get("crop"),
+        "weight_decay": cfg.get("weight_decay"),
+        "lr_schedule": cfg.get("lr_schedule"),
+        "adversarial": cfg.get("adversarial"),
         "policy": {k: v for k, v in cfg["policy"].items() if k not in ("name", "crop", "encoder")},
         "eval": cfg["eval"],
         "finished": done is not None,
@@ -65,15 +72,21 @@ def _precision(record: dict) -> str:
 
 def _settings(record: dict) -> tuple:
     """What a run trains with, less its name, budget and precision: runs equal in it differ in those only."""
-    return (
-        record["task"],
-        record["algorithm"],
-        record["seed"],
-        record["batch_size"],
-        record["lr"],
-        json.dumps(record.get("policy"), sort_keys=True),
-        json.dumps(record["eval"], sort_keys=True),
+    keys = (
+        "task",
+        "algorithm",
+        "seed",
+        "batch_size",
+        "lr",
+        "policy",
+        "eval",
+        "image_size",
+        "encoder",
+        "crop",
     )
+    keys += ("weight_decay", "lr_schedule", "adversarial")
+    # a record written before it kept the last six cannot be told apart on them: it pairs with nothing
+    return tuple(json.dumps(record.get(k, "unknown"), sort_keys=True) for k in keys)
 
 
 def _precision_pairs(records: list[dict]) -> list[str]:

@@ -989,3 +989,15 @@ def test_a_transferred_uaps_cells_are_stale_once_its_source_is_retrained(tmp_pat
     left = dict(cells)
     assert drop_stale(left, tmp_path / "study", "lift", policies) == 1
     assert list(left) == [("clean", None, "bc", 0)]  # the target's own cells stand
+
+
+def test_a_verdict_reads_the_entries_its_rule_judges():
+    from torchrl_uap.study.report.verdicts import _reads
+
+    a, c = _reads(("lift", "a")), _reads(("lift", "c"))
+    # (a) judges BC, LSTM-GMM, DP and VQ-BeT by their clean and UAP entries: a draw that empties IBC's or a
+    # random entry still judges it
+    assert a(0, ("lift", "bc", "uap")) and a(0, ("lift", "dp", "clean"))
+    assert not a(0, ("lift", "ibc", "uap")) and not a(0, ("lift", "bc", "random"))
+    assert not a(1, ("lift", "bc", "bc")) and not a(0, ("can", "bc", "uap"))
+    assert c(1, ("lift", "bc", "bc")) and c(0, ("lift", "ibc", "uap"))

@@ -932,12 +932,34 @@ def test_a_tasks_own_recipe_settings_reach_its_runs_and_manifests_only(tmp_path,
     assert _experiment_params(can)["task_recipe"] == {"ibc": ["precision=bf16"]}
     plain = compose("run", ["profile=cpu_v2", "experiment=train", "task=lift"])
     assert _experiment_params(lift) == _experiment_params(plain)
-    # a finished float32 checkpoint of Lift is still the protocol's: only Can's IBC recipe changed
-    job = train_jobs.TrainJob(lift, "ibc", 0).config()
-    run = Path(job.run_dir)
-    run.mkdir(parents=True)
-    (run / "train_config.json").write_text(json.dumps(OmegaConf.to_container(job, resolve=True)))
-    assert train_jobs.TrainJob.changed(job) == []
+    # a float32 checkpoint of Lift trained before the key (its train_config.json without precision) is still
+    # the protocol's, while Can's IBC trained so is not
+    for cfg, changed in ((lift, []), (can, ["precision"])):
+        job = train_jobs.TrainJob(cfg, "ibc", 0).config()
+        run = Path(job.run_dir)
+        run.mkdir(parents=True)
+        stored = OmegaConf.to_container(train_jobs.TrainJob(plain, "ibc", 0).config(), resolve=True)
+        stored.pop("precision")
+        (run / "train_config.json").write_text(
+            json.dumps({**stored, "task": cfg.task, "run_dir": job.run_dir})
+        )
+        assert train_jobs.TrainJob.changed(job) == changed
+    # the key taken up for IBC after a run of Can's BC and IBC: a later run of BC alone keeps the manifest's
+    # IBC (its recipe is not this run's to say), one of IBC is a new manifest (its recipe changed)
+    from torchrl_uap.study.runner import _merged_manifest
+
+    def manifest(algorithms, *more):
+        one = compose(
+            "run", ["profile=cpu_v2", "experiment=train", "task=can", f"algorithms={algorithms}", *more]
+        )
+        return {**_experiment_params(one), "task": "can", "cells": [algorithms]}
+
+    before = manifest("[bc,ibc]")
+    merged = _merged_manifest(before, manifest("[bc]", *extra))
+    assert merged["algorithms"] == ["bc", "ibc"] and merged["cells"] == ["[bc,ibc]", "[bc]"]
+    assert "task_recipe" not in merged
+    again = _merged_manifest(before, manifest("[ibc]", *extra))
+    assert again["algorithms"] == ["ibc"] and again["task_recipe"] == {"ibc": ["precision=bf16"]}
     bad = compose(
         "run", ["profile=cpu_v2", "experiment=train", "task=can", "+profile.task_train={can:{ibc:x}}"]
     )

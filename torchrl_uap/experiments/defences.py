@@ -464,6 +464,7 @@ RECIPE = (
     "lr",
     "lr_schedule",
     "weight_decay",
+    "precision",
 )
 
 

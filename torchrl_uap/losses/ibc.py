@@ -68,5 +68,6 @@ class IBCLoss(PolicyLoss):
         loss = F.cross_entropy(-energy, target)
         with torch.no_grad():
             gap = (energy[:, 1:].mean(-1) - energy[:, 0]).mean()
-            accuracy = (energy.argmin(-1) == 0).float().mean()
+            # strictly below every negative (a tie, likelier under bf16 autocast, is not a win)
+            accuracy = (energy[:, 0] < energy[:, 1:].min(-1).values).float().mean()
         return TensorDict({"loss_infonce": loss, "energy_gap": gap, "rank_accuracy": accuracy})

@@ -9,14 +9,18 @@ from tensordict.nn import dispatch
 
 from torchrl_uap.losses.common import PolicyLoss
 from torchrl_uap.policies.registry import register_loss
+from torchrl_uap.runtime import float32
 
 __all__ = ["VQBeTLoss", "focal_loss"]
 
 
 def focal_loss(logits: torch.Tensor, target: torch.Tensor, gamma: float = 2.0) -> torch.Tensor:
-    """Softmax focal loss ``−(1 − p_y)^γ log p_y``, averaged (γ = 0: cross-entropy)."""
-    logp = logits.log_softmax(-1).gather(-1, target[..., None]).squeeze(-1)
-    return (-((1 - logp.exp()) ** gamma) * logp).mean()
+    """Softmax focal loss ``−(1 − p_y)^γ log p_y``, averaged (γ = 0: cross-entropy); in float32 under bf16
+    autocast too, where ``1 − p_y`` would round to 0 for ``p_y`` above ~0.998."""
+    region, (logits,) = float32(logits)
+    with region:
+        logp = logits.log_softmax(-1).gather(-1, target[..., None]).squeeze(-1)
+        return (-((1 - logp.exp()) ** gamma) * logp).mean()
 
 
 @register_loss("vqbet")

@@ -20,6 +20,7 @@ from torch import nn
 
 from torchrl_uap.policies.base import ImagePolicy
 from torchrl_uap.policies.registry import PolicyConfig, register_policy
+from torchrl_uap.runtime import float32
 
 __all__ = ["LSTMGMMConfig", "LSTMGMMPolicy"]
 
@@ -93,7 +94,9 @@ class LSTMGMMPolicy(ImagePolicy):
     # ------------------------------------------------------------------ mixture
     def _mixture_params(self, out: torch.Tensor):
         k, a = self.config.num_modes, self.config.action_dim
-        raw = self.head(out)
+        region, (out,) = float32(out)  # under bf16 autocast, means and scales in bf16 would floor the NLL
+        with region:
+            raw = self.head(out)
         means = torch.tanh(raw[..., : k * a].unflatten(-1, (k, a)))
         stds = F.softplus(raw[..., k * a : 2 * k * a].unflatten(-1, (k, a))) + self.config.min_std
         logits = raw[..., 2 * k * a :]

@@ -27,6 +27,7 @@ from torchrl_uap.policies.base import ImagePolicy
 from torchrl_uap.policies.chunking import ActionChunking
 from torchrl_uap.policies.normalize import MinMaxActions
 from torchrl_uap.policies.registry import PolicyConfig, register_policy
+from torchrl_uap.runtime import float32
 
 __all__ = ["VQBeTConfig", "VQBeTPolicy"]
 
@@ -170,15 +171,21 @@ class VQBeTPolicy(ActionChunking, MinMaxActions, ImagePolicy):
     def quantize(self, chunks: torch.Tensor):
         """``(reconstruction, codes [..., 2], commitment loss)`` of flattened normalised chunks."""
         lead = chunks.shape[:-1]
-        z = self.vq_encoder(chunks.reshape(-1, 1, chunks.shape[-1]))
-        zq, codes, commit = self.rvq(z)
-        return self.vq_decoder(zq).reshape(*lead, -1), codes.reshape(*lead, -1), commit.sum()
+        # float32 under bf16 autocast too: the codebook's distances and EMA sums, and the codes training
+        # targets must be the ones evaluation decodes (vector-quantize-pytorch turns off CUDA's autocast only)
+        region, (chunks,) = float32(chunks)
+        with region:
+            z = self.vq_encoder(chunks.reshape(-1, 1, chunks.shape[-1]))
+            zq, codes, commit = self.rvq(z)
+            return self.vq_decoder(zq).reshape(*lead, -1), codes.reshape(*lead, -1), commit.sum()
 
     def decode_codes(self, codes: torch.Tensor) -> torch.Tensor:
         """Normalised chunks ``[..., chunk · A]`` from codes ``[..., 2]`` (the frozen decoder)."""
         lead = codes.shape[:-1]
-        zq = self.rvq.get_output_from_indices(codes.reshape(-1, 1, codes.shape[-1]))
-        return self.vq_decoder(zq).reshape(*lead, -1)
+        region, _ = float32(codes)
+        with region:
+            zq = self.rvq.get_output_from_indices(codes.reshape(-1, 1, codes.shape[-1]))
+            return self.vq_decoder(zq).reshape(*lead, -1)
 
     # ------------------------------------------------------------------ phase 2: GPT over tokens
     def heads(self, obs: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:

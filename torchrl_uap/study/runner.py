@@ -127,9 +127,14 @@ def _results_profile(profile: dict) -> dict:
     return {k: v for k, v in profile.items() if k not in _NOT_RESULTS}
 
 
-def _experiment_params(cfg: DictConfig) -> dict:
+def _task_recipe(cfg: DictConfig) -> dict[str, list[str]]:
+    """What ``profile.task_train`` adds to the recipes of the run's algorithms on its task."""
     from torchrl_uap.study.training import task_recipe
 
+    return {a: v for a, v in task_recipe(cfg.profile, str(cfg.task)).items() if a in cfg.algorithms}
+
+
+def _experiment_params(cfg: DictConfig) -> dict:
     extra = cfg.get("policy_overrides") or {}
     overrides = {str(a): policy_overrides(extra.get(a)) for a in cfg.algorithms if extra.get(a)}
     return {
@@ -140,20 +145,22 @@ def _experiment_params(cfg: DictConfig) -> dict:
         "widen_below_floor": bool(cfg.get("widen_below_floor", True)),
         "profile": _results_profile(OmegaConf.to_container(cfg.profile, resolve=True)),
         "policy_overrides": overrides,
-        # the task's own additions to the recipes, where it has some (none: a manifest as before the key)
-        **({"task_recipe": own} if (own := task_recipe(cfg.profile, str(cfg.task))) else {}),
+        # the task's own additions to its algorithms' recipes, where it has some (none: a manifest as before
+        # the key)
+        **({"task_recipe": own} if (own := _task_recipe(cfg)) else {}),
     }
 
 
 def _merged_manifest(old: dict, new: dict) -> dict:
     """``new`` plus ``old``'s algorithms, seeds and cells when both share their settings; else ``new``."""
     po_old, po_new = old.get("policy_overrides") or {}, new["policy_overrides"]
+    tr_old, tr_new = old.get("task_recipe") or {}, new.get("task_recipe") or {}
     common = set(old["algorithms"]) & set(new["algorithms"])
     if (
         any(old.get(k) != new[k] for k in ("experiment", "task"))
-        or old.get("task_recipe") != new.get("task_recipe")
         or _results_profile(old["profile"]) != new["profile"]
         or any(po_old.get(a, {}) != po_new.get(a, {}) for a in common)
+        or any(tr_old.get(a, []) != tr_new.get(a, []) for a in common)
     ):
         return new
     first, second = sorted(
@@ -164,6 +171,7 @@ def _merged_manifest(old: dict, new: dict) -> dict:
         "algorithms": first + [a for a in second if a not in first],
         "train_seeds": sorted(set(old["train_seeds"]) | set(new["train_seeds"])),
         "policy_overrides": {**po_old, **po_new},
+        **({"task_recipe": {**tr_old, **tr_new}} if tr_old or tr_new else {}),
         "cells": old["cells"] + [c for c in new["cells"] if c not in old["cells"]],
     }
 

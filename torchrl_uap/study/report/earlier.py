@@ -50,7 +50,14 @@ def protocol_changes(root: Path, earlier: Path, tasks: list[str]) -> list[str]:
             now, then = _manifest(root, t, name), _manifest(earlier, t, name)
             if not now or not then:
                 continue
-            keep = ("experiment", "profile", "policy_overrides", "train_seeds", "min_clean_success")
+            keep = (
+                "experiment",
+                "profile",
+                "policy_overrides",
+                "task_recipe",
+                "train_seeds",
+                "min_clean_success",
+            )
             a = _flat({k: then.get(k) for k in keep})
             b = _flat({k: now.get(k) for k in keep})
             diff = [

@@ -34,10 +34,12 @@ def _setting(
         f"{_display(a)} " + ", ".join(f"{k}={v}" for k, v in o.items())
         for a, o in (m.get("policy_overrides") or {}).items()
     )
+    recipes = "; ".join(f"{_display(a)} {' '.join(o)}" for a, o in (m.get("task_recipe") or {}).items())
     return (
         f"{m['experiment']['episodes']} test episodes per cell, horizon {p['horizon']}, {p['image_size']} "
         f"px, {p['encoder']} encoder, training seeds {m['train_seeds']}"
         + (f", inference options: {options}" if options else "")
+        + (f", this task's additions to the training recipes: {recipes}" if recipes else "")
         + f"; {present}/{len(keys)} cells run"
         + (f", {failed} episode(s) failed with an exception (counted as failures)" if failed else "")
         + (

@@ -381,7 +381,7 @@ def _reads(key: tuple[str, str]) -> Callable[[int, tuple], bool]:
     """Whether the verdict ``key`` reads the entry ``(table, entry key)`` (tables as :func:`_stability`
     passes them to :func:`_redrawn`: 0 Table I, 1 Table II, 2 the ε sweep): (a), (b), (e) Table I; (c) both
     tables; (d) Table I's clean entries and Table II's rows but its grey-box diagonal; the ε-sweep claim the
-    sweep. Claim (a) does not read IBC's entries (it is the one algorithm (a) leaves out)."""
+    sweep. Claim (a) reads no IBC entry (the one algorithm it leaves out) and no random one."""
     task, claim = key
     tasks = set(task.split(" → "))
 
@@ -392,8 +392,8 @@ def _reads(key: tuple[str, str]) -> Callable[[int, tuple], bool]:
             return table == 2
         if claim in ("d", "d, harder task"):
             return table == 0 or (table == 1 and entry[1] != entry[2])
-        if claim == "a":
-            return table == 0 and entry[1] != "ibc"
+        if claim == "a":  # each of its algorithms' clean and UAP entries, IBC's aside
+            return table == 0 and entry[1] != "ibc" and entry[2] in ("clean", "uap")
         return table in (0, 1) if claim == "c" else table == 0
 
     return reads
