@@ -30,6 +30,15 @@ train:                     # train_policy overrides per algorithm; validation ev
   ibc: [steps=20000, batch_size=64, eval.every_steps=2500, eval.episodes=20]         # Lift curve: 0.60-0.95 from 5k, no trend
   dp: [steps=30000, batch_size=16, eval.every_steps=2500, eval.episodes=20]          # Lift curve: 0.95 from 20k, 1.00 at 30k
   vqbet: [steps=20000, batch_size=16, eval.every_steps=2500, eval.episodes=20]       # Lift curve: 1.00 from 7.5k on
+task_train:                # a task's own additions to the recipes above: bfloat16 autocast (precision=bf16: the
+                           #   loss's forward; weights, optimiser and every validation float32) where none of the
+                           #   task's seeds of the algorithm was trained in float32 before: LSTM-GMM and VQ-BeT on
+                           #   Can and Square. Lift seed 0 in bf16 beside its float32 run (recipes/precision.plan):
+                           #   LSTM-GMM 0.90 / 1.00 at 2.5k / 5k steps (float32 1.00 / 1.00), VQ-BeT 0.65 / 0.95 /
+                           #   0.95 / 0.95 at 2.5k-10k (float32 0.85 / 0.95 / 1.00 / 1.00), training losses within 1%;
+                           #   steps 1.6-1.7x faster (benchmarks/bench_train.py --precision bf16)
+  can: {lstm_gmm: [precision=bf16], vqbet: [precision=bf16]}
+  square: {lstm_gmm: [precision=bf16], vqbet: [precision=bf16]}
 train_minutes:             # wall minutes per run of these budgets, validation included (one core each, the other
                            #   busy); a gradient step costs the same on every task, so task_cost does not scale
                            #   them. The longest measured on a 2-core AMD EPYC (summary.json: seconds and

@@ -922,7 +922,8 @@ def test_a_tasks_own_recipe_settings_reach_its_runs_and_manifests_only(tmp_path,
     from torchrl_uap.study.runner import _experiment_params
 
     monkeypatch.chdir(tmp_path)
-    extra = ["+profile.task_train={can:{ibc:['precision=bf16']}}"]
+    # the profile's own additions replaced by one for Can's IBC alone
+    extra = ["~profile.task_train", "+profile.task_train={can:{ibc:['precision=bf16']}}"]
     can = compose("run", ["profile=cpu_v2", "experiment=train", "task=can", *extra])
     lift = compose("run", ["profile=cpu_v2", "experiment=train", "task=lift", *extra])
     assert train_jobs.TrainJob(can, "ibc", 1).config().precision == "bf16"
@@ -961,7 +962,14 @@ def test_a_tasks_own_recipe_settings_reach_its_runs_and_manifests_only(tmp_path,
     again = _merged_manifest(before, manifest("[ibc]", *extra))
     assert again["algorithms"] == ["ibc"] and again["task_recipe"] == {"ibc": ["precision=bf16"]}
     bad = compose(
-        "run", ["profile=cpu_v2", "experiment=train", "task=can", "+profile.task_train={can:{ibc:x}}"]
+        "run",
+        [
+            "profile=cpu_v2",
+            "experiment=train",
+            "task=can",
+            "~profile.task_train",
+            "+profile.task_train={can:{ibc:x}}",
+        ],
     )
     with pytest.raises(
         ConfigError, match=r"profile.task_train.can.ibc must be a list of train_policy overrides"
