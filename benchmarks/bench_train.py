@@ -46,15 +46,15 @@ def _policy(name: str, image_size: int):
     return make_policy(policy_config_from_cfg(cfg))
 
 
-def measure(name: str, data: Path, steps: int, rounds: int, *, phase: int = 2) -> dict:
+def _training(name: str, data: Path, phase: int = 2):
+    """``(policy, sample, loss module, optimiser)`` of ``name`` at 84 px on ``data``, in train mode; VQ-BeT
+    past its VQ-VAE's steps at ``phase`` 2 (the GPT and the encoders train: most of a run)."""
     from torchrl_uap.policies import make_loss
-    from torchrl_uap.training import optimizer_step, training_batches
+    from torchrl_uap.training import training_batches
 
     torch.manual_seed(0)
     policy = _policy(name, 84)
-    if (
-        name == "vqbet" and phase == 2
-    ):  # past the VQ-VAE's steps: the GPT and the encoders train (most of a run)
+    if name == "vqbet" and phase == 2:
         policy.vq_steps.fill_(policy.config.vqvae_steps - 1)
         policy.on_train_step()
     dataset, sample = training_batches(policy, data, BATCH[name])
@@ -62,6 +62,13 @@ def measure(name: str, data: Path, steps: int, rounds: int, *, phase: int = 2) -
     loss_module = make_loss(policy)
     optimizer = torch.optim.AdamW(loss_module.parameters(), lr=3e-4, weight_decay=1e-6)
     policy.train()
+    return policy, sample, loss_module, optimizer
+
+
+def measure(name: str, data: Path, steps: int, rounds: int, *, phase: int = 2) -> dict:
+    from torchrl_uap.training import optimizer_step
+
+    policy, sample, loss_module, optimizer = _training(name, data, phase)
     held = [sample() for _ in range(steps)]  # bare: the same kind of batches, already in memory
     per_batch = held[0].numel()
     optimizer_step(loss_module, optimizer, policy, held[0])  # warm-up (allocations, lazy modules)
@@ -89,19 +96,9 @@ def measure(name: str, data: Path, steps: int, rounds: int, *, phase: int = 2) -
 
 def measure_precision(name: str, data: Path, steps: int, rounds: int, precision: str) -> dict:
     """The bare step of ``name`` in float32 against ``precision``, alternating on the same held batches."""
-    from torchrl_uap.policies import make_loss
-    from torchrl_uap.training import optimizer_step, training_batches
+    from torchrl_uap.training import optimizer_step
 
-    torch.manual_seed(0)
-    policy = _policy(name, 84)
-    if name == "vqbet":  # past its VQ-VAE phase, as measure() does
-        policy.vq_steps.fill_(policy.config.vqvae_steps - 1)
-        policy.on_train_step()
-    dataset, sample = training_batches(policy, data, BATCH[name])
-    policy.fit_stats(dataset.data)
-    loss_module = make_loss(policy)
-    optimizer = torch.optim.AdamW(loss_module.parameters(), lr=3e-4, weight_decay=1e-6)
-    policy.train()
+    policy, sample, loss_module, optimizer = _training(name, data)
     held = [sample() for _ in range(steps)]
     sides = {"float32": None, precision: precision}
     for p in sides.values():  # warm-up of both (oneDNN picks its kernels per dtype)
