@@ -270,7 +270,7 @@ def optimizer_step(loss_module, optimizer, policy, batch, precision: str | None 
     """One gradient step of the training loop on ``batch``: ``(summed loss, the loss module's output)``.
 
     ``precision``: ``None`` (float32) or a key of :data:`PRECISIONS`, the loss's forward then run under
-    autocast to that dtype on the batch's device (its backward follows the forward's dtypes); the weights,
+    autocast to that dtype on the policy's device (its backward follows the forward's dtypes); the weights,
     their gradients, the optimiser's state and the EMA stay float32.
 
     Examples:
