@@ -275,22 +275,30 @@ def test_adversarial_training_keeps_its_shared_delta_across_a_kill_and_noise_is_
             )
 
 
-@pytest.mark.parametrize("name", ["bc", "lstm_gmm", "ibc", "dp", "vqbet"])
-def test_adversarial_training_steps_every_algorithms_loss_on_its_own_batches(name):
-    # frames or windows as each trains on: δ takes its ascent step and the policy one step on the result
+def _tiny_training(name: str, n: int):
+    """A tiny policy of ``name`` in train mode, its loss module, and ``n`` frames or windows to train on."""
     import torch
 
     from tests.conftest import image_batch, tiny_policy
     from torchrl_uap.policies import make_loss
-    from torchrl_uap.training import AdversarialBatches, optimizer_step
 
     torch.manual_seed(0)
     policy = tiny_policy(name)
     policy.fit_stats(image_batch(32))
     policy.train()
-    loss = make_loss(policy)
+    batch = image_batch(n, window=policy.window) if policy.window > 1 else image_batch(n)
+    return policy, make_loss(policy), batch
+
+
+@pytest.mark.parametrize("name", ["bc", "lstm_gmm", "ibc", "dp", "vqbet"])
+def test_adversarial_training_steps_every_algorithms_loss_on_its_own_batches(name):
+    # frames or windows as each trains on: δ takes its ascent step and the policy one step on the result
+    import torch
+
+    from torchrl_uap.training import AdversarialBatches, optimizer_step
+
+    policy, loss, batch = _tiny_training(name, 2)
     adv = AdversarialBatches(loss, policy, kind="uap", eps=8 / 255)
-    batch = image_batch(2, window=policy.window) if policy.window > 1 else image_batch(2)
     value, _ = optimizer_step(loss, torch.optim.AdamW(loss.parameters(), lr=1e-3), policy, adv(batch))
     assert 0 < adv.uap.linf() <= 8 / 255 + 1e-6 and torch.isfinite(torch.as_tensor(value))
 
@@ -392,16 +400,9 @@ def test_a_bf16_step_tracks_the_float32_one_and_keeps_float32_weights(name):
     # weights' gradients point the same way
     import torch
 
-    from tests.conftest import image_batch, tiny_policy
-    from torchrl_uap.policies import make_loss
     from torchrl_uap.training import optimizer_step
 
-    torch.manual_seed(0)
-    policy = tiny_policy(name)
-    policy.fit_stats(image_batch(32))
-    policy.train()
-    loss = make_loss(policy)
-    batch = image_batch(8, window=policy.window) if policy.window > 1 else image_batch(8)
+    policy, loss, batch = _tiny_training(name, 8)
     start = {k: v.clone() for k, v in policy.state_dict().items()}
     optimizer = torch.optim.SGD(loss.parameters(), lr=0.0)  # a step that leaves the weights as they are
     values, grads = [], []
